@@ -1,0 +1,217 @@
+//! `dyna-lflh bench`: speed figures, measured on one core unless said otherwise.
+//!
+//! Each figure is the median of several repetitions of a fixed, seeded workload, so a run
+//! reports ratios (culled vs unculled ray casting) measured under the same conditions.
+
+use anyhow::{Context, Result};
+use clap::{Args, ValueEnum};
+use lflh_core::field::{ObstacleField, ScriptedDisc};
+use lflh_core::motion::Motion;
+use lflh_core::rng::rng_for;
+use lflh_core::{Circle, Lidar, LidarSpec, Pose2, Scene, Twist, Vec2};
+use lflh_planners::straight::StraightPlanner;
+use lflh_planners::{LocalPlanner, Observation};
+use lflh_sim::data::shared_path;
+use lflh_sim::dynabarn::{DynaBarnTask, KeyframeLibrary, load_world};
+use lflh_sim::{SimConfig, run_episode};
+use rand::RngExt;
+use std::time::Instant;
+
+/// What to measure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BenchWhat {
+    /// Everything below.
+    All,
+    /// LiDAR scans per second against 10, 20 and 50 discs.
+    Lidar,
+    /// Simulated seconds per wall second of DynaBARN episodes.
+    Episode,
+}
+
+/// Arguments of `dyna-lflh bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// What to measure.
+    #[arg(value_enum, default_value = "all")]
+    pub what: BenchWhat,
+    /// Repetitions per figure (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub reps: usize,
+    /// Also write the figures as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<std::path::PathBuf>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Random scenes of `n` discs of radius 0.5 m in a 12 × 12 m square around the sensor (none
+/// closer than 0.8 m), each with a random sensor heading: the kind of scene the training-data
+/// renderer and the simulator see.
+fn scenes(n: usize, count: usize) -> Vec<(Pose2, Scene)> {
+    let mut rng = rng_for(42, &[n as u64]);
+    (0..count)
+        .map(|_| {
+            let mut s = Scene::default();
+            while s.circles.len() < n {
+                let p = Vec2::new(rng.random_range(-6.0..6.0), rng.random_range(-6.0..6.0));
+                if p.norm() > 0.8 {
+                    s.circles.push(Circle::new(p, 0.5));
+                }
+            }
+            (
+                Pose2::new(
+                    0.0,
+                    0.0,
+                    rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+                ),
+                s,
+            )
+        })
+        .collect()
+}
+
+fn scans_per_second(lidar: &Lidar, scenes: &[(Pose2, Scene)], culled: bool, reps: usize) -> f64 {
+    let mut out = vec![0f32; lidar.spec().beams];
+    let mut rates = Vec::new();
+    for _ in 0..reps {
+        let start = Instant::now();
+        let mut k = 0usize;
+        // At least 0.3 s per repetition so that timer noise does not matter.
+        while start.elapsed().as_secs_f64() < 0.3 {
+            for (pose, scene) in scenes {
+                if culled {
+                    lidar.cast(pose, scene, &mut out);
+                } else {
+                    lidar.cast_unculled(pose, scene, &mut out);
+                }
+                std::hint::black_box(&out);
+                k += 1;
+            }
+        }
+        rates.push(k as f64 / start.elapsed().as_secs_f64());
+    }
+    median(rates)
+}
+
+struct Still;
+impl LocalPlanner for Still {
+    fn name(&self) -> &str {
+        "still"
+    }
+    fn plan(&mut self, _: &Observation) -> Twist {
+        Twist::ZERO
+    }
+}
+
+/// Runs `dyna-lflh bench`.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let reps = args.reps.max(1);
+    let mut figures = serde_json::Map::new();
+    if matches!(args.what, BenchWhat::All | BenchWhat::Lidar) {
+        let lidar = Lidar::new(LidarSpec {
+            noise_std: 0.0,
+            ..LidarSpec::default()
+        });
+        println!("LiDAR, 720 beams over 270°, discs r = 0.5 m in a 12 × 12 m square, one core:");
+        println!(
+            "{:>6} {:>16} {:>16} {:>8}",
+            "discs", "culled scans/s", "every beam", "speed-up"
+        );
+        for n in [10usize, 20, 50] {
+            let sc = scenes(n, 256);
+            let c = scans_per_second(&lidar, &sc, true, reps);
+            let u = scans_per_second(&lidar, &sc, false, reps);
+            println!("{n:>6} {c:>16.0} {u:>16.0} {:>7.1}x", c / u);
+            figures.insert(format!("lidar_scans_per_s_{n}_discs"), c.into());
+            figures.insert(format!("lidar_unculled_scans_per_s_{n}_discs"), u.into());
+        }
+        // Throughput with every core busy (training renders scans on all cores).
+        let sc = scenes(20, 256);
+        let threads = rayon::current_num_threads();
+        let start = Instant::now();
+        let total: usize = rayon::broadcast(|_| {
+            let mut out = vec![0f32; lidar.spec().beams];
+            let mut k = 0;
+            while start.elapsed().as_secs_f64() < 1.0 {
+                for (pose, scene) in &sc {
+                    lidar.cast(pose, scene, &mut out);
+                    k += 1;
+                }
+            }
+            k
+        })
+        .into_iter()
+        .sum();
+        let all = total as f64 / start.elapsed().as_secs_f64();
+        println!("{:>6} {all:>16.0} scans/s on {threads} threads", 20);
+        figures.insert("lidar_scans_per_s_20_discs_all_threads".into(), all.into());
+    }
+    if matches!(args.what, BenchWhat::All | BenchWhat::Episode) {
+        let lib = KeyframeLibrary::load(&shared_path("dynabarn/obstacle_keyframes.csv"))?;
+        let path = shared_path("dynabarn/DynaBARN_worlds_60/world_45.world");
+        let wf = load_world(&path, &lib)
+            .with_context(|| "the episode benchmark needs DynaBARN world 45")?;
+        let sim = SimConfig::default();
+        println!(
+            "DynaBARN world 45 ({} obstacles), 100 Hz physics, 50 Hz LiDAR, 20 Hz planner, one core:",
+            wf.obstacles.len()
+        );
+        for planner in ["straight", "still"] {
+            let mut rates = Vec::new();
+            let mut sim_time = 0.0;
+            for rep in 0..reps {
+                let mut rng = rng_for(rep as u64, &[]);
+                let (world, _) = wf.instantiate(&DynaBarnTask::default(), &mut rng);
+                let mut p: Box<dyn LocalPlanner> = if planner == "straight" {
+                    Box::new(StraightPlanner::default())
+                } else {
+                    Box::new(Still)
+                };
+                let start = Instant::now();
+                let r = run_episode(world, p.as_mut(), &sim, &mut rng, None)
+                    .map_err(anyhow::Error::msg)?;
+                rates.push(r.time / start.elapsed().as_secs_f64());
+                sim_time = r.time;
+            }
+            let m = median(rates);
+            println!(
+                "  planner {planner:<9} {m:>10.0} simulated s per wall s (episode of {sim_time:.1} s)"
+            );
+            figures.insert(format!("episode_sim_s_per_wall_s_{planner}"), m.into());
+        }
+        // A field of 50 moving discs, to show how the loop scales with obstacle count.
+        let mut rng = rng_for(5, &[]);
+        // Discs bounce inside a 20 × 20 m box around the robot, which stands 1 m outside it.
+        let (lo, hi) = (Vec2::new(-10.0, -10.0), Vec2::new(10.0, 10.0));
+        let discs: Vec<ScriptedDisc> = (0..50)
+            .map(|_| ScriptedDisc {
+                radius: 0.5,
+                motion: Motion::Bouncing {
+                    p0: Vec2::new(rng.random_range(-9.0..9.0), rng.random_range(-9.0..9.0)),
+                    v: Vec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)),
+                    lo,
+                    hi,
+                },
+            })
+            .collect();
+        let mut world = lflh_sim::arena::ArenaConfig::default()
+            .instantiate(0)
+            .map_err(anyhow::Error::msg)?;
+        world.walls.clear();
+        world.field = ObstacleField::new(discs, None);
+        world.task.start = Pose2::new(11.5, 0.0, std::f64::consts::PI);
+        world.task.time_limit = 20.0;
+        let start = Instant::now();
+        let r = run_episode(world, &mut Still, &sim, &mut rng, None).map_err(anyhow::Error::msg)?;
+        let m = r.time / start.elapsed().as_secs_f64();
+        println!("  50 moving discs, planner still: {m:>10.0} simulated s per wall s");
+        figures.insert("episode_sim_s_per_wall_s_50_discs".into(), m.into());
+    }
+    if let Some(p) = &args.json {
+        crate::output::write_atomic(p, serde_json::to_string_pretty(&figures)?.as_bytes())?;
+    }
+    Ok(())
+}

@@ -1,0 +1,138 @@
+//! The TOML configuration: every number a user may want to change, with embedded defaults.
+//!
+//! `dyna-lflh config show` prints the defaults; a file passed with `--config` only needs the
+//! keys it changes. Unknown keys are errors (a typo must not silently fall back to a default).
+
+use anyhow::{Context, Result, bail};
+use lflh_planners::straight::StraightConfig;
+use lflh_sim::SimConfig;
+use lflh_sim::arena::ArenaConfig;
+use lflh_sim::dynabarn::DynaBarnTask;
+use lflh_sim::random_field::RandomFieldConfig;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// Parameters of every planner, by name.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannersConfig {
+    /// The `straight` reference planner.
+    pub straight: StraightConfig,
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Robot, LiDAR and simulation rates.
+    pub sim: SimConfig,
+    /// The DynaBARN task.
+    pub dynabarn: DynaBarnTask,
+    /// The Roomba arena.
+    pub arena: ArenaConfig,
+    /// Random dynamic fields.
+    pub field: RandomFieldConfig,
+    /// Planner parameters.
+    pub planners: PlannersConfig,
+}
+
+impl Config {
+    /// Reads a config file (keys it omits keep their defaults) and validates it.
+    pub fn load(path: &Path) -> Result<Config> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read config file {}", path.display()))?;
+        Self::parse(&text).with_context(|| format!("in config file {}", path.display()))
+    }
+
+    /// Parses and validates TOML text.
+    pub fn parse(text: &str) -> Result<Config> {
+        let cfg: Config =
+            toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.to_string().trim_end()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The defaults, or the file's contents when one is given.
+    pub fn from_arg(path: Option<&Path>) -> Result<Config> {
+        match path {
+            Some(p) => Config::load(p),
+            None => Ok(Config::default()),
+        }
+    }
+
+    /// Checks the values that the types cannot.
+    pub fn validate(&self) -> Result<()> {
+        self.sim.step_ratios().map_err(anyhow::Error::msg)?;
+        let r = &self.sim.robot;
+        for (name, v) in [
+            ("sim.robot.max_accel", r.max_accel),
+            ("sim.robot.max_alpha", r.max_alpha),
+            ("sim.robot.max_speed", r.max_speed),
+            ("sim.robot.max_yaw_rate", r.max_yaw_rate),
+            ("sim.robot.length", r.length),
+            ("sim.robot.width", r.width),
+            ("dynabarn.goal_radius", self.dynabarn.goal_radius),
+            ("dynabarn.time_limit", self.dynabarn.time_limit),
+            ("dynabarn.path_spacing", self.dynabarn.path_spacing),
+            ("arena.goal_radius", self.arena.goal_radius),
+            ("arena.time_limit", self.arena.time_limit),
+            ("arena.roomba.radius", self.arena.roomba.radius),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                bail!("{name} must be a positive number (got {v})");
+            }
+        }
+        let [lo, hi] = self.dynabarn.phase_offset;
+        if !(lo.is_finite() && hi.is_finite() && hi >= lo) {
+            bail!("dynabarn.phase_offset must be [low, high] with low <= high (got [{lo}, {hi}])");
+        }
+        let s = &self.arena.roomba;
+        if !(s.speed_min >= 0.0 && s.speed_max >= s.speed_min) {
+            bail!("arena.roomba.speed_min/speed_max must satisfy 0 <= speed_min <= speed_max");
+        }
+        Ok(())
+    }
+
+    /// The config as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_through_toml() {
+        let c = Config::default();
+        let back = Config::parse(&c.to_toml()).unwrap();
+        assert_eq!(c, back);
+    }
+
+    #[test]
+    fn partial_files_keep_defaults() {
+        let c = Config::parse("[sim.lidar]\nbeams = 360\n").unwrap();
+        assert_eq!(c.sim.lidar.beams, 360);
+        assert_eq!(c.sim.lidar.range_max, 30.0);
+        assert_eq!(c.dynabarn, DynaBarnTask::default());
+    }
+
+    #[test]
+    fn typos_and_bad_values_are_errors() {
+        let e = Config::parse("[sim]\nddt = 0.01\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("ddt"), "{e}");
+        let e = format!(
+            "{:#}",
+            Config::parse("[sim]\ncontrol_rate_hz = 30.0\n").unwrap_err()
+        );
+        assert!(e.contains("control_rate_hz"), "{e}");
+        let e = format!(
+            "{:#}",
+            Config::parse("[sim.lidar]\nbeams = 1\n").unwrap_err()
+        );
+        assert!(e.contains("beams"), "{e}");
+    }
+}

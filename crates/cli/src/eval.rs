@@ -1,0 +1,429 @@
+//! `dyna-lflh eval`: run a planner on a suite and write `episodes.csv` and `summary.json`.
+//!
+//! Finished episodes are appended to `DIR/episodes.partial.jsonl` as they complete, so an
+//! interrupted run loses nothing and `--resume` carries on where it stopped. The final files
+//! are written atomically at the end and the partial file is removed, so a directory with a
+//! `summary.json` always holds a complete run.
+
+use crate::config::Config;
+use crate::output::{episodes_csv, summary_table, write_atomic};
+use crate::planners::planner_factory;
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use lflh_core::rng::hash_str;
+use lflh_sim::data::shared_path;
+use lflh_sim::{EpisodeRow, EpisodeSpec, Outcome, Suite, Summary};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeSet, HashMap};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+/// Which suite to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SuiteArg {
+    /// DynaBARN worlds (Gazebo files + keyframes).
+    Dynabarn,
+    /// The Roomba arena of the paper's physical test.
+    Arena,
+    /// Seeded random dynamic fields (training worlds, not a benchmark).
+    Field,
+}
+
+/// Arguments of `dyna-lflh eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Suite to evaluate on.
+    #[arg(long, value_enum, default_value = "dynabarn")]
+    pub suite: SuiteArg,
+    /// DynaBARN world file or directory of `.world` files
+    /// [default: ../shared/dynabarn/DynaBARN_worlds_60, set A, the paper's].
+    #[arg(long, value_name = "DIR_OR_FILE")]
+    pub worlds: Option<PathBuf>,
+    /// Keyframe table of the obstacle plugins
+    /// [default: obstacle_keyframes.csv beside the worlds directory].
+    #[arg(long, value_name = "FILE")]
+    pub keyframes: Option<PathBuf>,
+    /// Only these world indices, e.g. `0-19,45` (DynaBARN) or field numbers.
+    #[arg(long, value_name = "LIST")]
+    pub world_ids: Option<String>,
+    /// Planner by name (see the README for the list; `straight` is the reference planner).
+    #[arg(long, default_value = "straight")]
+    pub planner: String,
+    /// Trials per world [default: 3 for dynabarn, 20 for arena, 1 for field].
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Number of random fields (suite `field`).
+    #[arg(long, default_value_t = 20)]
+    pub fields: usize,
+    /// Run seed: with the suite, world and trial it fixes everything random in an episode.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output directory [default: runs/eval/<suite>-<planner>].
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Worker threads [default: all cores].
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// TOML config (keys it omits keep their defaults; see `dyna-lflh config show`).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Continue an interrupted run in the same directory.
+    #[arg(long)]
+    pub resume: bool,
+    /// Run at most this many episodes now and stop; the run stays resumable (for
+    /// time-boxed jobs: repeat with --resume until it completes).
+    #[arg(long, value_name = "N")]
+    pub max_episodes: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// First line of `episodes.partial.jsonl`: what run the rows belong to.
+#[derive(Debug, Serialize, Deserialize, PartialEq)]
+struct PartialHeader {
+    fingerprint: String,
+    suite: String,
+    planner: String,
+}
+
+fn parse_ids(list: &str) -> Result<BTreeSet<i64>> {
+    let mut ids = BTreeSet::new();
+    for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        if let Some((a, b)) = part.split_once('-') {
+            let (a, b): (i64, i64) = (
+                a.trim()
+                    .parse()
+                    .with_context(|| format!("bad world id `{a}` in --world-ids"))?,
+                b.trim()
+                    .parse()
+                    .with_context(|| format!("bad world id `{b}` in --world-ids"))?,
+            );
+            if b < a {
+                bail!("empty range `{part}` in --world-ids");
+            }
+            ids.extend(a..=b);
+        } else {
+            ids.insert(
+                part.parse()
+                    .with_context(|| format!("bad world id `{part}` in --world-ids"))?,
+            );
+        }
+    }
+    Ok(ids)
+}
+
+/// The keyframe file to use for a worlds path: the one given, else `obstacle_keyframes.csv`
+/// in the directory that holds the worlds directory.
+fn default_keyframes(worlds: &Path) -> PathBuf {
+    let base = if worlds.is_dir() {
+        worlds.parent()
+    } else {
+        worlds.parent().and_then(Path::parent)
+    };
+    match base.map(|b| b.join("obstacle_keyframes.csv")) {
+        Some(p) if p.is_file() => p,
+        _ => shared_path("dynabarn/obstacle_keyframes.csv"),
+    }
+}
+
+/// Builds the suite an `eval` invocation names.
+pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
+    Ok(match args.suite {
+        SuiteArg::Dynabarn => {
+            let worlds = args
+                .worlds
+                .clone()
+                .unwrap_or_else(|| shared_path("dynabarn/DynaBARN_worlds_60"));
+            let keyframes = args
+                .keyframes
+                .clone()
+                .unwrap_or_else(|| default_keyframes(&worlds));
+            Suite::dynabarn(&worlds, &keyframes, cfg.dynabarn.clone())?
+        }
+        SuiteArg::Arena => Suite::arena(cfg.arena.clone()),
+        SuiteArg::Field => Suite::random_fields(cfg.field.clone(), args.fields),
+    })
+}
+
+/// Runs `dyna-lflh eval`.
+/// Returns the summary, or `None` when `--max-episodes` stopped the run before the end.
+pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
+    let cfg = Config::from_arg(args.config.as_deref())?;
+    let suite = build_suite(args, &cfg)?;
+    let factory = planner_factory(&args.planner, &cfg)?;
+    let trials = args.trials.unwrap_or(match args.suite {
+        SuiteArg::Dynabarn => 3,
+        SuiteArg::Arena => 20,
+        SuiteArg::Field => 1,
+    });
+    if trials == 0 {
+        bail!("--trials must be at least 1");
+    }
+    let mut specs = suite.episodes(trials);
+    if let Some(list) = &args.world_ids {
+        let ids = parse_ids(list)?;
+        specs.retain(|s| ids.contains(&suite.world_index(s.world)));
+        if specs.is_empty() {
+            bail!("--world-ids {list} selects no world of the suite");
+        }
+    }
+    let planner_name = factory.name();
+    let out = args.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "runs/eval/{}-{}",
+            suite.name,
+            planner_name.replace([':', '/'], "_")
+        ))
+    });
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("cannot create output directory {}", out.display()))?;
+
+    // Everything that determines the rows goes into the fingerprint, so --resume can refuse
+    // to mix rows of different runs.
+    let mut fp = format!(
+        "{}|{}|{}|{}|{}",
+        suite.name,
+        planner_name,
+        args.seed,
+        trials,
+        cfg.to_toml()
+    );
+    for s in &specs {
+        fp.push_str(&format!("|{}:{}", suite.world_name(s.world), s.trial));
+    }
+    let header = PartialHeader {
+        fingerprint: format!("{:016x}", hash_str(&fp)),
+        suite: suite.name.clone(),
+        planner: planner_name.clone(),
+    };
+    let partial_path = out.join("episodes.partial.jsonl");
+    let mut done_rows: HashMap<(String, usize), EpisodeRow> = HashMap::new();
+    if partial_path.exists() {
+        if !args.resume {
+            bail!(
+                "{} holds an unfinished run; pass --resume to continue it, or delete the file to start over",
+                partial_path.display()
+            );
+        }
+        done_rows = read_partial(&partial_path, &header)?;
+    }
+    // Rewrite the partial file with the valid rows only (a torn last line is dropped).
+    {
+        let mut text = serde_json::to_string(&header)? + "\n";
+        for r in done_rows.values() {
+            text += &(serde_json::to_string(r)? + "\n");
+        }
+        write_atomic(&partial_path, text.as_bytes())?;
+    }
+    let mut todo: Vec<EpisodeSpec> = specs
+        .iter()
+        .copied()
+        .filter(|s| !done_rows.contains_key(&(suite.world_name(s.world), s.trial)))
+        .collect();
+    let stopping_early = args.max_episodes.is_some_and(|m| m < todo.len());
+    if let Some(m) = args.max_episodes {
+        todo.truncate(m);
+    }
+
+    let worlds_run: BTreeSet<usize> = specs.iter().map(|s| s.world).collect();
+    eprintln!(
+        "eval: suite {} · planner {} · {} worlds × {} trials = {} episodes · seed {}{}",
+        suite.name,
+        planner_name,
+        worlds_run.len(),
+        trials,
+        specs.len(),
+        args.seed,
+        if done_rows.is_empty() {
+            String::new()
+        } else {
+            format!(" · resuming with {} done", done_rows.len())
+        }
+    );
+
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(specs.len() as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] [{bar:36}] {pos}/{len} episodes · {msg} · eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(done_rows.len() as u64);
+    let successes = AtomicUsize::new(
+        done_rows
+            .values()
+            .filter(|r| r.outcome == Outcome::Success)
+            .count(),
+    );
+    let finished = AtomicUsize::new(done_rows.len());
+    let planner_seconds = Mutex::new((0.0f64, 0u64));
+    let file = Mutex::new(
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&partial_path)
+            .with_context(|| format!("cannot append to {}", partial_path.display()))?,
+    );
+    let write_error: Mutex<Option<String>> = Mutex::new(None);
+    let started = Instant::now();
+    let run = || {
+        suite.run_many(&todo, factory.as_ref(), &cfg.sim, args.seed, &|row, res| {
+            let line = serde_json::to_string(row).expect("row serialises") + "\n";
+            {
+                let mut f = file.lock().expect("partial file lock");
+                if let Err(e) = f.write_all(line.as_bytes()).and_then(|_| f.flush()) {
+                    *write_error.lock().expect("lock") =
+                        Some(format!("cannot append to {}: {e}", partial_path.display()));
+                }
+            }
+            {
+                let mut p = planner_seconds.lock().expect("lock");
+                p.0 += res.planner_seconds;
+                p.1 += res.planner_calls as u64;
+            }
+            if row.outcome == Outcome::Success {
+                successes.fetch_add(1, Ordering::Relaxed);
+            }
+            let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
+            bar.set_message(format!(
+                "success {:.2}",
+                successes.load(Ordering::Relaxed) as f64 / n as f64
+            ));
+            bar.inc(1);
+        })
+    };
+    let new_rows = match args.jobs {
+        Some(j) => rayon::ThreadPoolBuilder::new()
+            .num_threads(j.max(1))
+            .build()
+            .context("cannot start worker threads")?
+            .install(run),
+        None => run(),
+    }
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    if let Some(e) = write_error.into_inner().expect("lock") {
+        bail!(e);
+    }
+    let wall = started.elapsed().as_secs_f64();
+    if stopping_early {
+        eprintln!(
+            "eval: stopped after {} episodes as asked; {} of {} are done; continue with --resume",
+            todo.len(),
+            done_rows.len() + new_rows.len(),
+            specs.len()
+        );
+        return Ok(None);
+    }
+
+    for r in new_rows {
+        done_rows.insert((r.world.clone(), r.trial), r);
+    }
+    let rows: Vec<EpisodeRow> = specs
+        .iter()
+        .map(|s| {
+            done_rows
+                .remove(&(suite.world_name(s.world), s.trial))
+                .expect("every episode has a row")
+        })
+        .collect();
+    let summary = Summary::new(&suite.name, &planner_name, args.seed, trials, &rows);
+    write_atomic(&out.join("episodes.csv"), episodes_csv(&rows).as_bytes())?;
+    write_atomic(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
+    let (ps, calls) = planner_seconds.into_inner().expect("lock");
+    let timing = serde_json::json!({
+        "wall_seconds": wall,
+        "episodes_run": todo.len(),
+        "planner_calls": calls,
+        "planner_ms_per_call": if calls > 0 { 1e3 * ps / calls as f64 } else { 0.0 },
+    });
+    write_atomic(
+        &out.join("timing.json"),
+        serde_json::to_string_pretty(&timing)?.as_bytes(),
+    )?;
+    // The summary goes last: its presence marks the run complete.
+    write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    std::fs::remove_file(&partial_path)
+        .with_context(|| format!("cannot remove {}", partial_path.display()))?;
+
+    println!("{}", summary_table(&summary));
+    let sim_seconds: f64 = rows.iter().map(|r| r.time_s).sum();
+    eprintln!(
+        "{} episodes in {wall:.1} s wall ({:.0} simulated s per wall s); planner {:.3} ms per call; results in {}",
+        todo.len(),
+        sim_seconds / wall.max(1e-9),
+        if calls > 0 {
+            1e3 * ps / calls as f64
+        } else {
+            0.0
+        },
+        out.display()
+    );
+    Ok(Some(summary))
+}
+
+/// Rows of an unfinished run, after checking that it is the same run. A torn last line (the
+/// process died mid-write) is dropped; any other bad line is an error.
+fn read_partial(
+    path: &Path,
+    header: &PartialHeader,
+) -> Result<HashMap<(String, usize), EpisodeRow>> {
+    let f = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let lines: Vec<String> = std::io::BufReader::new(f)
+        .lines()
+        .collect::<std::io::Result<_>>()?;
+    let Some(first) = lines.first() else {
+        return Ok(HashMap::new());
+    };
+    let h: PartialHeader = serde_json::from_str(first)
+        .with_context(|| format!("{}: bad header line", path.display()))?;
+    if h != *header {
+        bail!(
+            "{} belongs to a different run (suite {}, planner {}, or other settings differ); delete it to start over",
+            path.display(),
+            h.suite,
+            h.planner
+        );
+    }
+    let mut rows = HashMap::new();
+    let n = lines.len();
+    for (i, l) in lines.iter().enumerate().skip(1) {
+        match serde_json::from_str::<EpisodeRow>(l) {
+            Ok(r) => {
+                rows.insert((r.world.clone(), r.trial), r);
+            }
+            Err(_) if i == n - 1 => {
+                eprintln!("eval: dropping a torn last line of {}", path.display())
+            }
+            Err(e) => bail!("{}:{}: not an episode row: {e}", path.display(), i + 1),
+        }
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn world_id_lists() {
+        assert_eq!(
+            parse_ids("0-3, 7").unwrap().into_iter().collect::<Vec<_>>(),
+            vec![0, 1, 2, 3, 7]
+        );
+        assert!(parse_ids("5-2").is_err());
+        assert!(parse_ids("x").is_err());
+    }
+}

@@ -1,0 +1,83 @@
+//! `dyna-lflh`: the command line of the Dyna-LfLH pipeline.
+//!
+//! `main` only parses arguments and reports errors; each subcommand lives in its own module.
+
+mod bench;
+mod config;
+mod eval;
+mod output;
+mod planners;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Dyna-LfLH: learning agile navigation among moving obstacles from learned hallucination.
+///
+/// Simulate DynaBARN and a Roomba arena, evaluate local planners on them, and (in later
+/// stages) learn a planner from open-space driving alone.
+#[derive(Debug, Parser)]
+#[command(name = "dyna-lflh", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Evaluate a planner on a suite; writes episodes.csv and summary.json.
+    Eval(eval::EvalArgs),
+    /// Show or check the TOML configuration.
+    Config {
+        #[command(subcommand)]
+        action: ConfigAction,
+    },
+    /// Measure speed: LiDAR scans per second, simulated seconds per wall second.
+    Bench(bench::BenchArgs),
+}
+
+#[derive(Debug, Subcommand)]
+enum ConfigAction {
+    /// Print the default configuration (every key, with its default).
+    Show {
+        /// Print this file's effective configuration instead (defaults filled in).
+        #[arg(long, value_name = "FILE")]
+        config: Option<std::path::PathBuf>,
+    },
+    /// Check a config file and report the first problem.
+    Check {
+        /// The file to check.
+        file: std::path::PathBuf,
+    },
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Eval(args) => eval::run(&args).map(|_| ()),
+        Command::Config {
+            action: ConfigAction::Show { config },
+        } => {
+            print!("{}", config::Config::from_arg(config.as_deref())?.to_toml());
+            Ok(())
+        }
+        Command::Config {
+            action: ConfigAction::Check { file },
+        } => {
+            config::Config::load(&file)?;
+            println!("{}: ok", file.display());
+            Ok(())
+        }
+        Command::Bench(args) => bench::run(&args),
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

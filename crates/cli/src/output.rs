@@ -1,0 +1,121 @@
+//! Writing results: atomic file writes, `episodes.csv`, and the summary table.
+
+use anyhow::{Context, Result};
+use lflh_sim::{EpisodeRow, Rates, Summary};
+use std::fmt::Write as _;
+use std::io::Write;
+use std::path::Path;
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same directory, flushed to
+/// disk, then renamed over the target. A crash leaves either the old file or the new one,
+/// never a half-written file under the final name.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create directory {}", dir.display()))?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let res = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if res.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    res.with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Column names of `episodes.csv`.
+pub const EPISODE_COLUMNS: &str = "suite,world,world_index,tier,trial,obstacles,outcome,time_s,path_length_m,min_clearance_m,invalid_commands,phase_offset_s";
+
+/// `episodes.csv` text.
+pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
+    let mut s = String::with_capacity(80 * (rows.len() + 1));
+    s.push_str(EPISODE_COLUMNS);
+    s.push('\n');
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{:.2},{:.4},{:.4},{},{:.4}",
+            r.suite,
+            r.world,
+            r.world_index,
+            r.tier.name(),
+            r.trial,
+            r.obstacles,
+            r.outcome.name(),
+            r.time_s,
+            r.path_length_m,
+            r.min_clearance_m,
+            r.invalid_commands,
+            r.phase_offset_s
+        );
+    }
+    s
+}
+
+fn rate_line(label: &str, r: &Rates) -> String {
+    let time = match (r.time_success_mean, r.time_success_sd) {
+        (Some(m), Some(sd)) => format!("{m:6.1} ± {sd:4.1}"),
+        (Some(m), None) => format!("{m:6.1}"),
+        _ => "     -".to_string(),
+    };
+    format!(
+        "{label:<8} {:>8} {:>8.3} {:>9.3} {:>8.3}   [{:.3}, {:.3}]   {time}",
+        r.episodes,
+        r.success_rate,
+        r.collision_rate,
+        r.timeout_rate,
+        r.success_ci95[0],
+        r.success_ci95[1]
+    )
+}
+
+/// The summary as a table for the terminal.
+pub fn summary_table(s: &Summary) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{:<8} {:>8} {:>8} {:>9} {:>8}   {:<16}   time on success (s)",
+        "tier", "episodes", "success", "collision", "timeout", "success 95% CI"
+    );
+    for (name, r) in &s.tiers {
+        let _ = writeln!(out, "{}", rate_line(name.name(), r));
+    }
+    let _ = writeln!(out, "{}", rate_line("overall", &s.overall));
+    if s.overall.episodes_with_invalid_commands > 0 {
+        let _ = writeln!(
+            out,
+            "warning: {} episode(s) had non-finite planner commands (replaced by a stop)",
+            s.overall.episodes_with_invalid_commands
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_write_replaces_and_leaves_no_temporaries() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a.json");
+        write_atomic(&p, b"one").unwrap();
+        write_atomic(&p, b"two").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"two");
+        let names: Vec<_> = std::fs::read_dir(d.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+    }
+}

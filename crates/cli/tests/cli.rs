@@ -1,0 +1,168 @@
+//! The `dyna-lflh` binary as a user runs it.
+
+use lflh_sim::data::shared_path as lflh_shared;
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+}
+
+fn run(args: &[&str]) -> Output {
+    bin().args(args).output().expect("the binary runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn eval_args<'a>(out: &'a str, extra: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec![
+        "eval",
+        "--suite",
+        "dynabarn",
+        "--world-ids",
+        "3,41",
+        "--trials",
+        "2",
+        "--quiet",
+        "--out",
+        out,
+    ];
+    v.extend_from_slice(extra);
+    v
+}
+
+#[test]
+fn eval_writes_rows_and_summary() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("run");
+    let o = run(&eval_args(out.to_str().unwrap(), &[]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(out.join("episodes.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines.len(), 5);
+    assert!(lines[0].starts_with("suite,world,world_index,tier,trial,obstacles,outcome"));
+    assert!(lines[1].starts_with("dynabarn,world_3,3,easy,0,5,"));
+    assert!(lines[3].starts_with("dynabarn,world_41,41,hard,0,17,"));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "suite",
+        "planner",
+        "episodes",
+        "success_rate",
+        "collision_rate",
+        "timeout_rate",
+        "success_ci95",
+        "tiers",
+    ] {
+        assert!(s.get(key).is_some(), "summary lacks {key}");
+    }
+    assert_eq!(s["episodes"], 4);
+    assert_eq!(s["tiers"]["easy"]["episodes"], 2);
+    assert_eq!(s["tiers"]["hard"]["episodes"], 2);
+    let rate = s["success_rate"].as_f64().unwrap()
+        + s["collision_rate"].as_f64().unwrap()
+        + s["timeout_rate"].as_f64().unwrap();
+    assert!((rate - 1.0).abs() < 1e-12);
+    assert!(!out.join("episodes.partial.jsonl").exists());
+    // The table goes to stdout.
+    assert!(String::from_utf8_lossy(&o.stdout).contains("overall"));
+}
+
+#[test]
+fn interrupted_runs_resume_to_the_same_rows() {
+    let d = tempfile::tempdir().unwrap();
+    let full = d.path().join("full");
+    let part = d.path().join("part");
+    let (full_s, part_s) = (full.to_str().unwrap(), part.to_str().unwrap());
+    assert!(run(&eval_args(full_s, &[])).status.success());
+
+    let o = run(&eval_args(part_s, &["--max-episodes", "3"]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        !part.join("summary.json").exists(),
+        "a stopped run must not look complete"
+    );
+    let partial = std::fs::read_to_string(part.join("episodes.partial.jsonl")).unwrap();
+    assert_eq!(partial.lines().count(), 4, "header and three rows");
+
+    // Without --resume the unfinished run is not overwritten.
+    let o = run(&eval_args(part_s, &[]));
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--resume"), "{}", stderr(&o));
+    // A different run may not resume it.
+    let o = run(&eval_args(part_s, &["--resume", "--seed", "9"]));
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("different run"), "{}", stderr(&o));
+
+    // A torn last line (killed mid-write) is dropped and redone.
+    std::fs::write(
+        part.join("episodes.partial.jsonl"),
+        format!("{partial}{{\"suite\":\"dyna"),
+    )
+    .unwrap();
+    let o = run(&eval_args(part_s, &["--resume"]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(full.join("episodes.csv")).unwrap(),
+        std::fs::read_to_string(part.join("episodes.csv")).unwrap()
+    );
+    assert_eq!(
+        std::fs::read_to_string(full.join("summary.json")).unwrap(),
+        std::fs::read_to_string(part.join("summary.json")).unwrap()
+    );
+}
+
+#[test]
+fn bad_inputs_give_clear_errors() {
+    let d = tempfile::tempdir().unwrap();
+    let cfg = d.path().join("bad.toml");
+    std::fs::write(&cfg, "[sim.lidar]\nbeems = 720\n").unwrap();
+    let o = run(&[
+        "eval",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        d.path().join("x").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(e.contains("bad.toml") && e.contains("beems"), "{e}");
+
+    let world = d.path().join("world_7.world");
+    let src =
+        std::fs::read_to_string(lflh_shared("dynabarn/DynaBARN_worlds_60/world_7.world")).unwrap();
+    std::fs::write(&world, &src[..src.len() / 2]).unwrap();
+    let keyframes = lflh_shared("dynabarn/obstacle_keyframes.csv");
+    let o = run(&[
+        "eval",
+        "--worlds",
+        world.to_str().unwrap(),
+        "--keyframes",
+        keyframes.to_str().unwrap(),
+        "--out",
+        d.path().join("y").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    assert!(
+        e.contains("world_7.world") && e.contains("truncated"),
+        "{e}"
+    );
+
+    let o = run(&["eval", "--planner", "teleport"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("unknown planner `teleport`"));
+}
+
+#[test]
+fn config_show_round_trips() {
+    let o = run(&["config", "show"]);
+    assert!(o.status.success());
+    let d = tempfile::tempdir().unwrap();
+    let p = d.path().join("c.toml");
+    std::fs::write(&p, &o.stdout).unwrap();
+    let o = run(&["config", "check", p.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+}

@@ -1,0 +1,23 @@
+//! `lflh-core`: the vocabulary every other crate of dyna-lflh speaks.
+//!
+//! - [`geom`]: `Vec2`, `Pose2`, `Twist`, boxes, segments, circles, ellipses, footprints;
+//! - [`robot`]: the Jackal as a velocity-tracking unicycle, and its collision footprint;
+//! - [`lidar`]: the scanner spec and exact analytic ray casting with sector culling;
+//! - [`motion`]: time-scripted obstacle motion, including DynaBARN's keyframe animation;
+//! - [`roomba`]: interacting Roomba-like discs (spiral, wall following, bounces);
+//! - [`field`]: the set of moving obstacles of a world, advanced together;
+//! - [`rng`]: seeding, so that every random draw is reproducible.
+//!
+//! It is not a simulator (that is `lflh-sim`) and knows nothing of planners or learning.
+
+pub mod field;
+pub mod geom;
+pub mod lidar;
+pub mod motion;
+pub mod rng;
+pub mod robot;
+pub mod roomba;
+
+pub use geom::{Aabb, Circle, Ellipse, OrientedRect, Pose2, Segment, Twist, Vec2, wrap_angle};
+pub use lidar::{Lidar, LidarSpec, Scan, Scene};
+pub use robot::{RobotConfig, RobotState};

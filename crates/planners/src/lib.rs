@@ -1,0 +1,97 @@
+//! `lflh-planners`: the one interface every local planner implements, what planners share,
+//! and the planners that need no learning.
+//!
+//! A planner sees what a robot sees, nothing more: LiDAR scans as they arrive, odometry, the
+//! global path and the goal ([`Observation`]). It never reads simulator internals.
+//!
+//! - [`LocalPlanner`]: the trait, called at the control rate (20 Hz by default);
+//! - [`path`]: local goals along the global path;
+//! - [`straight`]: the `straight` reference planner (steers at the local goal, avoids nothing).
+
+pub mod path;
+pub mod straight;
+
+use lflh_core::{Pose2, Scan, Twist, Vec2};
+
+/// Odometry as a robot reports it: pose in the odometry frame and body-frame velocity.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Odometry {
+    /// Pose.
+    pub pose: Pose2,
+    /// Body-frame velocity.
+    pub twist: Twist,
+}
+
+/// Everything a planner may use at one control step.
+#[derive(Debug, Clone, Copy)]
+pub struct Observation<'a> {
+    /// Current time (s since the episode began).
+    pub time: f64,
+    /// The most recent scan.
+    pub scan: &'a Scan,
+    /// Current odometry.
+    pub odom: Odometry,
+    /// Global path, start to goal, in the odometry frame.
+    pub global_path: &'a [Vec2],
+    /// Final goal.
+    pub goal: Vec2,
+}
+
+/// A local planner: turns observations into velocity commands.
+///
+/// The simulator (or the ROS node) calls [`LocalPlanner::on_scan`] for every scan as it
+/// arrives (50 Hz in DynaBARN), like a subscriber callback, and [`LocalPlanner::plan`] at the
+/// control rate. A command that is NaN or infinite is treated as a fault: the robot is stopped
+/// and the fault is counted.
+pub trait LocalPlanner: Send {
+    /// Short name for reports (`dwa`, `straight`, …).
+    fn name(&self) -> &str;
+
+    /// Forgets all state from a previous episode.
+    fn reset(&mut self) {}
+
+    /// A new scan has arrived. Planners that keep a scan history buffer it here.
+    fn on_scan(&mut self, _scan: &Scan) {}
+
+    /// The command to apply until the next control step.
+    fn plan(&mut self, obs: &Observation) -> Twist;
+}
+
+/// Something that makes fresh planners, one per episode (episodes run in parallel).
+pub trait PlannerFactory: Send + Sync {
+    /// Name of the planners it makes.
+    fn name(&self) -> String;
+    /// A new planner in its initial state.
+    fn make(&self) -> Box<dyn LocalPlanner>;
+}
+
+/// A [`PlannerFactory`] from a name and a closure.
+pub struct FnFactory<F> {
+    name: String,
+    make: F,
+}
+
+impl<F> FnFactory<F>
+where
+    F: Fn() -> Box<dyn LocalPlanner> + Send + Sync,
+{
+    /// Wraps `make` under `name`.
+    pub fn new(name: impl Into<String>, make: F) -> Self {
+        FnFactory {
+            name: name.into(),
+            make,
+        }
+    }
+}
+
+impl<F> PlannerFactory for FnFactory<F>
+where
+    F: Fn() -> Box<dyn LocalPlanner> + Send + Sync,
+{
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+    fn make(&self) -> Box<dyn LocalPlanner> {
+        (self.make)()
+    }
+}

@@ -1,0 +1,26 @@
+//! `lflh-sim`: the simulator dyna-lflh measures planners in.
+//!
+//! - [`sdf`]: a lenient reader for Gazebo world files (which are not well-formed XML);
+//! - [`dynabarn`]: DynaBARN worlds, their keyframe trajectories, and the benchmark task;
+//! - [`arena`]: the Roomba arena of the paper's physical test;
+//! - [`random_field`]: seeded random dynamic fields for training;
+//! - [`world`]: a world instance (walls, moving obstacles, task) and exact clearance;
+//! - [`episode`]: the 100 Hz episode loop with 50 Hz LiDAR and a 20 Hz planner;
+//! - [`suite`]: suites, the parallel runner, and outcome statistics with Wilson intervals.
+//!
+//! Planners plug in through `lflh_planners::LocalPlanner` and see only what a robot sees.
+
+pub mod arena;
+pub mod data;
+pub mod dynabarn;
+pub mod episode;
+pub mod error;
+pub mod random_field;
+pub mod sdf;
+pub mod suite;
+pub mod world;
+
+pub use episode::{EpisodeResult, Outcome, SimConfig, run_episode};
+pub use error::LoadError;
+pub use suite::{EpisodeRow, EpisodeSpec, Rates, Suite, Summary};
+pub use world::{Task, Tier, World};

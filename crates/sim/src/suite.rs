@@ -1,0 +1,399 @@
+//! Benchmark suites, the parallel episode runner, and outcome statistics.
+//!
+//! Every episode is fully determined by (suite, world, trial, seed): the world instance
+//! (obstacle phase, Roomba placement) and the LiDAR noise come from generators seeded by
+//! hashing those four, so episodes can run in any order, on any number of threads or
+//! machines, and give the same rows.
+
+use crate::arena::ArenaConfig;
+use crate::dynabarn::{DynaBarnTask, KeyframeLibrary, WorldFile, load_world, world_files};
+use crate::episode::{EpisodeResult, Outcome, SimConfig, run_episode};
+use crate::error::LoadError;
+use crate::random_field::RandomFieldConfig;
+use crate::world::{Tier, World};
+use lflh_core::rng::{derive_seed, hash_str, rng_for};
+use lflh_planners::PlannerFactory;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// Where a suite's worlds come from.
+#[derive(Debug, Clone)]
+pub enum SuiteSource {
+    /// DynaBARN world files.
+    DynaBarn {
+        /// Parsed worlds, in index order.
+        worlds: Vec<WorldFile>,
+        /// Task definition.
+        task: DynaBarnTask,
+    },
+    /// The Roomba arena (one layout, trials differ by seed).
+    Arena(ArenaConfig),
+    /// `count` random dynamic fields.
+    RandomField {
+        /// Generator.
+        cfg: RandomFieldConfig,
+        /// Number of distinct fields.
+        count: usize,
+    },
+}
+
+/// A named set of worlds to evaluate on.
+#[derive(Debug, Clone)]
+pub struct Suite {
+    /// Name used in reports and seeds (`dynabarn`, `arena`, `field`).
+    pub name: String,
+    /// Worlds and task.
+    pub source: SuiteSource,
+}
+
+/// One episode to run: which world of the suite, which trial.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct EpisodeSpec {
+    /// Position of the world in the suite.
+    pub world: usize,
+    /// Trial number (0-based).
+    pub trial: usize,
+}
+
+/// One row of `episodes.csv`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    /// Suite name.
+    pub suite: String,
+    /// World name.
+    pub world: String,
+    /// World index (−1 when the world has none).
+    pub world_index: i64,
+    /// Difficulty bin.
+    pub tier: Tier,
+    /// Trial number.
+    pub trial: usize,
+    /// Number of obstacles.
+    pub obstacles: usize,
+    /// How the episode ended.
+    pub outcome: Outcome,
+    /// Simulated seconds at the end.
+    pub time_s: f64,
+    /// Distance driven (m).
+    pub path_length_m: f64,
+    /// Smallest clearance (m).
+    pub min_clearance_m: f64,
+    /// Non-finite commands replaced by a stop.
+    pub invalid_commands: u32,
+    /// Obstacle clock offset T₀ of the trial (s; 0 where not applicable).
+    pub phase_offset_s: f64,
+}
+
+impl Suite {
+    /// The DynaBARN suite from a world file or directory and a keyframe file.
+    pub fn dynabarn(
+        worlds: &Path,
+        keyframes: &Path,
+        task: DynaBarnTask,
+    ) -> Result<Suite, LoadError> {
+        let lib = KeyframeLibrary::load(keyframes)?;
+        let files = world_files(worlds)?;
+        let worlds = files
+            .iter()
+            .map(|f| load_world(f, &lib))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Suite {
+            name: "dynabarn".into(),
+            source: SuiteSource::DynaBarn { worlds, task },
+        })
+    }
+
+    /// The Roomba arena suite.
+    pub fn arena(cfg: ArenaConfig) -> Suite {
+        Suite {
+            name: "arena".into(),
+            source: SuiteSource::Arena(cfg),
+        }
+    }
+
+    /// A suite of `count` random fields.
+    pub fn random_fields(cfg: RandomFieldConfig, count: usize) -> Suite {
+        Suite {
+            name: "field".into(),
+            source: SuiteSource::RandomField { cfg, count },
+        }
+    }
+
+    /// Number of distinct worlds.
+    pub fn world_count(&self) -> usize {
+        match &self.source {
+            SuiteSource::DynaBarn { worlds, .. } => worlds.len(),
+            SuiteSource::Arena(_) => 1,
+            SuiteSource::RandomField { count, .. } => *count,
+        }
+    }
+
+    /// Every (world, trial) pair, world-major.
+    pub fn episodes(&self, trials: usize) -> Vec<EpisodeSpec> {
+        (0..self.world_count())
+            .flat_map(|w| (0..trials).map(move |trial| EpisodeSpec { world: w, trial }))
+            .collect()
+    }
+
+    /// Name of world `w` (file stem for DynaBARN).
+    pub fn world_name(&self, w: usize) -> String {
+        match &self.source {
+            SuiteSource::DynaBarn { worlds, .. } => worlds[w].name(),
+            SuiteSource::Arena(_) => "arena".into(),
+            SuiteSource::RandomField { .. } => format!("field_{w}"),
+        }
+    }
+
+    /// Index of world `w` (−1 when it has none).
+    pub fn world_index(&self, w: usize) -> i64 {
+        match &self.source {
+            SuiteSource::DynaBarn { worlds, .. } => worlds[w].index.map_or(-1, |i| i as i64),
+            SuiteSource::Arena(_) => -1,
+            SuiteSource::RandomField { .. } => w as i64,
+        }
+    }
+
+    /// Seed of everything random in episode `spec`: a hash of suite, world name, trial and
+    /// the run's seed, independent of the order and place episodes run in.
+    pub fn episode_seed(&self, spec: EpisodeSpec, seed: u64) -> u64 {
+        derive_seed(
+            seed,
+            &[
+                hash_str(&self.name),
+                hash_str(&self.world_name(spec.world)),
+                spec.trial as u64,
+            ],
+        )
+    }
+
+    /// The world instance of an episode and its obstacle clock offset.
+    pub fn build(&self, spec: EpisodeSpec, seed: u64) -> Result<(World, f64, Tier), String> {
+        let s = self.episode_seed(spec, seed);
+        match &self.source {
+            SuiteSource::DynaBarn { worlds, task } => {
+                let wf = &worlds[spec.world];
+                let mut rng = rng_for(s, &[1]);
+                let (w, t0) = wf.instantiate(task, &mut rng);
+                Ok((w, t0, wf.tier()))
+            }
+            SuiteSource::Arena(cfg) => {
+                Ok((cfg.instantiate(derive_seed(s, &[1]))?, 0.0, Tier::Other))
+            }
+            SuiteSource::RandomField { cfg, .. } => {
+                // Fields are fixed per world; trials vary only the LiDAR noise.
+                let field_seed = derive_seed(seed, &[hash_str(&self.name), spec.world as u64]);
+                let mut w = cfg.generate(field_seed);
+                w.name = self.world_name(spec.world);
+                Ok((w, 0.0, Tier::Other))
+            }
+        }
+    }
+
+    /// Runs one episode.
+    pub fn run_one(
+        &self,
+        spec: EpisodeSpec,
+        factory: &dyn PlannerFactory,
+        sim: &SimConfig,
+        seed: u64,
+    ) -> Result<(EpisodeRow, EpisodeResult), String> {
+        let (world, t0, tier) = self.build(spec, seed)?;
+        let obstacles = world.field.len();
+        let name = world.name.clone();
+        let mut planner = factory.make();
+        let mut rng = rng_for(self.episode_seed(spec, seed), &[2]);
+        let r = run_episode(world, planner.as_mut(), sim, &mut rng, None)?;
+        let row = EpisodeRow {
+            suite: self.name.clone(),
+            world: name,
+            world_index: self.world_index(spec.world),
+            tier,
+            trial: spec.trial,
+            obstacles,
+            outcome: r.outcome,
+            time_s: r.time,
+            path_length_m: r.path_length,
+            min_clearance_m: r.min_clearance,
+            invalid_commands: r.invalid_commands,
+            phase_offset_s: t0,
+        };
+        Ok((row, r))
+    }
+
+    /// Runs `specs` in parallel on the current rayon pool, calling `done` as each finishes
+    /// (from worker threads, in completion order). Rows come back in `specs` order.
+    pub fn run_many(
+        &self,
+        specs: &[EpisodeSpec],
+        factory: &dyn PlannerFactory,
+        sim: &SimConfig,
+        seed: u64,
+        done: &(dyn Fn(&EpisodeRow, &EpisodeResult) + Sync),
+    ) -> Result<Vec<EpisodeRow>, String> {
+        specs
+            .par_iter()
+            .map(|&spec| {
+                let (row, r) = self.run_one(spec, factory, sim, seed)?;
+                done(&row, &r);
+                Ok(row)
+            })
+            .collect()
+    }
+}
+
+/// The 95 % Wilson score interval of a binomial proportion.
+pub fn wilson_interval(successes: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let z = 1.959_963_984_540_054;
+    let nf = n as f64;
+    let p = successes as f64 / nf;
+    let z2 = z * z;
+    let denom = 1.0 + z2 / nf;
+    let centre = (p + z2 / (2.0 * nf)) / denom;
+    let half = z * (p * (1.0 - p) / nf + z2 / (4.0 * nf * nf)).sqrt() / denom;
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// Outcome rates of a set of episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Rates {
+    /// Number of episodes.
+    pub episodes: usize,
+    /// Successes.
+    pub successes: usize,
+    /// Collisions.
+    pub collisions: usize,
+    /// Timeouts.
+    pub timeouts: usize,
+    /// successes / episodes.
+    pub success_rate: f64,
+    /// collisions / episodes.
+    pub collision_rate: f64,
+    /// timeouts / episodes.
+    pub timeout_rate: f64,
+    /// 95 % Wilson interval of the success rate.
+    pub success_ci95: [f64; 2],
+    /// Mean traversal time of successful episodes (s).
+    pub time_success_mean: Option<f64>,
+    /// Standard deviation of that time (s).
+    pub time_success_sd: Option<f64>,
+    /// Mean path length of successful episodes (m).
+    pub path_length_success_mean: Option<f64>,
+    /// Episodes with at least one non-finite command.
+    pub episodes_with_invalid_commands: usize,
+}
+
+impl Rates {
+    /// Rates of `rows`.
+    pub fn of<'a>(rows: impl IntoIterator<Item = &'a EpisodeRow>) -> Rates {
+        let rows: Vec<&EpisodeRow> = rows.into_iter().collect();
+        let n = rows.len();
+        let count = |o: Outcome| rows.iter().filter(|r| r.outcome == o).count();
+        let (s, c, t) = (
+            count(Outcome::Success),
+            count(Outcome::Collision),
+            count(Outcome::Timeout),
+        );
+        let rate = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
+        let times: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.outcome == Outcome::Success)
+            .map(|r| r.time_s)
+            .collect();
+        let lens: Vec<f64> = rows
+            .iter()
+            .filter(|r| r.outcome == Outcome::Success)
+            .map(|r| r.path_length_m)
+            .collect();
+        let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+        let sd = |v: &[f64]| {
+            (v.len() > 1).then(|| {
+                let m = v.iter().sum::<f64>() / v.len() as f64;
+                (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt()
+            })
+        };
+        Rates {
+            episodes: n,
+            successes: s,
+            collisions: c,
+            timeouts: t,
+            success_rate: rate(s),
+            collision_rate: rate(c),
+            timeout_rate: rate(t),
+            success_ci95: wilson_interval(s, n),
+            time_success_mean: mean(&times),
+            time_success_sd: sd(&times),
+            path_length_success_mean: mean(&lens),
+            episodes_with_invalid_commands: rows.iter().filter(|r| r.invalid_commands > 0).count(),
+        }
+    }
+}
+
+/// `summary.json`: overall rates plus per-tier rates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Suite name.
+    pub suite: String,
+    /// Planner name.
+    pub planner: String,
+    /// Run seed.
+    pub seed: u64,
+    /// Trials per world.
+    pub trials: usize,
+    /// Overall rates.
+    #[serde(flatten)]
+    pub overall: Rates,
+    /// Rates per difficulty bin (only bins that occur).
+    pub tiers: BTreeMap<Tier, Rates>,
+}
+
+impl Summary {
+    /// Summarises `rows`.
+    pub fn new(
+        suite: &str,
+        planner: &str,
+        seed: u64,
+        trials: usize,
+        rows: &[EpisodeRow],
+    ) -> Summary {
+        let mut tiers = BTreeMap::new();
+        for tier in [Tier::Easy, Tier::Medium, Tier::Hard, Tier::Other] {
+            let sel: Vec<&EpisodeRow> = rows.iter().filter(|r| r.tier == tier).collect();
+            if !sel.is_empty() {
+                tiers.insert(tier, Rates::of(sel));
+            }
+        }
+        Summary {
+            suite: suite.into(),
+            planner: planner.into(),
+            seed,
+            trials,
+            overall: Rates::of(rows),
+            tiers,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_known_values() {
+        // Reference values from the closed form evaluated independently (R's prop.test
+        // without continuity correction gives the same): 7/10 → [0.3968, 0.8922].
+        let [lo, hi] = wilson_interval(7, 10);
+        assert!(
+            (lo - 0.396_778).abs() < 1e-5 && (hi - 0.892_208).abs() < 1e-5,
+            "{lo} {hi}"
+        );
+        let [lo, hi] = wilson_interval(0, 20);
+        assert!(lo == 0.0 && (hi - 0.161_125).abs() < 1e-5, "{hi}");
+        let [lo, hi] = wilson_interval(20, 20);
+        assert!((lo - 0.838_875).abs() < 1e-5 && hi == 1.0);
+    }
+}

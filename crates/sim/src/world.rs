@@ -1,0 +1,114 @@
+//! A world ready to simulate: static walls, moving obstacles, and the navigation task.
+
+use lflh_core::field::ObstacleField;
+use lflh_core::{Aabb, OrientedRect, Pose2, Scene, Segment, Vec2};
+use serde::{Deserialize, Serialize};
+
+/// What the robot must do.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Task {
+    /// Start pose (the robot starts at rest).
+    pub start: Pose2,
+    /// Goal position.
+    pub goal: Vec2,
+    /// Success when the robot's centre is within this distance of the goal (m).
+    pub goal_radius: f64,
+    /// Timeout (s).
+    pub time_limit: f64,
+    /// Global path on the static map, start to goal.
+    pub global_path: Vec<Vec2>,
+}
+
+/// Difficulty bin of a benchmark world.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Tier {
+    /// DynaBARN worlds 0–19.
+    Easy,
+    /// DynaBARN worlds 20–39.
+    Medium,
+    /// DynaBARN worlds 40–59.
+    Hard,
+    /// Anything not binned (arena trials, worlds outside 0–59).
+    Other,
+}
+
+impl Tier {
+    /// DynaBARN's bins: worlds 0–19 / 20–39 / 40–59.
+    pub fn from_dynabarn_index(i: Option<usize>) -> Tier {
+        match i {
+            Some(0..=19) => Tier::Easy,
+            Some(20..=39) => Tier::Medium,
+            Some(40..=59) => Tier::Hard,
+            _ => Tier::Other,
+        }
+    }
+
+    /// Lower-case name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Tier::Easy => "easy",
+            Tier::Medium => "medium",
+            Tier::Hard => "hard",
+            Tier::Other => "other",
+        }
+    }
+}
+
+/// A world instance for one episode.
+#[derive(Debug, Clone)]
+pub struct World {
+    /// Name for reports (e.g. `world_12`).
+    pub name: String,
+    /// Solid axis-aligned walls.
+    pub walls: Vec<Aabb>,
+    /// Zero-thickness walls (rotated boxes are stored as their four edges).
+    pub wall_segments: Vec<Segment>,
+    /// Moving (and static) disc obstacles.
+    pub field: ObstacleField,
+    /// The task.
+    pub task: Task,
+}
+
+impl World {
+    /// The LiDAR scene at the current time: walls plus obstacles.
+    pub fn fill_scene(&self, scene: &mut Scene) {
+        scene.clear();
+        scene.boxes.extend_from_slice(&self.walls);
+        scene.segments.extend_from_slice(&self.wall_segments);
+        self.field.add_to_scene(scene);
+    }
+
+    /// Signed clearance between a footprint and everything solid: the smallest surface
+    /// distance, 0 or negative on contact.
+    pub fn clearance(&self, footprint: &OrientedRect) -> f64 {
+        let mut c = f64::INFINITY;
+        for o in self.field.circles() {
+            c = c.min(footprint.clearance_to_circle(o));
+        }
+        // Walls are far most of the time; a cheap bound skips the exact polygon test.
+        let reach = footprint.half_x.hypot(footprint.half_y);
+        for w in &self.walls {
+            let bound = w.distance_to_point(footprint.pose.position()) - reach;
+            if bound < c {
+                c = c.min(footprint.clearance_to_aabb(w));
+            }
+        }
+        for s in &self.wall_segments {
+            let bound = s.distance_to_point(footprint.pose.position()) - reach;
+            if bound < c {
+                c = c.min(footprint.clearance_to_segment(s));
+            }
+        }
+        c
+    }
+}
+
+/// A straight global path from `a` to `b` with points every `spacing` metres (what a grid
+/// planner returns on an empty static map), both ends included.
+pub fn straight_path(a: Vec2, b: Vec2, spacing: f64) -> Vec<Vec2> {
+    let n = ((b - a).norm() / spacing).ceil().max(1.0) as usize;
+    (0..=n)
+        .map(|i| a + (b - a) * (i as f64 / n as f64))
+        .collect()
+}

@@ -1,0 +1,161 @@
+//! DynaBARN against the reference data in `shared/dynabarn`.
+
+use lflh_core::Vec2;
+use lflh_sim::data::shared_path;
+use lflh_sim::dynabarn::{
+    DynaBarnTask, KeyframeLibrary, WorldObstacle, load_world, parse_world, world_files,
+};
+use std::collections::HashMap;
+use std::path::Path;
+
+fn library() -> KeyframeLibrary {
+    KeyframeLibrary::load(&shared_path("dynabarn/obstacle_keyframes.csv")).expect("keyframes load")
+}
+
+/// Every row of `reference_positions.csv` (46,375 of them) within 1e-6 m.
+#[test]
+fn reference_positions_every_row() {
+    let lib = library();
+    assert_eq!(lib.len(), 600);
+    let text = std::fs::read_to_string(shared_path("dynabarn/reference_positions.csv")).unwrap();
+    let mut rows = 0;
+    let mut worst = 0.0f64;
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 4, "line {}", i + 1);
+        let traj = &lib
+            .get(f[0])
+            .unwrap_or_else(|| panic!("unknown plugin {}", f[0]))
+            .traj;
+        let t: f64 = f[1].parse().unwrap();
+        let want = Vec2::new(f[2].parse().unwrap(), f[3].parse().unwrap());
+        let got = traj.position(t);
+        // The file prints 6 decimals, so it carries up to 5e-7 m of rounding itself.
+        let err = (got.x - want.x).abs().max((got.y - want.y).abs());
+        worst = worst.max(err);
+        assert!(
+            err <= 1e-6,
+            "{} at t = {t}: got {got:?}, want {want:?}",
+            f[0]
+        );
+        rows += 1;
+    }
+    assert_eq!(rows, 46_375);
+    eprintln!("reference positions: {rows} rows, worst error {worst:.2e} m");
+}
+
+/// All 120 world files load, with the obstacle lists of `world_obstacles.csv`.
+#[test]
+fn both_world_sets_match_the_obstacle_table() {
+    let lib = library();
+    let table = std::fs::read_to_string(shared_path("dynabarn/world_obstacles.csv")).unwrap();
+    let mut expected: HashMap<(String, usize), Vec<String>> = HashMap::new();
+    for line in table.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        expected
+            .entry((f[0].to_string(), f[1].parse().unwrap()))
+            .or_default()
+            .push(f[3].to_string());
+    }
+    for set in ["DynaBARN_worlds_60", "all_cylinder_worlds"] {
+        let files = world_files(&shared_path(format!("dynabarn/{set}"))).unwrap();
+        assert_eq!(files.len(), 60);
+        for (i, f) in files.iter().enumerate() {
+            let w = load_world(f, &lib).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(w.index, Some(i));
+            let plugins: Vec<String> = w
+                .obstacles
+                .iter()
+                .map(|o| match o {
+                    WorldObstacle::Moving { plugin, radius, .. } => {
+                        assert_eq!(*radius, 0.5);
+                        plugin.clone()
+                    }
+                    WorldObstacle::Static { model, .. } => {
+                        panic!("unexpected static model {model}")
+                    }
+                })
+                .collect();
+            assert_eq!(plugins, expected[&(set.to_string(), i)], "{}", f.display());
+            // back, top and bottom walls; the side at x = +10 is open.
+            assert_eq!(w.walls.len(), 3);
+            assert!(
+                w.walls
+                    .iter()
+                    .any(|b| (b.min.x + 10.25).abs() < 1e-12 && (b.max.y - 10.0).abs() < 1e-12)
+            );
+            assert!(
+                w.walls
+                    .iter()
+                    .any(|b| (b.min.y - 9.75).abs() < 1e-12 && (b.max.x - 10.0).abs() < 1e-12)
+            );
+            assert!(w.walls.iter().any(|b| (b.max.y + 9.75).abs() < 1e-12));
+        }
+    }
+}
+
+fn world_0_text() -> String {
+    std::fs::read_to_string(shared_path("dynabarn/DynaBARN_worlds_60/world_0.world")).unwrap()
+}
+
+#[test]
+fn unknown_plugin_is_an_error_naming_it() {
+    let lib = library();
+    let text = world_0_text().replace("easylibobs_42.so", "nosuchlibobs_7.so");
+    let e = parse_world(Path::new("bad.world"), &text, &lib).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.starts_with("bad.world:"), "{msg}");
+    assert!(
+        msg.contains("nosuchlibobs_7.so") && msg.contains("unknown plugin"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn truncated_file_is_an_error() {
+    let lib = library();
+    let text = world_0_text();
+    for cut in [text.len() / 3, text.len() / 2, text.len() - 20] {
+        let e = parse_world(Path::new("cut.world"), &text[..cut], &lib).unwrap_err();
+        assert!(e.to_string().contains("truncated"), "cut at {cut}: {e}");
+    }
+}
+
+#[test]
+fn world_without_obstacles_is_an_error() {
+    let lib = library();
+    let text = world_0_text();
+    // Keep everything but the obstacle models (from the first model up to the walls).
+    let a = text.find("<model name='easylibobs_131'>").unwrap();
+    let b = text.find("<model name=\"back_wall\">").unwrap();
+    let stripped = format!("{}{}", &text[..a], &text[b..]);
+    let e = parse_world(Path::new("empty.world"), &stripped, &lib).unwrap_err();
+    assert!(e.to_string().contains("no obstacles"), "{e}");
+}
+
+#[test]
+fn unsupported_include_is_an_error() {
+    let lib = library();
+    let text = world_0_text().replace("model://sun", "model://warehouse");
+    let e = parse_world(Path::new("inc.world"), &text, &lib).unwrap_err();
+    assert!(e.to_string().contains("model://warehouse"), "{e}");
+}
+
+#[test]
+fn trials_draw_offsets_in_range_and_start_clear() {
+    let lib = library();
+    let w = load_world(
+        &shared_path("dynabarn/DynaBARN_worlds_60/world_45.world"),
+        &lib,
+    )
+    .unwrap();
+    let task = DynaBarnTask::default();
+    let mut rng = lflh_core::rng::rng_for(7, &[]);
+    for _ in 0..20 {
+        let (world, t0) = w.instantiate(&task, &mut rng);
+        assert!((5.0..20.0).contains(&t0));
+        assert_eq!(world.field.len(), 13);
+        let fp = lflh_core::RobotConfig::default().footprint(task.start);
+        assert!(world.clearance(&fp) > 0.2);
+    }
+}
