@@ -26,6 +26,8 @@ pub enum BenchWhat {
     Lidar,
     /// Simulated seconds per wall second of DynaBARN episodes.
     Episode,
+    /// Control-cycle time of DWA, Log-MPPI and MPPI.
+    Planners,
 }
 
 /// Arguments of `dyna-lflh bench`.
@@ -96,6 +98,82 @@ fn scans_per_second(lidar: &Lidar, scenes: &[(Pose2, Scene)], culled: bool, reps
     median(rates)
 }
 
+fn world_45() -> Result<(lflh_sim::dynabarn::WorldFile, Vec<Vec2>)> {
+    let lib = KeyframeLibrary::load(&shared_path("dynabarn/obstacle_keyframes.csv"))?;
+    let path = shared_path("dynabarn/DynaBARN_worlds_60/world_45.world");
+    let wf = load_world(&path, &lib).with_context(|| "the benchmark needs DynaBARN world 45")?;
+    let global = wf.global_path(&DynaBarnTask::default(), &Default::default())?;
+    Ok((wf, global))
+}
+
+/// Mean planner time per control cycle over the first `seconds` of a DynaBARN episode
+/// (world 45, 13 obstacles), on a pool of `threads` threads.
+fn cycle_time(
+    make: &(dyn Fn() -> Box<dyn LocalPlanner> + Sync),
+    seconds: f64,
+    threads: usize,
+) -> Result<(f64, u32)> {
+    let (wf, global) = world_45()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    pool.install(|| {
+        let mut rng = rng_for(0, &[]);
+        let (mut world, _) = wf.instantiate(&DynaBarnTask::default(), &global, &mut rng);
+        world.task.time_limit = seconds;
+        let mut p = make();
+        let r = run_episode(world, p.as_mut(), &SimConfig::default(), &mut rng, None)
+            .map_err(anyhow::Error::msg)?;
+        Ok((
+            r.planner_seconds / r.planner_calls.max(1) as f64,
+            r.planner_calls,
+        ))
+    })
+}
+
+fn planners(figures: &mut serde_json::Map<String, serde_json::Value>) -> Result<()> {
+    use lflh_planners::dwa::{DwaConfig, DwaPlanner};
+    use lflh_planners::mppi::{MppiConfig, MppiPlanner};
+    let all = rayon::current_num_threads();
+    println!(
+        "Planner control cycle (costmap update + optimisation), DynaBARN world 45, first seconds of an episode:"
+    );
+    let (t, n) = cycle_time(&|| Box::new(DwaPlanner::new(DwaConfig::default())), 10.0, 1)?;
+    println!(
+        "  dwa       1 thread : {:8.3} ms per cycle ({n} cycles; 12 × 40 samples + 40 rotations)",
+        1e3 * t
+    );
+    figures.insert("dwa_ms_per_cycle_1_thread".into(), (1e3 * t).into());
+    let steps = {
+        let c = MppiConfig::default();
+        c.samples as f64 * (c.horizon * c.rate_hz).round()
+    };
+    for (name, log) in [("log-mppi", true), ("mppi", false)] {
+        for threads in [1, all] {
+            let (t, n) = cycle_time(
+                &|| Box::new(MppiPlanner::new(MppiConfig::default(), log)),
+                3.0,
+                threads,
+            )?;
+            println!(
+                "  {name:<9} {threads} thread{}: {:8.1} ms per cycle, {:6.1} M rollout steps/s ({n} cycles of 2496 × 300)",
+                if threads == 1 { " " } else { "s" },
+                1e3 * t,
+                steps / t / 1e6
+            );
+            figures.insert(
+                format!("{name}_ms_per_cycle_{threads}_threads"),
+                (1e3 * t).into(),
+            );
+            figures.insert(
+                format!("{name}_rollout_steps_per_s_{threads}_threads"),
+                (steps / t).into(),
+            );
+        }
+    }
+    Ok(())
+}
+
 struct Still;
 impl LocalPlanner for Still {
     fn name(&self) -> &str {
@@ -150,10 +228,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         figures.insert("lidar_scans_per_s_20_discs_all_threads".into(), all.into());
     }
     if matches!(args.what, BenchWhat::All | BenchWhat::Episode) {
-        let lib = KeyframeLibrary::load(&shared_path("dynabarn/obstacle_keyframes.csv"))?;
-        let path = shared_path("dynabarn/DynaBARN_worlds_60/world_45.world");
-        let wf = load_world(&path, &lib)
-            .with_context(|| "the episode benchmark needs DynaBARN world 45")?;
+        let (wf, global) = world_45()?;
         let sim = SimConfig::default();
         println!(
             "DynaBARN world 45 ({} obstacles), 100 Hz physics, 50 Hz LiDAR, 20 Hz planner, one core:",
@@ -164,7 +239,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             let mut sim_time = 0.0;
             for rep in 0..reps {
                 let mut rng = rng_for(rep as u64, &[]);
-                let (world, _) = wf.instantiate(&DynaBarnTask::default(), &mut rng);
+                let (world, _) = wf.instantiate(&DynaBarnTask::default(), &global, &mut rng);
                 let mut p: Box<dyn LocalPlanner> = if planner == "straight" {
                     Box::new(StraightPlanner::default())
                 } else {
@@ -197,9 +272,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 },
             })
             .collect();
-        let mut world = lflh_sim::arena::ArenaConfig::default()
-            .instantiate(0)
+        let arena = lflh_sim::arena::ArenaConfig::default();
+        let path = arena
+            .global_path(&Default::default())
             .map_err(anyhow::Error::msg)?;
+        let mut world = arena.instantiate(0, &path).map_err(anyhow::Error::msg)?;
         world.walls.clear();
         world.field = ObstacleField::new(discs, None);
         world.task.start = Pose2::new(11.5, 0.0, std::f64::consts::PI);
@@ -209,6 +286,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         let m = r.time / start.elapsed().as_secs_f64();
         println!("  50 moving discs, planner still: {m:>10.0} simulated s per wall s");
         figures.insert("episode_sim_s_per_wall_s_50_discs".into(), m.into());
+    }
+    if matches!(args.what, BenchWhat::All | BenchWhat::Planners) {
+        planners(&mut figures)?;
     }
     if let Some(p) = &args.json {
         crate::output::write_atomic(p, serde_json::to_string_pretty(&figures)?.as_bytes())?;

@@ -4,6 +4,9 @@
 //! keys it changes. Unknown keys are errors (a typo must not silently fall back to a default).
 
 use anyhow::{Context, Result, bail};
+use lflh_planners::dwa::DwaConfig;
+use lflh_planners::global::GlobalPlannerConfig;
+use lflh_planners::mppi::MppiConfig;
 use lflh_planners::straight::StraightConfig;
 use lflh_sim::SimConfig;
 use lflh_sim::arena::ArenaConfig;
@@ -18,6 +21,10 @@ use std::path::Path;
 pub struct PlannersConfig {
     /// The `straight` reference planner.
     pub straight: StraightConfig,
+    /// DWA (TrajectoryPlannerROS with `dwa: true`).
+    pub dwa: DwaConfig,
+    /// Log-MPPI and plain MPPI.
+    pub mppi: MppiConfig,
 }
 
 /// The whole configuration.
@@ -32,8 +39,12 @@ pub struct Config {
     pub arena: ArenaConfig,
     /// Random dynamic fields.
     pub field: RandomFieldConfig,
+    /// The global planner on the static map (what every local planner follows).
+    pub global_planner: GlobalPlannerConfig,
     /// Planner parameters.
     pub planners: PlannersConfig,
+    /// Open-space recordings: `data generate`'s command process, `data import`'s checks.
+    pub recording: crate::data::RecordingConfig,
 }
 
 impl Config {
@@ -62,6 +73,7 @@ impl Config {
 
     /// Checks the values that the types cannot.
     pub fn validate(&self) -> Result<()> {
+        self.recording.validate(&self.sim.robot)?;
         self.sim.step_ratios().map_err(anyhow::Error::msg)?;
         let r = &self.sim.robot;
         for (name, v) in [
@@ -73,7 +85,8 @@ impl Config {
             ("sim.robot.width", r.width),
             ("dynabarn.goal_radius", self.dynabarn.goal_radius),
             ("dynabarn.time_limit", self.dynabarn.time_limit),
-            ("dynabarn.path_spacing", self.dynabarn.path_spacing),
+            ("global_planner.resolution", self.global_planner.resolution),
+            ("global_planner.spacing", self.global_planner.spacing),
             ("arena.goal_radius", self.arena.goal_radius),
             ("arena.time_limit", self.arena.time_limit),
             ("arena.roomba.radius", self.arena.roomba.radius),
@@ -85,6 +98,29 @@ impl Config {
         let [lo, hi] = self.dynabarn.phase_offset;
         if !(lo.is_finite() && hi.is_finite() && hi >= lo) {
             bail!("dynabarn.phase_offset must be [low, high] with low <= high (got [{lo}, {hi}])");
+        }
+        let d = &self.planners.dwa;
+        if d.vx_samples == 0 || d.vtheta_samples == 0 {
+            bail!("planners.dwa.vx_samples and vtheta_samples must be at least 1");
+        }
+        let m = &self.planners.mppi;
+        if m.samples == 0 || !(m.horizon > 0.0 && m.rate_hz > 0.0) {
+            bail!("planners.mppi.samples, horizon and rate_hz must be positive");
+        }
+        if m.savgol_window != 0
+            && (m.savgol_window.is_multiple_of(2) || m.savgol_window <= m.savgol_order)
+        {
+            bail!(
+                "planners.mppi.savgol_window must be 0 (off) or odd and larger than savgol_order"
+            );
+        }
+        for (name, c) in [
+            ("planners.dwa.costmap", &d.costmap),
+            ("planners.mppi.costmap", &m.costmap),
+        ] {
+            if !(c.size > 0.0 && c.resolution > 0.0 && c.size / c.resolution <= 4000.0) {
+                bail!("{name}: size and resolution must be positive, at most 4000 cells per side");
+            }
         }
         let s = &self.arena.roomba;
         if !(s.speed_min >= 0.0 && s.speed_max >= s.speed_min) {

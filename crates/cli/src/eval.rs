@@ -50,7 +50,7 @@ pub struct EvalArgs {
     /// Only these world indices, e.g. `0-19,45` (DynaBARN) or field numbers.
     #[arg(long, value_name = "LIST")]
     pub world_ids: Option<String>,
-    /// Planner by name (see the README for the list; `straight` is the reference planner).
+    /// Planner: straight, dwa, log-mppi or mppi.
     #[arg(long, default_value = "straight")]
     pub planner: String,
     /// Trials per world [default: 3 for dynabarn, 20 for arena, 1 for field].
@@ -143,10 +143,19 @@ pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
                 .keyframes
                 .clone()
                 .unwrap_or_else(|| default_keyframes(&worlds));
-            Suite::dynabarn(&worlds, &keyframes, cfg.dynabarn.clone())?
+            Suite::dynabarn(
+                &worlds,
+                &keyframes,
+                cfg.dynabarn.clone(),
+                &cfg.global_planner,
+            )?
         }
-        SuiteArg::Arena => Suite::arena(cfg.arena.clone()),
-        SuiteArg::Field => Suite::random_fields(cfg.field.clone(), args.fields),
+        SuiteArg::Arena => {
+            Suite::arena(cfg.arena.clone(), &cfg.global_planner).map_err(anyhow::Error::msg)?
+        }
+        SuiteArg::Field => {
+            Suite::random_fields(cfg.field.clone(), args.fields, &cfg.global_planner)
+        }
     })
 }
 

@@ -4,6 +4,7 @@
 
 mod bench;
 mod config;
+mod data;
 mod eval;
 mod output;
 mod planners;
@@ -34,6 +35,11 @@ enum Command {
     },
     /// Measure speed: LiDAR scans per second, simulated seconds per wall second.
     Bench(bench::BenchArgs),
+    /// Open-space recordings: generate, import a ROS log, print statistics.
+    Data {
+        #[command(subcommand)]
+        action: data::DataCommand,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -68,6 +74,7 @@ fn run(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Bench(args) => bench::run(&args),
+        Command::Data { action } => data::run(&action),
     }
 }
 

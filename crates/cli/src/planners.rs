@@ -2,24 +2,54 @@
 
 use crate::config::Config;
 use anyhow::{Result, bail};
+use lflh_planners::dwa::DwaPlanner;
+use lflh_planners::mppi::MppiPlanner;
 use lflh_planners::straight::StraightPlanner;
 use lflh_planners::{FnFactory, LocalPlanner, PlannerFactory};
 
-/// The planner names `--planner` accepts.
-pub const PLANNER_NAMES: &[&str] = &["straight"];
+/// The planner names `--planner` accepts, with what they are.
+pub const PLANNERS: &[(&str, &str)] = &[
+    (
+        "straight",
+        "steers at the local goal, avoids nothing (reference lower bound)",
+    ),
+    (
+        "dwa",
+        "ROS TrajectoryPlannerROS with dwa: true, on a LiDAR costmap",
+    ),
+    (
+        "log-mppi",
+        "Log-MPPI (normal–log-normal sampling), 2496 × 300 rollouts",
+    ),
+    ("mppi", "plain MPPI (Gaussian sampling), same costs"),
+];
 
 /// A factory for the planner called `name`, configured from `cfg`.
 pub fn planner_factory(name: &str, cfg: &Config) -> Result<Box<dyn PlannerFactory>> {
-    match name {
+    let p = &cfg.planners;
+    Ok(match name {
         "straight" => {
-            let c = cfg.planners.straight.clone();
-            Ok(Box::new(FnFactory::new("straight", move || {
+            let c = p.straight.clone();
+            Box::new(FnFactory::new(name, move || {
                 Box::new(StraightPlanner::new(c.clone())) as Box<dyn LocalPlanner>
-            })))
+            }))
         }
-        other => bail!(
-            "unknown planner `{other}`; available: {}",
-            PLANNER_NAMES.join(", ")
-        ),
-    }
+        "dwa" => {
+            let c = p.dwa.clone();
+            Box::new(FnFactory::new(name, move || {
+                Box::new(DwaPlanner::new(c.clone())) as Box<dyn LocalPlanner>
+            }))
+        }
+        "log-mppi" | "mppi" => {
+            let c = p.mppi.clone();
+            let log = name == "log-mppi";
+            Box::new(FnFactory::new(name, move || {
+                Box::new(MppiPlanner::new(c.clone(), log)) as Box<dyn LocalPlanner>
+            }))
+        }
+        other => {
+            let names: Vec<&str> = PLANNERS.iter().map(|p| p.0).collect();
+            bail!("unknown planner `{other}`; available: {}", names.join(", "))
+        }
+    })
 }

@@ -7,13 +7,19 @@
 //! - [`roomba`]: interacting Roomba-like discs (spiral, wall following, bounces);
 //! - [`field`]: the set of moving obstacles of a world, advanced together;
 //! - [`rng`]: seeding, so that every random draw is reproducible.
+//! - [`recording`]: 50 Hz open-space recordings (pose, velocity, command) and their statistics;
+//! - [`explore`]: generated recordings, the Jackal driving under a smooth random command;
+//! - [`plan`]: body-frame plan windows and the cubic B-spline basis of the hallucination decoder.
 //!
 //! It is not a simulator (that is `lflh-sim`) and knows nothing of planners or learning.
 
+pub mod explore;
 pub mod field;
 pub mod geom;
 pub mod lidar;
 pub mod motion;
+pub mod plan;
+pub mod recording;
 pub mod rng;
 pub mod robot;
 pub mod roomba;

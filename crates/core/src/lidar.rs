@@ -149,6 +149,8 @@ pub struct Scan {
     pub range_min: f64,
     /// Maximum range (m).
     pub range_max: f64,
+    /// Where the sensor sits in the robot's base frame (what TF would tell a ROS node).
+    pub mount: Pose2,
     /// Ranges (m), one per beam, first beam first (counter-clockwise).
     pub ranges: Vec<f32>,
 }
@@ -162,6 +164,7 @@ impl Scan {
             angle_increment: spec.angle_increment(),
             range_min: spec.range_min,
             range_max: spec.range_max,
+            mount: Pose2::new(spec.mount_x, spec.mount_y, 0.0),
             ranges: vec![spec.range_max as f32; spec.beams],
         }
     }
@@ -169,6 +172,17 @@ impl Scan {
     /// Angle of beam `k`.
     pub fn angle(&self, k: usize) -> f64 {
         self.angle_min + k as f64 * self.angle_increment
+    }
+
+    /// The sensor's world pose when the robot's base is at `base`.
+    pub fn sensor_pose(&self, base: &Pose2) -> Pose2 {
+        base.compose(&self.mount)
+    }
+
+    /// True when beam `k` returned a hit (a reading inside [range_min, range_max), finite).
+    pub fn is_hit(&self, k: usize) -> bool {
+        let r = self.ranges[k] as f64;
+        r.is_finite() && r >= self.range_min && r < self.range_max
     }
 }
 

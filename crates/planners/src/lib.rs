@@ -5,10 +5,20 @@
 //! global path and the goal ([`Observation`]). It never reads simulator internals.
 //!
 //! - [`LocalPlanner`]: the trait, called at the control rate (20 Hz by default);
-//! - [`path`]: local goals along the global path;
-//! - [`straight`]: the `straight` reference planner (steers at the local goal, avoids nothing).
+//! - [`path`]: local goals along the global path; [`global`]: the global path on the static map;
+//! - [`costmap`]: the rolling LiDAR costmap with `costmap_2d` semantics; [`mapgrid`]: its
+//!   grid distance maps;
+//! - [`straight`]: the `straight` reference planner (steers at the local goal, avoids nothing);
+//! - [`dwa`]: DWA as ROS `TrajectoryPlannerROS` with `dwa: true`;
+//! - [`mppi`]: Log-MPPI and plain MPPI; [`savgol`]: the Savitzky–Golay filter it smooths with.
 
+pub mod costmap;
+pub mod dwa;
+pub mod global;
+pub mod mapgrid;
+pub mod mppi;
 pub mod path;
+pub mod savgol;
 pub mod straight;
 
 use lflh_core::{Pose2, Scan, Twist, Vec2};

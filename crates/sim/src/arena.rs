@@ -9,10 +9,11 @@
 //! x ∈ [1.5, 6.7] (never within 1 m of the start or goal) with random headings, speeds in
 //! [0.3, 0.5] m/s and a random starting behaviour, all drawn from the trial's seed.
 
-use crate::world::{Task, World, straight_path};
+use crate::world::{Task, World, static_global_path};
 use lflh_core::field::ObstacleField;
 use lflh_core::roomba::{RoombaConfig, RoombaSwarm};
 use lflh_core::{Aabb, Pose2, Vec2};
+use lflh_planners::global::GlobalPlannerConfig;
 use serde::{Deserialize, Serialize};
 
 /// Arena layout and task.
@@ -76,8 +77,21 @@ impl ArenaConfig {
         ]
     }
 
-    /// The world for one trial, with Roombas placed and driven by `seed`.
-    pub fn instantiate(&self, seed: u64) -> Result<World, String> {
+    /// The global path from start to goal inside the walls.
+    pub fn global_path(&self, cfg: &GlobalPlannerConfig) -> Result<Vec<Vec2>, String> {
+        static_global_path(
+            &self.walls(),
+            &[],
+            &[],
+            self.start.position(),
+            self.goal,
+            cfg,
+        )
+    }
+
+    /// The world for one trial, with Roombas placed and driven by `seed`, and the given
+    /// global path (see [`ArenaConfig::global_path`]).
+    pub fn instantiate(&self, seed: u64, global_path: &[Vec2]) -> Result<World, String> {
         let bounds = self.bounds();
         let spawn = Aabb::new(
             Vec2::new(self.spawn_x[0], 0.0),
@@ -102,7 +116,7 @@ impl ArenaConfig {
                 goal: self.goal,
                 goal_radius: self.goal_radius,
                 time_limit: self.time_limit,
-                global_path: straight_path(self.start.position(), self.goal, 0.05),
+                global_path: global_path.to_vec(),
             },
         })
     }

@@ -10,10 +10,11 @@
 
 use crate::error::{LoadError, read_text};
 use crate::sdf::{self, Element};
-use crate::world::{Task, Tier, World, straight_path};
+use crate::world::{Task, Tier, World, static_global_path};
 use lflh_core::field::{ObstacleField, ScriptedDisc};
 use lflh_core::motion::{KeyframeTrajectory, Motion};
 use lflh_core::{Aabb, Circle, Pose2, Segment, Vec2};
+use lflh_planners::global::GlobalPlannerConfig;
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -484,8 +485,6 @@ pub struct DynaBarnTask {
     /// time T₀. The official harness lets roughly 5–20 s of simulation pass before the
     /// robot starts.
     pub phase_offset: [f64; 2],
-    /// Spacing of the global path's points (m).
-    pub path_spacing: f64,
 }
 
 impl Default for DynaBarnTask {
@@ -496,15 +495,45 @@ impl Default for DynaBarnTask {
             goal_radius: 1.0,
             time_limit: 100.0,
             phase_offset: [5.0, 20.0],
-            path_spacing: 0.05,
         }
     }
 }
 
 impl WorldFile {
-    /// A world instance for one trial, with the obstacle clock offset drawn from `rng`.
-    /// Returns the world and the offset used.
-    pub fn instantiate(&self, task: &DynaBarnTask, rng: &mut impl rand::Rng) -> (World, f64) {
+    /// The global path of the task on this world's static map (walls and static discs).
+    pub fn global_path(
+        &self,
+        task: &DynaBarnTask,
+        cfg: &GlobalPlannerConfig,
+    ) -> Result<Vec<Vec2>, LoadError> {
+        let discs: Vec<Circle> = self
+            .obstacles
+            .iter()
+            .filter_map(|o| match o {
+                WorldObstacle::Static { circle, .. } => Some(*circle),
+                WorldObstacle::Moving { .. } => None,
+            })
+            .collect();
+        static_global_path(
+            &self.walls,
+            &self.wall_segments,
+            &discs,
+            task.start.position(),
+            task.goal,
+            cfg,
+        )
+        .map_err(|e| LoadError::new(&self.path, e))
+    }
+
+    /// A world instance for one trial, with the obstacle clock offset drawn from `rng` and
+    /// the given global path (see [`WorldFile::global_path`]). Returns the world and the
+    /// offset used.
+    pub fn instantiate(
+        &self,
+        task: &DynaBarnTask,
+        global_path: &[Vec2],
+        rng: &mut impl rand::Rng,
+    ) -> (World, f64) {
         let [lo, hi] = task.phase_offset;
         let t0 = if hi > lo {
             rng.random_range(lo..hi)
@@ -538,7 +567,7 @@ impl WorldFile {
                 goal: task.goal,
                 goal_radius: task.goal_radius,
                 time_limit: task.time_limit,
-                global_path: straight_path(task.start.position(), task.goal, task.path_spacing),
+                global_path: global_path.to_vec(),
             },
         };
         (world, t0)

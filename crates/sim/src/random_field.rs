@@ -6,12 +6,13 @@
 //! random waypoints with DynaBARN's keyframe rule; optionally a few Roomba discs roam too.
 //! Nothing starts within `clear_radius` of the robot's start or the goal.
 
-use crate::world::{Task, World, straight_path};
+use crate::world::{Task, World, static_global_path};
 use lflh_core::field::{ObstacleField, ScriptedDisc};
 use lflh_core::motion::{KeyframeTrajectory, Motion};
 use lflh_core::rng::Rng;
 use lflh_core::roomba::{RoombaConfig, RoombaSwarm};
-use lflh_core::{Aabb, Pose2, Vec2};
+use lflh_core::{Aabb, Circle, Pose2, Vec2};
+use lflh_planners::global::GlobalPlannerConfig;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -63,8 +64,8 @@ impl Default for RandomFieldConfig {
 }
 
 impl RandomFieldConfig {
-    /// Draws one field from `seed`.
-    pub fn generate(&self, seed: u64) -> World {
+    /// Draws one field from `seed`; the global path is planned around its static discs.
+    pub fn generate(&self, seed: u64, global: &GlobalPlannerConfig) -> World {
         let mut rng = Rng::seed_from_u64(seed);
         let (hw, hh) = (self.size[0] / 2.0, self.size[1] / 2.0);
         let bounds = Aabb::new(Vec2::new(-hw, -hh), Vec2::new(hw, hh));
@@ -143,6 +144,19 @@ impl RandomFieldConfig {
             Aabb::new(Vec2::new(-hw - t, -hh), Vec2::new(-hw, hh)),
             Aabb::new(Vec2::new(hw, -hh), Vec2::new(hw + t, hh)),
         ];
+        let statics: Vec<Circle> = scripted
+            .iter()
+            .filter_map(|d| match d.motion {
+                Motion::Static(p) => Some(Circle::new(p, d.radius)),
+                _ => None,
+            })
+            .collect();
+        // Static discs never sit on the start or goal, so a path exists unless they wall the
+        // field off; then the robot is sent straight at the goal.
+        let global_path = static_global_path(&walls, &[], &statics, start.position(), goal, global)
+            .unwrap_or_else(|_| {
+                crate::world::straight_path(start.position(), goal, global.spacing)
+            });
         World {
             name: format!("field_{seed:016x}"),
             walls,
@@ -153,7 +167,7 @@ impl RandomFieldConfig {
                 goal,
                 goal_radius: self.goal_radius,
                 time_limit: self.time_limit,
-                global_path: straight_path(start.position(), goal, 0.05),
+                global_path,
             },
         }
     }
@@ -168,9 +182,10 @@ mod tests {
     fn fields_are_reproducible_and_start_clear() {
         let cfg = RandomFieldConfig::default();
         let robot = RobotConfig::default();
+        let g = GlobalPlannerConfig::default();
         for seed in 0..50 {
-            let a = cfg.generate(seed);
-            let b = cfg.generate(seed);
+            let a = cfg.generate(seed, &g);
+            let b = cfg.generate(seed, &g);
             assert_eq!(a.field.circles(), b.field.circles());
             assert!(a.field.len() >= cfg.obstacles[0]);
             let fp = robot.footprint(a.task.start);
@@ -180,8 +195,8 @@ mod tests {
             );
         }
         assert_ne!(
-            cfg.generate(1).field.circles(),
-            cfg.generate(2).field.circles()
+            cfg.generate(1, &g).field.circles(),
+            cfg.generate(2, &g).field.circles()
         );
     }
 }

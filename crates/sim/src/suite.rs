@@ -11,8 +11,10 @@ use crate::episode::{EpisodeResult, Outcome, SimConfig, run_episode};
 use crate::error::LoadError;
 use crate::random_field::RandomFieldConfig;
 use crate::world::{Tier, World};
+use lflh_core::Vec2;
 use lflh_core::rng::{derive_seed, hash_str, rng_for};
 use lflh_planners::PlannerFactory;
+use lflh_planners::global::GlobalPlannerConfig;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -27,15 +29,24 @@ pub enum SuiteSource {
         worlds: Vec<WorldFile>,
         /// Task definition.
         task: DynaBarnTask,
+        /// Global path of each world (planned once, on its static map).
+        paths: Vec<Vec<Vec2>>,
     },
     /// The Roomba arena (one layout, trials differ by seed).
-    Arena(ArenaConfig),
+    Arena {
+        /// Layout and task.
+        cfg: ArenaConfig,
+        /// Global path.
+        path: Vec<Vec2>,
+    },
     /// `count` random dynamic fields.
     RandomField {
         /// Generator.
         cfg: RandomFieldConfig,
         /// Number of distinct fields.
         count: usize,
+        /// Global planner for each field's static map.
+        global: GlobalPlannerConfig,
     },
 }
 
@@ -87,37 +98,56 @@ pub struct EpisodeRow {
 }
 
 impl Suite {
-    /// The DynaBARN suite from a world file or directory and a keyframe file.
+    /// The DynaBARN suite from a world file or directory and a keyframe file; each world's
+    /// global path is planned once on its static map with `global`.
     pub fn dynabarn(
         worlds: &Path,
         keyframes: &Path,
         task: DynaBarnTask,
+        global: &GlobalPlannerConfig,
     ) -> Result<Suite, LoadError> {
         let lib = KeyframeLibrary::load(keyframes)?;
         let files = world_files(worlds)?;
         let worlds = files
-            .iter()
+            .par_iter()
             .map(|f| load_world(f, &lib))
+            .collect::<Result<Vec<_>, _>>()?;
+        let paths = worlds
+            .par_iter()
+            .map(|w| w.global_path(&task, global))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Suite {
             name: "dynabarn".into(),
-            source: SuiteSource::DynaBarn { worlds, task },
+            source: SuiteSource::DynaBarn {
+                worlds,
+                task,
+                paths,
+            },
         })
     }
 
     /// The Roomba arena suite.
-    pub fn arena(cfg: ArenaConfig) -> Suite {
-        Suite {
+    pub fn arena(cfg: ArenaConfig, global: &GlobalPlannerConfig) -> Result<Suite, String> {
+        let path = cfg.global_path(global)?;
+        Ok(Suite {
             name: "arena".into(),
-            source: SuiteSource::Arena(cfg),
-        }
+            source: SuiteSource::Arena { cfg, path },
+        })
     }
 
     /// A suite of `count` random fields.
-    pub fn random_fields(cfg: RandomFieldConfig, count: usize) -> Suite {
+    pub fn random_fields(
+        cfg: RandomFieldConfig,
+        count: usize,
+        global: &GlobalPlannerConfig,
+    ) -> Suite {
         Suite {
             name: "field".into(),
-            source: SuiteSource::RandomField { cfg, count },
+            source: SuiteSource::RandomField {
+                cfg,
+                count,
+                global: global.clone(),
+            },
         }
     }
 
@@ -125,7 +155,7 @@ impl Suite {
     pub fn world_count(&self) -> usize {
         match &self.source {
             SuiteSource::DynaBarn { worlds, .. } => worlds.len(),
-            SuiteSource::Arena(_) => 1,
+            SuiteSource::Arena { .. } => 1,
             SuiteSource::RandomField { count, .. } => *count,
         }
     }
@@ -141,7 +171,7 @@ impl Suite {
     pub fn world_name(&self, w: usize) -> String {
         match &self.source {
             SuiteSource::DynaBarn { worlds, .. } => worlds[w].name(),
-            SuiteSource::Arena(_) => "arena".into(),
+            SuiteSource::Arena { .. } => "arena".into(),
             SuiteSource::RandomField { .. } => format!("field_{w}"),
         }
     }
@@ -150,7 +180,7 @@ impl Suite {
     pub fn world_index(&self, w: usize) -> i64 {
         match &self.source {
             SuiteSource::DynaBarn { worlds, .. } => worlds[w].index.map_or(-1, |i| i as i64),
-            SuiteSource::Arena(_) => -1,
+            SuiteSource::Arena { .. } => -1,
             SuiteSource::RandomField { .. } => w as i64,
         }
     }
@@ -172,19 +202,25 @@ impl Suite {
     pub fn build(&self, spec: EpisodeSpec, seed: u64) -> Result<(World, f64, Tier), String> {
         let s = self.episode_seed(spec, seed);
         match &self.source {
-            SuiteSource::DynaBarn { worlds, task } => {
+            SuiteSource::DynaBarn {
+                worlds,
+                task,
+                paths,
+            } => {
                 let wf = &worlds[spec.world];
                 let mut rng = rng_for(s, &[1]);
-                let (w, t0) = wf.instantiate(task, &mut rng);
+                let (w, t0) = wf.instantiate(task, &paths[spec.world], &mut rng);
                 Ok((w, t0, wf.tier()))
             }
-            SuiteSource::Arena(cfg) => {
-                Ok((cfg.instantiate(derive_seed(s, &[1]))?, 0.0, Tier::Other))
-            }
-            SuiteSource::RandomField { cfg, .. } => {
+            SuiteSource::Arena { cfg, path } => Ok((
+                cfg.instantiate(derive_seed(s, &[1]), path)?,
+                0.0,
+                Tier::Other,
+            )),
+            SuiteSource::RandomField { cfg, global, .. } => {
                 // Fields are fixed per world; trials vary only the LiDAR noise.
                 let field_seed = derive_seed(seed, &[hash_str(&self.name), spec.world as u64]);
-                let mut w = cfg.generate(field_seed);
+                let mut w = cfg.generate(field_seed, global);
                 w.name = self.world_name(spec.world);
                 Ok((w, 0.0, Tier::Other))
             }

@@ -1,7 +1,8 @@
 //! A world ready to simulate: static walls, moving obstacles, and the navigation task.
 
 use lflh_core::field::ObstacleField;
-use lflh_core::{Aabb, OrientedRect, Pose2, Scene, Segment, Vec2};
+use lflh_core::{Aabb, Circle, OrientedRect, Pose2, Scene, Segment, Vec2};
+use lflh_planners::global::{GlobalPlannerConfig, StaticMap, plan};
 use serde::{Deserialize, Serialize};
 
 /// What the robot must do.
@@ -111,4 +112,39 @@ pub fn straight_path(a: Vec2, b: Vec2, spacing: f64) -> Vec<Vec2> {
     (0..=n)
         .map(|i| a + (b - a) * (i as f64 / n as f64))
         .collect()
+}
+
+/// The global path on a world's static map (walls and static discs), start to goal, as the
+/// navigation stack's global planner would compute it before the robot sets off. The map
+/// spans the walls, start and goal with a 1 m margin.
+pub fn static_global_path(
+    walls: &[Aabb],
+    segments: &[Segment],
+    static_discs: &[Circle],
+    start: Vec2,
+    goal: Vec2,
+    cfg: &GlobalPlannerConfig,
+) -> Result<Vec<Vec2>, String> {
+    let mut lo = Vec2::new(start.x.min(goal.x), start.y.min(goal.y));
+    let mut hi = Vec2::new(start.x.max(goal.x), start.y.max(goal.y));
+    let pts = walls
+        .iter()
+        .flat_map(|w| [w.min, w.max])
+        .chain(segments.iter().flat_map(|s| [s.a, s.b]));
+    for p in pts {
+        lo = Vec2::new(lo.x.min(p.x), lo.y.min(p.y));
+        hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
+    }
+    let margin = Vec2::new(1.0, 1.0);
+    let map = StaticMap {
+        boxes: walls.to_vec(),
+        segments: segments.to_vec(),
+        circles: static_discs.to_vec(),
+    };
+    plan(&map, Aabb::new(lo - margin, hi + margin), start, goal, cfg).ok_or_else(|| {
+        format!(
+            "no global path from ({:.2}, {:.2}) to ({:.2}, {:.2}) on the static map",
+            start.x, start.y, goal.x, goal.y
+        )
+    })
 }

@@ -150,9 +150,16 @@ fn trials_draw_offsets_in_range_and_start_clear() {
     )
     .unwrap();
     let task = DynaBarnTask::default();
+    let path = w.global_path(&task, &Default::default()).unwrap();
+    // The static map is empty between the walls: the global path is the straight line.
+    assert!(path.iter().all(|p| p.y.abs() < 1e-9));
+    assert_eq!(
+        (path[0], *path.last().unwrap()),
+        (task.start.position(), task.goal)
+    );
     let mut rng = lflh_core::rng::rng_for(7, &[]);
     for _ in 0..20 {
-        let (world, t0) = w.instantiate(&task, &mut rng);
+        let (world, t0) = w.instantiate(&task, &path, &mut rng);
         assert!((5.0..20.0).contains(&t0));
         assert_eq!(world.field.len(), 13);
         let fp = lflh_core::RobotConfig::default().footprint(task.start);

@@ -173,6 +173,7 @@ fn episodes_are_determined_by_suite_world_trial_and_seed() {
         &shared_path("dynabarn/DynaBARN_worlds_60"),
         &shared_path("dynabarn/obstacle_keyframes.csv"),
         DynaBarnTask::default(),
+        &Default::default(),
     )
     .unwrap();
     let f = FnFactory::new("straight", || {
@@ -199,7 +200,7 @@ fn episodes_are_determined_by_suite_world_trial_and_seed() {
 
 #[test]
 fn arena_trials_run_and_differ() {
-    let suite = Suite::arena(ArenaConfig::default());
+    let suite = Suite::arena(ArenaConfig::default(), &Default::default()).unwrap();
     let f = FnFactory::new("straight", || {
         Box::new(StraightPlanner::default()) as Box<dyn LocalPlanner>
     });

@@ -1,0 +1,6 @@
+//! Learned hallucination: an encoder proposes obstacles that would make a recorded plan
+//! optimal, and the fixed differentiable decoder checks the proposal by re-planning.
+
+pub mod data;
+pub mod model;
+pub mod train;

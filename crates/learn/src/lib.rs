@@ -1,0 +1,15 @@
+//! `lflh-learn`: everything in dyna-lflh that has gradients.
+//!
+//! - [`decoder`]: the LfLH convex re-planner, solved exactly and differentiated implicitly;
+//! - [`recon`]: the reconstruction loss of a re-plan against the recording, with its gradient;
+//! - [`halluc`]: the hallucination encoder, its training, and sampling.
+//!
+//! Tensors run on burn; the CPU backend (`flex`) is the default, and the `cuda` feature adds
+//! NVIDIA GPUs with no change to the code (select with `BURN_DEVICE=cuda`).
+
+// Numerical kernels index several parallel arrays by the same counter; iterators would hide that.
+#![allow(clippy::needless_range_loop)]
+
+pub mod decoder;
+pub mod halluc;
+pub mod recon;

@@ -1,0 +1,764 @@
+//! DWA as the authors ran it: ROS `base_local_planner/TrajectoryPlannerROS` with `dwa: true`.
+//!
+//! Each control cycle:
+//! 1. fold the scan into the rolling costmap; prune the global path to the part ahead of the
+//!    robot (from the first point within 1 m); compute the path and goal distance maps;
+//! 2. sample the dynamic window reachable in one control period, `vx_samples` forward speeds
+//!    × (vθ = 0 plus `vtheta_samples − 1` turn rates), then `vtheta_samples` in-place
+//!    rotations;
+//! 3. roll each sample out for `sim_time` with the speed ramping towards it at the
+//!    acceleration limits, checking the padded footprint's outline against the costmap at
+//!    every step and keeping the largest cell cost;
+//! 4. score `pdist·path_dist + gdist·goal_dist + occdist·occ_cost` at the trajectory's last
+//!    checked point, take the cheapest, and command its *sample* velocity;
+//! 5. with nothing valid, back up at `escape_vel` (even through obstacles, as ROS does).
+//!
+//! TrajectoryPlanner quirks reproduced on purpose (see the README): the angular step count
+//! lacks the factor `sim_time`; only the poses before each step are checked, never the final
+//! one; path/goal distances come from the last checked point only; in-place rotations are
+//! gated by `stuck_left` when turning *right* (negative vθ) and vice versa; the θ samples start
+//! at the window minimum and never reach its maximum; distances are in cells scaled by the
+//! resolution (`meter_scoring`), while the occupancy term is the raw 0–252 cell cost.
+
+use crate::costmap::{Costmap, CostmapConfig, LETHAL, NO_INFORMATION};
+use crate::mapgrid::{MapGrid, path_cells};
+use crate::{LocalPlanner, Observation};
+use lflh_core::{Pose2, Twist, Vec2, wrap_angle};
+use serde::{Deserialize, Serialize};
+
+/// TrajectoryPlannerROS parameters (the paper's limits, the authors' harness otherwise).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DwaConfig {
+    /// Largest forward speed (m/s).
+    pub max_vel_x: f64,
+    /// Smallest forward speed of a forward sample (m/s).
+    pub min_vel_x: f64,
+    /// Largest |yaw rate| (rad/s).
+    pub max_vel_theta: f64,
+    /// Smallest |yaw rate| of an in-place rotation (rad/s).
+    pub min_in_place_vel_theta: f64,
+    /// Linear acceleration limit (m/s²).
+    pub acc_lim_x: f64,
+    /// Angular acceleration limit (rad/s²).
+    pub acc_lim_theta: f64,
+    /// Forward speed samples.
+    pub vx_samples: usize,
+    /// Turn-rate samples.
+    pub vtheta_samples: usize,
+    /// Rollout horizon (s).
+    pub sim_time: f64,
+    /// Rollout step length (m).
+    pub sim_granularity: f64,
+    /// Rollout step angle (rad).
+    pub angular_sim_granularity: f64,
+    /// Control rate (Hz): sets the dynamic window's period.
+    pub controller_frequency: f64,
+    /// Weight of the distance to the global path.
+    pub pdist_scale: f64,
+    /// Weight of the distance to the local goal.
+    pub gdist_scale: f64,
+    /// Weight of the largest cell cost along the trajectory.
+    pub occdist_scale: f64,
+    /// Scale the distance weights by the resolution, so they count metres.
+    pub meter_scoring: bool,
+    /// Look-ahead of the in-place rotation test (m).
+    pub heading_lookahead: f64,
+    /// Back-up speed when nothing is valid (m/s).
+    pub escape_vel: f64,
+    /// Travel that resets the oscillation flags (m).
+    pub oscillation_reset_dist: f64,
+    /// Travel that ends an escape (m).
+    pub escape_reset_dist: f64,
+    /// Rotation that ends an escape (rad).
+    pub escape_reset_theta: f64,
+    /// Global path points before the first one within this distance are pruned (m).
+    pub prune_distance: f64,
+    /// The local costmap.
+    pub costmap: CostmapConfig,
+}
+
+impl Default for DwaConfig {
+    fn default() -> Self {
+        DwaConfig {
+            max_vel_x: 1.0,
+            min_vel_x: 0.1,
+            max_vel_theta: 1.57,
+            min_in_place_vel_theta: 0.314,
+            acc_lim_x: 10.0,
+            acc_lim_theta: 20.0,
+            vx_samples: 12,
+            vtheta_samples: 40,
+            sim_time: 2.0,
+            sim_granularity: 0.02,
+            angular_sim_granularity: 0.02,
+            controller_frequency: 20.0,
+            pdist_scale: 0.75,
+            gdist_scale: 1.0,
+            occdist_scale: 0.1,
+            meter_scoring: true,
+            heading_lookahead: 0.325,
+            escape_vel: -0.5,
+            oscillation_reset_dist: 0.05,
+            escape_reset_dist: 0.1,
+            escape_reset_theta: 0.1,
+            prune_distance: 1.0,
+            costmap: CostmapConfig::default(),
+        }
+    }
+}
+
+/// A scored trajectory sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Commanded forward speed.
+    pub vx: f64,
+    /// Commanded yaw rate.
+    pub vtheta: f64,
+    /// Cost; −1 = footprint in collision or off the map, −2 = no path to the goal, +∞ =
+    /// abandoned because it could not beat the best sample so far.
+    pub cost: f64,
+    /// Last checked pose.
+    pub end: Pose2,
+}
+
+/// Everything a rollout reads.
+pub struct Scorer<'a> {
+    /// Parameters.
+    pub cfg: &'a DwaConfig,
+    /// The costmap.
+    pub costmap: &'a Costmap,
+    /// Path distance map.
+    pub path_map: &'a MapGrid,
+    /// Goal distance map.
+    pub goal_map: &'a MapGrid,
+    /// Integral image of the non-free cells ((n+1)², row-major): a square around a cell that
+    /// holds none of them cannot put a non-free cell under the footprint outline.
+    pub occupied_sum: &'a [u32],
+}
+
+impl Scorer<'_> {
+    /// Cost of the padded footprint at `pose`: the largest cell cost under its outline, or
+    /// −1 when the outline touches a lethal or unknown cell.
+    /// `heading` is the unit vector (cos θ, sin θ) of the pose's yaw, `cell` the cell of `p`.
+    pub fn footprint_cost(&self, p: Vec2, heading: Vec2, cell: (usize, usize)) -> f64 {
+        let n = self.costmap.size_cells();
+        // Exact shortcut: when the square of cells that can contain the outline lies inside
+        // the map and holds no non-free cell, every outline cell costs 0.
+        let reach = (self.cfg.costmap.circumscribed_radius() / self.costmap.resolution()).ceil()
+            as usize
+            + 1;
+        if cell.0 >= reach && cell.1 >= reach && cell.0 + reach < n && cell.1 + reach < n {
+            let (x0, y0, x1, y1) = (
+                cell.0 - reach,
+                cell.1 - reach,
+                cell.0 + reach + 1,
+                cell.1 + reach + 1,
+            );
+            let w = n + 1;
+            let s = &self.occupied_sum;
+            let count = s[y1 * w + x1] + s[y0 * w + x0] - s[y0 * w + x1] - s[y1 * w + x0];
+            if count == 0 {
+                return 0.0;
+            }
+        }
+        let (hx, hy) = self.cfg.costmap.padded_half_extents();
+        let (fwd, left) = (heading * hx, heading.perp() * hy);
+        let c = [
+            p + fwd + left,
+            p - fwd + left,
+            p - fwd - left,
+            p + fwd - left,
+        ];
+        let mut worst = 0.0f64;
+        for i in 0..4 {
+            let v = self.line_cost(c[i], c[(i + 1) % 4]);
+            if v < 0.0 {
+                return -1.0;
+            }
+            worst = worst.max(v);
+        }
+        worst
+    }
+
+    /// Largest cost of the cells on a segment (Bresenham), −1 on a lethal/unknown cell or
+    /// off the map.
+    fn line_cost(&self, a: Vec2, b: Vec2) -> f64 {
+        let m = self.costmap;
+        let (Some(ca), Some(cb)) = (m.world_to_map(a), m.world_to_map(b)) else {
+            return -1.0;
+        };
+        let (mut x, mut y) = (ca.0 as i64, ca.1 as i64);
+        let (x1, y1) = (cb.0 as i64, cb.1 as i64);
+        let (dx, dy) = ((x1 - x).abs(), -(y1 - y).abs());
+        let (sx, sy) = (if x < x1 { 1 } else { -1 }, if y < y1 { 1 } else { -1 });
+        let mut err = dx + dy;
+        let mut worst = 0.0f64;
+        loop {
+            let c = m.cost(x as usize, y as usize);
+            if c == LETHAL || c == NO_INFORMATION {
+                return -1.0;
+            }
+            worst = worst.max(c as f64);
+            if x == x1 && y == y1 {
+                return worst;
+            }
+            let e2 = 2 * err;
+            if e2 >= dy {
+                err += dy;
+                x += sx;
+            }
+            if e2 <= dx {
+                err += dx;
+                y += sy;
+            }
+        }
+    }
+
+    /// `generateTrajectory`: rolls the sample out from `pose` at velocity `vel` and scores it.
+    /// The rollout stops early, with cost +∞, once its cost is sure to exceed `prune_above`
+    /// (the occupancy term alone never decreases, and the distance terms are ≥ 0): such a
+    /// sample cannot be chosen, so the choice is exactly what a full rollout would give.
+    pub fn rollout(
+        &self,
+        pose: Pose2,
+        vel: Twist,
+        vx_samp: f64,
+        vtheta_samp: f64,
+        prune_above: f64,
+    ) -> Sample {
+        let cfg = self.cfg;
+        let steps = ((vx_samp.abs() * cfg.sim_time / cfg.sim_granularity)
+            .max(vtheta_samp.abs() / cfg.angular_sim_granularity)
+            + 0.5) as usize;
+        let steps = steps.max(1);
+        let dt = cfg.sim_time / steps as f64;
+        let (mut x, mut y, mut th) = (pose.x, pose.y, pose.yaw);
+        let (mut c, mut s) = (th.cos(), th.sin());
+        let (mut vx, mut vth) = (vel.v, vel.omega);
+        let (mut path_dist, mut goal_dist, mut occ) = (0.0, 0.0, 0.0f64);
+        let impossible = self.path_map.blocked();
+        let mut end = pose;
+        for _ in 0..steps {
+            let here = Pose2::new(x, y, th);
+            let Some(cell) = self.costmap.world_to_map(Vec2::new(x, y)) else {
+                return Sample {
+                    vx: vx_samp,
+                    vtheta: vtheta_samp,
+                    cost: -1.0,
+                    end,
+                };
+            };
+            let fc = self.footprint_cost(Vec2::new(x, y), Vec2::new(c, s), cell);
+            if fc < 0.0 {
+                return Sample {
+                    vx: vx_samp,
+                    vtheta: vtheta_samp,
+                    cost: -1.0,
+                    end,
+                };
+            }
+            occ = occ.max(fc).max(self.costmap.cost(cell.0, cell.1) as f64);
+            if cfg.occdist_scale * occ > prune_above {
+                return Sample {
+                    vx: vx_samp,
+                    vtheta: vtheta_samp,
+                    cost: f64::INFINITY,
+                    end,
+                };
+            }
+            path_dist = self.path_map.get(cell.0, cell.1);
+            goal_dist = self.goal_map.get(cell.0, cell.1);
+            if impossible <= goal_dist || impossible <= path_dist {
+                return Sample {
+                    vx: vx_samp,
+                    vtheta: vtheta_samp,
+                    cost: -2.0,
+                    end,
+                };
+            }
+            end = here;
+            vx = ramp(vx_samp, vx, cfg.acc_lim_x, dt);
+            vth = ramp(vtheta_samp, vth, cfg.acc_lim_theta, dt);
+            x += vx * c * dt;
+            y += vx * s * dt;
+            // Rotate (cos θ, sin θ) by Δθ: the rollout's trigonometry was most of its cost,
+            // and Δθ is almost always below 0.05 rad, where the series is exact to 1e-12.
+            let a = vth * dt;
+            th += a;
+            if a.abs() < 0.1 {
+                let a2 = a * a;
+                let (ca, sa) = (
+                    1.0 - a2 * (0.5 - a2 / 24.0),
+                    a * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0)),
+                );
+                (c, s) = (c * ca - s * sa, s * ca + c * sa);
+            } else {
+                (s, c) = th.sin_cos();
+            }
+        }
+        let scale = if cfg.meter_scoring {
+            self.costmap.resolution()
+        } else {
+            1.0
+        };
+        let cost = cfg.pdist_scale * scale * path_dist
+            + cfg.gdist_scale * scale * goal_dist
+            + cfg.occdist_scale * occ;
+        Sample {
+            vx: vx_samp,
+            vtheta: vtheta_samp,
+            cost,
+            end,
+        }
+    }
+}
+
+/// `computeNewVelocity`: one acceleration-limited step from `v` towards `target`.
+#[inline]
+fn ramp(target: f64, v: f64, acc: f64, dt: f64) -> f64 {
+    if (target - v).abs() < acc * dt {
+        target
+    } else if target > v {
+        v + acc * dt
+    } else {
+        v - acc * dt
+    }
+}
+
+/// The dynamic window for one control period: (min_vx, max_vx, min_vθ, max_vθ).
+pub fn dynamic_window(
+    cfg: &DwaConfig,
+    vel: Twist,
+    dist_to_goal: Option<f64>,
+) -> (f64, f64, f64, f64) {
+    let period = 1.0 / cfg.controller_frequency;
+    let mut max_vel_x = cfg.max_vel_x;
+    if let Some(d) = dist_to_goal {
+        max_vel_x = max_vel_x.min(d / cfg.sim_time);
+    }
+    let max_vx = (max_vel_x.min(vel.v + cfg.acc_lim_x * period)).max(cfg.min_vel_x);
+    let min_vx = cfg.min_vel_x.max(vel.v - cfg.acc_lim_x * period);
+    let max_vth = cfg
+        .max_vel_theta
+        .min(vel.omega + cfg.acc_lim_theta * period);
+    let min_vth = (-cfg.max_vel_theta).max(vel.omega - cfg.acc_lim_theta * period);
+    (min_vx, max_vx, min_vth, max_vth)
+}
+
+/// The DWA local planner.
+pub struct DwaPlanner {
+    cfg: DwaConfig,
+    costmap: Costmap,
+    path_map: MapGrid,
+    goal_map: MapGrid,
+    within_robot: Vec<bool>,
+    occupied_sum: Vec<u32>,
+    rotating_left: bool,
+    rotating_right: bool,
+    stuck_left: bool,
+    stuck_right: bool,
+    prev: Vec2,
+    escaping: bool,
+    escape_pose: Pose2,
+    /// The samples of the last cycle (for plots and tests).
+    last_samples: Vec<Sample>,
+}
+
+impl DwaPlanner {
+    /// A planner with the given parameters.
+    pub fn new(cfg: DwaConfig) -> Self {
+        DwaPlanner {
+            costmap: Costmap::new(cfg.costmap.clone()),
+            cfg,
+            path_map: MapGrid::default(),
+            goal_map: MapGrid::default(),
+            within_robot: Vec::new(),
+            occupied_sum: Vec::new(),
+            rotating_left: false,
+            rotating_right: false,
+            stuck_left: false,
+            stuck_right: false,
+            prev: Vec2::ZERO,
+            escaping: false,
+            escape_pose: Pose2::default(),
+            last_samples: Vec::new(),
+        }
+    }
+
+    /// The costmap as of the last cycle.
+    pub fn costmap(&self) -> &Costmap {
+        &self.costmap
+    }
+
+    /// The samples scored in the last cycle.
+    pub fn last_samples(&self) -> &[Sample] {
+        &self.last_samples
+    }
+
+    /// Integral image of the non-free cells, for [`Scorer::footprint_cost`]'s shortcut.
+    fn compute_occupied_sum(&mut self) {
+        let n = self.costmap.size_cells();
+        let costs = self.costmap.costs();
+        let w = n + 1;
+        let s = &mut self.occupied_sum;
+        s.clear();
+        s.resize(w * w, 0);
+        for y in 0..n {
+            let mut row = 0u32;
+            for x in 0..n {
+                row += (costs[y * n + x] != 0) as u32;
+                s[(y + 1) * w + x + 1] = s[y * w + x + 1] + row;
+            }
+        }
+    }
+
+    fn update_maps(&mut self, pose: &Pose2, path: &[Vec2], goal: Vec2) {
+        let n = self.costmap.size_cells();
+        self.within_robot.clear();
+        self.within_robot.resize(n * n, false);
+        let (hx, hy) = self.cfg.costmap.padded_half_extents();
+        let r = hx.hypot(hy);
+        let res = self.costmap.resolution();
+        let steps = (r / res).ceil() as i64 + 1;
+        if let Some((cx, cy)) = self.costmap.world_to_map(pose.position()) {
+            for dy in -steps..=steps {
+                for dx in -steps..=steps {
+                    let (x, y) = (cx as i64 + dx, cy as i64 + dy);
+                    if x < 0 || y < 0 || x >= n as i64 || y >= n as i64 {
+                        continue;
+                    }
+                    let q = pose
+                        .inverse_transform_point(self.costmap.map_to_world(x as usize, y as usize));
+                    if q.x.abs() <= hx && q.y.abs() <= hy {
+                        self.within_robot[y as usize * n + x as usize] = true;
+                    }
+                }
+            }
+        }
+        // Prune: drop the path before the first point within prune_distance of the robot.
+        let p = pose.position();
+        let start = path
+            .iter()
+            .position(|q| q.dist(p) < self.cfg.prune_distance)
+            .unwrap_or_else(|| {
+                // ROS would erase the whole plan here; keep going from the closest point instead.
+                crate::path::project(path, p).0
+            });
+        let mut pruned: Vec<Vec2> = path[start.min(path.len())..].to_vec();
+        if pruned.is_empty() {
+            pruned.push(goal);
+        }
+        let cells = path_cells(&self.costmap, &pruned);
+        self.path_map
+            .compute(&self.costmap, &cells, &self.within_robot);
+        let goal_seed: Vec<(usize, usize)> = cells.last().copied().into_iter().collect();
+        self.goal_map
+            .compute(&self.costmap, &goal_seed, &self.within_robot);
+        self.compute_occupied_sum();
+    }
+
+    /// One control cycle from pose and velocity (after the costmap has been updated).
+    pub fn compute(&mut self, pose: Pose2, vel: Twist, path: &[Vec2], goal: Vec2) -> Twist {
+        self.update_maps(&pose, path, goal);
+        let cfg = &self.cfg;
+        let scorer = Scorer {
+            cfg,
+            costmap: &self.costmap,
+            path_map: &self.path_map,
+            goal_map: &self.goal_map,
+            occupied_sum: &self.occupied_sum,
+        };
+        let (min_vx, max_vx, min_vth, max_vth) =
+            dynamic_window(cfg, vel, Some(pose.position().dist(goal)));
+        let dvx = if cfg.vx_samples > 1 {
+            (max_vx - min_vx) / (cfg.vx_samples - 1) as f64
+        } else {
+            0.0
+        };
+        let dvth = if cfg.vtheta_samples > 1 {
+            (max_vth - min_vth) / (cfg.vtheta_samples - 1) as f64
+        } else {
+            0.0
+        };
+        self.last_samples.clear();
+        let mut best = Sample {
+            vx: 0.0,
+            vtheta: 0.0,
+            cost: -1.0,
+            end: pose,
+        };
+        let better = |c: &Sample, b: &Sample| c.cost >= 0.0 && (c.cost < b.cost || b.cost < 0.0);
+        // Without a valid best yet nothing may be abandoned.
+        let bound = |b: &Sample| if b.cost >= 0.0 { b.cost } else { f64::INFINITY };
+        if !self.escaping {
+            let mut vx = min_vx;
+            for _ in 0..cfg.vx_samples {
+                let s = scorer.rollout(pose, vel, vx, 0.0, bound(&best));
+                self.last_samples.push(s);
+                if better(&s, &best) {
+                    best = s;
+                }
+                let mut vth = min_vth;
+                for _ in 0..cfg.vtheta_samples.saturating_sub(1) {
+                    let s = scorer.rollout(pose, vel, vx, vth, bound(&best));
+                    self.last_samples.push(s);
+                    if better(&s, &best) {
+                        best = s;
+                    }
+                    vth += dvth;
+                }
+                vx += dvx;
+            }
+        }
+        // In-place rotations, preferring the one that looks most towards the goal.
+        let mut heading_dist = f64::INFINITY;
+        let mut vth = min_vth;
+        for _ in 0..cfg.vtheta_samples {
+            let limited = if vth > 0.0 {
+                vth.max(cfg.min_in_place_vel_theta)
+            } else {
+                vth.min(-cfg.min_in_place_vel_theta)
+            };
+            let s = scorer.rollout(pose, vel, 0.0, limited, bound(&best));
+            self.last_samples.push(s);
+            if s.cost >= 0.0
+                && (s.cost <= best.cost || best.cost < 0.0)
+                && (vth > dvth || vth < -dvth)
+            {
+                let ahead = s.end.position() + s.end.heading() * cfg.heading_lookahead;
+                if let Some((cx, cy)) = self.costmap.world_to_map(ahead) {
+                    let g = self.goal_map.get(cx, cy);
+                    // Quirk kept from TrajectoryPlanner: a negative (rightward) sample is
+                    // gated by stuck_left, a positive one by stuck_right.
+                    if g < heading_dist
+                        && ((vth < 0.0 && !self.stuck_left) || (vth > 0.0 && !self.stuck_right))
+                    {
+                        best = s;
+                        heading_dist = g;
+                    }
+                }
+            }
+            vth += dvth;
+        }
+        let here = pose.position();
+        if best.cost >= 0.0 {
+            if best.vx <= 0.0 {
+                if best.vtheta < 0.0 {
+                    if self.rotating_right {
+                        self.stuck_right = true;
+                    }
+                    self.rotating_right = true;
+                } else if best.vtheta > 0.0 {
+                    if self.rotating_left {
+                        self.stuck_left = true;
+                    }
+                    self.rotating_left = true;
+                }
+                self.prev = here;
+            }
+            if here.dist(self.prev) > cfg.oscillation_reset_dist {
+                (
+                    self.rotating_left,
+                    self.rotating_right,
+                    self.stuck_left,
+                    self.stuck_right,
+                ) = (false, false, false, false);
+            }
+            if here.dist(self.escape_pose.position()) > cfg.escape_reset_dist
+                || wrap_angle(pose.yaw - self.escape_pose.yaw).abs() > cfg.escape_reset_theta
+            {
+                self.escaping = false;
+            }
+            return Twist::new(best.vx, best.vtheta);
+        }
+        // Nothing valid: back up, even if the footprint check fails on the way.
+        let back = scorer.rollout(pose, vel, cfg.escape_vel, 0.0, f64::INFINITY);
+        self.last_samples.push(back);
+        if here.dist(self.prev) > cfg.oscillation_reset_dist {
+            (
+                self.rotating_left,
+                self.rotating_right,
+                self.stuck_left,
+                self.stuck_right,
+            ) = (false, false, false, false);
+        }
+        if !self.escaping && back.cost > -2.0 {
+            self.escape_pose = pose;
+            self.escaping = true;
+        }
+        if here.dist(self.escape_pose.position()) > cfg.escape_reset_dist
+            || wrap_angle(pose.yaw - self.escape_pose.yaw).abs() > cfg.escape_reset_theta
+        {
+            self.escaping = false;
+        }
+        if back.cost == -2.0 {
+            // No path from any reachable cell: ROS then commands zero velocity.
+            return Twist::ZERO;
+        }
+        Twist::new(cfg.escape_vel, 0.0)
+    }
+}
+
+impl LocalPlanner for DwaPlanner {
+    fn name(&self) -> &str {
+        "dwa"
+    }
+
+    fn reset(&mut self) {
+        *self = DwaPlanner::new(self.cfg.clone());
+    }
+
+    fn plan(&mut self, obs: &Observation) -> Twist {
+        self.costmap.update_from(obs);
+        self.compute(obs.odom.pose, obs.odom.twist, obs.global_path, obs.goal)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn window_follows_trajectory_planner() {
+        let cfg = DwaConfig::default();
+        let (a, b, c, d) = dynamic_window(&cfg, Twist::new(0.5, 0.2), None);
+        // ±acc·period = ±0.5 m/s and ±1.0 rad/s around the current velocity, clipped.
+        assert_eq!((a, b), (0.1, 1.0));
+        assert!((c + 0.8).abs() < 1e-12 && (d - 1.2).abs() < 1e-12);
+        // 1 m from the goal caps the speed at d / sim_time.
+        let (a, b, _, _) = dynamic_window(&cfg, Twist::new(0.5, 0.0), Some(1.0));
+        assert_eq!((a, b), (0.1, 0.5));
+        // From rest: max_vx = max(min(1.0, 0.5), 0.1).
+        let (a, b, _, _) = dynamic_window(&cfg, Twist::ZERO, None);
+        assert_eq!((a, b), (0.1, 0.5));
+    }
+
+    /// A planner whose maps are built for an empty costmap around the origin, path along +x.
+    fn open_planner() -> DwaPlanner {
+        let mut p = DwaPlanner::new(DwaConfig::default());
+        p.costmap.centre_on(Vec2::ZERO);
+        p.costmap.refresh();
+        let path: Vec<Vec2> = (0..=200).map(|i| Vec2::new(i as f64 * 0.05, 0.0)).collect();
+        p.update_maps(&Pose2::default(), &path, Vec2::new(10.0, 0.0));
+        p
+    }
+
+    /// Independent re-simulation of a rollout: the ramp and Euler steps written out plainly.
+    fn resimulate(cfg: &DwaConfig, v0: Twist, vx: f64, vth: f64) -> (Pose2, usize) {
+        let steps = ((vx.abs() * cfg.sim_time / cfg.sim_granularity)
+            .max(vth.abs() / cfg.angular_sim_granularity)
+            + 0.5) as usize;
+        let dt = cfg.sim_time / steps as f64;
+        let (mut x, mut y, mut th, mut v, mut w) = (0.0f64, 0.0f64, 0.0f64, v0.v, v0.omega);
+        let mut last = Pose2::default();
+        for _ in 0..steps {
+            last = Pose2::new(x, y, th);
+            v = if (vx - v).abs() < cfg.acc_lim_x * dt {
+                vx
+            } else {
+                v + (vx - v).signum() * cfg.acc_lim_x * dt
+            };
+            w = if (vth - w).abs() < cfg.acc_lim_theta * dt {
+                vth
+            } else {
+                w + (vth - w).signum() * cfg.acc_lim_theta * dt
+            };
+            x += v * th.cos() * dt;
+            y += v * th.sin() * dt;
+            th += w * dt;
+        }
+        (last, steps)
+    }
+
+    #[test]
+    fn rollout_scores_like_trajectory_planner() {
+        let p = open_planner();
+        let scorer = Scorer {
+            cfg: &p.cfg,
+            costmap: &p.costmap,
+            path_map: &p.path_map,
+            goal_map: &p.goal_map,
+            occupied_sum: &p.occupied_sum,
+        };
+        for &(vx, vth) in &[(1.0, 0.0), (0.1, 1.0), (0.6, -0.7), (0.0, 0.5)] {
+            let s = scorer.rollout(Pose2::default(), Twist::ZERO, vx, vth, f64::INFINITY);
+            let (end, steps) = resimulate(&p.cfg, Twist::ZERO, vx, vth);
+            assert!(
+                s.end.position().dist(end.position()) < 1e-9,
+                "({vx}, {vth}): {:?} vs {end:?}",
+                s.end
+            );
+            // The angular step count has no sim_time factor: vθ = 1 gives 50 steps, not 100.
+            if vth == 1.0 {
+                assert_eq!(steps, 50);
+            }
+            // Cost from the last checked point only: path distance is the lateral offset in
+            // cells (BFS from the path row), goal distance the Manhattan cell distance to the
+            // goal cell (the last path cell inside the window).
+            let (cx, cy) = p.costmap.world_to_map(end.position()).unwrap();
+            let (gx, gy) = p.costmap.world_to_map(Vec2::new(4.95, 0.0)).unwrap();
+            let (_, py) = p.costmap.world_to_map(Vec2::ZERO).unwrap();
+            let path_cells = (cy as f64 - py as f64).abs();
+            let goal_cells = (gx as f64 - cx as f64).abs() + (gy as f64 - cy as f64).abs();
+            let expected = 0.75 * 0.05 * path_cells + 1.0 * 0.05 * goal_cells;
+            assert!(
+                (s.cost - expected).abs() < 1e-9,
+                "({vx}, {vth}): {} vs {expected}",
+                s.cost
+            );
+        }
+    }
+
+    #[test]
+    fn obstacles_invalidate_and_steer() {
+        let mut p = DwaPlanner::new(DwaConfig::default());
+        p.costmap.centre_on(Vec2::ZERO);
+        // A wall of lethal cells 1 m ahead, across the path.
+        let (wx, wy) = p.costmap.world_to_map(Vec2::new(1.0, 0.0)).unwrap();
+        for dy in 0..11 {
+            p.costmap.set_obstacle(wx, wy - 5 + dy);
+        }
+        p.costmap.refresh();
+        let path: Vec<Vec2> = (0..=200).map(|i| Vec2::new(i as f64 * 0.05, 0.0)).collect();
+        p.update_maps(&Pose2::default(), &path, Vec2::new(10.0, 0.0));
+        let scorer = Scorer {
+            cfg: &p.cfg,
+            costmap: &p.costmap,
+            path_map: &p.path_map,
+            goal_map: &p.goal_map,
+            occupied_sum: &p.occupied_sum,
+        };
+        let s = scorer.rollout(
+            Pose2::default(),
+            Twist::new(1.0, 0.0),
+            1.0,
+            0.0,
+            f64::INFINITY,
+        );
+        assert_eq!(s.cost, -1.0, "driving into the wall must be invalid");
+        let cmd = p.compute(
+            Pose2::default(),
+            Twist::new(1.0, 0.0),
+            &path,
+            Vec2::new(10.0, 0.0),
+        );
+        assert!(
+            cmd.omega.abs() > 0.3,
+            "should turn away from the wall: {cmd:?}"
+        );
+        // Abandoned samples never hide the winner: the choice equals an exhaustive search.
+        let best = p
+            .last_samples()
+            .iter()
+            .filter(|s| s.cost >= 0.0)
+            .map(|s| s.cost)
+            .fold(f64::INFINITY, f64::min);
+        let chosen = p
+            .last_samples()
+            .iter()
+            .find(|s| s.vx == cmd.v && s.vtheta == cmd.omega)
+            .unwrap();
+        assert!(chosen.cost <= best + 1e-12 || chosen.vx == 0.0);
+    }
+}
