@@ -28,6 +28,10 @@ pub enum BenchWhat {
     Episode,
     /// Control-cycle time of DWA, Log-MPPI and MPPI.
     Planners,
+    /// Hallucination decoder: forward + backward per window with 1 and 10 obstacles.
+    Decoder,
+    /// Hallucination training throughput (windows per second).
+    Halluc,
 }
 
 /// Arguments of `dyna-lflh bench`.
@@ -290,8 +294,161 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if matches!(args.what, BenchWhat::All | BenchWhat::Planners) {
         planners(&mut figures)?;
     }
+    if matches!(args.what, BenchWhat::All | BenchWhat::Decoder) {
+        decoder(&mut figures, reps)?;
+    }
+    if matches!(args.what, BenchWhat::All | BenchWhat::Halluc) {
+        halluc(&mut figures)?;
+    }
     if let Some(p) = &args.json {
         crate::output::write_atomic(p, serde_json::to_string_pretty(&figures)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Plan windows of a generated open-space recording (2 minutes, seed 0).
+fn bench_windows() -> Result<Vec<lflh_learn::halluc::data::Prepared>> {
+    let rec = lflh_core::explore::explore(
+        &Default::default(),
+        &Default::default(),
+        120.0,
+        0,
+        &mut |_| {},
+    )
+    .map_err(anyhow::Error::msg)?;
+    Ok(lflh_core::plan::windows(&rec)
+        .map(|w| lflh_learn::halluc::data::Prepared::new(&w, 0.1))
+        .collect())
+}
+
+/// Obstacles that touch the plan: circles of radius 0.5 whose centres sit 0.8–1.2 m to
+/// either side of a random reference point, half of them moving at up to 1 m/s, so that the
+/// collision terms are active (inactive obstacles would make the solve trivially cheap).
+fn touching_obstacles(
+    p: &lflh_learn::halluc::data::Prepared,
+    n: usize,
+    rng: &mut lflh_core::rng::Rng,
+) -> Vec<lflh_learn::decoder::Obstacle> {
+    use lflh_learn::decoder::{Obstacle, Shape};
+    (0..n)
+        .map(|i| {
+            let j = rng.random_range(2..15);
+            let (a, b) = (p.refs[j - 1], p.refs[j + 1]);
+            let t = [b[0] - a[0], b[1] - a[1]];
+            let len = t[0].hypot(t[1]).max(1e-6);
+            let side = if i % 2 == 0 { 1.0 } else { -1.0 };
+            let off = side * rng.random_range(0.8..1.2);
+            let c = [
+                p.refs[j][0] - t[1] / len * off,
+                p.refs[j][1] + t[0] / len * off,
+            ];
+            let v = if i % 2 == 0 {
+                [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)]
+            } else {
+                [0.0, 0.0]
+            };
+            let tau = lflh_core::plan::reference_time(j);
+            Obstacle {
+                p0: [c[0] - v[0] * tau, c[1] - v[1] * tau],
+                v,
+                shape: Shape::Circle(0.5),
+            }
+        })
+        .collect()
+}
+
+fn decoder(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize) -> Result<()> {
+    use lflh_learn::decoder::Decoder;
+    let data = bench_windows()?;
+    let dec = Decoder::new(Default::default());
+    println!("Hallucination decoder, exact solve + implicit backward per window, one core:");
+    println!(
+        "{:>10} {:>12} {:>12} {:>12} {:>14} {:>12}",
+        "obstacles", "solve µs", "backward µs", "total µs", "active terms", "Newton its"
+    );
+    for n in [1usize, 10] {
+        let mut rng = rng_for(7, &[n as u64]);
+        let problems: Vec<_> = data
+            .iter()
+            .step_by(4)
+            .take(500)
+            .map(|p| {
+                let obs = touching_obstacles(p, n, &mut rng);
+                let up: Vec<[f64; 2]> = (0..p.refs.len())
+                    .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+                    .collect();
+                (p.refs.to_vec(), obs, up)
+            })
+            .collect();
+        let (mut fwd, mut bwd) = (Vec::new(), Vec::new());
+        let (mut active, mut its) = (0usize, 0usize);
+        for rep in 0..reps {
+            let start = Instant::now();
+            let sols: Vec<_> = problems
+                .iter()
+                .map(|(r, o, _)| dec.solve(r, o))
+                .collect::<std::result::Result<_, _>>()
+                .map_err(|e| anyhow::anyhow!("bench problem failed: {e}"))?;
+            fwd.push(start.elapsed().as_secs_f64() / problems.len() as f64);
+            let start = Instant::now();
+            for ((_, o, up), s) in problems.iter().zip(&sols) {
+                std::hint::black_box(dec.backward(o, s, up).map_err(anyhow::Error::msg)?);
+            }
+            bwd.push(start.elapsed().as_secs_f64() / problems.len() as f64);
+            if rep == 0 {
+                for s in &sols {
+                    active += s.active.iter().flatten().filter(|&&a| a).count();
+                    its += s.iterations;
+                }
+            }
+        }
+        let (f, b) = (median(fwd) * 1e6, median(bwd) * 1e6);
+        let k = problems.len() as f64;
+        println!(
+            "{n:>10} {f:>12.1} {b:>12.1} {:>12.1} {:>14.1} {:>12.1}",
+            f + b,
+            active as f64 / k,
+            its as f64 / k
+        );
+        figures.insert(format!("decoder_solve_us_{n}_obstacles"), f.into());
+        figures.insert(format!("decoder_backward_us_{n}_obstacles"), b.into());
+        figures.insert(format!("decoder_total_us_{n}_obstacles"), (f + b).into());
+    }
+    Ok(())
+}
+
+fn halluc(figures: &mut serde_json::Map<String, serde_json::Value>) -> Result<()> {
+    use lflh_learn::halluc::train::{HallucConfig, Trainer};
+    let data = bench_windows()?;
+    println!(
+        "Hallucination training, batch 32, on {} threads (encoder on burn's CPU backend):",
+        rayon::current_num_threads()
+    );
+    for (name, cfg) in [
+        ("dynamic, 1 obstacle", HallucConfig::default()),
+        (
+            "dynamic, 5 obstacles",
+            HallucConfig {
+                obstacles: 5,
+                ..HallucConfig::default()
+            },
+        ),
+        ("static, 10 ellipses", HallucConfig::static_lflh()),
+    ] {
+        let mut t = Trainer::new(cfg.clone(), lflh_learn::Device::default().autodiff())?;
+        t.epoch(&data); // warm-up
+        let epochs = 20;
+        let start = Instant::now();
+        for _ in 0..epochs {
+            t.epoch(&data);
+        }
+        let w = (epochs * cfg.batches_per_epoch * cfg.batch_size) as f64
+            / start.elapsed().as_secs_f64();
+        println!("  {name:<22} {w:>8.0} windows/s");
+        figures.insert(
+            format!("halluc_windows_per_s_{}", name.replace([' ', ','], "_")),
+            w.into(),
+        );
     }
     Ok(())
 }

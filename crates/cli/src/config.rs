@@ -45,6 +45,10 @@ pub struct Config {
     pub planners: PlannersConfig,
     /// Open-space recordings: `data generate`'s command process, `data import`'s checks.
     pub recording: crate::data::RecordingConfig,
+    /// The hallucination model and its training (`hallucinate train`).
+    pub hallucinate: lflh_learn::halluc::train::HallucConfig,
+    /// Drawing obstacle sets from a model (`hallucinate sample`).
+    pub sample: lflh_learn::halluc::sample::SampleConfig,
 }
 
 impl Config {
@@ -74,6 +78,7 @@ impl Config {
     /// Checks the values that the types cannot.
     pub fn validate(&self) -> Result<()> {
         self.recording.validate(&self.sim.robot)?;
+        self.hallucinate.validate().map_err(anyhow::Error::msg)?;
         self.sim.step_ratios().map_err(anyhow::Error::msg)?;
         let r = &self.sim.robot;
         for (name, v) in [

@@ -6,6 +6,8 @@ mod bench;
 mod config;
 mod data;
 mod eval;
+mod figures;
+mod halluc;
 mod output;
 mod planners;
 
@@ -39,6 +41,11 @@ enum Command {
     Data {
         #[command(subcommand)]
         action: data::DataCommand,
+    },
+    /// Learned hallucination: decode, train, sample obstacle sets, plot Figure 3.
+    Hallucinate {
+        #[command(subcommand)]
+        action: halluc::HallucCommand,
     },
 }
 
@@ -75,6 +82,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Bench(args) => bench::run(&args),
         Command::Data { action } => data::run(&action),
+        Command::Hallucinate { action } => halluc::run(&action),
     }
 }
 

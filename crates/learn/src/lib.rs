@@ -13,3 +13,7 @@
 pub mod decoder;
 pub mod halluc;
 pub mod recon;
+
+/// The device tensors run on (burn's; `Device::default()` is the CPU unless `BURN_DEVICE`
+/// names another).
+pub use burn::tensor::Device;

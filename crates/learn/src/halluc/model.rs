@@ -78,6 +78,22 @@ impl Encoder {
         }
     }
 
+    /// A freshly initialised encoder whose weights depend only on `seed`. The device's
+    /// generator is process-wide, so seeding and initialisation happen under one lock:
+    /// two models built at the same time on different threads still get their own seeds'
+    /// weights.
+    pub fn seeded(obstacles: usize, seed: u64, device: &Device) -> Self {
+        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
+        device.seed(seed);
+        let enc = Encoder::new(obstacles, device);
+        // burn draws a parameter's initial values lazily, on first use: use them all now,
+        // while the generator is ours.
+        let x = Tensor::<3>::zeros([1, ENCODER_CHANNELS, WINDOW_LEN], device);
+        let _ = enc.draw(x, Kind::Dynamic, &vec![0.0; obstacles * PARAMS]);
+        enc
+    }
+
     /// Number of obstacle heads.
     pub fn obstacles(&self) -> usize {
         self.heads.len()

@@ -17,14 +17,23 @@
 //!   plus Σ max(0, m − d)² between the surfaces of two moving obstacles at the same instant.
 //!
 //! Weights follow LfLH's schedules per epoch e (10 batches): λ_loc = 0.3·(0.3 + 0.7·max(0,
-//! 1 − e/1000)), λ_size likewise, λ_ref = 2·min(1, (e + 1)/200). Adam, learning rate 3e-4.
+//! 1 − e/1000)), λ_size likewise, λ_ref = 2·min(1, (e + 1)/200). Adam.
+//!
+//! Two defaults differ from LfLH's 1 m/s model, both measured on a 10-minute generated
+//! recording, 700 epochs, N = 1 (share of the no-obstacle reconstruction error explained):
+//! - learning rate 1e-3 instead of 3e-4: at 3e-4 the model had explained 0.9 % after 700
+//!   epochs (variance floor 0.1), at 1e-3 it explains 71–86 % (seeds 0, 1, 2);
+//! - location-prior variance floor 0.1 m² instead of 1.0: with 1.0 (and lr 1e-3) the single
+//!   moving circle settles ahead of the robot, running away from it, inactive, and explains
+//!   nothing (−0.1 … 0.0 % over seeds 0, 1, 2; 38.7 % with 0.25); the tighter lateral prior
+//!   keeps it beside the plan where the decoder feels it.
 
 use crate::decoder::{Decoder, DecoderParams};
 use crate::halluc::data::{Prepared, obstacles};
 use crate::halluc::model::{Draw, Encoder, Kind, PARAMS, input_tensor, rows};
 use crate::recon::{ReconWeights, loss_and_grad};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
-use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Device, Tensor, TensorData};
 use lflh_core::plan::{NUM_CONTROL_POINTS, SplineBasis, reference_time};
 use lflh_core::rng::rng_for;
@@ -99,11 +108,13 @@ impl Default for HallucConfig {
             batch_size: 32,
             batches_per_epoch: 10,
             epochs: 700,
-            learning_rate: 3e-4,
+            // LfLH: 3e-4 (see the module documentation).
+            learning_rate: 1e-3,
             loc_weight: 0.3,
             size_weight: 0.3,
             prior_anneal_epochs: 1000.0,
-            loc_var_floor: 1.0,
+            // LfLH: 1.0 (see the module documentation).
+            loc_var_floor: 0.1,
             prior_time: 1.05,
             ref_weight: 2.0,
             ref_ramp_epochs: 200.0,
@@ -230,13 +241,11 @@ impl LossTerms {
 pub enum TrainError {
     /// A loss became NaN or infinite; the last good checkpoint is kept.
     #[error(
-        "the loss became non-finite at epoch {epoch} (step {step}): {terms:?}; the last good checkpoint in {dir} is kept"
+        "the loss became non-finite in epoch {epoch}: {terms:?}; the last good checkpoint in {dir} is kept (lower the learning rate?)"
     )]
     NonFinite {
         /// Epoch.
         epoch: usize,
-        /// Step.
-        step: usize,
         /// The offending terms.
         terms: LossTerms,
         /// Checkpoint directory.
@@ -285,8 +294,7 @@ impl Trainer {
     /// A fresh model on `device` (an autodiff device), seeded from the configuration.
     pub fn new(cfg: HallucConfig, device: Device) -> Result<Self, TrainError> {
         cfg.validate().map_err(TrainError::Config)?;
-        device.seed(cfg.seed);
-        let model = Encoder::new(cfg.obstacles, &device);
+        let model = Encoder::seeded(cfg.obstacles, cfg.seed, &device);
         let optim = AdamConfig::new().init();
         Ok(Trainer {
             decoder: Decoder::new(cfg.decoder.clone()),
@@ -592,6 +600,12 @@ impl Trainer {
         let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&tmp);
         std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e.to_string()))?;
+        // Burnpack keeps the parameter ids the optimiser state is keyed by (resume needs
+        // them); the safetensors copy is for other tools.
+        let mut store = BurnpackStore::from_file(tmp.join("model.bpk"));
+        self.model
+            .save_into(&mut store)
+            .map_err(|e| err(&tmp, format!("{e:?}")))?;
         let mut store = SafetensorsStore::from_file(tmp.join("model.safetensors"));
         self.model
             .save_into(&mut store)
@@ -635,8 +649,8 @@ impl Trainer {
             .ok_or_else(|| err(&state_path, "no epoch".into()))? as usize;
         t.history = serde_json::from_value(state["history"].clone())
             .map_err(|e| err(&state_path, e.to_string()))?;
-        let weights = dir.join("model.safetensors");
-        let mut store = SafetensorsStore::from_file(&weights);
+        let weights = dir.join("model.bpk");
+        let mut store = BurnpackStore::from_file(&weights);
         t.model
             .load_from(&mut store)
             .map_err(|e| err(&weights, format!("{e:?}")))?;

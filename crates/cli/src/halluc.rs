@@ -1,0 +1,647 @@
+//! `dyna-lflh hallucinate`: the learned hallucination of Dyna-LfLH.
+//!
+//! - `decode`: the decoder's JSON interface (documented in the README), to check it against any
+//!   external solver;
+//! - `train`: trains the encoder on a recording's plan windows, with atomic checkpoints,
+//!   `--resume`, and a stop with a clear message when the loss stops being finite;
+//! - `sample`: draws S obstacle sets per window with LfLH's rejection test and writes them
+//!   as CSV, with the quality metrics beside it;
+//! - `plot`: the paper's Figure 3 (x-y-time plots of the plan and the obstacles' swept
+//!   cylinders) and the training curves.
+
+use crate::config::Config;
+use crate::output::write_atomic;
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use lflh_core::plan::windows;
+use lflh_learn::Device;
+use lflh_learn::decoder::{Decoder, DecoderParams, Obstacle, Shape};
+use lflh_learn::halluc::data::Prepared;
+use lflh_learn::halluc::model::Kind;
+use lflh_learn::halluc::sample::{ObstacleSet, Quality, SampleCounts, quality, sample};
+use lflh_learn::halluc::train::{HallucConfig, LossTerms, TrainError, Trainer};
+use serde::Deserialize;
+use serde_json::{Value, json};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// `dyna-lflh hallucinate …`.
+#[derive(Debug, Subcommand)]
+pub enum HallucCommand {
+    /// Solve decoder problems given as JSON (the decoder's JSON interface, see the README).
+    Decode(DecodeArgs),
+    /// Train a hallucination model on a recording's plan windows.
+    Train(TrainArgs),
+    /// Draw obstacle sets from a trained model for every window of a recording.
+    Sample(SampleArgs),
+    /// Render Figure 3 (x-y-time hallucinations) and the training curves.
+    Plot(crate::figures::PlotArgs),
+}
+
+/// Arguments of `hallucinate decode`.
+#[derive(Debug, Args)]
+pub struct DecodeArgs {
+    /// Problems (JSON: optional "params", and "problems").
+    #[arg(long, value_name = "FILE")]
+    pub input: PathBuf,
+    /// Where to write the solutions (JSON); `-` for standard output.
+    #[arg(long, value_name = "FILE", default_value = "-")]
+    pub output: PathBuf,
+}
+
+/// Obstacle kind on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum KindArg {
+    /// Dyna-LfLH: moving circles of fixed radius.
+    Dynamic,
+    /// Static LfLH: ellipses that do not move (10 by default).
+    Static,
+}
+
+/// Arguments of `hallucinate train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The recording (canonical CSV, from `data generate` or `data import`).
+    #[arg(long, value_name = "FILE", default_value = "runs/data/recording.csv")]
+    pub recording: PathBuf,
+    /// Moving circles (Dyna-LfLH) or static ellipses (the LfLH baseline).
+    #[arg(long, value_enum, default_value = "dynamic")]
+    pub kind: KindArg,
+    /// Obstacles per set [default: hallucinate.obstacles, 1; 10 for --kind static].
+    #[arg(long, value_name = "N")]
+    pub obstacles: Option<usize>,
+    /// Epochs of 10 batches [default: hallucinate.epochs].
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Seed of initialisation, batches and draws [default: hallucinate.seed].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output directory (checkpoint/, history.csv, quality.json).
+    #[arg(long, value_name = "DIR", default_value = "runs/halluc/dynamic-1")]
+    pub out: PathBuf,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// TOML config (section [hallucinate]; see `dyna-lflh config show`).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Arguments of `hallucinate sample`.
+#[derive(Debug, Args)]
+pub struct SampleArgs {
+    /// A training directory (its checkpoint/ is used) or a checkpoint directory.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// The recording whose windows get obstacles.
+    #[arg(long, value_name = "FILE", default_value = "runs/data/recording.csv")]
+    pub recording: PathBuf,
+    /// Accepted sets per window [default: sample.samples_per_window, 4].
+    #[arg(long, value_name = "S")]
+    pub samples: Option<usize>,
+    /// Use every n-th window [default: sample.stride, 1].
+    #[arg(long)]
+    pub stride: Option<usize>,
+    /// Seed of the draws [default: sample.seed].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output CSV [default: <model>/samples.csv]; the metrics go beside it (.json).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+    /// TOML config (section [sample]).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs `dyna-lflh hallucinate …`.
+pub fn run(cmd: &HallucCommand) -> Result<()> {
+    match cmd {
+        HallucCommand::Decode(a) => decode(a),
+        HallucCommand::Train(a) => train(a),
+        HallucCommand::Sample(a) => sample_cmd(a),
+        HallucCommand::Plot(a) => crate::figures::run(a),
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// decode
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DecodeInput {
+    #[serde(default)]
+    params: DecoderParams,
+    problems: Vec<Value>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ProblemJson {
+    reference: Vec<[f64; 2]>,
+    #[serde(default)]
+    obstacles: Vec<ObstacleJson>,
+    upstream: Option<Vec<[f64; 2]>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObstacleJson {
+    p0: [f64; 2],
+    #[serde(default)]
+    v: [f64; 2],
+    radius: Option<f64>,
+    semi_axes: Option<[f64; 2]>,
+}
+
+/// JSON numbers cannot be NaN; non-finite input arrives as `null` or strings, which serde
+/// rejects per problem, so one bad problem never stops the others.
+fn solve_problem(dec: &Decoder, v: &Value) -> Value {
+    let p: ProblemJson = match serde_json::from_value(v.clone()) {
+        Ok(p) => p,
+        Err(e) => return json!({ "error": format!("malformed problem: {e}") }),
+    };
+    let mut obs = Vec::with_capacity(p.obstacles.len());
+    for (i, o) in p.obstacles.iter().enumerate() {
+        let shape = match (o.radius, o.semi_axes) {
+            (Some(r), None) => Shape::Circle(r),
+            (None, Some(ab)) => Shape::Ellipse(ab),
+            _ => {
+                return json!({
+                    "error": format!("obstacle {i} needs exactly one of \"radius\" and \"semi_axes\"")
+                });
+            }
+        };
+        obs.push(Obstacle {
+            p0: o.p0,
+            v: o.v,
+            shape,
+        });
+    }
+    let sol = match dec.solve(&p.reference, &obs) {
+        Ok(s) => s,
+        Err(e) => return json!({ "error": e.to_string() }),
+    };
+    let active: Vec<Vec<u8>> = sol
+        .active
+        .iter()
+        .map(|r| r.iter().map(|&a| a as u8).collect())
+        .collect();
+    let mut out = json!({
+        "control_points": sol.control_points,
+        "objective": sol.objective,
+        "active": active,
+    });
+    if let Some(up) = &p.upstream {
+        match dec.backward(&obs, &sol, up) {
+            Ok(g) => {
+                let grads: Vec<Value> = g
+                    .iter()
+                    .zip(&obs)
+                    .map(|(g, o)| match o.shape {
+                        Shape::Circle(_) => json!({"p0": g.p0, "v": g.v, "radius": g.shape[0]}),
+                        Shape::Ellipse(_) => json!({"p0": g.p0, "v": g.v, "semi_axes": g.shape}),
+                    })
+                    .collect();
+                out["grad"] = Value::Array(grads);
+            }
+            Err(e) => return json!({ "error": e.to_string() }),
+        }
+    }
+    out
+}
+
+fn decode(a: &DecodeArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&a.input)
+        .with_context(|| format!("cannot read {}", a.input.display()))?;
+    let input: DecodeInput = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a decoder problem file", a.input.display()))?;
+    let dec = Decoder::new(input.params);
+    use rayon::prelude::*;
+    let solutions: Vec<Value> = input
+        .problems
+        .par_iter()
+        .map(|p| solve_problem(&dec, p))
+        .collect();
+    let out = serde_json::to_string_pretty(&json!({ "solutions": solutions }))?;
+    if a.output.as_os_str() == "-" {
+        println!("{out}");
+    } else {
+        write_atomic(&a.output, out.as_bytes())?;
+        let failed = solutions
+            .iter()
+            .filter(|s| s.get("error").is_some())
+            .count();
+        eprintln!(
+            "wrote {} ({} solutions, {} failed)",
+            a.output.display(),
+            solutions.len(),
+            failed
+        );
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------
+// train
+
+/// The prepared windows of a recording file.
+pub fn prepared_windows(path: &Path, var_floor: f64) -> Result<Vec<Prepared>> {
+    let rec = lflh_io::read_recording(path)?;
+    let data: Vec<Prepared> = windows(&rec)
+        .map(|w| Prepared::new(&w, var_floor))
+        .collect();
+    if data.is_empty() {
+        bail!(
+            "{}: the recording yields no complete plan window (each needs 121 samples, 2.4 s, without a gap)",
+            path.display()
+        );
+    }
+    Ok(data)
+}
+
+/// The device training runs on: burn's default (CPU `flex`, or what `BURN_DEVICE` names),
+/// with autodiff.
+fn train_device() -> Device {
+    Device::default().autodiff()
+}
+
+fn history_csv(h: &[LossTerms]) -> String {
+    let mut s = String::from("epoch,total,recon,loc,size,vel,coll,mutual,max_pos_err,failed\n");
+    for t in h {
+        let _ = writeln!(
+            s,
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+            t.epoch,
+            t.total,
+            t.recon,
+            t.loc,
+            t.size,
+            t.vel,
+            t.coll,
+            t.mutual,
+            t.max_pos_err,
+            t.failed
+        );
+    }
+    s
+}
+
+fn checkpoint(t: &Trainer, out: &Path) -> Result<()> {
+    t.save(&out.join("checkpoint"))?;
+    write_atomic(&out.join("history.csv"), history_csv(&t.history).as_bytes())?;
+    Ok(())
+}
+
+fn train(a: &TrainArgs) -> Result<()> {
+    let file_cfg = Config::from_arg(a.config.as_deref())?;
+    let mut cfg: HallucConfig = file_cfg.hallucinate.clone();
+    if a.kind == KindArg::Static {
+        cfg.kind = Kind::Static;
+        if a.obstacles.is_none() && a.config.is_none() {
+            cfg.obstacles = HallucConfig::static_lflh().obstacles;
+        }
+    }
+    if let Some(n) = a.obstacles {
+        cfg.obstacles = n;
+    }
+    if let Some(e) = a.epochs {
+        cfg.epochs = e;
+    }
+    if let Some(s) = a.seed {
+        cfg.seed = s;
+    }
+    cfg.validate().map_err(anyhow::Error::msg)?;
+    let data = prepared_windows(&a.recording, cfg.loc_var_floor)?;
+    let ckpt = a.out.join("checkpoint");
+    let mut t = if a.resume && ckpt.join("state.json").exists() {
+        let t = Trainer::load(&ckpt, train_device())?;
+        if t.cfg.kind != cfg.kind || t.cfg.obstacles != cfg.obstacles || t.cfg.seed != cfg.seed {
+            bail!(
+                "{}: the checkpoint is a {:?} model with {} obstacles (seed {}); the command asks for {:?} with {} (seed {})",
+                ckpt.display(),
+                t.cfg.kind,
+                t.cfg.obstacles,
+                t.cfg.seed,
+                cfg.kind,
+                cfg.obstacles,
+                cfg.seed
+            );
+        }
+        let mut t = t;
+        // Only the length of the run may change on resume.
+        t.cfg.epochs = cfg.epochs;
+        eprintln!("resuming {} at epoch {}", ckpt.display(), t.epoch);
+        t
+    } else {
+        if ckpt.exists() {
+            bail!(
+                "{} already holds a checkpoint; pass --resume to continue it or choose another --out",
+                a.out.display()
+            );
+        }
+        Trainer::new(cfg.clone(), train_device())?
+    };
+    let total = t.cfg.epochs;
+    let bar = if a.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "[{elapsed_precise}] [{bar:30}] {pos}/{len} epochs, eta {eta}  {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(t.epoch as u64);
+    eprintln!(
+        "training a {:?} model ({} obstacles) on {} windows of {}",
+        t.cfg.kind,
+        t.cfg.obstacles,
+        data.len(),
+        a.recording.display()
+    );
+    let start = Instant::now();
+    let first = t.epoch;
+    while t.epoch < total {
+        let terms = t.epoch(&data);
+        if !terms_finite(&terms) {
+            bar.abandon();
+            // The model in memory took steps inside the failed epoch; the checkpoint on disk
+            // is the last good state.
+            if ckpt.join("state.json").exists() {
+                return Err(TrainError::NonFinite {
+                    epoch: t.epoch,
+                    terms,
+                    dir: ckpt.clone(),
+                }
+                .into());
+            }
+            bail!(
+                "the loss became non-finite at epoch {} ({terms:?}) before the first checkpoint; nothing was saved (lower the learning rate?)",
+                t.epoch
+            );
+        }
+        bar.set_position(t.epoch as u64);
+        bar.set_message(format!(
+            "recon {:.2} loc {:.2} {} {:.2} coll {:.3}",
+            terms.recon,
+            terms.loc,
+            if t.cfg.kind == Kind::Dynamic {
+                "vel"
+            } else {
+                "size"
+            },
+            if t.cfg.kind == Kind::Dynamic {
+                terms.vel
+            } else {
+                terms.size
+            },
+            terms.coll
+        ));
+        if t.epoch % t.cfg.checkpoint_every.max(1) == 0 || t.epoch == total {
+            checkpoint(&t, &a.out)?;
+        }
+    }
+    bar.finish_and_clear();
+    checkpoint(&t, &a.out)?;
+    let secs = start.elapsed().as_secs_f64();
+    let trained = (t.epoch - first) * t.cfg.batches_per_epoch * t.cfg.batch_size;
+    if trained > 0 {
+        eprintln!(
+            "trained {} epochs in {:.1} s: {:.0} windows/s",
+            t.epoch - first,
+            secs,
+            trained as f64 / secs
+        );
+    }
+    // Quality on the recording's windows (every 4th, as LfLH's sampling), S = 4.
+    let scfg = lflh_learn::halluc::sample::SampleConfig {
+        stride: 4,
+        ..file_cfg.sample.clone()
+    };
+    let infer = Device::default();
+    let model = Trainer::load(&ckpt, infer.clone())?;
+    let (sets, counts) = sample(
+        &model.model,
+        model.cfg.kind,
+        model.cfg.radius,
+        &data,
+        &scfg,
+        &infer,
+        &mut |_| {},
+    );
+    let q = quality(
+        &Decoder::new(model.cfg.decoder.clone()),
+        &model.cfg.recon,
+        &data,
+        &sets,
+        &counts,
+        model.cfg.prior_time,
+    );
+    print!("{}", quality_table(&q, &counts));
+    let report = json!({
+        "recording": a.recording,
+        "kind": model.cfg.kind,
+        "obstacles": model.cfg.obstacles,
+        "epochs": model.epoch,
+        "windows": data.len(),
+        "train_seconds_this_run": secs,
+        "windows_per_second": if trained > 0 { trained as f64 / secs } else { f64::NAN },
+        "sample": scfg,
+        "counts": counts,
+        "quality": q,
+    });
+    write_atomic(
+        &a.out.join("quality.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn terms_finite(t: &LossTerms) -> bool {
+    [t.total, t.recon, t.loc, t.size, t.vel, t.coll, t.mutual]
+        .iter()
+        .all(|v| v.is_finite())
+}
+
+/// The quality metrics as a table.
+pub fn quality_table(q: &Quality, c: &SampleCounts) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "quality over {} windows, {} sets:", q.windows, q.sets);
+    let _ = writeln!(
+        s,
+        "  reconstruction loss per window   {:>9.3} with the obstacles, {:>9.3} with none ({:.1} % explained)",
+        q.recon_sampled,
+        q.recon_none,
+        100.0 * q.explained
+    );
+    let _ = writeln!(
+        s,
+        "  RMS position error of the re-plan {:>8.3} m with the obstacles, {:>7.3} m with none",
+        q.pos_rms_sampled, q.pos_rms_none
+    );
+    let _ = writeln!(
+        s,
+        "  collision-free draws             {:>9.1} % ({} of {}; {} windows short of S)",
+        100.0 * q.collision_free_fraction,
+        c.draws - c.rejected,
+        c.draws,
+        c.windows_short
+    );
+    let _ = writeln!(
+        s,
+        "  spread within a window           {:>9.3} m, {:.3} m/s (all windows: {:.3} m)",
+        q.spread_position, q.spread_velocity, q.spread_position_all
+    );
+    let _ = writeln!(
+        s,
+        "  mean obstacle speed              {:>9.3} m/s",
+        q.mean_speed
+    );
+    s
+}
+
+// ---------------------------------------------------------------------------------------
+// sample
+
+/// Loads a model from a training directory or a checkpoint directory onto `device`.
+pub fn load_model(dir: &Path, device: Device) -> Result<Trainer> {
+    let ckpt = if dir.join("checkpoint").join("state.json").exists() {
+        dir.join("checkpoint")
+    } else {
+        dir.to_path_buf()
+    };
+    if !ckpt.join("state.json").exists() {
+        bail!(
+            "{}: not a hallucination model (no checkpoint/state.json; train one with `dyna-lflh hallucinate train`)",
+            dir.display()
+        );
+    }
+    Ok(Trainer::load(&ckpt, device)?)
+}
+
+/// The header of the obstacle-set CSV.
+pub const SETS_HEADER: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b";
+
+/// Obstacle sets as CSV: one row per obstacle; `window` is the index of the window's t = 0
+/// sample in the recording and `t` its time; positions are in the body frame at t = 0 and
+/// the centre at time τ after it is (x0 + vx·τ, y0 + vy·τ); a, b are the semi-axes (both the
+/// radius for circles).
+pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
+    let mut s = String::from(SETS_HEADER);
+    s.push('\n');
+    for set in sets {
+        for (i, o) in set.obstacles.iter().enumerate() {
+            let (a, b) = match o.shape {
+                Shape::Circle(r) => (r, r),
+                Shape::Ellipse([a, b]) => (a, b),
+            };
+            let _ = writeln!(
+                s,
+                "{},{:.2},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+                set.window,
+                times.get(set.window).copied().unwrap_or(f64::NAN),
+                set.sample,
+                i,
+                o.p0[0],
+                o.p0[1],
+                o.v[0],
+                o.v[1],
+                a,
+                b
+            );
+        }
+    }
+    s
+}
+
+fn sample_cmd(a: &SampleArgs) -> Result<()> {
+    let file_cfg = Config::from_arg(a.config.as_deref())?;
+    let mut scfg = file_cfg.sample.clone();
+    if let Some(s) = a.samples {
+        scfg.samples_per_window = s;
+    }
+    if let Some(s) = a.stride {
+        scfg.stride = s;
+    }
+    if let Some(s) = a.seed {
+        scfg.seed = s;
+    }
+    if scfg.samples_per_window == 0 || scfg.stride == 0 {
+        bail!("--samples and --stride must be positive");
+    }
+    let device = Device::default();
+    let model = load_model(&a.model, device.clone())?;
+    let rec = lflh_io::read_recording(&a.recording)?;
+    let times: Vec<f64> = rec.samples().iter().map(|s| s.t).collect();
+    let data = prepared_windows(&a.recording, model.cfg.loc_var_floor)?;
+    let n_windows = data.len().div_ceil(scfg.stride);
+    let bar = if a.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(n_windows as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "[{elapsed_precise}] [{bar:30}] {pos}/{len} windows, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let start = Instant::now();
+    let (sets, counts) = sample(
+        &model.model,
+        model.cfg.kind,
+        model.cfg.radius,
+        &data,
+        &scfg,
+        &device,
+        &mut |n| bar.inc(n as u64),
+    );
+    bar.finish_and_clear();
+    let secs = start.elapsed().as_secs_f64();
+    let out = a.out.clone().unwrap_or_else(|| a.model.join("samples.csv"));
+    write_atomic(&out, sets_csv(&sets, &times).as_bytes())?;
+    let q = quality(
+        &Decoder::new(model.cfg.decoder.clone()),
+        &model.cfg.recon,
+        &data,
+        &sets,
+        &counts,
+        model.cfg.prior_time,
+    );
+    print!("{}", quality_table(&q, &counts));
+    let meta = json!({
+        "model": a.model,
+        "recording": a.recording,
+        "kind": model.cfg.kind,
+        "obstacles": model.cfg.obstacles,
+        "sample": scfg,
+        "counts": counts,
+        "quality": q,
+        "seconds": secs,
+    });
+    write_atomic(
+        &out.with_extension("json"),
+        serde_json::to_string_pretty(&meta)?.as_bytes(),
+    )?;
+    println!(
+        "wrote {} ({} sets for {} windows in {:.1} s)",
+        out.display(),
+        counts.accepted,
+        counts.windows,
+        secs
+    );
+    Ok(())
+}

@@ -1,0 +1,201 @@
+//! The hallucination model end to end on a generated open-space recording: encoder shapes,
+//! sampling (the rejection test, counts, reproducibility), checkpoints, and a short training
+//! run that must explain most of what the decoder misses with no obstacles.
+
+use lflh_core::explore::{ExploreConfig, explore};
+use lflh_core::plan::reference_time;
+use lflh_core::plan::windows;
+use lflh_core::robot::RobotConfig;
+use lflh_learn::Device;
+use lflh_learn::decoder::{Decoder, Shape};
+use lflh_learn::halluc::data::{Prepared, surface_clearance};
+use lflh_learn::halluc::model::{Encoder, Kind, PARAMS, feature_len, input_tensor};
+use lflh_learn::halluc::sample::{SampleConfig, accepts, quality, sample};
+use lflh_learn::halluc::train::{HallucConfig, Trainer};
+
+fn data(seconds: f64, seed: u64) -> Vec<Prepared> {
+    let rec = explore(
+        &ExploreConfig::default(),
+        &RobotConfig::default(),
+        seconds,
+        seed,
+        &mut |_| {},
+    )
+    .unwrap();
+    windows(&rec).map(|w| Prepared::new(&w, 0.1)).collect()
+}
+
+#[test]
+fn encoder_shapes_follow_the_lflh_stack() {
+    let device = Device::default();
+    assert_eq!(
+        feature_len(),
+        832,
+        "64 channels × 13 after three strided convolutions"
+    );
+    let d = data(10.0, 1);
+    let enc = Encoder::new(3, &device);
+    let x = input_tensor(
+        &d[..5].iter().map(|p| p.input.clone()).collect::<Vec<_>>(),
+        &device,
+    );
+    assert_eq!(x.dims(), [5, 4, 121]);
+    assert_eq!(enc.features(x.clone()).dims(), [5, 832]);
+    let draw = enc.draw(x.clone(), Kind::Static, &vec![0.0; 5 * 3 * PARAMS]);
+    assert_eq!(draw.params.len(), 3);
+    for i in 0..3 {
+        assert_eq!(draw.params[i].dims(), [5, PARAMS]);
+        // With ε = 0 the sample is the mean; static sizes pass through softplus (> 0).
+        let raw = draw.raw[i].to_data().try_to_vec::<f32>().unwrap();
+        let mean = draw.mean[i].to_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(raw, mean);
+        let p = draw.params[i].to_data().try_to_vec::<f32>().unwrap();
+        for w in 0..5 {
+            assert!(p[w * 4 + 2] > 0.0 && p[w * 4 + 3] > 0.0);
+            assert!((p[w * 4 + 2] - (1.0 + raw[w * 4 + 2].exp()).ln()).abs() < 1e-5);
+        }
+    }
+}
+
+#[test]
+fn sampling_rejects_draws_near_the_robot_and_is_reproducible() {
+    let device = Device::default();
+    let enc = Encoder::seeded(2, 5, &device);
+    let d = data(20.0, 2);
+    let cfg = SampleConfig {
+        stride: 3,
+        // A demanding clearance so that the untrained model's draws are often rejected.
+        reject_clearance: 1.0,
+        ..SampleConfig::default()
+    };
+    let (sets, counts) = sample(&enc, Kind::Dynamic, 0.5, &d, &cfg, &device, &mut |_| {});
+    assert_eq!(counts.windows, d.len().div_ceil(3));
+    assert_eq!(counts.accepted, sets.len());
+    assert_eq!(counts.draws, counts.accepted + counts.rejected);
+    assert!(
+        counts.rejected > 0,
+        "the test needs some rejections: {counts:?}"
+    );
+    assert!(
+        counts.draws <= counts.windows * 40,
+        "at most 10 × S tries per window"
+    );
+    let by_index: std::collections::HashMap<usize, &Prepared> =
+        d.iter().map(|p| (p.index, p)).collect();
+    for s in &sets {
+        let p = by_index[&s.window];
+        assert!(accepts(&cfg, p, &s.obstacles));
+        // Independent check of the rule: every obstacle surface > 1.0 m from r₃…r₁₃.
+        for o in &s.obstacles {
+            assert_eq!(o.shape, Shape::Circle(0.5));
+            let path = (3..=13).map(|j| (reference_time(j), p.refs[j]));
+            assert!(surface_clearance(o, path) > 1.0);
+        }
+    }
+    // Windows short of S are exactly those with fewer than 4 sets.
+    let mut per: std::collections::BTreeMap<usize, usize> = Default::default();
+    for s in &sets {
+        *per.entry(s.window).or_default() += 1;
+    }
+    let short = counts.windows - per.values().filter(|&&c| c == 4).count();
+    assert_eq!(short, counts.windows_short);
+    // Same seed and config, same sets.
+    let (again, _) = sample(&enc, Kind::Dynamic, 0.5, &d, &cfg, &device, &mut |_| {});
+    assert_eq!(sets, again);
+    // Another batch size changes only the rounding of the encoder's arithmetic.
+    let (rebatched, _) = sample(
+        &enc,
+        Kind::Dynamic,
+        0.5,
+        &d,
+        &SampleConfig {
+            batch: 7,
+            ..cfg.clone()
+        },
+        &device,
+        &mut |_| {},
+    );
+    assert_eq!(sets.len(), rebatched.len());
+    for (a, b) in sets.iter().zip(&rebatched) {
+        assert_eq!((a.window, a.sample), (b.window, b.sample));
+        for (o, q) in a.obstacles.iter().zip(&b.obstacles) {
+            for k in 0..2 {
+                assert!((o.p0[k] - q.p0[k]).abs() < 1e-4 && (o.v[k] - q.v[k]).abs() < 1e-4);
+            }
+        }
+    }
+}
+
+#[test]
+fn checkpoints_round_trip_and_resume_exactly() {
+    let d = data(30.0, 4);
+    let cfg = HallucConfig {
+        epochs: 4,
+        ..HallucConfig::default()
+    };
+    let device = Device::default().autodiff();
+    let mut a = Trainer::new(cfg.clone(), device.clone()).unwrap();
+    a.epoch(&d);
+    a.epoch(&d);
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("ck");
+    a.save(&ck).unwrap();
+    let mut b = Trainer::load(&ck, device.clone()).unwrap();
+    assert_eq!(b.epoch, 2);
+    assert_eq!(b.history, a.history);
+    let la = a.epoch(&d);
+    let lb = b.epoch(&d);
+    let mut c = Trainer::new(cfg.clone(), device.clone()).unwrap();
+    c.epoch(&d);
+    c.epoch(&d);
+    let lc = c.epoch(&d);
+    // Same seed, same run; a resumed run continues exactly as the uninterrupted one.
+    assert_eq!(c.history[..2], a.history[..2]);
+    assert_eq!(lc, la);
+    assert_eq!(la, lb);
+    // A damaged checkpoint is an error naming the file.
+    std::fs::write(ck.join("model.bpk"), b"not a tensor file").unwrap();
+    let err = Trainer::load(&ck, device)
+        .err()
+        .expect("must fail")
+        .to_string();
+    assert!(err.contains("model.bpk"), "{err}");
+}
+
+#[test]
+fn short_training_beats_the_no_obstacle_baseline() {
+    let d = data(600.0, 0);
+    let cfg = HallucConfig::default();
+    let device = Device::default().autodiff();
+    let mut t = Trainer::new(cfg.clone(), device.clone()).unwrap();
+    for _ in 0..cfg.epochs {
+        assert!(t.epoch(&d).recon.is_finite());
+    }
+    let scfg = SampleConfig {
+        stride: 4,
+        ..Default::default()
+    };
+    let (sets, counts) = sample(
+        &t.model,
+        cfg.kind,
+        cfg.radius,
+        &d,
+        &scfg,
+        &device,
+        &mut |_| {},
+    );
+    let q = quality(
+        &Decoder::new(cfg.decoder.clone()),
+        &cfg.recon,
+        &d,
+        &sets,
+        &counts,
+        cfg.prior_time,
+    );
+    eprintln!("{counts:?}\n{q:#?}");
+    assert!(
+        q.recon_sampled < 0.5 * q.recon_none,
+        "after training the obstacles must explain over half of the no-obstacle error: {q:?}"
+    );
+    assert!(q.collision_free_fraction > 0.8, "{q:?}");
+}
