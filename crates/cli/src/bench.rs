@@ -32,6 +32,8 @@ pub enum BenchWhat {
     Decoder,
     /// Hallucination training throughput (windows per second).
     Halluc,
+    /// Learned planner: network + safety check per control step; data loader throughput.
+    Learned,
 }
 
 /// Arguments of `dyna-lflh bench`.
@@ -300,6 +302,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if matches!(args.what, BenchWhat::All | BenchWhat::Halluc) {
         halluc(&mut figures)?;
     }
+    if matches!(args.what, BenchWhat::All | BenchWhat::Learned) {
+        learned(&mut figures, reps)?;
+    }
     if let Some(p) = &args.json {
         crate::output::write_atomic(p, serde_json::to_string_pretty(&figures)?.as_bytes())?;
     }
@@ -450,5 +455,124 @@ fn halluc(figures: &mut serde_json::Map<String, serde_json::Value>) -> Result<()
             w.into(),
         );
     }
+    Ok(())
+}
+
+fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize) -> Result<()> {
+    use lflh_learn::planner::data::{DatasetConfig, PlannerDataset};
+    use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
+    use lflh_learn::planner::net::{Method, PlannerNet};
+    use lflh_planners::{Observation, Odometry};
+    println!("Learned planner, one control step (network + safety check), one core:");
+    let (wf, global) = world_45()?;
+    let mut rng = rng_for(1, &[]);
+    let (mut world, _) = wf.instantiate(&DynaBarnTask::default(), &global, &mut rng);
+    // Real scans: the robot at the start of world 45, obstacles moving.
+    let lidar = Lidar::new(LidarSpec::default());
+    let mut scene = Scene::default();
+    let scans: Vec<lflh_core::Scan> = (0..8)
+        .map(|k| {
+            world.field.step(0.02);
+            world.fill_scene(&mut scene);
+            let mut s = lflh_core::Scan::empty(lidar.spec());
+            s.stamp = k as f64 * 0.02;
+            lidar.cast(
+                &lidar.spec().sensor_pose(&world.task.start),
+                &scene,
+                &mut s.ranges,
+            );
+            s
+        })
+        .collect();
+    for (method, l) in [
+        (Method::DynaLflh, 5usize),
+        (Method::DynaLflh, 10),
+        (Method::Lflh, 1),
+    ] {
+        let net = PlannerNet::new(method, 720, &lflh_learn::Device::default()).fast();
+        let spec = NetSpec {
+            history: l,
+            scan_rate_hz: 10.0,
+            clip: 5.0,
+            beams: 720,
+        };
+        let mut p = LearnedPlanner::new(
+            "bench",
+            std::sync::Arc::new(net),
+            spec,
+            DeployConfig::default(),
+        );
+        for s in &scans {
+            p.on_scan(s);
+        }
+        let obs = Observation {
+            time: 0.2,
+            scan: &scans[scans.len() - 1],
+            odom: Odometry {
+                pose: world.task.start,
+                twist: Twist::ZERO,
+            },
+            global_path: &global,
+            goal: world.task.goal,
+        };
+        let mut times = Vec::new();
+        for _ in 0..reps {
+            let n = 2000;
+            let start = Instant::now();
+            for _ in 0..n {
+                std::hint::black_box(p.plan(&obs));
+            }
+            times.push(start.elapsed().as_secs_f64() / n as f64);
+        }
+        let us = median(times) * 1e6;
+        let name = if method == Method::Lflh {
+            "lflh".to_string()
+        } else {
+            format!("dyna-lflh L={l}")
+        };
+        println!("  {name:<14} {us:>8.1} µs per control step");
+        figures.insert(
+            format!("learned_step_us_{}", name.replace([' ', '='], "_")),
+            us.into(),
+        );
+    }
+    // Loader: rendering L = 5 data points from hallucinated obstacle sets.
+    let rec = lflh_core::explore::explore(
+        &Default::default(),
+        &Default::default(),
+        120.0,
+        0,
+        &mut |_| {},
+    )
+    .map_err(anyhow::Error::msg)?;
+    let sets: Vec<_> = (40..rec.len() - 130)
+        .step_by(2)
+        .map(|w| lflh_learn::halluc::sample::ObstacleSet {
+            window: w,
+            sample: 0,
+            obstacles: vec![lflh_learn::decoder::Obstacle {
+                p0: [1.5, 0.9],
+                v: [0.3, -0.4],
+                shape: lflh_learn::decoder::Shape::Circle(0.5),
+            }],
+        })
+        .collect();
+    let (data, _) = PlannerDataset::new(rec, sets, DatasetConfig::default(), LidarSpec::default())
+        .map_err(anyhow::Error::msg)?;
+    let idx: Vec<usize> = (0..data.len()).collect();
+    let start = Instant::now();
+    let b = data.render(&idx, 0, true);
+    let all = b.len as f64 / start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    for &i in idx.iter().take(2000) {
+        std::hint::black_box(data.render_one(i, 0, true));
+    }
+    let one = 2000.0 / start.elapsed().as_secs_f64();
+    println!(
+        "  loader, L = 5 (1 hallucinated + 0–5 random obstacles): {one:.0} data points/s on one core, {all:.0} on {} threads",
+        rayon::current_num_threads()
+    );
+    figures.insert("loader_points_per_s_one_core".into(), one.into());
+    figures.insert("loader_points_per_s_all_threads".into(), all.into());
     Ok(())
 }

@@ -25,6 +25,8 @@ pub struct PlannersConfig {
     pub dwa: DwaConfig,
     /// Log-MPPI and plain MPPI.
     pub mppi: MppiConfig,
+    /// Learned planners (`dyna-lflh:DIR`, `lflh:DIR`, `bc:DIR`): goal, safety check, recovery.
+    pub learned: lflh_learn::planner::deploy::DeployConfig,
 }
 
 /// The whole configuration.
@@ -49,6 +51,8 @@ pub struct Config {
     pub hallucinate: lflh_learn::halluc::train::HallucConfig,
     /// Drawing obstacle sets from a model (`hallucinate sample`).
     pub sample: lflh_learn::halluc::sample::SampleConfig,
+    /// Training the planner network (`planner train`).
+    pub planner_train: lflh_learn::planner::train::PlannerTrainConfig,
 }
 
 impl Config {

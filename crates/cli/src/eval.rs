@@ -33,6 +33,15 @@ pub enum SuiteArg {
     Field,
 }
 
+/// A switch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OnOff {
+    /// Enabled.
+    On,
+    /// Disabled.
+    Off,
+}
+
 /// Arguments of `dyna-lflh eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -50,9 +59,12 @@ pub struct EvalArgs {
     /// Only these world indices, e.g. `0-19,45` (DynaBARN) or field numbers.
     #[arg(long, value_name = "LIST")]
     pub world_ids: Option<String>,
-    /// Planner: straight, dwa, log-mppi or mppi.
+    /// Planner: straight, dwa, log-mppi, mppi, or a trained one: dyna-lflh:DIR, lflh:DIR, bc:DIR.
     #[arg(long, default_value = "straight")]
     pub planner: String,
+    /// Safety check and recovery of learned planners [default: planners.learned.recovery, on].
+    #[arg(long, value_enum)]
+    pub recovery: Option<OnOff>,
     /// Trials per world [default: 3 for dynabarn, 20 for arena, 1 for field].
     #[arg(long)]
     pub trials: Option<usize>,
@@ -162,7 +174,10 @@ pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
 /// Runs `dyna-lflh eval`.
 /// Returns the summary, or `None` when `--max-episodes` stopped the run before the end.
 pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
-    let cfg = Config::from_arg(args.config.as_deref())?;
+    let mut cfg = Config::from_arg(args.config.as_deref())?;
+    if let Some(r) = args.recovery {
+        cfg.planners.learned.recovery = r == OnOff::On;
+    }
     let suite = build_suite(args, &cfg)?;
     let factory = planner_factory(&args.planner, &cfg)?;
     let trials = args.trials.unwrap_or(match args.suite {

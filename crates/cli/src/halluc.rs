@@ -566,6 +566,75 @@ pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
     s
 }
 
+/// Reads obstacle sets written by [`sets_csv`]; errors name the file and line.
+pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h.trim() == SETS_HEADER => {}
+        _ => bail!(
+            "{}: not an obstacle-set file (the first line must be `{SETS_HEADER}`)",
+            path.display()
+        ),
+    }
+    let mut sets: Vec<ObstacleSet> = Vec::new();
+    for (n, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        let bad =
+            |what: &str| anyhow::anyhow!("{} line {}: {what}: `{line}`", path.display(), n + 1);
+        if f.len() != 10 {
+            return Err(bad("expected 10 fields"));
+        }
+        let int = |i: usize| {
+            f[i].trim()
+                .parse::<usize>()
+                .map_err(|_| bad("not an integer"))
+        };
+        let num = |i: usize| {
+            f[i].trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| bad("not a finite number"))
+        };
+        let (window, sample, obstacle) = (int(0)?, int(2)?, int(3)?);
+        let (a, b) = (num(8)?, num(9)?);
+        if !(a > 0.0 && b > 0.0) {
+            return Err(bad("sizes must be positive"));
+        }
+        let o = Obstacle {
+            p0: [num(4)?, num(5)?],
+            v: [num(6)?, num(7)?],
+            shape: if a == b {
+                Shape::Circle(a)
+            } else {
+                Shape::Ellipse([a, b])
+            },
+        };
+        match sets.last_mut() {
+            Some(s) if s.window == window && s.sample == sample => {
+                if obstacle != s.obstacles.len() {
+                    return Err(bad("obstacles of a set must be numbered 0, 1, … in order"));
+                }
+                s.obstacles.push(o);
+            }
+            _ => {
+                if obstacle != 0 {
+                    return Err(bad("a set must start with obstacle 0"));
+                }
+                sets.push(ObstacleSet {
+                    window,
+                    sample,
+                    obstacles: vec![o],
+                });
+            }
+        }
+    }
+    Ok(sets)
+}
+
 fn sample_cmd(a: &SampleArgs) -> Result<()> {
     let file_cfg = Config::from_arg(a.config.as_deref())?;
     let mut scfg = file_cfg.sample.clone();

@@ -9,6 +9,7 @@ mod eval;
 mod figures;
 mod halluc;
 mod output;
+mod planner_cmd;
 mod planners;
 
 use anyhow::Result;
@@ -41,6 +42,11 @@ enum Command {
     Data {
         #[command(subcommand)]
         action: data::DataCommand,
+    },
+    /// The learned planner: train its network on hallucinated scans.
+    Planner {
+        #[command(subcommand)]
+        action: planner_cmd::PlannerCommand,
     },
     /// Learned hallucination: decode, train, sample obstacle sets, plot Figure 3.
     Hallucinate {
@@ -83,6 +89,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Bench(args) => bench::run(&args),
         Command::Data { action } => data::run(&action),
         Command::Hallucinate { action } => halluc::run(&action),
+        Command::Planner { action } => planner_cmd::run(&action),
     }
 }
 

@@ -22,6 +22,12 @@ pub const PLANNERS: &[(&str, &str)] = &[
         "Log-MPPI (normal–log-normal sampling), 2496 × 300 rollouts",
     ),
     ("mppi", "plain MPPI (Gaussian sampling), same costs"),
+    (
+        "dyna-lflh:DIR",
+        "a trained Dyna-LfLH planner (`planner train` output directory)",
+    ),
+    ("lflh:DIR", "a trained LfLH planner"),
+    ("bc:DIR", "a behaviour-cloned planner"),
 ];
 
 /// A factory for the planner called `name`, configured from `cfg`.
@@ -46,6 +52,19 @@ pub fn planner_factory(name: &str, cfg: &Config) -> Result<Box<dyn PlannerFactor
             Box::new(FnFactory::new(name, move || {
                 Box::new(MppiPlanner::new(c.clone(), log)) as Box<dyn LocalPlanner>
             }))
+        }
+        other if other.contains(':') => {
+            let (method, dir) = other.split_once(':').expect("has a colon");
+            if !matches!(method, "dyna-lflh" | "lflh" | "bc") {
+                bail!(
+                    "unknown learned planner kind `{method}`; use dyna-lflh:DIR, lflh:DIR or bc:DIR"
+                );
+            }
+            Box::new(crate::planner_cmd::learned_factory(
+                method,
+                std::path::Path::new(dir),
+                &p.learned,
+            )?)
         }
         other => {
             let names: Vec<&str> = PLANNERS.iter().map(|p| p.0).collect();

@@ -2,7 +2,8 @@
 //!
 //! - [`decoder`]: the LfLH convex re-planner, solved exactly and differentiated implicitly;
 //! - [`recon`]: the reconstruction loss of a re-plan against the recording, with its gradient;
-//! - [`halluc`]: the hallucination encoder, its training, and sampling.
+//! - [`halluc`]: the hallucination encoder, its training, and sampling;
+//! - [`planner`]: the learned planner: its data set, networks, training and deployment.
 //!
 //! Tensors run on burn; the CPU backend (`flex`) is the default, and the `cuda` feature adds
 //! NVIDIA GPUs with no change to the code (select with `BURN_DEVICE=cuda`).
@@ -10,8 +11,10 @@
 // Numerical kernels index several parallel arrays by the same counter; iterators would hide that.
 #![allow(clippy::needless_range_loop)]
 
+pub mod ckpt;
 pub mod decoder;
 pub mod halluc;
+pub mod planner;
 pub mod recon;
 
 /// The device tensors run on (burn's; `Device::default()` is the CPU unless `BURN_DEVICE`

@@ -584,50 +584,29 @@ impl Trainer {
     /// Saves model weights, optimiser state and progress into `dir` atomically: everything
     /// is written to a fresh directory which then replaces the old checkpoint.
     pub fn save(&self, dir: &Path) -> Result<(), TrainError> {
-        let err = |p: &Path, m: String| TrainError::Checkpoint {
-            path: p.to_path_buf(),
-            message: m,
-        };
-        let parent = dir
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|e| err(parent, e.to_string()))?;
-        let name = dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&tmp);
-        std::fs::create_dir_all(&tmp).map_err(|e| err(&tmp, e.to_string()))?;
-        // Burnpack keeps the parameter ids the optimiser state is keyed by (resume needs
-        // them); the safetensors copy is for other tools.
-        let mut store = BurnpackStore::from_file(tmp.join("model.bpk"));
-        self.model
-            .save_into(&mut store)
-            .map_err(|e| err(&tmp, format!("{e:?}")))?;
-        let mut store = SafetensorsStore::from_file(tmp.join("model.safetensors"));
-        self.model
-            .save_into(&mut store)
-            .map_err(|e| err(&tmp, format!("{e:?}")))?;
-        self.optim
-            .save(tmp.join("optimizer.bpk"))
-            .map_err(|e| err(&tmp, format!("{e:?}")))?;
         let state =
             serde_json::json!({ "epoch": self.epoch, "config": self.cfg, "history": self.history });
-        std::fs::write(
-            tmp.join("state.json"),
-            serde_json::to_vec_pretty(&state).expect("state serialises"),
-        )
-        .map_err(|e| err(&tmp, e.to_string()))?;
-        // Swap: the old checkpoint is removed only after the new one is in place.
-        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-        if dir.exists() {
-            std::fs::rename(dir, &old).map_err(|e| err(dir, e.to_string()))?;
-        }
-        std::fs::rename(&tmp, dir).map_err(|e| err(dir, e.to_string()))?;
-        let _ = std::fs::remove_dir_all(&old);
-        Ok(())
+        crate::ckpt::write_dir(dir, |tmp| {
+            // Burnpack keeps the parameter ids the optimiser state is keyed by (resume needs
+            // them); the safetensors copy is for other tools.
+            let mut store = BurnpackStore::from_file(tmp.join("model.bpk"));
+            self.model
+                .save_into(&mut store)
+                .map_err(|e| format!("{e:?}"))?;
+            let mut store = SafetensorsStore::from_file(tmp.join("model.safetensors"));
+            self.model
+                .save_into(&mut store)
+                .map_err(|e| format!("{e:?}"))?;
+            self.optim
+                .save(tmp.join("optimizer.bpk"))
+                .map_err(|e| format!("{e:?}"))?;
+            std::fs::write(
+                tmp.join("state.json"),
+                serde_json::to_vec_pretty(&state).expect("state serialises"),
+            )
+            .map_err(|e| e.to_string())
+        })
+        .map_err(|(path, message)| TrainError::Checkpoint { path, message })
     }
 
     /// Restores a run from a checkpoint directory written by [`Trainer::save`].

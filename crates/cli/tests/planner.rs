@@ -1,0 +1,178 @@
+//! `dyna-lflh planner train` and `eval --planner dyna-lflh:DIR` as a user runs them.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn run(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn ok(o: &Output) {
+    assert!(
+        o.status.success(),
+        "failed:\n{}\n{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+}
+
+#[test]
+fn hallucinate_train_a_planner_and_evaluate_it() {
+    let d = tempfile::tempdir().unwrap();
+    let rec = d.path().join("rec.csv");
+    ok(&run(&[
+        "data",
+        "generate",
+        "--minutes",
+        "1",
+        "--seed",
+        "3",
+        "--quiet",
+        "--out",
+        s(&rec),
+    ]));
+    let halluc = d.path().join("h");
+    let hc = d.path().join("h.toml");
+    std::fs::write(&hc, "[hallucinate]\nepochs = 2\nbatches_per_epoch = 2\n").unwrap();
+    ok(&run(&[
+        "hallucinate",
+        "train",
+        "--recording",
+        s(&rec),
+        "--config",
+        s(&hc),
+        "--out",
+        s(&halluc),
+        "--quiet",
+    ]));
+    let sets = d.path().join("sets.csv");
+    ok(&run(&[
+        "hallucinate",
+        "sample",
+        "--model",
+        s(&halluc),
+        "--recording",
+        s(&rec),
+        "--stride",
+        "5",
+        "--out",
+        s(&sets),
+        "--quiet",
+    ]));
+    let out = d.path().join("p");
+    let o = run(&[
+        "planner",
+        "train",
+        "--method",
+        "dyna-lflh",
+        "--history",
+        "3",
+        "--recording",
+        s(&rec),
+        "--samples",
+        s(&sets),
+        "--epochs",
+        "1",
+        "--out",
+        s(&out),
+        "--quiet",
+    ]);
+    ok(&o);
+    assert!(
+        text(&o.stderr).contains("data points"),
+        "{}",
+        text(&o.stderr)
+    );
+    let hist = std::fs::read_to_string(out.join("history.csv")).unwrap();
+    assert_eq!(hist.lines().count(), 2, "{hist}");
+    for f in [
+        "model.bpk",
+        "model.safetensors",
+        "optimizer.bpk",
+        "state.json",
+    ] {
+        assert!(out.join("checkpoint").join(f).exists(), "{f}");
+        assert!(out.join("best").join(f).exists(), "best/{f}");
+    }
+    // A second run into the same directory needs --resume.
+    let o = run(&[
+        "planner",
+        "train",
+        "--recording",
+        s(&rec),
+        "--samples",
+        s(&sets),
+        "--out",
+        s(&out),
+        "--quiet",
+    ]);
+    assert!(!o.status.success() && text(&o.stderr).contains("--resume"));
+
+    let ev = d.path().join("ev");
+    let planner = format!("dyna-lflh:{}", s(&out));
+    let o = run(&[
+        "eval",
+        "--planner",
+        &planner,
+        "--world-ids",
+        "3",
+        "--trials",
+        "1",
+        "--recovery",
+        "off",
+        "--out",
+        s(&ev),
+        "--quiet",
+    ]);
+    ok(&o);
+    let summary = std::fs::read_to_string(ev.join("summary.json")).unwrap();
+    assert!(summary.contains("no-recovery"), "{summary}");
+    // The wrong kind of network for the prefix is refused.
+    let o = run(&[
+        "eval",
+        "--planner",
+        &format!("lflh:{}", s(&out)),
+        "--world-ids",
+        "3",
+        "--trials",
+        "1",
+        "--out",
+        s(&ev),
+        "--quiet",
+    ]);
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("not lflh"), "{}", text(&o.stderr));
+
+    // A damaged obstacle-set file names the file and the line.
+    let bad = d.path().join("bad.csv");
+    std::fs::write(
+        &bad,
+        "window,t,sample,obstacle,x0,y0,vx,vy,a,b\n100,2.00,0,0,1.0,NaN,0,0,0.5,0.5\n",
+    )
+    .unwrap();
+    let o = run(&[
+        "planner",
+        "train",
+        "--recording",
+        s(&rec),
+        "--samples",
+        s(&bad),
+        "--out",
+        s(&d.path().join("q")),
+        "--quiet",
+    ]);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(e.contains("bad.csv line 2") && e.contains("finite"), "{e}");
+}

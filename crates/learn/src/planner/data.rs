@@ -1,0 +1,451 @@
+//! The planner's training data: data points rendered on the fly from a recording and its
+//! hallucinated obstacle sets.
+//!
+//! A data point ends at the t = 0 sample of a plan window. It holds L scans at 10 Hz ending
+//! there, each rendered by the simulator's ray caster (720 beams, ±135°) from the robot's
+//! recorded pose at that instant against the hallucinated obstacles at the same instant
+//! (centre p0 + v·τ, τ ≤ 0 for the history) and up to five random moving obstacles that never
+//! come near the robot's recorded trajectory; the local goal (unit vector towards the point
+//! 2.5 m further along the recorded trajectory, in the robot frame at the last scan); and the
+//! recorded command there. Windows driven faster than 0.9 m/s also appear once with no
+//! obstacles at all (open space). Ranges are clipped at 5 m, then get Gaussian noise
+//! (σ = 0.03 m); half the points are mirrored (beam order reversed, goal y and ω negated).
+//!
+//! The loader keeps only obstacle parameters: memory does not grow with the number of scans,
+//! and every render is seeded by (seed, epoch, item), so an epoch is reproducible.
+
+use crate::decoder::{Obstacle, Shape};
+use crate::halluc::sample::ObstacleSet;
+use lflh_core::plan::WINDOW_BEFORE;
+use lflh_core::recording::Recording;
+use lflh_core::rng::rng_for;
+use lflh_core::{Circle, Lidar, LidarSpec, Pose2, Scene, Vec2};
+use rand::RngExt;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// How data points are made.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DatasetConfig {
+    /// Scans per data point (L).
+    pub history: usize,
+    /// Scan rate of the history (Hz).
+    pub scan_rate_hz: f64,
+    /// Distance along the recorded trajectory of the local goal (m).
+    pub goal_distance: f64,
+    /// Ranges are clipped here (m).
+    pub clip: f64,
+    /// Noise added after the clip (m).
+    pub noise_std: f64,
+    /// Random moving obstacles added per data point: 0 … this many.
+    pub extra_obstacles: usize,
+    /// Their radius (m).
+    pub extra_radius: f64,
+    /// Their speed range (m/s).
+    pub extra_speed: [f64; 2],
+    /// Their surface stays at least this far from the robot at every instant of the data
+    /// point's span (history plus `extra_horizon`) (m).
+    pub extra_clearance: f64,
+    /// How far past the data point the extra obstacles must keep clear (s).
+    pub extra_horizon: f64,
+    /// Windows whose mean speed exceeds this also appear with no obstacles (m/s).
+    pub open_space_speed: f64,
+    /// Probability of mirroring a data point.
+    pub mirror_prob: f64,
+    /// Fraction of the recording (its end) held out for validation.
+    pub validation_fraction: f64,
+    /// Seed of the renders.
+    pub seed: u64,
+}
+
+impl Default for DatasetConfig {
+    fn default() -> Self {
+        DatasetConfig {
+            history: 5,
+            scan_rate_hz: 10.0,
+            goal_distance: 2.5,
+            clip: 5.0,
+            noise_std: 0.03,
+            extra_obstacles: 5,
+            extra_radius: 0.5,
+            extra_speed: [0.5, 2.0],
+            extra_clearance: 0.5,
+            extra_horizon: 2.0,
+            open_space_speed: 0.9,
+            mirror_prob: 0.5,
+            validation_fraction: 0.1,
+            seed: 0,
+        }
+    }
+}
+
+impl DatasetConfig {
+    /// Checks the values that the types cannot.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.history == 0 || self.history > 50 {
+            return Err(format!(
+                "dataset.history must be 1 … 50 (got {})",
+                self.history
+            ));
+        }
+        if !(self.scan_rate_hz > 0.0 && self.clip > 0.0 && self.goal_distance > 0.0) {
+            return Err("dataset.scan_rate_hz, clip and goal_distance must be positive".into());
+        }
+        if !(self.noise_std >= 0.0 && (0.0..1.0).contains(&self.validation_fraction)) {
+            return Err("dataset.noise_std must be ≥ 0 and validation_fraction in [0, 1)".into());
+        }
+        if self.extra_speed[0] > self.extra_speed[1] || self.extra_speed[0] < 0.0 {
+            return Err("dataset.extra_speed must be [low, high] with 0 ≤ low ≤ high".into());
+        }
+        Ok(())
+    }
+
+    /// Samples between two history scans of a 50 Hz recording.
+    pub fn scan_stride(&self) -> usize {
+        (50.0 / self.scan_rate_hz).round().max(1.0) as usize
+    }
+}
+
+/// What a data point draws its obstacles from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Source {
+    /// A hallucinated obstacle set (index into the sets).
+    Hallucinated(usize),
+    /// No obstacles (open-space augmentation).
+    OpenSpace,
+}
+
+/// One data point, before rendering.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Item {
+    /// Index of the last scan's sample in the recording (a window's t = 0).
+    pub end: usize,
+    /// Its obstacles.
+    pub source: Source,
+}
+
+/// A rendered batch, row-major.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Batch {
+    /// Data points.
+    pub len: usize,
+    /// Scans [B, L, beams], oldest first.
+    pub scans: Vec<f32>,
+    /// Local goal unit vectors [B, 2].
+    pub goal: Vec<f32>,
+    /// Recorded commands (v, ω) [B, 2].
+    pub cmd: Vec<f32>,
+}
+
+/// The data set: a recording, its obstacle sets, and the list of data points.
+pub struct PlannerDataset {
+    rec: Recording,
+    sets: Vec<ObstacleSet>,
+    items: Vec<Item>,
+    cfg: DatasetConfig,
+    lidar: Lidar,
+}
+
+/// A problem building the data set.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    /// A set refers to a sample the recording does not have, or one without enough history.
+    #[error(
+        "obstacle set {set} refers to window {window}, which the recording (of {len} samples) cannot serve"
+    )]
+    BadWindow {
+        /// Set index.
+        set: usize,
+        /// Its window.
+        window: usize,
+        /// Recording length.
+        len: usize,
+    },
+    /// Nothing to learn from.
+    #[error(
+        "no data points: the obstacle sets are empty and no window is fast enough for open space"
+    )]
+    Empty,
+    /// Bad configuration.
+    #[error("{0}")]
+    Config(String),
+}
+
+impl PlannerDataset {
+    /// Builds the list of data points. Sets whose window lacks the scan history are
+    /// skipped (counted in the second value).
+    pub fn new(
+        rec: Recording,
+        sets: Vec<ObstacleSet>,
+        cfg: DatasetConfig,
+        lidar: LidarSpec,
+    ) -> Result<(Self, usize), DatasetError> {
+        cfg.validate().map_err(DatasetError::Config)?;
+        let lidar = Lidar::new(LidarSpec {
+            noise_std: 0.0,
+            ..lidar
+        });
+        let span = cfg.scan_stride() * (cfg.history - 1);
+        let samples = rec.samples();
+        let mut items = Vec::new();
+        let mut skipped = 0;
+        let mut windows = Vec::new();
+        for (i, s) in sets.iter().enumerate() {
+            if s.window >= samples.len() {
+                return Err(DatasetError::BadWindow {
+                    set: i,
+                    window: s.window,
+                    len: samples.len(),
+                });
+            }
+            if !has_history(&rec, s.window, span) {
+                skipped += 1;
+                continue;
+            }
+            items.push(Item {
+                end: s.window,
+                source: Source::Hallucinated(i),
+            });
+            windows.push(s.window);
+        }
+        windows.dedup();
+        for w in windows {
+            // Mean speed over the window's label (0 … 2.1 s).
+            let hi = (w + 105).min(samples.len() - 1);
+            let v = samples[w..=hi].iter().map(|s| s.vel.v).sum::<f64>() / (hi - w + 1) as f64;
+            if v > cfg.open_space_speed {
+                items.push(Item {
+                    end: w,
+                    source: Source::OpenSpace,
+                });
+            }
+        }
+        if items.is_empty() {
+            return Err(DatasetError::Empty);
+        }
+        Ok((
+            PlannerDataset {
+                rec,
+                sets,
+                items,
+                cfg,
+                lidar,
+            },
+            skipped,
+        ))
+    }
+
+    /// Number of data points.
+    pub fn len(&self) -> usize {
+        self.items.len()
+    }
+
+    /// True when there are no data points.
+    pub fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+
+    /// The data points.
+    pub fn items(&self) -> &[Item] {
+        &self.items
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DatasetConfig {
+        &self.cfg
+    }
+
+    /// Beams per scan.
+    pub fn beams(&self) -> usize {
+        self.lidar.spec().beams
+    }
+
+    /// Training and validation item indices: the validation part is the last
+    /// `validation_fraction` of the recording's time (so that no window overlaps both).
+    pub fn split(&self) -> (Vec<usize>, Vec<usize>) {
+        let n = self.rec.len();
+        let cut = ((1.0 - self.cfg.validation_fraction) * n as f64) as usize;
+        // Windows span 2.4 s; keep a gap so that none straddles the cut.
+        let margin = 121 + self.cfg.scan_stride() * self.cfg.history;
+        let mut train = Vec::new();
+        let mut val = Vec::new();
+        for (i, it) in self.items.iter().enumerate() {
+            if it.end + margin < cut {
+                train.push(i);
+            } else if it.end >= cut + margin.min(n / 20) {
+                val.push(i);
+            }
+        }
+        (train, val)
+    }
+
+    /// Renders the items `idx` (in parallel). `epoch` enters the seed: each epoch draws new
+    /// extra obstacles, noise and mirrors; `augment = false` renders without noise, extras or
+    /// mirrors (for validation).
+    pub fn render(&self, idx: &[usize], epoch: u64, augment: bool) -> Batch {
+        let l = self.cfg.history;
+        let beams = self.beams();
+        let rows: Vec<(Vec<f32>, [f32; 2], [f32; 2])> = idx
+            .par_iter()
+            .map(|&i| self.render_one(i, epoch, augment))
+            .collect();
+        let mut b = Batch {
+            len: rows.len(),
+            scans: Vec::with_capacity(rows.len() * l * beams),
+            goal: Vec::with_capacity(rows.len() * 2),
+            cmd: Vec::with_capacity(rows.len() * 2),
+        };
+        for (s, g, c) in rows {
+            b.scans.extend_from_slice(&s);
+            b.goal.extend_from_slice(&g);
+            b.cmd.extend_from_slice(&c);
+        }
+        b
+    }
+
+    /// Renders one data point: (L × beams scans, goal, command).
+    pub fn render_one(
+        &self,
+        i: usize,
+        epoch: u64,
+        augment: bool,
+    ) -> (Vec<f32>, [f32; 2], [f32; 2]) {
+        let cfg = &self.cfg;
+        let it = &self.items[i];
+        let samples = self.rec.samples();
+        let mut rng = rng_for(cfg.seed, &[11, epoch, i as u64]);
+        let origin = samples[it.end].pose;
+        let stride = cfg.scan_stride();
+        // Obstacles in the body frame at the data point's end (the window's t = 0).
+        let mut obstacles: Vec<Obstacle> = match it.source {
+            Source::Hallucinated(s) => self.sets[s].obstacles.clone(),
+            Source::OpenSpace => Vec::new(),
+        };
+        if augment && matches!(it.source, Source::Hallucinated(_)) {
+            let k = rng.random_range(0..=cfg.extra_obstacles);
+            for _ in 0..k {
+                if let Some(o) = self.extra_obstacle(it.end, &origin, &mut rng) {
+                    obstacles.push(o);
+                }
+            }
+        }
+        let beams = self.beams();
+        let mut scans = vec![0f32; cfg.history * beams];
+        let mut scene = Scene::default();
+        let noise = Normal::new(0.0, cfg.noise_std.max(1e-12)).expect("valid σ");
+        for h in 0..cfg.history {
+            let back = (cfg.history - 1 - h) * stride;
+            let k = it.end - back;
+            let tau = samples[k].t - samples[it.end].t;
+            let pose = origin.relative(&samples[k].pose);
+            scene.clear();
+            for o in &obstacles {
+                let c = Vec2::new(o.p0[0] + o.v[0] * tau, o.p0[1] + o.v[1] * tau);
+                match o.shape {
+                    Shape::Circle(r) => scene.circles.push(Circle {
+                        center: c,
+                        radius: r,
+                    }),
+                    Shape::Ellipse([a, b]) => scene.ellipses.push(lflh_core::Ellipse {
+                        center: c,
+                        semi_axes: Vec2::new(a, b),
+                    }),
+                }
+            }
+            let out = &mut scans[h * beams..(h + 1) * beams];
+            self.lidar
+                .cast(&self.lidar.spec().sensor_pose(&pose), &scene, out);
+            for r in out.iter_mut() {
+                let mut v = (*r as f64).min(cfg.clip);
+                if augment && cfg.noise_std > 0.0 {
+                    v = (v + noise.sample(&mut rng)).max(0.0);
+                }
+                *r = v as f32;
+            }
+        }
+        let g = goal_at(&self.rec, it.end, cfg.goal_distance);
+        let cmd = samples[it.end].cmd;
+        let mut goal = [g.x as f32, g.y as f32];
+        let mut c = [cmd.v as f32, cmd.omega as f32];
+        if augment && rng.random_bool(cfg.mirror_prob) {
+            for h in 0..cfg.history {
+                scans[h * beams..(h + 1) * beams].reverse();
+            }
+            goal[1] = -goal[1];
+            c[1] = -c[1];
+        }
+        (scans, goal, c)
+    }
+
+    /// A random moving circle, in the body frame at `end`, whose surface stays clear of the
+    /// robot's recorded positions over the data point's history and `extra_horizon` after
+    /// it; `None` after 20 failed draws.
+    fn extra_obstacle(
+        &self,
+        end: usize,
+        origin: &Pose2,
+        rng: &mut lflh_core::rng::Rng,
+    ) -> Option<Obstacle> {
+        let cfg = &self.cfg;
+        let samples = self.rec.samples();
+        let first = end - cfg.scan_stride() * (cfg.history - 1);
+        let last = (end + (cfg.extra_horizon * 50.0) as usize).min(samples.len() - 1);
+        let t_end = samples[end].t;
+        for _ in 0..20 {
+            let r = rng.random_range(0.5..4.0);
+            let th = rng.random_range(-2.356..2.356f64);
+            let speed = rng.random_range(cfg.extra_speed[0]..=cfg.extra_speed[1]);
+            let dir = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+            let o = Obstacle {
+                p0: [r * th.cos(), r * th.sin()],
+                v: [speed * dir.cos(), speed * dir.sin()],
+                shape: Shape::Circle(cfg.extra_radius),
+            };
+            let clear = (first..=last).step_by(5).all(|k| {
+                let tau = samples[k].t - t_end;
+                let p = origin.inverse_transform_point(samples[k].pose.position());
+                let c = Vec2::new(o.p0[0] + o.v[0] * tau, o.p0[1] + o.v[1] * tau);
+                (p - c).norm() - cfg.extra_radius > cfg.extra_clearance
+            });
+            if clear {
+                return Some(o);
+            }
+        }
+        None
+    }
+}
+
+/// True when the `span` samples before `end` exist and contain no gap.
+fn has_history(rec: &Recording, end: usize, span: usize) -> bool {
+    if end < span.max(WINDOW_BEFORE) {
+        return false;
+    }
+    let s = rec.samples();
+    ((s[end].t - s[end - span].t) - span as f64 * 0.02).abs() < 0.011
+}
+
+/// The local goal of sample `i`: the unit vector, in the robot frame at `i`, towards the
+/// point `dist` metres further along the recorded trajectory (its last point if the
+/// recording ends first).
+pub fn goal_at(rec: &Recording, i: usize, dist: f64) -> Vec2 {
+    let s = rec.samples();
+    let pose = s[i].pose;
+    let mut acc = 0.0;
+    let mut target = s[s.len() - 1].pose.position();
+    for k in i + 1..s.len() {
+        acc += (s[k].pose.position() - s[k - 1].pose.position()).norm();
+        if acc >= dist {
+            target = s[k].pose.position();
+            break;
+        }
+    }
+    let g = pose.inverse_transform_point(target);
+    let n = g.norm();
+    if n < 1e-9 {
+        Vec2::new(1.0, 0.0)
+    } else {
+        g * (1.0 / n)
+    }
+}

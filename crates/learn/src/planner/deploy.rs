@@ -1,0 +1,319 @@
+//! The learned local planner: the trained network at 20 Hz with a 10 Hz scan history, a
+//! local goal 2.5 m along the global path, the safety check, and stop-then-reverse recovery.
+//!
+//! Safety check (Dyna-LfLH's, two details fixed knowingly): the command is rolled out as a
+//! unicycle for 20 steps of 0.01 s; the padded footprint (40 points on its outline) at the
+//! final pose is compared beam by beam with the scan extrapolated from the two most recent
+//! scans, ŝ = s_k + (s_k − s_{k−1})·(0.2 s / (t_k − t_{k−1})). A point farther from the sensor
+//! than its beam's extrapolated range is a predicted collision. The original multiplies the
+//! difference by the rollout's steps times the scan period (0.4 at 50 Hz, not 10) and measures
+//! the footprint points with |x| + |y|; here the extrapolation is over the rollout's 0.2 s and
+//! distances are Euclidean. Recovery: if the command is unsafe, stop (v = ω = 0) if standing
+//! still is predicted safe, otherwise back up at −0.2 m/s. With recovery off the network's
+//! command is applied as it is.
+
+use crate::planner::net::FastNet;
+use lflh_core::geom::integrate_unicycle;
+use lflh_core::{LidarSpec, Pose2, Scan, Twist, Vec2};
+use lflh_planners::path::local_goal;
+use lflh_planners::{LocalPlanner, Observation, PlannerFactory};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+/// Settings of the deployed planner.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeployConfig {
+    /// Local goal distance along the global path (m).
+    pub goal_distance: f64,
+    /// Safety check and stop-then-reverse recovery on or off.
+    pub recovery: bool,
+    /// Rollout of the safety check (s) and its step (s).
+    pub rollout_time: f64,
+    /// Step of the rollout (s).
+    pub rollout_dt: f64,
+    /// Half length and half width of the footprint (m).
+    pub footprint_half: [f64; 2],
+    /// Padding added on every side (m).
+    pub padding: f64,
+    /// Back-up speed of the recovery (m/s).
+    pub backup_speed: f64,
+    /// Speed limit (m/s).
+    pub v_max: f64,
+    /// Yaw-rate limit (rad/s).
+    pub omega_max: f64,
+}
+
+impl Default for DeployConfig {
+    fn default() -> Self {
+        DeployConfig {
+            goal_distance: 2.5,
+            recovery: true,
+            rollout_time: 0.2,
+            rollout_dt: 0.01,
+            footprint_half: [0.21, 0.165],
+            padding: 0.1,
+            backup_speed: -0.2,
+            v_max: 1.0,
+            omega_max: 1.57,
+        }
+    }
+}
+
+/// What the network needs from its training.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NetSpec {
+    /// Scans in the history (L).
+    pub history: usize,
+    /// History rate (Hz).
+    pub scan_rate_hz: f64,
+    /// Range clip of the inputs (m).
+    pub clip: f64,
+    /// Beams the network was trained on.
+    pub beams: usize,
+}
+
+/// Counts of what the safety layer did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SafetyCounts {
+    /// Control steps.
+    pub steps: u64,
+    /// Steps whose network command was predicted unsafe.
+    pub unsafe_commands: u64,
+    /// Steps that backed up.
+    pub backups: u64,
+}
+
+/// The learned local planner.
+pub struct LearnedPlanner {
+    name: String,
+    net: Arc<FastNet>,
+    spec: NetSpec,
+    cfg: DeployConfig,
+    history: VecDeque<(f64, Vec<f32>)>,
+    last: VecDeque<(f64, Vec<f32>)>,
+    scan_geometry: Option<(f64, f64, Pose2)>,
+    footprint: Vec<Vec2>,
+    /// What the safety layer did in this episode.
+    pub counts: SafetyCounts,
+}
+
+impl LearnedPlanner {
+    /// A planner around `net`.
+    pub fn new(
+        name: impl Into<String>,
+        net: Arc<FastNet>,
+        spec: NetSpec,
+        cfg: DeployConfig,
+    ) -> Self {
+        let [hx, hy] = [
+            cfg.footprint_half[0] + cfg.padding,
+            cfg.footprint_half[1] + cfg.padding,
+        ];
+        let mut footprint = Vec::with_capacity(40);
+        for k in 0..10 {
+            let f = k as f64 / 10.0;
+            footprint.push(Vec2::new(-hx + 2.0 * hx * f, -hy));
+            footprint.push(Vec2::new(hx, -hy + 2.0 * hy * f));
+            footprint.push(Vec2::new(hx - 2.0 * hx * f, hy));
+            footprint.push(Vec2::new(-hx, hy - 2.0 * hy * f));
+        }
+        LearnedPlanner {
+            name: name.into(),
+            net,
+            spec,
+            cfg,
+            history: VecDeque::new(),
+            last: VecDeque::new(),
+            scan_geometry: None,
+            footprint,
+            counts: SafetyCounts::default(),
+        }
+    }
+
+    /// The network's command for the current history and a goal unit vector.
+    pub fn network_command(&self, goal: Vec2) -> Twist {
+        let l = self.spec.history;
+        let oldest = self.history.front().map(|h| &h.1);
+        let Some(oldest) = oldest else {
+            return Twist::ZERO;
+        };
+        // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
+        let pad = l.saturating_sub(self.history.len());
+        let mut scans: Vec<&[f32]> = Vec::with_capacity(l);
+        for _ in 0..pad {
+            scans.push(oldest);
+        }
+        for h in &self.history {
+            scans.push(&h.1);
+        }
+        let y = self.net.forward(&scans, [goal.x as f32, goal.y as f32]);
+        Twist {
+            v: (y[0] as f64).clamp(-self.cfg.v_max, self.cfg.v_max),
+            omega: (y[1] as f64).clamp(-self.cfg.omega_max, self.cfg.omega_max),
+        }
+    }
+
+    /// The scan extrapolated `rollout_time` ahead from the two most recent ones.
+    fn predicted_scan(&self) -> Option<Vec<f32>> {
+        let (t1, s1) = self.last.back()?;
+        let Some((t0, s0)) = self.last.iter().rev().nth(1) else {
+            return Some(s1.clone());
+        };
+        let dt = t1 - t0;
+        if dt <= 1e-6 {
+            return Some(s1.clone());
+        }
+        let k = (self.cfg.rollout_time / dt) as f32;
+        Some(
+            s1.iter()
+                .zip(s0)
+                .map(|(&a, &b)| {
+                    if a.is_finite() && b.is_finite() {
+                        (a + (a - b) * k).max(0.0)
+                    } else {
+                        a
+                    }
+                })
+                .collect(),
+        )
+    }
+
+    /// Whether `cmd` is predicted collision-free.
+    pub fn is_safe(&self, cmd: Twist) -> bool {
+        let (Some(pred), Some((angle_min, inc, mount))) =
+            (self.predicted_scan(), self.scan_geometry)
+        else {
+            // No scan yet: nothing to check against.
+            return true;
+        };
+        let steps = (self.cfg.rollout_time / self.cfg.rollout_dt).round() as usize;
+        let mut pose = Pose2::default();
+        for _ in 0..steps {
+            pose = integrate_unicycle(&pose, cmd, self.cfg.rollout_dt);
+        }
+        self.footprint.iter().all(|p| {
+            let q = mount.inverse_transform_point(pose.transform_point(*p));
+            let k = ((q.y.atan2(q.x) - angle_min) / inc).floor();
+            if k < 0.0 || k as usize >= pred.len() {
+                return true;
+            }
+            (q.norm() as f32) <= pred[k as usize]
+        })
+    }
+}
+
+impl LocalPlanner for LearnedPlanner {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn reset(&mut self) {
+        self.history.clear();
+        self.last.clear();
+        self.scan_geometry = None;
+        self.counts = SafetyCounts::default();
+    }
+
+    fn on_scan(&mut self, scan: &Scan) {
+        // Non-finite ranges are "nothing within range" for a LiDAR driver.
+        let raw: Vec<f32> = scan
+            .ranges
+            .iter()
+            .map(|&r| {
+                if r.is_finite() {
+                    r
+                } else {
+                    scan.range_max as f32
+                }
+            })
+            .collect();
+        self.scan_geometry = Some((scan.angle_min, scan.angle_increment, scan.mount));
+        self.last.push_back((scan.stamp, raw.clone()));
+        while self.last.len() > 2 {
+            self.last.pop_front();
+        }
+        let due = match self.history.back() {
+            None => true,
+            Some((t, _)) => scan.stamp - t >= 1.0 / self.spec.scan_rate_hz - 1e-3,
+        };
+        if due {
+            let clip = self.spec.clip as f32;
+            // Resample to the trained beam count by nearest beam (identity at 720).
+            let n = raw.len();
+            let scaled: Vec<f32> = (0..self.spec.beams)
+                .map(|k| {
+                    let j = if self.spec.beams == n {
+                        k
+                    } else {
+                        ((k as f64 + 0.5) * n as f64 / self.spec.beams as f64) as usize
+                    };
+                    raw[j.min(n - 1)].min(clip) / clip
+                })
+                .collect();
+            self.history.push_back((scan.stamp, scaled));
+            while self.history.len() > self.spec.history {
+                self.history.pop_front();
+            }
+        }
+    }
+
+    fn plan(&mut self, obs: &Observation) -> Twist {
+        self.counts.steps += 1;
+        let pose = obs.odom.pose;
+        let target = local_goal(
+            obs.global_path,
+            pose.position(),
+            self.cfg.goal_distance,
+            obs.goal,
+        );
+        let g = pose.inverse_transform_point(target);
+        let goal = g.normalized().unwrap_or(Vec2::new(1.0, 0.0));
+        let cmd = self.network_command(goal);
+        if !self.cfg.recovery || self.is_safe(cmd) {
+            return cmd;
+        }
+        self.counts.unsafe_commands += 1;
+        if self.is_safe(Twist::ZERO) {
+            return Twist::ZERO;
+        }
+        self.counts.backups += 1;
+        Twist {
+            v: self.cfg.backup_speed,
+            omega: 0.0,
+        }
+    }
+}
+
+/// Makes learned planners that share one network.
+pub struct LearnedFactory {
+    /// Name in reports.
+    pub name: String,
+    /// The network.
+    pub net: Arc<FastNet>,
+    /// What it was trained on.
+    pub spec: NetSpec,
+    /// Deployment settings.
+    pub cfg: DeployConfig,
+}
+
+impl PlannerFactory for LearnedFactory {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn make(&self) -> Box<dyn LocalPlanner> {
+        Box::new(LearnedPlanner::new(
+            self.name.clone(),
+            self.net.clone(),
+            self.spec.clone(),
+            self.cfg.clone(),
+        ))
+    }
+}
+
+/// The LiDAR the planner expects by default (the simulator's).
+pub fn default_lidar() -> LidarSpec {
+    LidarSpec::default()
+}

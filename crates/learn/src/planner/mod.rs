@@ -1,0 +1,7 @@
+//! The learned planner: data points rendered from hallucinated obstacles, the Dyna-LfLH RNN
+//! and LfLH MLP, their training, and the deployed local planner with its safety check.
+
+pub mod data;
+pub mod deploy;
+pub mod net;
+pub mod train;

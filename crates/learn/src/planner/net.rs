@@ -1,0 +1,309 @@
+//! The planner networks (burn, for training) and their plain-Rust twins (for deployment).
+//!
+//! - Dyna-LfLH: a two-layer ReLU RNN, hidden 256, over the L scans (each scaled by 1/clip),
+//!   then leaky ReLU of the last hidden state, concatenated with the local goal, and a linear
+//!   layer to (v, ω);
+//! - LfLH: an MLP 722 → 256 → 256 → 2 (leaky ReLU) on the last scan and the goal.
+//!
+//! [`FastNet`] holds the same weights as plain f32 matrices: one control step runs without a
+//! tensor library, in a few hundred microseconds at most, and is what the deployed planner
+//! uses. The tests check that both give the same outputs.
+
+use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
+use burn::tensor::activation::{leaky_relu, relu};
+use burn::tensor::{Device, Tensor, TensorData};
+use serde::{Deserialize, Serialize};
+
+/// Which network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The Dyna-LfLH RNN over a scan history.
+    DynaLflh,
+    /// The LfLH MLP on one scan.
+    Lflh,
+    /// Behaviour cloning: the Dyna-LfLH network trained on an expert's data.
+    Bc,
+}
+
+impl Method {
+    /// Whether the method uses the RNN.
+    pub fn is_rnn(self) -> bool {
+        !matches!(self, Method::Lflh)
+    }
+}
+
+const HIDDEN: usize = 256;
+const SLOPE: f64 = 0.01;
+
+/// The Dyna-LfLH RNN.
+#[derive(Module, Debug)]
+pub struct Rnn {
+    in1: Linear,
+    rec1: Linear,
+    in2: Linear,
+    rec2: Linear,
+    out: Linear,
+}
+
+/// The LfLH MLP.
+#[derive(Module, Debug)]
+pub struct Mlp {
+    l1: Linear,
+    l2: Linear,
+    out: Linear,
+}
+
+/// A planner network of either kind.
+#[derive(Module, Debug)]
+pub struct PlannerNet {
+    rnn: Option<Rnn>,
+    mlp: Option<Mlp>,
+}
+
+impl PlannerNet {
+    /// A fresh network for `beams`-beam scans.
+    pub fn new(method: Method, beams: usize, device: &Device) -> Self {
+        if method.is_rnn() {
+            PlannerNet {
+                rnn: Some(Rnn {
+                    in1: LinearConfig::new(beams, HIDDEN).init(device),
+                    rec1: LinearConfig::new(HIDDEN, HIDDEN)
+                        .with_bias(false)
+                        .init(device),
+                    in2: LinearConfig::new(HIDDEN, HIDDEN).init(device),
+                    rec2: LinearConfig::new(HIDDEN, HIDDEN)
+                        .with_bias(false)
+                        .init(device),
+                    out: LinearConfig::new(HIDDEN + 2, 2).init(device),
+                }),
+                mlp: None,
+            }
+        } else {
+            PlannerNet {
+                rnn: None,
+                mlp: Some(Mlp {
+                    l1: LinearConfig::new(beams + 2, HIDDEN).init(device),
+                    l2: LinearConfig::new(HIDDEN, HIDDEN).init(device),
+                    out: LinearConfig::new(HIDDEN, 2).init(device),
+                }),
+            }
+        }
+    }
+
+    /// (v, ω) [B, 2] from scans [B, L, beams] (already scaled to 0 … 1) and goals [B, 2].
+    pub fn forward(&self, scans: Tensor<3>, goal: Tensor<2>) -> Tensor<2> {
+        let [b, l, beams] = scans.dims();
+        if let Some(r) = &self.rnn {
+            let dev = scans.device();
+            let mut h1 = Tensor::<2>::zeros([b, HIDDEN], &dev);
+            let mut h2 = Tensor::<2>::zeros([b, HIDDEN], &dev);
+            for t in 0..l {
+                let x = scans
+                    .clone()
+                    .slice([0..b, t..t + 1, 0..beams])
+                    .reshape([b, beams]);
+                h1 = relu(r.in1.forward(x) + r.rec1.forward(h1));
+                h2 = relu(r.in2.forward(h1.clone()) + r.rec2.forward(h2));
+            }
+            let z = Tensor::cat(vec![leaky_relu(h2, SLOPE), goal], 1);
+            r.out.forward(z)
+        } else {
+            let m = self.mlp.as_ref().expect("one of the two");
+            let x = scans.slice([0..b, l - 1..l, 0..beams]).reshape([b, beams]);
+            let z = Tensor::cat(vec![x, goal], 1);
+            let z = leaky_relu(m.l1.forward(z), SLOPE);
+            let z = leaky_relu(m.l2.forward(z), SLOPE);
+            m.out.forward(z)
+        }
+    }
+
+    /// The plain-Rust copy of the weights.
+    pub fn fast(&self) -> FastNet {
+        let dense = |l: &Linear| Dense::from_linear(l);
+        match (&self.rnn, &self.mlp) {
+            (Some(r), _) => FastNet::Rnn {
+                in1: dense(&r.in1),
+                rec1: dense(&r.rec1),
+                in2: dense(&r.in2),
+                rec2: dense(&r.rec2),
+                out: dense(&r.out),
+            },
+            (None, Some(m)) => FastNet::Mlp {
+                l1: dense(&m.l1),
+                l2: dense(&m.l2),
+                out: dense(&m.out),
+            },
+            _ => unreachable!("a network has one of the two"),
+        }
+    }
+}
+
+/// A dense layer y = W x + b with W stored row by row (one row per output).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dense {
+    /// Inputs.
+    pub inputs: usize,
+    /// Outputs.
+    pub outputs: usize,
+    /// W, outputs × inputs.
+    pub w: Vec<f32>,
+    /// b (zeros when the layer has none).
+    pub b: Vec<f32>,
+}
+
+impl Dense {
+    fn from_linear(l: &Linear) -> Self {
+        // burn stores the weight as [inputs, outputs].
+        let w = l.weight.val();
+        let [inputs, outputs] = w.dims();
+        let wt: Vec<f32> = w.to_data().try_to_vec::<f32>().expect("f32 weights");
+        let mut rows = vec![0f32; inputs * outputs];
+        for i in 0..inputs {
+            for o in 0..outputs {
+                rows[o * inputs + i] = wt[i * outputs + o];
+            }
+        }
+        let b = match &l.bias {
+            Some(b) => b.val().to_data().try_to_vec::<f32>().expect("f32 bias"),
+            None => vec![0.0; outputs],
+        };
+        Dense {
+            inputs,
+            outputs,
+            w: rows,
+            b,
+        }
+    }
+
+    /// y += W x (y must hold the bias or a running sum).
+    #[inline]
+    fn accumulate(&self, x: &[f32], y: &mut [f32]) {
+        debug_assert_eq!(x.len(), self.inputs);
+        for (o, yo) in y.iter_mut().enumerate() {
+            let row = &self.w[o * self.inputs..(o + 1) * self.inputs];
+            *yo += dot(row, x);
+        }
+    }
+
+    /// y = W x + b.
+    pub fn apply(&self, x: &[f32], y: &mut [f32]) {
+        y.copy_from_slice(&self.b);
+        self.accumulate(x, y);
+    }
+}
+
+/// A dot product written so that the compiler vectorises it (eight independent sums).
+#[inline]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 8];
+    let n = a.len() / 8 * 8;
+    for (ca, cb) in a[..n].chunks_exact(8).zip(b[..n].chunks_exact(8)) {
+        for k in 0..8 {
+            acc[k] += ca[k] * cb[k];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for k in n..a.len() {
+        s += a[k] * b[k];
+    }
+    s
+}
+
+/// The network as plain matrices, for deployment.
+#[derive(Debug, Clone, PartialEq)]
+pub enum FastNet {
+    /// Dyna-LfLH RNN.
+    Rnn {
+        /// Input projection of layer 1.
+        in1: Dense,
+        /// Recurrence of layer 1.
+        rec1: Dense,
+        /// Input projection of layer 2.
+        in2: Dense,
+        /// Recurrence of layer 2.
+        rec2: Dense,
+        /// Output layer on [leaky ReLU(h₂), goal].
+        out: Dense,
+    },
+    /// LfLH MLP.
+    Mlp {
+        /// First layer on [scan, goal].
+        l1: Dense,
+        /// Second layer.
+        l2: Dense,
+        /// Output layer.
+        out: Dense,
+    },
+}
+
+fn leaky(v: &mut [f32]) {
+    for x in v {
+        if *x < 0.0 {
+            *x *= SLOPE as f32;
+        }
+    }
+}
+
+impl FastNet {
+    /// (v, ω) for one data point: `scans` are L scaled scans, oldest first.
+    pub fn forward(&self, scans: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
+        match self {
+            FastNet::Rnn {
+                in1,
+                rec1,
+                in2,
+                rec2,
+                out,
+            } => {
+                let mut h1 = vec![0f32; HIDDEN];
+                let mut h2 = vec![0f32; HIDDEN];
+                let mut a = vec![0f32; HIDDEN];
+                for x in scans {
+                    in1.apply(x, &mut a);
+                    rec1.accumulate(&h1, &mut a);
+                    for (h, v) in h1.iter_mut().zip(&a) {
+                        *h = v.max(0.0);
+                    }
+                    in2.apply(&h1, &mut a);
+                    rec2.accumulate(&h2, &mut a);
+                    for (h, v) in h2.iter_mut().zip(&a) {
+                        *h = v.max(0.0);
+                    }
+                }
+                leaky(&mut h2);
+                h2.extend_from_slice(&goal);
+                let mut y = [0f32; 2];
+                out.apply(&h2, &mut y);
+                y
+            }
+            FastNet::Mlp { l1, l2, out } => {
+                let mut x = scans.last().expect("one scan").to_vec();
+                x.extend_from_slice(&goal);
+                let mut a = vec![0f32; HIDDEN];
+                l1.apply(&x, &mut a);
+                leaky(&mut a);
+                let mut b = vec![0f32; HIDDEN];
+                l2.apply(&a, &mut b);
+                leaky(&mut b);
+                let mut y = [0f32; 2];
+                out.apply(&b, &mut y);
+                y
+            }
+        }
+    }
+}
+
+/// Scans [B, L, beams] as a tensor, scaled by 1/clip.
+pub fn scans_tensor(
+    scans: &[f32],
+    b: usize,
+    l: usize,
+    beams: usize,
+    clip: f32,
+    device: &Device,
+) -> Tensor<3> {
+    let v: Vec<f32> = scans.iter().map(|r| r / clip).collect();
+    Tensor::from_data(TensorData::new(v, [b, l, beams]), device)
+}

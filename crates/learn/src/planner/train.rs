@@ -1,0 +1,239 @@
+//! Training a planner network on rendered data points: Adam on the mean squared error of
+//! (v, ω), a held-out validation loss per epoch, atomic checkpoints and exact resume.
+
+use crate::planner::data::{DatasetConfig, PlannerDataset};
+use crate::planner::net::{Method, PlannerNet, scans_tensor};
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
+use burn::tensor::{Device, Tensor, TensorData};
+use lflh_core::rng::rng_for;
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A planner training run's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerTrainConfig {
+    /// Network and data: Dyna-LfLH (RNN), LfLH (MLP) or BC (RNN on expert data).
+    pub method: Method,
+    /// Data points per batch.
+    pub batch_size: usize,
+    /// Passes over the training data.
+    pub epochs: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Seed of initialisation and shuffling.
+    pub seed: u64,
+    /// The data points.
+    pub dataset: DatasetConfig,
+}
+
+impl Default for PlannerTrainConfig {
+    fn default() -> Self {
+        PlannerTrainConfig {
+            method: Method::DynaLflh,
+            batch_size: 256,
+            epochs: 4,
+            learning_rate: 1e-3,
+            seed: 0,
+            dataset: DatasetConfig::default(),
+        }
+    }
+}
+
+/// Loss figures of one epoch.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EpochLoss {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Mean training loss, (v − v̂)² + (ω − ω̂)².
+    pub train: f64,
+    /// Validation loss (no augmentation).
+    pub validation: f64,
+}
+
+/// A checkpoint problem.
+#[derive(Debug, thiserror::Error)]
+#[error("checkpoint {path}: {message}")]
+pub struct CheckpointError {
+    /// File or directory.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub message: String,
+}
+
+/// A planner network with its optimiser and progress.
+pub struct PlannerTrainer {
+    /// Settings.
+    pub cfg: PlannerTrainConfig,
+    /// Beams per scan.
+    pub beams: usize,
+    /// The network.
+    pub net: PlannerNet,
+    optim: ModuleOptimizer,
+    device: Device,
+    /// Epochs done.
+    pub epoch: usize,
+    /// Losses per epoch.
+    pub history: Vec<EpochLoss>,
+}
+
+/// A fresh network whose weights depend only on `seed` (see [`crate::halluc::model::Encoder::seeded`]).
+fn seeded_net(method: Method, beams: usize, seed: u64, device: &Device) -> PlannerNet {
+    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _g = INIT.lock().unwrap_or_else(|e| e.into_inner());
+    device.seed(seed);
+    let net = PlannerNet::new(method, beams, device);
+    // Parameters are drawn lazily: touch them all under the lock.
+    let _ = net.forward(
+        Tensor::<3>::zeros([1, 1, beams], device),
+        Tensor::<2>::zeros([1, 2], device),
+    );
+    net
+}
+
+impl PlannerTrainer {
+    /// A new run on `device` (an autodiff device for training).
+    pub fn new(cfg: PlannerTrainConfig, beams: usize, device: Device) -> Self {
+        let net = seeded_net(cfg.method, beams, cfg.seed, &device);
+        PlannerTrainer {
+            net,
+            optim: AdamConfig::new().init(),
+            device,
+            epoch: 0,
+            history: Vec::new(),
+            beams,
+            cfg,
+        }
+    }
+
+    fn loss(
+        &self,
+        data: &PlannerDataset,
+        idx: &[usize],
+        epoch: u64,
+        augment: bool,
+    ) -> (Tensor<1>, usize) {
+        let b = data.render(idx, epoch, augment);
+        let l = data.config().history;
+        let x = scans_tensor(
+            &b.scans,
+            b.len,
+            l,
+            self.beams,
+            data.config().clip as f32,
+            &self.device,
+        );
+        let g = Tensor::<2>::from_data(TensorData::new(b.goal, [b.len, 2]), &self.device);
+        let y = Tensor::<2>::from_data(TensorData::new(b.cmd, [b.len, 2]), &self.device);
+        let p = self.net.forward(x, g);
+        ((p - y).square().sum_dim(1).mean().reshape([1]), b.len)
+    }
+
+    /// One pass over `train` (shuffled by (seed, epoch)), then the loss on `val`.
+    /// `progress` gets the number of data points done after each batch.
+    pub fn epoch(
+        &mut self,
+        data: &PlannerDataset,
+        train: &[usize],
+        val: &[usize],
+        progress: &mut dyn FnMut(usize, f64),
+    ) -> EpochLoss {
+        let e = self.epoch as u64;
+        let mut order = train.to_vec();
+        order.shuffle(&mut rng_for(self.cfg.seed, &[21, e]));
+        let (mut sum, mut n) = (0.0, 0usize);
+        for chunk in order.chunks(self.cfg.batch_size.max(1)) {
+            let (loss, k) = self.loss(data, chunk, e, true);
+            let v = loss.clone().into_scalar::<f32>() as f64;
+            sum += v * k as f64;
+            n += k;
+            let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+            let net = std::mem::replace(
+                &mut self.net,
+                PlannerNet::new(self.cfg.method, 1, &self.device),
+            );
+            self.net = self.optim.step(self.cfg.learning_rate, net, grads);
+            progress(k, v);
+        }
+        let validation = self.validation(data, val);
+        let l = EpochLoss {
+            epoch: self.epoch,
+            train: sum / n.max(1) as f64,
+            validation,
+        };
+        self.history.push(l);
+        self.epoch += 1;
+        l
+    }
+
+    /// Mean loss over `val`, rendered without augmentation.
+    pub fn validation(&self, data: &PlannerDataset, val: &[usize]) -> f64 {
+        let (mut sum, mut n) = (0.0, 0usize);
+        for chunk in val.chunks(1024) {
+            let (loss, k) = self.loss(data, chunk, 0, false);
+            sum += loss.into_scalar::<f32>() as f64 * k as f64;
+            n += k;
+        }
+        if n == 0 { f64::NAN } else { sum / n as f64 }
+    }
+
+    /// Writes the checkpoint directory atomically (weights as burnpack with the optimiser
+    /// state, a safetensors copy, and `state.json`).
+    pub fn save(&self, dir: &Path) -> Result<(), CheckpointError> {
+        let state = serde_json::json!({
+            "epoch": self.epoch,
+            "beams": self.beams,
+            "config": self.cfg,
+            "history": self.history,
+        });
+        crate::ckpt::write_dir(dir, |tmp| {
+            let mut s = BurnpackStore::from_file(tmp.join("model.bpk"));
+            self.net.save_into(&mut s).map_err(|e| format!("{e:?}"))?;
+            let mut s = SafetensorsStore::from_file(tmp.join("model.safetensors"));
+            self.net.save_into(&mut s).map_err(|e| format!("{e:?}"))?;
+            self.optim
+                .save(tmp.join("optimizer.bpk"))
+                .map_err(|e| format!("{e:?}"))?;
+            std::fs::write(
+                tmp.join("state.json"),
+                serde_json::to_vec_pretty(&state).expect("json"),
+            )
+            .map_err(|e| e.to_string())
+        })
+        .map_err(|(path, message)| CheckpointError { path, message })
+    }
+
+    /// Restores a checkpoint written by [`PlannerTrainer::save`] onto `device`.
+    pub fn load(dir: &Path, device: Device) -> Result<Self, CheckpointError> {
+        let err = |p: &Path, m: String| CheckpointError {
+            path: p.to_path_buf(),
+            message: m,
+        };
+        let sp = dir.join("state.json");
+        let text = std::fs::read_to_string(&sp).map_err(|e| err(&sp, e.to_string()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| err(&sp, e.to_string()))?;
+        let cfg: PlannerTrainConfig = serde_json::from_value(v["config"].clone())
+            .map_err(|e| err(&sp, format!("bad config: {e}")))?;
+        let beams = v["beams"]
+            .as_u64()
+            .ok_or_else(|| err(&sp, "no beam count".into()))? as usize;
+        let mut t = PlannerTrainer::new(cfg, beams, device);
+        t.epoch = v["epoch"]
+            .as_u64()
+            .ok_or_else(|| err(&sp, "no epoch".into()))? as usize;
+        t.history =
+            serde_json::from_value(v["history"].clone()).map_err(|e| err(&sp, e.to_string()))?;
+        let wp = dir.join("model.bpk");
+        let mut s = BurnpackStore::from_file(&wp);
+        t.net
+            .load_from(&mut s)
+            .map_err(|e| err(&wp, format!("{e:?}")))?;
+        let op = dir.join("optimizer.bpk");
+        let o = std::mem::replace(&mut t.optim, AdamConfig::new().init());
+        t.optim = o.load(&op).map_err(|e| err(&op, format!("{e:?}")))?;
+        Ok(t)
+    }
+}

@@ -1,0 +1,294 @@
+//! The learned planner's pieces against independent truths: rendered scans against the
+//! geometry of a disc, the goal against the recorded path, the plain-Rust network against
+//! burn's, checkpoints, and the safety check against obvious scenes.
+
+use lflh_core::explore::{ExploreConfig, explore};
+use lflh_core::recording::Recording;
+use lflh_core::robot::RobotConfig;
+use lflh_core::{LidarSpec, Pose2, Scan, Twist, Vec2};
+use lflh_learn::Device;
+use lflh_learn::decoder::{Obstacle, Shape};
+use lflh_learn::halluc::sample::ObstacleSet;
+use lflh_learn::planner::data::{DatasetConfig, PlannerDataset, Source, goal_at};
+use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
+use lflh_learn::planner::net::{Method, PlannerNet, scans_tensor};
+use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
+use lflh_planners::LocalPlanner;
+use std::sync::Arc;
+
+fn recording(seconds: f64) -> Recording {
+    explore(
+        &ExploreConfig::default(),
+        &RobotConfig::default(),
+        seconds,
+        9,
+        &mut |_| {},
+    )
+    .unwrap()
+}
+
+fn sets_at(windows: &[usize]) -> Vec<ObstacleSet> {
+    windows
+        .iter()
+        .map(|&w| ObstacleSet {
+            window: w,
+            sample: 0,
+            obstacles: vec![Obstacle {
+                p0: [2.0, 0.3],
+                v: [0.0, -0.5],
+                shape: Shape::Circle(0.5),
+            }],
+        })
+        .collect()
+}
+
+#[test]
+fn rendered_scans_match_the_disc_geometry() {
+    let rec = recording(30.0);
+    let cfg = DatasetConfig {
+        noise_std: 0.0,
+        ..DatasetConfig::default()
+    };
+    let spec = LidarSpec::default();
+    let (data, skipped) = PlannerDataset::new(
+        rec.clone(),
+        sets_at(&[200, 400, 5]),
+        cfg.clone(),
+        spec.clone(),
+    )
+    .unwrap();
+    assert_eq!(skipped, 1, "window 5 has no 0.4 s of history");
+    let i = data
+        .items()
+        .iter()
+        .position(|it| it.source == Source::Hallucinated(0))
+        .unwrap();
+    let (scans, goal, cmd) = data.render_one(i, 0, false);
+    assert_eq!(scans.len(), 5 * 720);
+    let s = rec.samples();
+    for h in 0..5 {
+        // Independent truth: the range along each beam to the disc, by solving the
+        // ray-circle quadratic in the frame of the window's t = 0.
+        let k = 200 - (4 - h) * 5;
+        let tau = s[k].t - s[200].t;
+        let c = Vec2::new(2.0, 0.3 - 0.5 * tau);
+        let pose = s[200].pose.relative(&s[k].pose);
+        let sensor = spec.sensor_pose(&pose);
+        let mut hits = 0;
+        for b in 0..720 {
+            let a = sensor.yaw + spec.beam_angle(b);
+            let d = Vec2::new(a.cos(), a.sin());
+            let o = sensor.position() - c;
+            let bq = o.x * d.x + o.y * d.y;
+            let disc = bq * bq - (o.norm_sq() - 0.25);
+            let truth = if disc >= 0.0 && -bq - disc.sqrt() > 0.0 {
+                hits += 1;
+                (-bq - disc.sqrt()).min(5.0)
+            } else {
+                5.0
+            };
+            let got = scans[h * 720 + b] as f64;
+            assert!(
+                (got - truth).abs() < 1e-4,
+                "scan {h} beam {b}: {got} vs {truth}"
+            );
+        }
+        assert!(hits > 10);
+    }
+    let g = goal_at(&rec, 200, 2.5);
+    assert_eq!(goal, [g.x as f32, g.y as f32]);
+    assert!((g.norm() - 1.0).abs() < 1e-9);
+    assert_eq!(cmd, [s[200].cmd.v as f32, s[200].cmd.omega as f32]);
+
+    // Augmented renders: noise, extras and mirrors, reproducible per (seed, epoch, item).
+    let a = data.render_one(i, 3, true);
+    assert_eq!(a, data.render_one(i, 3, true));
+    assert_ne!(a, data.render_one(i, 4, true));
+    assert!(a.0.iter().all(|r| *r >= 0.0 && r.is_finite()));
+}
+
+#[test]
+fn the_goal_points_along_the_recorded_path() {
+    let rec = recording(30.0);
+    let s = rec.samples();
+    for i in [100, 700, 1200] {
+        let g = goal_at(&rec, i, 2.5);
+        // Brute force: the first later sample 2.5 m of path away.
+        let mut acc = 0.0;
+        let mut k = i;
+        while acc < 2.5 {
+            k += 1;
+            acc += (s[k].pose.position() - s[k - 1].pose.position()).norm();
+        }
+        let want = s[i].pose.inverse_transform_point(s[k].pose.position());
+        let want = want * (1.0 / want.norm());
+        assert!((g - want).norm() < 1e-9);
+    }
+}
+
+#[test]
+fn the_plain_network_equals_burns() {
+    let device = Device::default();
+    for method in [Method::DynaLflh, Method::Lflh] {
+        let net = PlannerNet::new(method, 720, &device);
+        let fast = net.fast();
+        let mut rng = lflh_core::rng::rng_for(3, &[]);
+        use rand::RngExt;
+        let l = if method == Method::Lflh { 1 } else { 5 };
+        let scans: Vec<f32> = (0..2 * l * 720)
+            .map(|_| rng.random_range(0.0..5.0f32))
+            .collect();
+        let goal = [0.6f32, -0.8, -1.0, 0.0];
+        let x = scans_tensor(&scans, 2, l, 720, 5.0, &device);
+        let g = burn::tensor::Tensor::<2>::from_data(
+            burn::tensor::TensorData::new(goal.to_vec(), [2, 2]),
+            &device,
+        );
+        let y: Vec<f32> = net.forward(x, g).to_data().try_to_vec().unwrap();
+        for b in 0..2 {
+            let scaled: Vec<Vec<f32>> = (0..l)
+                .map(|t| {
+                    scans[(b * l + t) * 720..(b * l + t + 1) * 720]
+                        .iter()
+                        .map(|r| r / 5.0)
+                        .collect()
+                })
+                .collect();
+            let refs: Vec<&[f32]> = scaled.iter().map(|v| v.as_slice()).collect();
+            let f = fast.forward(&refs, [goal[2 * b], goal[2 * b + 1]]);
+            for k in 0..2 {
+                assert!(
+                    (f[k] - y[2 * b + k]).abs() < 1e-5,
+                    "{method:?}: {f:?} vs {:?}",
+                    &y[2 * b..2 * b + 2]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn training_lowers_the_validation_loss_and_resumes_exactly() {
+    let rec = recording(120.0);
+    let windows: Vec<usize> = (40..rec.len() - 130).step_by(7).collect();
+    let mut sets = sets_at(&windows);
+    // Vary the obstacle so that the data is not one scene.
+    for (k, s) in sets.iter_mut().enumerate() {
+        s.obstacles[0].p0[1] = if k % 2 == 0 { 0.9 } else { -0.9 };
+    }
+    let cfg = PlannerTrainConfig {
+        epochs: 3,
+        batch_size: 64,
+        ..Default::default()
+    };
+    let (data, _) =
+        PlannerDataset::new(rec, sets, cfg.dataset.clone(), LidarSpec::default()).unwrap();
+    let (train, val) = data.split();
+    assert!(!val.is_empty() && train.len() > 5 * val.len());
+    let device = Device::default().autodiff();
+    let mut t = PlannerTrainer::new(cfg.clone(), 720, device.clone());
+    let before = t.validation(&data, &val);
+    t.epoch(&data, &train, &val, &mut |_, _| {});
+    let dir = tempfile::tempdir().unwrap();
+    t.save(&dir.path().join("ck")).unwrap();
+    let mut r = PlannerTrainer::load(&dir.path().join("ck"), device).unwrap();
+    let a = t.epoch(&data, &train, &val, &mut |_, _| {});
+    let b = r.epoch(&data, &train, &val, &mut |_, _| {});
+    assert_eq!(a, b, "a resumed run continues exactly");
+    assert!(
+        a.validation < 0.5 * before,
+        "validation loss {before} → {}",
+        a.validation
+    );
+}
+
+fn scan_with(ranges: Vec<f32>, stamp: f64) -> Scan {
+    let spec = LidarSpec::default();
+    let mut s = Scan::empty(&spec);
+    s.stamp = stamp;
+    s.ranges = ranges;
+    s
+}
+
+#[test]
+fn the_safety_check_sees_walls_and_approaching_obstacles() {
+    let net = PlannerNet::new(Method::DynaLflh, 720, &Device::default()).fast();
+    let spec = NetSpec {
+        history: 5,
+        scan_rate_hz: 10.0,
+        clip: 5.0,
+        beams: 720,
+    };
+    let mk = || {
+        LearnedPlanner::new(
+            "t",
+            Arc::new(net.clone()),
+            spec.clone(),
+            DeployConfig::default(),
+        )
+    };
+    // Open space: everything is safe.
+    let mut p = mk();
+    p.on_scan(&scan_with(vec![30.0; 720], 0.0));
+    p.on_scan(&scan_with(vec![30.0; 720], 0.02));
+    assert!(p.is_safe(Twist { v: 1.0, omega: 0.0 }));
+    // A wall 0.45 m ahead of the sensor: driving at 1 m/s for 0.2 s puts the padded front
+    // (0.31 m ahead of the centre) into it; standing still does not.
+    let spec_l = LidarSpec::default();
+    let wall: Vec<f32> = (0..720)
+        .map(|k| {
+            let a = spec_l.beam_angle(k);
+            if a.cos() > 0.2 {
+                (0.45 / a.cos()) as f32
+            } else {
+                30.0
+            }
+        })
+        .collect();
+    let mut p = mk();
+    p.on_scan(&scan_with(wall.clone(), 0.0));
+    p.on_scan(&scan_with(wall.clone(), 0.02));
+    assert!(!p.is_safe(Twist { v: 1.0, omega: 0.0 }));
+    assert!(p.is_safe(Twist::ZERO));
+    // Backing away is safe.
+    assert!(p.is_safe(Twist {
+        v: -0.2,
+        omega: 0.0
+    }));
+    // The same wall approaching at 2 m/s (0.04 m per 0.02 s scan): standing still is unsafe
+    // too, since in 0.2 s it will have come 0.4 m closer.
+    let mut p = mk();
+    let near: Vec<f32> = wall
+        .iter()
+        .map(|r| if *r < 29.0 { r + 0.04 } else { *r })
+        .collect();
+    p.on_scan(&scan_with(near, 0.0));
+    p.on_scan(&scan_with(wall, 0.02));
+    assert!(!p.is_safe(Twist::ZERO));
+    // In plan(): unsafe command and unsafe stop → back up.
+    let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
+    let scan = scan_with(vec![30.0; 720], 0.04);
+    let obs = lflh_planners::Observation {
+        time: 0.0,
+        scan: &scan,
+        odom: lflh_planners::Odometry {
+            pose: Pose2::default(),
+            twist: Twist::ZERO,
+        },
+        global_path: &path,
+        goal: Vec2::new(10.0, 0.0),
+    };
+    let cmd = p.plan(&obs);
+    let raw = p.network_command(Vec2::new(1.0, 0.0));
+    if p.is_safe(raw) {
+        assert_eq!(cmd, raw);
+    } else {
+        assert_eq!(
+            cmd,
+            Twist {
+                v: -0.2,
+                omega: 0.0
+            }
+        );
+    }
+}
