@@ -459,7 +459,7 @@ fn halluc(figures: &mut serde_json::Map<String, serde_json::Value>) -> Result<()
 }
 
 fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize) -> Result<()> {
-    use lflh_learn::planner::data::{DatasetConfig, PlannerDataset};
+    use lflh_learn::planner::data::{DatasetConfig, PlannerDataset, PointSource};
     use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
     use lflh_learn::planner::net::{Method, PlannerNet};
     use lflh_planners::{Observation, Odometry};

@@ -25,6 +25,8 @@ pub struct PlannersConfig {
     pub dwa: DwaConfig,
     /// Log-MPPI and plain MPPI.
     pub mppi: MppiConfig,
+    /// The privileged expert of behaviour cloning.
+    pub expert: lflh_planners::expert::ExpertConfig,
     /// Learned planners (`dyna-lflh:DIR`, `lflh:DIR`, `bc:DIR`): goal, safety check, recovery.
     pub learned: lflh_learn::planner::deploy::DeployConfig,
 }

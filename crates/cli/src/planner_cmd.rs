@@ -8,7 +8,8 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use lflh_learn::Device;
-use lflh_learn::planner::data::PlannerDataset;
+use lflh_learn::planner::bc::{DemoDataset, collect, demo_csv, parse_demo_csv};
+use lflh_learn::planner::data::{PlannerDataset, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory, NetSpec};
 use lflh_learn::planner::net::Method;
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
@@ -22,6 +23,44 @@ use std::time::Instant;
 pub enum PlannerCommand {
     /// Train a planner network on scans rendered from hallucinated obstacles.
     Train(TrainArgs),
+    /// Drive the privileged expert in random dynamic fields and record its demonstrations
+    /// (for `planner train --method bc`).
+    ExpertData(ExpertDataArgs),
+    /// Export a trained network as ONNX (inputs: raw ranges and goal; output: v, ω) and its
+    /// weights as safetensors.
+    Export(ExportArgs),
+}
+
+/// Arguments of `planner expert-data`.
+#[derive(Debug, Args)]
+pub struct ExpertDataArgs {
+    /// Simulated hours of driving.
+    #[arg(long, default_value_t = 8.7)]
+    pub hours: f64,
+    /// Seed of the fields.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Output CSV (one demonstration point per row).
+    #[arg(long, value_name = "FILE", default_value = "runs/bc/demos.csv")]
+    pub out: PathBuf,
+    /// TOML config (sections [field], [planners.expert], [sim]).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Arguments of `planner export`.
+#[derive(Debug, Args)]
+pub struct ExportArgs {
+    /// A training directory (its best/ checkpoint) or a checkpoint directory.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Output ONNX file [default: <model>/planner.onnx]; the weights go beside it
+    /// (.safetensors).
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
 }
 
 /// The method on the command line.
@@ -31,6 +70,9 @@ pub enum MethodArg {
     DynaLflh,
     /// LfLH: MLP on one scan.
     Lflh,
+    /// Behaviour cloning: the Dyna-LfLH network on the privileged expert's demonstrations
+    /// (`planner expert-data`).
+    Bc,
 }
 
 /// Arguments of `planner train`.
@@ -52,6 +94,9 @@ pub struct TrainArgs {
         default_value = "runs/halluc/dynamic-1/samples.csv"
     )]
     pub samples: PathBuf,
+    /// Demonstrations for --method bc (CSV from `planner expert-data`).
+    #[arg(long, value_name = "FILE", default_value = "runs/bc/demos.csv")]
+    pub demos: PathBuf,
     /// Epochs [default: planner_train.epochs].
     #[arg(long)]
     pub epochs: Option<usize>,
@@ -77,6 +122,8 @@ pub struct TrainArgs {
 pub fn run(cmd: &PlannerCommand) -> Result<()> {
     match cmd {
         PlannerCommand::Train(a) => train(a),
+        PlannerCommand::Export(a) => export(a),
+        PlannerCommand::ExpertData(a) => expert_data(a),
     }
 }
 
@@ -86,6 +133,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     cfg.method = match a.method {
         MethodArg::DynaLflh => Method::DynaLflh,
         MethodArg::Lflh => Method::Lflh,
+        MethodArg::Bc => Method::Bc,
     };
     if cfg.method == Method::Lflh {
         cfg.dataset.history = 1;
@@ -103,20 +151,44 @@ fn train(a: &TrainArgs) -> Result<()> {
         cfg.seed = s;
     }
     cfg.dataset.validate().map_err(anyhow::Error::msg)?;
-    let rec = lflh_io::read_recording(&a.recording)?;
-    let text = std::fs::read_to_string(&a.samples)
-        .with_context(|| format!("cannot read {}", a.samples.display()))?;
-    let sets = parse_sets_csv(&text, &a.samples)?;
-    let (data, skipped) =
-        PlannerDataset::new(rec, sets, cfg.dataset.clone(), file_cfg.sim.lidar.clone())
-            .map_err(|e| anyhow::anyhow!("{}: {e}", a.samples.display()))?;
+    let data: Box<dyn PointSource> = if cfg.method == Method::Bc {
+        let text = std::fs::read_to_string(&a.demos).with_context(|| {
+            format!(
+                "cannot read {} (record it with `dyna-lflh planner expert-data`)",
+                a.demos.display()
+            )
+        })?;
+        let points = parse_demo_csv(&text, &a.demos).map_err(anyhow::Error::msg)?;
+        let ds = DemoDataset::new(
+            points,
+            &file_cfg.field,
+            &file_cfg.global_planner,
+            cfg.dataset.clone(),
+            file_cfg.sim.lidar.clone(),
+        )
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.demos.display()))?;
+        eprintln!("{} demonstration points of {}", ds.len(), a.demos.display());
+        Box::new(ds)
+    } else {
+        let rec = lflh_io::read_recording(&a.recording)?;
+        let text = std::fs::read_to_string(&a.samples)
+            .with_context(|| format!("cannot read {}", a.samples.display()))?;
+        let sets = parse_sets_csv(&text, &a.samples)?;
+        let (ds, skipped) =
+            PlannerDataset::new(rec, sets, cfg.dataset.clone(), file_cfg.sim.lidar.clone())
+                .map_err(|e| anyhow::anyhow!("{}: {e}", a.samples.display()))?;
+        eprintln!(
+            "{} data points ({skipped} sets without enough history skipped)",
+            ds.len()
+        );
+        Box::new(ds)
+    };
+    let data = data.as_ref();
     let (train_idx, val_idx) = data.split();
     eprintln!(
-        "{} data points ({} training, {} validation; {} sets without enough history skipped)",
-        data.len(),
+        "{} training and {} validation data points",
         train_idx.len(),
-        val_idx.len(),
-        skipped
+        val_idx.len()
     );
     let ckpt = a.out.join("checkpoint");
     let device = Device::default().autodiff();
@@ -158,7 +230,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     let first = t.epoch;
     while t.epoch < t.cfg.epochs {
         let e = t.epoch;
-        let l = t.epoch(&data, &train_idx, &val_idx, &mut |k, loss| {
+        let l = t.epoch(data, &train_idx, &val_idx, &mut |k, loss| {
             bar.inc(k as u64);
             bar.set_message(format!("epoch {e} loss {loss:.4}"));
         });
@@ -201,6 +273,89 @@ fn train(a: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
+fn expert_data(a: &ExpertDataArgs) -> Result<()> {
+    let cfg = Config::from_arg(a.config.as_deref())?;
+    if !(a.hours > 0.0 && a.hours.is_finite()) {
+        bail!("--hours must be a positive number (got {})", a.hours);
+    }
+    let bar = if a.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(1000)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "[{elapsed_precise}] [{bar:30}] {percent:>3}% of the simulated hours, eta {eta}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    let start = Instant::now();
+    let (points, rep) = collect(
+        a.hours * 3600.0,
+        a.seed,
+        &cfg.field,
+        &cfg.global_planner,
+        &cfg.planners.expert,
+        &cfg.sim,
+        cfg.planners.learned.goal_distance,
+        &mut |f| bar.set_position((f * 1000.0) as u64),
+    )
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    write_atomic(&a.out, demo_csv(&points).as_bytes())?;
+    println!(
+        "expert: {} episodes, {:.2} simulated hours in {:.0} s; success {:.3}, collision {:.3}; {} demonstration points",
+        rep.episodes,
+        rep.seconds / 3600.0,
+        start.elapsed().as_secs_f64(),
+        rep.successes as f64 / rep.episodes.max(1) as f64,
+        rep.collisions as f64 / rep.episodes.max(1) as f64,
+        points.len()
+    );
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn export(a: &ExportArgs) -> Result<()> {
+    let ckpt = checkpoint_dir(&a.model)?;
+    let t = PlannerTrainer::load(&ckpt, Device::default())?;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| a.model.join("planner.onnx"));
+    let d = &t.cfg.dataset;
+    let bytes = lflh_learn::planner::onnx::export(&t.net.fast(), d.history, t.beams, d.clip as f32);
+    write_atomic(&out, &bytes)?;
+    let weights = std::fs::read(ckpt.join("model.safetensors"))
+        .with_context(|| format!("cannot read {}", ckpt.join("model.safetensors").display()))?;
+    let wout = out.with_extension("safetensors");
+    write_atomic(&wout, &weights)?;
+    println!(
+        "wrote {} ({:?}, L = {}, inputs scans [N, {}, {}] in metres and goal [N, 2]; output cmd [N, 2]) and {}",
+        out.display(),
+        t.cfg.method,
+        d.history,
+        d.history,
+        t.beams,
+        wout.display()
+    );
+    Ok(())
+}
+
+/// The checkpoint a training directory deploys: best/, else checkpoint/, else DIR itself.
+fn checkpoint_dir(dir: &Path) -> Result<PathBuf> {
+    for c in [dir.join("best"), dir.join("checkpoint"), dir.to_path_buf()] {
+        if c.join("state.json").exists() {
+            return Ok(c);
+        }
+    }
+    bail!(
+        "{}: not a trained planner (no checkpoint/state.json; train one with `dyna-lflh planner train`)",
+        dir.display()
+    )
+}
+
 fn history_csv(t: &PlannerTrainer) -> String {
     let mut s = String::from("epoch,train,validation\n");
     for h in &t.history {
@@ -228,9 +383,10 @@ pub fn learned_factory(method: &str, dir: &Path, cfg: &DeployConfig) -> Result<L
     let t = PlannerTrainer::load(&ckpt, Device::default())?;
     let want = match method {
         "lflh" => Method::Lflh,
+        "bc" => Method::Bc,
         _ => Method::DynaLflh,
     };
-    if (want == Method::Lflh) != (t.cfg.method == Method::Lflh) {
+    if want != t.cfg.method {
         bail!(
             "{}: the checkpoint is a {:?} network, not {method}",
             dir.display(),

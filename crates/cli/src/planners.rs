@@ -27,6 +27,10 @@ pub const PLANNERS: &[(&str, &str)] = &[
         "a trained Dyna-LfLH planner (`planner train` output directory)",
     ),
     ("lflh:DIR", "a trained LfLH planner"),
+    (
+        "expert",
+        "the privileged expert of behaviour cloning (sees the obstacles' future; a ceiling)",
+    ),
     ("bc:DIR", "a behaviour-cloned planner"),
 ];
 
@@ -53,6 +57,7 @@ pub fn planner_factory(name: &str, cfg: &Config) -> Result<Box<dyn PlannerFactor
                 Box::new(MppiPlanner::new(c.clone(), log)) as Box<dyn LocalPlanner>
             }))
         }
+        "expert" => Box::new(ExpertFactory(p.expert.clone())),
         other if other.contains(':') => {
             let (method, dir) = other.split_once(':').expect("has a colon");
             if !matches!(method, "dyna-lflh" | "lflh" | "bc") {
@@ -71,4 +76,26 @@ pub fn planner_factory(name: &str, cfg: &Config) -> Result<Box<dyn PlannerFactor
             bail!("unknown planner `{other}`; available: {}", names.join(", "))
         }
     })
+}
+
+/// Makes privileged experts: with the harness's oracle they see the future; without one they
+/// stand still.
+struct ExpertFactory(lflh_planners::expert::ExpertConfig);
+
+impl PlannerFactory for ExpertFactory {
+    fn name(&self) -> String {
+        "expert".into()
+    }
+    fn make(&self) -> Box<dyn LocalPlanner> {
+        Box::new(lflh_planners::expert::PrivilegedExpert::new(
+            self.0.clone(),
+            None,
+        ))
+    }
+    fn make_privileged(&self, oracle: lflh_planners::expert::Oracle) -> Box<dyn LocalPlanner> {
+        Box::new(lflh_planners::expert::PrivilegedExpert::new(
+            self.0.clone(),
+            Some(oracle),
+        ))
+    }
 }

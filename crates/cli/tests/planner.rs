@@ -119,6 +119,18 @@ fn hallucinate_train_a_planner_and_evaluate_it() {
     ]);
     assert!(!o.status.success() && text(&o.stderr).contains("--resume"));
 
+    let onnx = d.path().join("p.onnx");
+    ok(&run(&[
+        "planner",
+        "export",
+        "--model",
+        s(&out),
+        "--out",
+        s(&onnx),
+    ]));
+    assert!(std::fs::metadata(&onnx).unwrap().len() > 500_000);
+    assert!(onnx.with_extension("safetensors").exists());
+
     let ev = d.path().join("ev");
     let planner = format!("dyna-lflh:{}", s(&out));
     let o = run(&[

@@ -9,7 +9,7 @@ use lflh_core::{LidarSpec, Pose2, Scan, Twist, Vec2};
 use lflh_learn::Device;
 use lflh_learn::decoder::{Obstacle, Shape};
 use lflh_learn::halluc::sample::ObstacleSet;
-use lflh_learn::planner::data::{DatasetConfig, PlannerDataset, Source, goal_at};
+use lflh_learn::planner::data::{DatasetConfig, PlannerDataset, PointSource, Source, goal_at};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
 use lflh_learn::planner::net::{Method, PlannerNet, scans_tensor};
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};

@@ -10,10 +10,12 @@
 //!   grid distance maps;
 //! - [`straight`]: the `straight` reference planner (steers at the local goal, avoids nothing);
 //! - [`dwa`]: DWA as ROS `TrajectoryPlannerROS` with `dwa: true`;
+//! - [`expert`]: the privileged expert of the behaviour-cloning baseline (sees the future);
 //! - [`mppi`]: Log-MPPI and plain MPPI; [`savgol`]: the Savitzky–Golay filter it smooths with.
 
 pub mod costmap;
 pub mod dwa;
+pub mod expert;
 pub mod global;
 pub mod mapgrid;
 pub mod mppi;
@@ -73,6 +75,11 @@ pub trait PlannerFactory: Send + Sync {
     fn name(&self) -> String;
     /// A new planner in its initial state.
     fn make(&self) -> Box<dyn LocalPlanner>;
+    /// A new planner for an episode whose future the harness offers through `oracle`. Only
+    /// the privileged expert takes it; every other planner ignores it (the default).
+    fn make_privileged(&self, _oracle: expert::Oracle) -> Box<dyn LocalPlanner> {
+        self.make()
+    }
 }
 
 /// A [`PlannerFactory`] from a name and a closure.

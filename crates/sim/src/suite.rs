@@ -238,7 +238,7 @@ impl Suite {
         let (world, t0, tier) = self.build(spec, seed)?;
         let obstacles = world.field.len();
         let name = world.name.clone();
-        let mut planner = factory.make();
+        let mut planner = factory.make_privileged(oracle_of(&world, sim));
         let mut rng = rng_for(self.episode_seed(spec, seed), &[2]);
         let r = run_episode(world, planner.as_mut(), sim, &mut rng, None)?;
         let row = EpisodeRow {
@@ -412,6 +412,16 @@ impl Summary {
             tiers,
         }
     }
+}
+
+/// The privileged view of `world` that only the expert planner uses.
+pub fn oracle_of(world: &World, sim: &SimConfig) -> lflh_planners::expert::Oracle {
+    lflh_planners::expert::Oracle::new(
+        world.field.clone(),
+        world.walls.clone(),
+        world.wall_segments.clone(),
+        sim.dt,
+    )
 }
 
 #[cfg(test)]

@@ -139,6 +139,45 @@ pub struct Batch {
     pub cmd: Vec<f32>,
 }
 
+/// Anything the planner trainer can draw rendered data points from.
+pub trait PointSource: Sync {
+    /// Number of data points.
+    fn len(&self) -> usize;
+    /// True when there are none.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// How points are rendered.
+    fn config(&self) -> &DatasetConfig;
+    /// Beams per scan.
+    fn beams(&self) -> usize;
+    /// Training and validation indices, with no overlap in time or world.
+    fn split(&self) -> (Vec<usize>, Vec<usize>);
+    /// One data point: (L × beams scans, goal, command).
+    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> (Vec<f32>, [f32; 2], [f32; 2]);
+    /// Renders the items `idx` in parallel into one batch.
+    fn render(&self, idx: &[usize], epoch: u64, augment: bool) -> Batch {
+        let l = self.config().history;
+        let beams = self.beams();
+        let rows: Vec<(Vec<f32>, [f32; 2], [f32; 2])> = idx
+            .par_iter()
+            .map(|&i| self.render_one(i, epoch, augment))
+            .collect();
+        let mut b = Batch {
+            len: rows.len(),
+            scans: Vec::with_capacity(rows.len() * l * beams),
+            goal: Vec::with_capacity(rows.len() * 2),
+            cmd: Vec::with_capacity(rows.len() * 2),
+        };
+        for (s, g, c) in rows {
+            b.scans.extend_from_slice(&s);
+            b.goal.extend_from_slice(&g);
+            b.cmd.extend_from_slice(&c);
+        }
+        b
+    }
+}
+
 /// The data set: a recording, its obstacle sets, and the list of data points.
 pub struct PlannerDataset {
     rec: Recording,
@@ -237,34 +276,28 @@ impl PlannerDataset {
         ))
     }
 
-    /// Number of data points.
-    pub fn len(&self) -> usize {
-        self.items.len()
-    }
-
-    /// True when there are no data points.
-    pub fn is_empty(&self) -> bool {
-        self.items.is_empty()
-    }
-
     /// The data points.
     pub fn items(&self) -> &[Item] {
         &self.items
     }
+}
 
-    /// The configuration.
-    pub fn config(&self) -> &DatasetConfig {
+impl PointSource for PlannerDataset {
+    fn len(&self) -> usize {
+        self.items.len()
+    }
+
+    fn config(&self) -> &DatasetConfig {
         &self.cfg
     }
 
-    /// Beams per scan.
-    pub fn beams(&self) -> usize {
+    fn beams(&self) -> usize {
         self.lidar.spec().beams
     }
 
-    /// Training and validation item indices: the validation part is the last
-    /// `validation_fraction` of the recording's time (so that no window overlaps both).
-    pub fn split(&self) -> (Vec<usize>, Vec<usize>) {
+    /// The validation part is the last `validation_fraction` of the recording's time, with a
+    /// margin so that no window overlaps both parts.
+    fn split(&self) -> (Vec<usize>, Vec<usize>) {
         let n = self.rec.len();
         let cut = ((1.0 - self.cfg.validation_fraction) * n as f64) as usize;
         // Windows span 2.4 s; keep a gap so that none straddles the cut.
@@ -281,37 +314,9 @@ impl PlannerDataset {
         (train, val)
     }
 
-    /// Renders the items `idx` (in parallel). `epoch` enters the seed: each epoch draws new
-    /// extra obstacles, noise and mirrors; `augment = false` renders without noise, extras or
-    /// mirrors (for validation).
-    pub fn render(&self, idx: &[usize], epoch: u64, augment: bool) -> Batch {
-        let l = self.cfg.history;
-        let beams = self.beams();
-        let rows: Vec<(Vec<f32>, [f32; 2], [f32; 2])> = idx
-            .par_iter()
-            .map(|&i| self.render_one(i, epoch, augment))
-            .collect();
-        let mut b = Batch {
-            len: rows.len(),
-            scans: Vec::with_capacity(rows.len() * l * beams),
-            goal: Vec::with_capacity(rows.len() * 2),
-            cmd: Vec::with_capacity(rows.len() * 2),
-        };
-        for (s, g, c) in rows {
-            b.scans.extend_from_slice(&s);
-            b.goal.extend_from_slice(&g);
-            b.cmd.extend_from_slice(&c);
-        }
-        b
-    }
-
-    /// Renders one data point: (L × beams scans, goal, command).
-    pub fn render_one(
-        &self,
-        i: usize,
-        epoch: u64,
-        augment: bool,
-    ) -> (Vec<f32>, [f32; 2], [f32; 2]) {
+    /// `epoch` enters the seed: each epoch draws new extra obstacles, noise and mirrors;
+    /// `augment = false` renders without them (for validation).
+    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> (Vec<f32>, [f32; 2], [f32; 2]) {
         let cfg = &self.cfg;
         let it = &self.items[i];
         let samples = self.rec.samples();
@@ -378,7 +383,9 @@ impl PlannerDataset {
         }
         (scans, goal, c)
     }
+}
 
+impl PlannerDataset {
     /// A random moving circle, in the body frame at `end`, whose surface stays clear of the
     /// robot's recorded positions over the data point's history and `extra_horizon` after
     /// it; `None` after 20 failed draws.

@@ -1,7 +1,7 @@
 //! Training a planner network on rendered data points: Adam on the mean squared error of
 //! (v, ω), a held-out validation loss per epoch, atomic checkpoints and exact resume.
 
-use crate::planner::data::{DatasetConfig, PlannerDataset};
+use crate::planner::data::{DatasetConfig, PointSource};
 use crate::planner::net::{Method, PlannerNet, scans_tensor};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
@@ -110,7 +110,7 @@ impl PlannerTrainer {
 
     fn loss(
         &self,
-        data: &PlannerDataset,
+        data: &dyn PointSource,
         idx: &[usize],
         epoch: u64,
         augment: bool,
@@ -135,7 +135,7 @@ impl PlannerTrainer {
     /// `progress` gets the number of data points done after each batch.
     pub fn epoch(
         &mut self,
-        data: &PlannerDataset,
+        data: &dyn PointSource,
         train: &[usize],
         val: &[usize],
         progress: &mut dyn FnMut(usize, f64),
@@ -169,7 +169,7 @@ impl PlannerTrainer {
     }
 
     /// Mean loss over `val`, rendered without augmentation.
-    pub fn validation(&self, data: &PlannerDataset, val: &[usize]) -> f64 {
+    pub fn validation(&self, data: &dyn PointSource, val: &[usize]) -> f64 {
         let (mut sum, mut n) = (0.0, 0usize);
         for chunk in val.chunks(1024) {
             let (loss, k) = self.loss(data, chunk, 0, false);

@@ -1,0 +1,374 @@
+//! Behaviour cloning: demonstrations of the privileged expert in seeded random dynamic fields
+//! (never the test worlds), stored as data points the loader renders like the hallucinated
+//! ones.
+//!
+//! A demonstration point holds, for the last 10 scans at 10 Hz before a control step, the
+//! scan time and the robot's pose, plus the local goal (unit vector 2.5 m along the global
+//! path, robot frame) and the expert's command. The fields are generated without Roomba discs
+//! so that every obstacle's position is a function of time: the loader rebuilds the field
+//! from its seed and renders each scan exactly as the simulator saw it (same walls, same
+//! obstacles, same pose), without keeping any scan in memory.
+
+use crate::planner::data::{DatasetConfig, PointSource};
+use lflh_core::rng::rng_for;
+use lflh_core::{Lidar, LidarSpec, Pose2, RobotState, Scan, Scene, Twist, Vec2};
+use lflh_planners::expert::{ExpertConfig, PrivilegedExpert};
+use lflh_planners::global::GlobalPlannerConfig;
+use lflh_planners::path::local_goal;
+use lflh_sim::episode::EpisodeObserver;
+use lflh_sim::random_field::RandomFieldConfig;
+use lflh_sim::world::World;
+use lflh_sim::{SimConfig, run_episode};
+use rand::RngExt;
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Scans kept per demonstration point (any history up to this can be trained).
+pub const MAX_HISTORY: usize = 10;
+
+/// One demonstration point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DemoPoint {
+    /// Seed (field number) of the random field.
+    pub field: u64,
+    /// Scan times (s), oldest first.
+    pub times: [f64; MAX_HISTORY],
+    /// Robot poses at those times.
+    pub poses: [Pose2; MAX_HISTORY],
+    /// Local goal unit vector in the robot frame at the last scan.
+    pub goal: Vec2,
+    /// The expert's command.
+    pub cmd: Twist,
+}
+
+/// What the collection did.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CollectReport {
+    /// Episodes driven.
+    pub episodes: usize,
+    /// Simulated seconds.
+    pub seconds: f64,
+    /// Episodes the expert finished at the goal.
+    pub successes: usize,
+    /// Episodes that ended in a collision.
+    pub collisions: usize,
+}
+
+/// The random fields demonstrations are driven in: the configured generator without Roombas.
+pub fn demo_fields(cfg: &RandomFieldConfig) -> RandomFieldConfig {
+    RandomFieldConfig {
+        roombas: [0, 0],
+        ..cfg.clone()
+    }
+}
+
+/// Field seeds are offset so that they never coincide with the `field` evaluation suite's.
+pub const FIELD_SEED_OFFSET: u64 = 1 << 40;
+
+struct Recorder {
+    field: u64,
+    scans: Vec<(f64, Pose2)>,
+    points: Vec<DemoPoint>,
+    path: Vec<Vec2>,
+    goal: Vec2,
+    lookahead: f64,
+    dt: f64,
+}
+
+impl EpisodeObserver for Recorder {
+    fn on_scan(&mut self, scan: &Scan, robot: &RobotState) {
+        let k = (scan.stamp * 10.0).round();
+        if (scan.stamp * 10.0 - k).abs() < 1e-6 {
+            self.scans.push((scan.stamp, robot.pose));
+        }
+    }
+
+    fn on_step(&mut self, time: f64, _robot: &RobotState, _world: &World, cmd: Twist) {
+        // The first physics step after a 10 Hz control step carries the command decided on
+        // that step's scan.
+        let t = time - self.dt;
+        let k = (t * 10.0).round();
+        if (t * 10.0 - k).abs() > 1e-6 || self.scans.len() < MAX_HISTORY {
+            return;
+        }
+        let last = self.scans[self.scans.len() - 1];
+        if (last.0 - t).abs() > 1e-6 {
+            return;
+        }
+        let h = &self.scans[self.scans.len() - MAX_HISTORY..];
+        let pose = last.1;
+        let target = local_goal(&self.path, pose.position(), self.lookahead, self.goal);
+        let g = pose.inverse_transform_point(target);
+        self.points.push(DemoPoint {
+            field: self.field,
+            times: std::array::from_fn(|i| h[i].0),
+            poses: std::array::from_fn(|i| h[i].1),
+            goal: g.normalized().unwrap_or(Vec2::new(1.0, 0.0)),
+            cmd,
+        });
+    }
+}
+
+/// Drives the expert in random fields until `seconds` of simulated driving are recorded.
+/// Episodes run in parallel, in rounds, so the result does not depend on the thread count.
+#[allow(clippy::too_many_arguments)]
+pub fn collect(
+    seconds: f64,
+    seed: u64,
+    fields: &RandomFieldConfig,
+    global: &GlobalPlannerConfig,
+    expert: &ExpertConfig,
+    sim: &SimConfig,
+    lookahead: f64,
+    progress: &mut dyn FnMut(f64),
+) -> Result<(Vec<DemoPoint>, CollectReport), String> {
+    let fields = demo_fields(fields);
+    let mut points = Vec::new();
+    let mut rep = CollectReport::default();
+    let mut next = 0u64;
+    let round = 16u64;
+    while rep.seconds < seconds {
+        let seeds: Vec<u64> = (next..next + round)
+            .map(|k| FIELD_SEED_OFFSET + seed * 1_000_000 + k)
+            .collect();
+        next += round;
+        let results: Vec<Result<(Recorder, lflh_sim::EpisodeResult), String>> = seeds
+            .par_iter()
+            .map(|&fs| {
+                let world = fields.generate(fs, global);
+                let oracle = lflh_sim::suite::oracle_of(&world, sim);
+                let mut planner = PrivilegedExpert::new(expert.clone(), Some(oracle));
+                let mut rec = Recorder {
+                    field: fs,
+                    scans: Vec::new(),
+                    points: Vec::new(),
+                    path: world.task.global_path.clone(),
+                    goal: world.task.goal,
+                    lookahead,
+                    dt: sim.dt,
+                };
+                let mut rng = rng_for(fs, &[7]);
+                let r = run_episode(world, &mut planner, sim, &mut rng, Some(&mut rec))?;
+                Ok((rec, r))
+            })
+            .collect();
+        for r in results {
+            let (rec, res) = r?;
+            if rep.seconds >= seconds {
+                break;
+            }
+            rep.episodes += 1;
+            rep.seconds += res.time;
+            match res.outcome {
+                lflh_sim::Outcome::Success => rep.successes += 1,
+                lflh_sim::Outcome::Collision => rep.collisions += 1,
+                _ => {}
+            }
+            points.extend(rec.points);
+        }
+        progress((rep.seconds / seconds).min(1.0));
+    }
+    Ok((points, rep))
+}
+
+/// The CSV header of demonstration files.
+pub fn demo_header() -> String {
+    let mut h = String::from("field");
+    for k in 0..MAX_HISTORY {
+        let _ = write!(h, ",t{k},x{k},y{k},yaw{k}");
+    }
+    h.push_str(",goal_x,goal_y,v,omega");
+    h
+}
+
+/// Demonstration points as CSV.
+pub fn demo_csv(points: &[DemoPoint]) -> String {
+    let mut s = demo_header();
+    s.push('\n');
+    for p in points {
+        let _ = write!(s, "{}", p.field);
+        for k in 0..MAX_HISTORY {
+            let q = p.poses[k];
+            let _ = write!(s, ",{:.2},{:.6},{:.6},{:.6}", p.times[k], q.x, q.y, q.yaw);
+        }
+        let _ = writeln!(
+            s,
+            ",{:.6},{:.6},{:.6},{:.6}",
+            p.goal.x, p.goal.y, p.cmd.v, p.cmd.omega
+        );
+    }
+    s
+}
+
+/// Reads a demonstration file; errors name the file and line.
+pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String> {
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h.trim() == demo_header() => {}
+        _ => {
+            return Err(format!(
+                "{}: not a demonstration file (bad header)",
+                path.display()
+            ));
+        }
+    }
+    let n = 1 + 4 * MAX_HISTORY + 4;
+    let mut out = Vec::new();
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        let bad = |m: &str| format!("{} line {}: {m}", path.display(), i + 1);
+        if f.len() != n {
+            return Err(bad(&format!("expected {n} fields, found {}", f.len())));
+        }
+        let field: u64 = f[0].parse().map_err(|_| bad("bad field number"))?;
+        let v: Vec<f64> = f[1..]
+            .iter()
+            .map(|x| x.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+            .collect::<Option<_>>()
+            .ok_or_else(|| bad("not a finite number"))?;
+        out.push(DemoPoint {
+            field,
+            times: std::array::from_fn(|k| v[4 * k]),
+            poses: std::array::from_fn(|k| Pose2::new(v[4 * k + 1], v[4 * k + 2], v[4 * k + 3])),
+            goal: Vec2::new(v[4 * MAX_HISTORY], v[4 * MAX_HISTORY + 1]),
+            cmd: Twist {
+                v: v[4 * MAX_HISTORY + 2],
+                omega: v[4 * MAX_HISTORY + 3],
+            },
+        });
+    }
+    Ok(out)
+}
+
+/// Demonstrations as a data set: fields rebuilt from their seeds, scans rendered on demand.
+pub struct DemoDataset {
+    points: Vec<DemoPoint>,
+    worlds: std::collections::HashMap<u64, World>,
+    cfg: DatasetConfig,
+    lidar: Lidar,
+}
+
+impl DemoDataset {
+    /// Builds the data set; `fields` and `global` must be those the demonstrations were
+    /// collected with.
+    pub fn new(
+        points: Vec<DemoPoint>,
+        fields: &RandomFieldConfig,
+        global: &GlobalPlannerConfig,
+        cfg: DatasetConfig,
+        lidar: LidarSpec,
+    ) -> Result<Self, String> {
+        cfg.validate()?;
+        if cfg.history > MAX_HISTORY {
+            return Err(format!(
+                "behaviour cloning keeps {MAX_HISTORY} scans per point; history {} is too long",
+                cfg.history
+            ));
+        }
+        if points.is_empty() {
+            return Err("no demonstration points".into());
+        }
+        let fields = demo_fields(fields);
+        let mut seeds: Vec<u64> = points.iter().map(|p| p.field).collect();
+        seeds.sort_unstable();
+        seeds.dedup();
+        let worlds = seeds
+            .par_iter()
+            .map(|&s| (s, fields.generate(s, global)))
+            .collect();
+        Ok(DemoDataset {
+            points,
+            worlds,
+            cfg,
+            lidar: Lidar::new(LidarSpec {
+                noise_std: 0.0,
+                ..lidar
+            }),
+        })
+    }
+}
+
+impl PointSource for DemoDataset {
+    fn len(&self) -> usize {
+        self.points.len()
+    }
+
+    fn config(&self) -> &DatasetConfig {
+        &self.cfg
+    }
+
+    fn beams(&self) -> usize {
+        self.lidar.spec().beams
+    }
+
+    fn split(&self) -> (Vec<usize>, Vec<usize>) {
+        // By field: the last fields (in collection order) are held out.
+        let mut order: Vec<u64> = self.points.iter().map(|p| p.field).collect();
+        order.dedup();
+        let n_val = ((order.len() as f64) * self.cfg.validation_fraction).ceil() as usize;
+        let val_fields: std::collections::HashSet<u64> = order[order.len().saturating_sub(n_val)..]
+            .iter()
+            .copied()
+            .collect();
+        let (mut t, mut v) = (Vec::new(), Vec::new());
+        for (i, p) in self.points.iter().enumerate() {
+            if val_fields.contains(&p.field) {
+                v.push(i);
+            } else {
+                t.push(i);
+            }
+        }
+        (t, v)
+    }
+
+    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> (Vec<f32>, [f32; 2], [f32; 2]) {
+        let cfg = &self.cfg;
+        let p = &self.points[i];
+        let world = &self.worlds[&p.field];
+        let mut rng = rng_for(cfg.seed, &[31, epoch, i as u64]);
+        let noise = Normal::new(0.0, cfg.noise_std.max(1e-12)).expect("valid σ");
+        let beams = self.beams();
+        let l = cfg.history;
+        let mut scans = vec![0f32; l * beams];
+        let mut scene = Scene::default();
+        // The last L of the stored scans, `scan_stride` stored scans apart (10 Hz storage).
+        let stride = (10.0 / cfg.scan_rate_hz).round().max(1.0) as usize;
+        for h in 0..l {
+            let k = MAX_HISTORY - 1 - (l - 1 - h) * stride;
+            let t = p.times[k];
+            scene.clear();
+            scene.boxes.extend_from_slice(&world.walls);
+            scene.segments.extend_from_slice(&world.wall_segments);
+            for d in world.field.scripted() {
+                scene
+                    .circles
+                    .push(lflh_core::Circle::new(d.motion.position(t), d.radius));
+            }
+            let out = &mut scans[h * beams..(h + 1) * beams];
+            self.lidar
+                .cast(&self.lidar.spec().sensor_pose(&p.poses[k]), &scene, out);
+            for r in out.iter_mut() {
+                let mut v = (*r as f64).min(cfg.clip);
+                if augment && cfg.noise_std > 0.0 {
+                    v = (v + noise.sample(&mut rng)).max(0.0);
+                }
+                *r = v as f32;
+            }
+        }
+        let mut goal = [p.goal.x as f32, p.goal.y as f32];
+        let mut c = [p.cmd.v as f32, p.cmd.omega as f32];
+        if augment && rng.random_bool(cfg.mirror_prob) {
+            for h in 0..l {
+                scans[h * beams..(h + 1) * beams].reverse();
+            }
+            goal[1] = -goal[1];
+            c[1] = -c[1];
+        }
+        (scans, goal, c)
+    }
+}

@@ -1,0 +1,261 @@
+//! ONNX export of a planner network, written directly as protobuf (opset 13).
+//!
+//! The graph takes raw ranges and does the input clipping and scaling itself:
+//! inputs `scans` [N, L, beams] (metres) and `goal` [N, 2] (unit vector, robot frame);
+//! output `cmd` [N, 2] = (v, ω). The RNN is unrolled over its L scans. Only standard
+//! operators are used (Slice, Reshape, Min, Mul, Gemm, Add, Relu, LeakyRelu, Concat), so any
+//! ONNX runtime runs it.
+
+use crate::planner::net::{Dense, FastNet};
+
+/// Protobuf wire encoding, just what ONNX needs.
+#[derive(Default)]
+struct Pb(Vec<u8>);
+
+impl Pb {
+    fn varint(&mut self, mut v: u64) {
+        loop {
+            let b = (v & 0x7f) as u8;
+            v >>= 7;
+            if v == 0 {
+                self.0.push(b);
+                break;
+            }
+            self.0.push(b | 0x80);
+        }
+    }
+    fn key(&mut self, field: u32, wire: u8) {
+        self.varint(((field as u64) << 3) | wire as u64);
+    }
+    fn int(&mut self, field: u32, v: u64) {
+        self.key(field, 0);
+        self.varint(v);
+    }
+    fn bytes(&mut self, field: u32, b: &[u8]) {
+        self.key(field, 2);
+        self.varint(b.len() as u64);
+        self.0.extend_from_slice(b);
+    }
+    fn str(&mut self, field: u32, s: &str) {
+        self.bytes(field, s.as_bytes());
+    }
+    fn msg(&mut self, field: u32, m: Pb) {
+        self.bytes(field, &m.0);
+    }
+    fn float(&mut self, field: u32, f: f32) {
+        self.key(field, 5);
+        self.0.extend_from_slice(&f.to_le_bytes());
+    }
+}
+
+const FLOAT: u64 = 1;
+const INT64: u64 = 7;
+
+struct Graph {
+    nodes: Vec<Pb>,
+    inits: Vec<Pb>,
+    count: usize,
+}
+
+impl Graph {
+    fn tensor_f32(&mut self, name: &str, dims: &[usize], data: &[f32]) {
+        let mut t = Pb::default();
+        for &d in dims {
+            t.int(1, d as u64);
+        }
+        t.int(2, FLOAT);
+        t.str(8, name);
+        let raw: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        t.bytes(9, &raw);
+        self.inits.push(t);
+    }
+    fn tensor_i64(&mut self, name: &str, data: &[i64]) {
+        let mut t = Pb::default();
+        t.int(1, data.len() as u64);
+        t.int(2, INT64);
+        t.str(8, name);
+        let raw: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        t.bytes(9, &raw);
+        self.inits.push(t);
+    }
+    /// Adds a node; returns its output's name.
+    fn node(&mut self, op: &str, inputs: &[&str], attrs: Vec<Pb>) -> String {
+        self.count += 1;
+        let out = format!("{}_{}", op.to_lowercase(), self.count);
+        let mut n = Pb::default();
+        for i in inputs {
+            n.str(1, i);
+        }
+        n.str(2, &out);
+        n.str(3, &out);
+        n.str(4, op);
+        for a in attrs {
+            n.msg(5, a);
+        }
+        self.nodes.push(n);
+        out
+    }
+    fn dense(&mut self, name: &str, d: &Dense, x: &str) -> String {
+        let w = format!("{name}.weight");
+        let b = format!("{name}.bias");
+        // Gemm with transB = 1 takes W as stored: outputs × inputs.
+        self.tensor_f32(&w, &[d.outputs, d.inputs], &d.w);
+        self.tensor_f32(&b, &[d.outputs], &d.b);
+        self.node("Gemm", &[x, &w, &b], vec![attr_int("transB", 1)])
+    }
+}
+
+fn attr_int(name: &str, v: i64) -> Pb {
+    let mut a = Pb::default();
+    a.str(1, name);
+    a.int(3, v as u64);
+    a.int(20, 2);
+    a
+}
+
+fn attr_float(name: &str, v: f32) -> Pb {
+    let mut a = Pb::default();
+    a.str(1, name);
+    a.float(2, v);
+    a.int(20, 1);
+    a
+}
+
+fn value_info(name: &str, dims: &[Option<usize>]) -> Pb {
+    let mut shape = Pb::default();
+    for d in dims {
+        let mut dim = Pb::default();
+        match d {
+            Some(v) => dim.int(1, *v as u64),
+            None => dim.str(2, "N"),
+        }
+        shape.msg(1, dim);
+    }
+    let mut tt = Pb::default();
+    tt.int(1, FLOAT);
+    tt.msg(2, shape);
+    let mut ty = Pb::default();
+    ty.msg(1, tt);
+    let mut v = Pb::default();
+    v.str(1, name);
+    v.msg(2, ty);
+    v
+}
+
+/// The ONNX model bytes of `net` for `history` scans of `beams` beams clipped at `clip`.
+pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8> {
+    let mut g = Graph {
+        nodes: Vec::new(),
+        inits: Vec::new(),
+        count: 0,
+    };
+    g.tensor_f32("clip", &[], &[clip]);
+    g.tensor_f32("inv_clip", &[], &[1.0 / clip]);
+    g.tensor_i64("axis1", &[1]);
+    g.tensor_i64("flat", &[-1, beams as i64]);
+    let clipped = g.node("Min", &["scans", "clip"], vec![]);
+    let scaled = g.node("Mul", &[&clipped, "inv_clip"], vec![]);
+    let step = |g: &mut Graph, t: usize| -> String {
+        let s = format!("t{t}");
+        let e = format!("t{}", t + 1);
+        g.tensor_i64(&s, &[t as i64]);
+        g.tensor_i64(&e, &[t as i64 + 1]);
+        let sl = g.node("Slice", &[&scaled, &s, &e, "axis1"], vec![]);
+        g.node("Reshape", &[&sl, "flat"], vec![])
+    };
+    let out = match net {
+        FastNet::Rnn {
+            in1,
+            rec1,
+            in2,
+            rec2,
+            out,
+        } => {
+            let mut h1: Option<String> = None;
+            let mut h2: Option<String> = None;
+            for t in 0..history {
+                let x = step(&mut g, t);
+                // The same initializers serve every step (named once).
+                let mut a = if t == 0 {
+                    g.dense("in1", in1, &x)
+                } else {
+                    gemm_shared(&mut g, "in1", &x)
+                };
+                if let Some(h) = &h1 {
+                    let r = if t == 1 {
+                        g.dense("rec1", rec1, h)
+                    } else {
+                        gemm_shared(&mut g, "rec1", h)
+                    };
+                    a = g.node("Add", &[&a, &r], vec![]);
+                }
+                let n1 = g.node("Relu", &[&a], vec![]);
+                let mut b = if t == 0 {
+                    g.dense("in2", in2, &n1)
+                } else {
+                    gemm_shared(&mut g, "in2", &n1)
+                };
+                if let Some(h) = &h2 {
+                    let r = if t == 1 {
+                        g.dense("rec2", rec2, h)
+                    } else {
+                        gemm_shared(&mut g, "rec2", h)
+                    };
+                    b = g.node("Add", &[&b, &r], vec![]);
+                }
+                let n2 = g.node("Relu", &[&b], vec![]);
+                h1 = Some(n1);
+                h2 = Some(n2);
+            }
+            let h = h2.expect("at least one scan");
+            let lr = g.node("LeakyRelu", &[&h], vec![attr_float("alpha", 0.01)]);
+            let z = g.node("Concat", &[&lr, "goal"], vec![attr_int("axis", 1)]);
+            g.dense("out", out, &z)
+        }
+        FastNet::Mlp { l1, l2, out } => {
+            let x = step(&mut g, history - 1);
+            let z = g.node("Concat", &[&x, "goal"], vec![attr_int("axis", 1)]);
+            let a = g.dense("l1", l1, &z);
+            let a = g.node("LeakyRelu", &[&a], vec![attr_float("alpha", 0.01)]);
+            let b = g.dense("l2", l2, &a);
+            let b = g.node("LeakyRelu", &[&b], vec![attr_float("alpha", 0.01)]);
+            g.dense("out", out, &b)
+        }
+    };
+    // Name the output.
+    let mut id = Pb::default();
+    id.str(1, &out);
+    id.str(2, "cmd");
+    id.str(3, "output");
+    id.str(4, "Identity");
+    g.nodes.push(id);
+
+    let mut graph = Pb::default();
+    for n in g.nodes {
+        graph.msg(1, n);
+    }
+    graph.str(2, "dyna_lflh_planner");
+    for t in g.inits {
+        graph.msg(5, t);
+    }
+    graph.msg(11, value_info("scans", &[None, Some(history), Some(beams)]));
+    graph.msg(11, value_info("goal", &[None, Some(2)]));
+    graph.msg(12, value_info("cmd", &[None, Some(2)]));
+    let mut opset = Pb::default();
+    opset.str(1, "");
+    opset.int(2, 13);
+    let mut model = Pb::default();
+    model.int(1, 8);
+    model.str(2, "dyna-lflh");
+    model.str(3, env!("CARGO_PKG_VERSION"));
+    model.msg(7, graph);
+    model.msg(8, opset);
+    model.0
+}
+
+/// A Gemm on initializers already added under `name`.
+fn gemm_shared(g: &mut Graph, name: &str, x: &str) -> String {
+    let w = format!("{name}.weight");
+    let b = format!("{name}.bias");
+    g.node("Gemm", &[x, &w, &b], vec![attr_int("transB", 1)])
+}

@@ -1,0 +1,99 @@
+//! Behaviour cloning: the demonstration loader re-renders exactly what the simulator's LiDAR
+//! saw, demonstrations round-trip through their file, and the expert drives.
+
+use lflh_core::{Lidar, LidarSpec, Scene};
+use lflh_learn::planner::bc::{DemoDataset, collect, demo_csv, demo_fields, parse_demo_csv};
+use lflh_learn::planner::data::{DatasetConfig, PointSource};
+use lflh_planners::expert::ExpertConfig;
+use lflh_planners::global::GlobalPlannerConfig;
+use lflh_sim::SimConfig;
+use lflh_sim::random_field::RandomFieldConfig;
+
+#[test]
+fn demonstrations_render_what_the_simulator_saw() {
+    let fields = RandomFieldConfig::default();
+    let global = GlobalPlannerConfig::default();
+    let sim = SimConfig::default();
+    let (points, rep) = collect(
+        60.0,
+        4,
+        &fields,
+        &global,
+        &ExpertConfig::default(),
+        &sim,
+        2.5,
+        &mut |_| {},
+    )
+    .unwrap();
+    assert!(rep.seconds >= 60.0 && rep.episodes >= 1);
+    assert!(points.len() > 100, "{} points", points.len());
+    // Ten scans 0.1 s apart end at every point; the command is in the limits.
+    for p in &points {
+        for k in 1..10 {
+            assert!((p.times[k] - p.times[k - 1] - 0.1).abs() < 1e-9);
+        }
+        assert!(p.cmd.v.abs() <= 1.0 + 1e-9 && p.cmd.omega.abs() <= 1.57 + 1e-9);
+        assert!((p.goal.norm() - 1.0).abs() < 1e-9);
+    }
+    // The file round trip keeps everything to its printed precision.
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("d.csv");
+    let back = parse_demo_csv(&demo_csv(&points), &f).unwrap();
+    assert_eq!(back.len(), points.len());
+    assert!((back[7].poses[3].x - points[7].poses[3].x).abs() < 1e-6);
+    assert!(
+        parse_demo_csv("field,t0\n1,2\n", &f)
+            .unwrap_err()
+            .contains("d.csv")
+    );
+
+    let cfg = DatasetConfig {
+        noise_std: 0.0,
+        ..DatasetConfig::default()
+    };
+    let ds = DemoDataset::new(points.clone(), &fields, &global, cfg, LidarSpec::default()).unwrap();
+    let lidar = Lidar::new(LidarSpec {
+        noise_std: 0.0,
+        ..LidarSpec::default()
+    });
+    // Independent truth: the world stepped forward as the simulator steps it.
+    for &i in &[0usize, points.len() / 2, points.len() - 1] {
+        let p = &points[i];
+        let (scans, goal, cmd) = ds.render_one(i, 0, false);
+        let mut world = demo_fields(&fields).generate(p.field, &global);
+        let mut scene = Scene::default();
+        let t_last = p.times[9];
+        let steps = (t_last / sim.dt).round() as usize;
+        let mut k_scan = 5;
+        for n in 0..=steps {
+            let t = n as f64 * sim.dt;
+            // Scans 5 … 9 of the point are the history of L = 5.
+            if k_scan < 10 && (t - p.times[k_scan]).abs() < 1e-9 {
+                world.fill_scene(&mut scene);
+                let mut truth = vec![0f32; 720];
+                lidar.cast(
+                    &lidar.spec().sensor_pose(&p.poses[k_scan]),
+                    &scene,
+                    &mut truth,
+                );
+                let h = k_scan - 5;
+                for b in 0..720 {
+                    let want = truth[b].min(5.0);
+                    let got = scans[h * 720 + b];
+                    assert!(
+                        (got - want).abs() < 1e-4,
+                        "point {i} scan {h} beam {b}: {got} vs {want}"
+                    );
+                }
+                k_scan += 1;
+            }
+            world.field.step(sim.dt);
+        }
+        assert_eq!(k_scan, 10);
+        assert_eq!(goal, [p.goal.x as f32, p.goal.y as f32]);
+        assert_eq!(cmd, [p.cmd.v as f32, p.cmd.omega as f32]);
+    }
+    let (train, val) = ds.split();
+    assert!(!train.is_empty() && !val.is_empty());
+    assert!(train.iter().all(|i| !val.contains(i)));
+}

@@ -1,0 +1,116 @@
+//! The exported ONNX networks, run by an independent runtime (onnxruntime, through Python),
+//! against the Rust planner's own forward pass.
+
+use lflh_learn::Device;
+use lflh_learn::planner::net::{Method, PlannerNet};
+use lflh_learn::planner::onnx::export;
+use rand::RngExt;
+use std::path::PathBuf;
+use std::process::Command;
+
+/// An interpreter with onnxruntime and numpy, or `None` (after saying so).
+fn python() -> Option<PathBuf> {
+    let mut candidates: Vec<PathBuf> = Vec::new();
+    if let Some(p) = std::env::var_os("LFLH_FIXTURE_PYTHON") {
+        candidates.push(p.into());
+    }
+    candidates.push("python3".into());
+    for py in candidates {
+        let ok = Command::new(&py)
+            .args(["-c", "import onnxruntime, numpy"])
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if ok {
+            return Some(py);
+        }
+    }
+    let msg = "no Python with onnxruntime and numpy (tried $LFLH_FIXTURE_PYTHON, python3); \
+               `pip install onnxruntime numpy` (.ci/run does)";
+    if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
+        panic!("{msg}");
+    }
+    eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
+    None
+}
+
+const RUN: &str = r#"
+import json, sys
+import numpy as np
+import onnxruntime as ort
+model, inputs = sys.argv[1], json.load(open(sys.argv[2]))
+s = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
+scans = np.array(inputs["scans"], dtype=np.float32).reshape(inputs["shape"])
+goal = np.array(inputs["goal"], dtype=np.float32).reshape(-1, 2)
+(out,) = s.run(["cmd"], {"scans": scans, "goal": goal})
+print(json.dumps(out.astype(float).ravel().tolist()))
+"#;
+
+#[test]
+fn onnx_export_matches_the_rust_network() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let script = dir.path().join("run.py");
+    std::fs::write(&script, RUN).unwrap();
+    let device = Device::default();
+    for (method, l) in [
+        (Method::DynaLflh, 5usize),
+        (Method::DynaLflh, 1),
+        (Method::Lflh, 1),
+    ] {
+        device.seed(17);
+        let fast = PlannerNet::new(method, 720, &device).fast();
+        let bytes = export(&fast, l, 720, 5.0);
+        let model = dir.path().join(format!("{method:?}-{l}.onnx"));
+        std::fs::write(&model, &bytes).unwrap();
+        let mut rng = lflh_core::rng::rng_for(5, &[l as u64]);
+        let b = 3;
+        // Ranges beyond the clip too: the graph clips them itself.
+        let scans: Vec<f32> = (0..b * l * 720)
+            .map(|_| rng.random_range(0.1..8.0f32))
+            .collect();
+        let goal: Vec<f32> = (0..b)
+            .flat_map(|_| {
+                let a = rng.random_range(-3.0..3.0f32);
+                [a.cos(), a.sin()]
+            })
+            .collect();
+        let inputs = dir.path().join("in.json");
+        std::fs::write(
+            &inputs,
+            serde_json::json!({"scans": scans, "goal": goal, "shape": [b, l, 720]}).to_string(),
+        )
+        .unwrap();
+        let o = Command::new(&py)
+            .arg(&script)
+            .arg(&model)
+            .arg(&inputs)
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "onnxruntime failed on {method:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let got: Vec<f64> = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(got.len(), 2 * b);
+        for k in 0..b {
+            let scaled: Vec<Vec<f32>> = (0..l)
+                .map(|t| {
+                    scans[(k * l + t) * 720..(k * l + t + 1) * 720]
+                        .iter()
+                        .map(|r| r.min(5.0) / 5.0)
+                        .collect()
+                })
+                .collect();
+            let refs: Vec<&[f32]> = scaled.iter().map(|v| v.as_slice()).collect();
+            let want = fast.forward(&refs, [goal[2 * k], goal[2 * k + 1]]);
+            for j in 0..2 {
+                assert!(
+                    (got[2 * k + j] - want[j] as f64).abs() < 1e-5,
+                    "{method:?} L={l}: onnxruntime {:?} vs Rust {want:?}",
+                    &got[2 * k..2 * k + 2]
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,195 @@
+//! The privileged expert of the behaviour-cloning baseline.
+//!
+//! **Privileged**: unlike every other planner here it is handed an [`Oracle`], a copy of the
+//! world's obstacle field and walls that it runs forward to see where every obstacle will be.
+//! It exists to produce demonstrations (and a ceiling for the outcome rates); no deployable
+//! planner may use it.
+//!
+//! Each control step it samples constant (v, ω) commands (11 speeds from 0 to v_max × 15 yaw
+//! rates, plus a back-up), rolls each out for 2 s in steps of 0.1 s, and checks the robot's
+//! enclosing circle (plus a margin) against every obstacle *at the same future instant* and
+//! against the walls. Among the rollouts that stay free for the whole horizon it takes the one
+//! that ends closest to the local goal 3 m along the global path, with a small penalty for
+//! passing close to obstacles; if none stays free, the one that stays free longest.
+
+use crate::path::local_goal;
+use crate::{LocalPlanner, Observation};
+use lflh_core::field::ObstacleField;
+use lflh_core::geom::integrate_unicycle;
+use lflh_core::{Aabb, Circle, Pose2, Segment, Twist, Vec2};
+use serde::{Deserialize, Serialize};
+
+/// A privileged view of a world: its obstacle field (advanced in step with the simulation)
+/// and its walls.
+#[derive(Debug, Clone)]
+pub struct Oracle {
+    field: ObstacleField,
+    walls: Vec<Aabb>,
+    segments: Vec<Segment>,
+    dt: f64,
+}
+
+impl Oracle {
+    /// An oracle of a world at time 0, stepping its field by `dt` as the simulation does.
+    pub fn new(field: ObstacleField, walls: Vec<Aabb>, segments: Vec<Segment>, dt: f64) -> Self {
+        Oracle {
+            field,
+            walls,
+            segments,
+            dt,
+        }
+    }
+
+    /// Brings the field to time `t` (never backwards).
+    pub fn advance_to(&mut self, t: f64) {
+        while self.field.time() < t - 1e-9 {
+            let h = self.dt.min(t - self.field.time());
+            self.field.step(h);
+        }
+    }
+
+    /// The obstacles at `steps` future instants `k·dt` (k = 1 … steps) after now.
+    pub fn predict(&self, dt: f64, steps: usize) -> Vec<Vec<Circle>> {
+        let mut f = self.field.clone();
+        let sub = (dt / self.dt).round().max(1.0) as usize;
+        (0..steps)
+            .map(|_| {
+                for _ in 0..sub {
+                    f.step(dt / sub as f64);
+                }
+                f.circles().to_vec()
+            })
+            .collect()
+    }
+
+    /// Distance from `p` to the nearest wall.
+    pub fn wall_distance(&self, p: Vec2) -> f64 {
+        let a = self
+            .walls
+            .iter()
+            .map(|w| w.distance_to_point(p))
+            .fold(f64::INFINITY, f64::min);
+        self.segments
+            .iter()
+            .map(|s| s.distance_to_point(p))
+            .fold(a, f64::min)
+    }
+}
+
+/// The expert's settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpertConfig {
+    /// Rollout horizon (s).
+    pub horizon: f64,
+    /// Rollout step (s).
+    pub dt: f64,
+    /// Speeds sampled from 0 to `v_max`.
+    pub v_samples: usize,
+    /// Yaw rates sampled from −ω_max to ω_max.
+    pub omega_samples: usize,
+    /// Speed limit (m/s).
+    pub v_max: f64,
+    /// Yaw-rate limit (rad/s).
+    pub omega_max: f64,
+    /// Radius of the robot's enclosing circle (m).
+    pub robot_radius: f64,
+    /// Extra margin kept from obstacles and walls (m).
+    pub margin: f64,
+    /// Local goal distance along the global path (m).
+    pub lookahead: f64,
+    /// Weight of the proximity penalty (per metre of clearance deficit below 0.5 m).
+    pub proximity_weight: f64,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        ExpertConfig {
+            horizon: 2.0,
+            dt: 0.1,
+            v_samples: 11,
+            omega_samples: 15,
+            v_max: 1.0,
+            omega_max: 1.57,
+            robot_radius: 0.34,
+            margin: 0.1,
+            lookahead: 3.0,
+            proximity_weight: 1.0,
+        }
+    }
+}
+
+/// The privileged expert planner.
+pub struct PrivilegedExpert {
+    cfg: ExpertConfig,
+    oracle: Option<Oracle>,
+}
+
+impl PrivilegedExpert {
+    /// An expert; without an oracle it cannot see and stands still.
+    pub fn new(cfg: ExpertConfig, oracle: Option<Oracle>) -> Self {
+        PrivilegedExpert { cfg, oracle }
+    }
+}
+
+impl LocalPlanner for PrivilegedExpert {
+    fn name(&self) -> &str {
+        "expert"
+    }
+
+    fn plan(&mut self, obs: &Observation) -> Twist {
+        let cfg = &self.cfg;
+        let Some(oracle) = self.oracle.as_mut() else {
+            return Twist::ZERO;
+        };
+        oracle.advance_to(obs.time);
+        let oracle = &*oracle;
+        let steps = (cfg.horizon / cfg.dt).round() as usize;
+        let future = oracle.predict(cfg.dt, steps);
+        let pose = obs.odom.pose;
+        let goal = local_goal(obs.global_path, pose.position(), cfg.lookahead, obs.goal);
+        let mut cands: Vec<Twist> = Vec::new();
+        for i in 0..cfg.v_samples {
+            let v = cfg.v_max * i as f64 / (cfg.v_samples - 1).max(1) as f64;
+            for j in 0..cfg.omega_samples {
+                let w = -cfg.omega_max
+                    + 2.0 * cfg.omega_max * j as f64 / (cfg.omega_samples - 1).max(1) as f64;
+                cands.push(Twist { v, omega: w });
+            }
+        }
+        cands.push(Twist {
+            v: -0.3,
+            omega: 0.0,
+        });
+        let r = cfg.robot_radius + cfg.margin;
+        // (free steps, score) per candidate; more free steps first, then the best score.
+        let mut best: Option<(usize, f64, Twist)> = None;
+        for c in cands {
+            let mut p: Pose2 = pose;
+            let mut free = steps;
+            let mut penalty = 0.0;
+            for (k, obstacles) in future.iter().enumerate() {
+                p = integrate_unicycle(&p, c, cfg.dt);
+                let q = p.position();
+                let mut clear = oracle.wall_distance(q) - r;
+                for o in obstacles {
+                    clear = clear.min(q.dist(o.center) - o.radius - r);
+                }
+                if clear <= 0.0 {
+                    free = k;
+                    break;
+                }
+                penalty += (0.5 - clear).max(0.0);
+            }
+            let score = -p.position().dist(goal) - cfg.proximity_weight * penalty * cfg.dt;
+            let better = match best {
+                None => true,
+                Some((f, s, _)) => free > f || (free == f && score > s),
+            };
+            if better {
+                best = Some((free, score, c));
+            }
+        }
+        best.map(|b| b.2).unwrap_or(Twist::ZERO)
+    }
+}
