@@ -219,23 +219,21 @@ where
 {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e:?}");
     let areas = root.split_evenly((1, panels.len()));
-    // One x-y extent for every panel, so that they compare.
+    // One x-y extent for every panel, so that they compare: the robot's path with 2 m around
+    // it, square (obstacles farther away are cut off at the edge).
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for p in panels {
-        for &(x, _, y) in &p.robot {
-            lo = [lo[0].min(x), lo[1].min(y)];
-            hi = [hi[0].max(x), hi[1].max(y)];
-        }
-        for o in &p.rings {
-            for (_, ring) in o {
-                for &(x, y) in ring {
-                    lo = [lo[0].min(x), lo[1].min(y)];
-                    hi = [hi[0].max(x), hi[1].max(y)];
-                }
-            }
-        }
+    for &(x, _, y) in &panels[0].robot {
+        lo = [lo[0].min(x), lo[1].min(y)];
+        hi = [hi[0].max(x), hi[1].max(y)];
     }
-    let pad = 0.2;
+    let half = ((hi[0] - lo[0]).max(hi[1] - lo[1]) / 2.0 + 2.0).max(2.5);
+    let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
+    let (lo, hi) = (
+        [mid[0] - half, mid[1] - half],
+        [mid[0] + half, mid[1] + half],
+    );
+    let pad = 0.0;
+    let inside = |x: f64, y: f64| x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1];
     for (area, p) in areas.iter().zip(panels) {
         let mut chart = ChartBuilder::on(area)
             .caption(&p.title, ("sans-serif", 18))
@@ -258,6 +256,9 @@ where
         for (i, o) in p.rings.iter().enumerate() {
             let c = COLOURS[i % COLOURS.len()];
             for (t, ring) in o {
+                if !ring.iter().all(|&(x, y)| inside(x, y)) {
+                    continue;
+                }
                 chart
                     .draw_series(LineSeries::new(
                         ring.iter().map(|&(x, y)| (x, *t, y)),
@@ -267,11 +268,13 @@ where
             }
             // Generators of the swept cylinder: the same ring point through time.
             for k in (0..ring_len(o)).step_by(4) {
+                let pts: Vec<(f64, f64, f64)> = o
+                    .iter()
+                    .map(|(t, ring)| (ring[k].0, *t, ring[k].1))
+                    .filter(|&(x, _, y)| inside(x, y))
+                    .collect();
                 chart
-                    .draw_series(LineSeries::new(
-                        o.iter().map(|(t, ring)| (ring[k].0, *t, ring[k].1)),
-                        c.mix(0.35).stroke_width(1),
-                    ))
+                    .draw_series(LineSeries::new(pts, c.mix(0.35).stroke_width(1)))
                     .map_err(e)?;
             }
         }
