@@ -561,13 +561,17 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
         .map_err(anyhow::Error::msg)?;
     let idx: Vec<usize> = (0..data.len()).collect();
     let start = Instant::now();
-    let b = data.render(&idx, 0, true);
-    let all = b.len as f64 / start.elapsed().as_secs_f64();
-    let start = Instant::now();
     for &i in idx.iter().take(2000) {
         std::hint::black_box(data.render_one(i, 0, true));
     }
     let one = 2000.0 / start.elapsed().as_secs_f64();
+    let mut rates = Vec::new();
+    for rep in 0..reps.max(1) {
+        let start = Instant::now();
+        let b = data.render(&idx, rep as u64, true);
+        rates.push(b.len as f64 / start.elapsed().as_secs_f64());
+    }
+    let all = median(rates);
     println!(
         "  loader, L = 5 (1 hallucinated + 0–5 random obstacles): {one:.0} data points/s on one core, {all:.0} on {} threads",
         rayon::current_num_threads()

@@ -156,6 +156,13 @@ fn the_plain_network_equals_burns() {
                 .collect();
             let refs: Vec<&[f32]> = scaled.iter().map(|v| v.as_slice()).collect();
             let f = fast.forward(&refs, [goal[2 * b], goal[2 * b + 1]]);
+            if method == Method::DynaLflh {
+                // The deployed path: input projections cached per scan.
+                let proj: Vec<Vec<f32>> = refs.iter().map(|r| fast.project(r).unwrap()).collect();
+                let pr: Vec<&[f32]> = proj.iter().map(|v| v.as_slice()).collect();
+                let fp = fast.forward_projected(&pr, [goal[2 * b], goal[2 * b + 1]]);
+                assert!((fp[0] - f[0]).abs() < 1e-6 && (fp[1] - f[1]).abs() < 1e-6);
+            }
             for k in 0..2 {
                 assert!(
                     (f[k] - y[2 * b + k]).abs() < 1e-5,

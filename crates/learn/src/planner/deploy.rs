@@ -91,7 +91,8 @@ pub struct LearnedPlanner {
     net: Arc<FastNet>,
     spec: NetSpec,
     cfg: DeployConfig,
-    history: VecDeque<(f64, Vec<f32>)>,
+    /// (stamp, scaled scan, RNN input projection) of the history, oldest first.
+    history: VecDeque<(f64, Vec<f32>, Option<Vec<f32>>)>,
     last: VecDeque<(f64, Vec<f32>)>,
     scan_geometry: Option<(f64, f64, Pose2)>,
     footprint: Vec<Vec2>,
@@ -141,14 +142,26 @@ impl LearnedPlanner {
         };
         // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
         let pad = l.saturating_sub(self.history.len());
-        let mut scans: Vec<&[f32]> = Vec::with_capacity(l);
-        for _ in 0..pad {
-            scans.push(oldest);
-        }
-        for h in &self.history {
-            scans.push(&h.1);
-        }
-        let y = self.net.forward(&scans, [goal.x as f32, goal.y as f32]);
+        let g = [goal.x as f32, goal.y as f32];
+        let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
+            let mut proj: Vec<&[f32]> = Vec::with_capacity(l);
+            for _ in 0..pad {
+                proj.push(first);
+            }
+            for h in &self.history {
+                proj.push(h.2.as_deref().expect("every entry is projected"));
+            }
+            self.net.forward_projected(&proj, g)
+        } else {
+            let mut scans: Vec<&[f32]> = Vec::with_capacity(l);
+            for _ in 0..pad {
+                scans.push(oldest);
+            }
+            for h in &self.history {
+                scans.push(&h.1);
+            }
+            self.net.forward(&scans, g)
+        };
         Twist {
             v: (y[0] as f64).clamp(-self.cfg.v_max, self.cfg.v_max),
             omega: (y[1] as f64).clamp(-self.cfg.omega_max, self.cfg.omega_max),
@@ -236,7 +249,7 @@ impl LocalPlanner for LearnedPlanner {
         }
         let due = match self.history.back() {
             None => true,
-            Some((t, _)) => scan.stamp - t >= 1.0 / self.spec.scan_rate_hz - 1e-3,
+            Some((t, _, _)) => scan.stamp - t >= 1.0 / self.spec.scan_rate_hz - 1e-3,
         };
         if due {
             let clip = self.spec.clip as f32;
@@ -252,7 +265,8 @@ impl LocalPlanner for LearnedPlanner {
                     raw[j.min(n - 1)].min(clip) / clip
                 })
                 .collect();
-            self.history.push_back((scan.stamp, scaled));
+            let proj = self.net.project(&scaled);
+            self.history.push_back((scan.stamp, scaled, proj));
             while self.history.len() > self.spec.history {
                 self.history.pop_front();
             }

@@ -247,6 +247,54 @@ fn leaky(v: &mut [f32]) {
 }
 
 impl FastNet {
+    /// The RNN's first-layer input projection W·x + b of one scaled scan (`None` for the MLP).
+    /// A deployed planner computes it once per scan, when the scan joins the history, instead
+    /// of once per control step.
+    pub fn project(&self, scan: &[f32]) -> Option<Vec<f32>> {
+        match self {
+            FastNet::Rnn { in1, .. } => {
+                let mut a = vec![0f32; in1.outputs];
+                in1.apply(scan, &mut a);
+                Some(a)
+            }
+            FastNet::Mlp { .. } => None,
+        }
+    }
+
+    /// The RNN's output from the input projections of its L scans ([`FastNet::project`]).
+    pub fn forward_projected(&self, proj: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
+        let FastNet::Rnn {
+            rec1,
+            in2,
+            rec2,
+            out,
+            ..
+        } = self
+        else {
+            panic!("forward_projected is for the RNN");
+        };
+        let mut h1 = vec![0f32; HIDDEN];
+        let mut h2 = vec![0f32; HIDDEN];
+        let mut a = vec![0f32; HIDDEN];
+        for p in proj {
+            a.copy_from_slice(p);
+            rec1.accumulate(&h1, &mut a);
+            for (h, v) in h1.iter_mut().zip(&a) {
+                *h = v.max(0.0);
+            }
+            in2.apply(&h1, &mut a);
+            rec2.accumulate(&h2, &mut a);
+            for (h, v) in h2.iter_mut().zip(&a) {
+                *h = v.max(0.0);
+            }
+        }
+        leaky(&mut h2);
+        h2.extend_from_slice(&goal);
+        let mut y = [0f32; 2];
+        out.apply(&h2, &mut y);
+        y
+    }
+
     /// (v, ω) for one data point: `scans` are L scaled scans, oldest first.
     pub fn forward(&self, scans: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
         match self {
