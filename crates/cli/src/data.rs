@@ -58,7 +58,7 @@ pub enum DataCommand {
 }
 
 /// Arguments of `data generate`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct GenerateArgs {
     /// Length of the recording (minutes of simulated driving).
     #[arg(long, default_value_t = 10.0)]
@@ -90,7 +90,7 @@ pub enum TimeSourceArg {
 }
 
 /// Arguments of `data import`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct ImportArgs {
     /// The log: .bag (ROS 1), .mcap or a ROS 2 bag directory, or .csv; told apart by content.
     #[arg(long, value_name = "FILE")]
@@ -122,7 +122,7 @@ pub struct ImportArgs {
 }
 
 /// Arguments of `data stats`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct StatsArgs {
     /// A recording (CSV, as written by `data generate` or `data import`).
     pub file: PathBuf,

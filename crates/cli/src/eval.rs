@@ -43,7 +43,7 @@ pub enum OnOff {
 }
 
 /// Arguments of `dyna-lflh eval`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct EvalArgs {
     /// Suite to evaluate on.
     #[arg(long, value_enum, default_value = "dynabarn")]
@@ -62,6 +62,10 @@ pub struct EvalArgs {
     /// Planner: straight, dwa, log-mppi, mppi, or a trained one: dyna-lflh:DIR, lflh:DIR, bc:DIR.
     #[arg(long, default_value = "straight")]
     pub planner: String,
+    /// Run only shard I of N (`I/N`, 0-based): every N-th episode starting at the I-th, for
+    /// spreading a run over machines; combine the shards with `dyna-lflh merge`.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
     /// Safety check and recovery of learned planners [default: planners.learned.recovery, on].
     #[arg(long, value_enum)]
     pub recovery: Option<OnOff>,
@@ -194,6 +198,18 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         specs.retain(|s| ids.contains(&suite.world_index(s.world)));
         if specs.is_empty() {
             bail!("--world-ids {list} selects no world of the suite");
+        }
+    }
+    if let Some(sh) = &args.shard {
+        let (i, n) = parse_shard(sh)?;
+        specs = specs
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| k % n == i)
+            .map(|(_, s)| s)
+            .collect();
+        if specs.is_empty() {
+            bail!("--shard {sh} selects no episode");
         }
     }
     let planner_name = factory.name();
@@ -362,6 +378,12 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         .collect();
     let summary = Summary::new(&suite.name, &planner_name, args.seed, trials, &rows);
     write_atomic(&out.join("episodes.csv"), episodes_csv(&rows).as_bytes())?;
+    // The same rows, machine-readable, for `dyna-lflh merge`.
+    let mut jsonl = String::new();
+    for r in &rows {
+        jsonl += &(serde_json::to_string(r)? + "\n");
+    }
+    write_atomic(&out.join("episodes.jsonl"), jsonl.as_bytes())?;
     write_atomic(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
     let (ps, calls) = planner_seconds.into_inner().expect("lock");
     let timing = serde_json::json!({
@@ -450,4 +472,104 @@ mod tests {
         assert!(parse_ids("5-2").is_err());
         assert!(parse_ids("x").is_err());
     }
+}
+
+/// Parses `I/N` with 0 ≤ I < N.
+pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let bad = || anyhow::anyhow!("--shard must be I/N with 0 ≤ I < N (got `{s}`)");
+    let (i, n) = s.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (
+        i.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if n == 0 || i >= n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// Arguments of `dyna-lflh merge`.
+#[derive(Debug, Clone, Args)]
+pub struct MergeArgs {
+    /// The shards' output directories (each with summary.json and episodes.jsonl).
+    #[arg(required = true, value_name = "DIR")]
+    pub shards: Vec<PathBuf>,
+    /// Output directory of the merged run.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+}
+
+/// Merges the shards of one evaluation into one result.
+pub fn merge(a: &MergeArgs) -> Result<Summary> {
+    let mut rows: Vec<EpisodeRow> = Vec::new();
+    let mut head: Option<(String, String, u64, usize)> = None;
+    for d in &a.shards {
+        let sp = d.join("summary.json");
+        let text = std::fs::read_to_string(&sp)
+            .with_context(|| format!("{}: not a finished shard (no summary.json)", d.display()))?;
+        let s: Summary = serde_json::from_str(&text)
+            .with_context(|| format!("{}: bad summary", sp.display()))?;
+        let h = (s.suite.clone(), s.planner.clone(), s.seed, s.trials);
+        match &head {
+            None => head = Some(h),
+            Some(h0) if *h0 != h => bail!(
+                "{}: shard of another run ({} / {} / seed {} / {} trials, expected {} / {} / seed {} / {} trials)",
+                d.display(),
+                h.0,
+                h.1,
+                h.2,
+                h.3,
+                h0.0,
+                h0.1,
+                h0.2,
+                h0.3
+            ),
+            _ => {}
+        }
+        let jp = d.join("episodes.jsonl");
+        let text = std::fs::read_to_string(&jp)
+            .with_context(|| format!("cannot read {}", jp.display()))?;
+        for (k, line) in text.lines().enumerate() {
+            if line.trim().is_empty() {
+                continue;
+            }
+            rows.push(
+                serde_json::from_str(line)
+                    .with_context(|| format!("{} line {}", jp.display(), k + 1))?,
+            );
+        }
+    }
+    let (suite, planner, seed, trials) = head.expect("at least one shard");
+    rows.sort_by(|x, y| {
+        (x.world_index, &x.world, x.trial).cmp(&(y.world_index, &y.world, y.trial))
+    });
+    let before = rows.len();
+    rows.dedup_by(|x, y| x.world == y.world && x.trial == y.trial);
+    if rows.len() != before {
+        bail!(
+            "the shards overlap: {} episodes appear twice",
+            before - rows.len()
+        );
+    }
+    let summary = Summary::new(&suite, &planner, seed, trials, &rows);
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    write_atomic(&a.out.join("episodes.csv"), episodes_csv(&rows).as_bytes())?;
+    let mut jsonl = String::new();
+    for r in &rows {
+        jsonl += &(serde_json::to_string(r)? + "\n");
+    }
+    write_atomic(&a.out.join("episodes.jsonl"), jsonl.as_bytes())?;
+    write_atomic(
+        &a.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    println!("{}", summary_table(&summary));
+    eprintln!(
+        "merged {} shards, {} episodes, into {}",
+        a.shards.len(),
+        rows.len(),
+        a.out.display()
+    );
+    Ok(summary)
 }

@@ -41,7 +41,7 @@ pub enum HallucCommand {
 }
 
 /// Arguments of `hallucinate decode`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct DecodeArgs {
     /// Problems (JSON: optional "params", and "problems").
     #[arg(long, value_name = "FILE")]
@@ -61,7 +61,7 @@ pub enum KindArg {
 }
 
 /// Arguments of `hallucinate train`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
     /// The recording (canonical CSV, from `data generate` or `data import`).
     #[arg(long, value_name = "FILE", default_value = "runs/data/recording.csv")]
@@ -93,7 +93,7 @@ pub struct TrainArgs {
 }
 
 /// Arguments of `hallucinate sample`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct SampleArgs {
     /// A training directory (its checkpoint/ is used) or a checkpoint directory.
     #[arg(long, value_name = "DIR")]

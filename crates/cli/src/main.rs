@@ -11,6 +11,7 @@ mod halluc;
 mod output;
 mod planner_cmd;
 mod planners;
+mod reproduce;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -43,6 +44,14 @@ enum Command {
         #[command(subcommand)]
         action: data::DataCommand,
     },
+    /// The whole pipeline at a small scale, in minutes: a short recording, Dyna-LfLH (L = 5)
+    /// and DWA on DynaBARN and the arena, a comparison table and a report (runs/demo).
+    Demo(reproduce::DemoArgs),
+    /// Regenerate the paper's evidence from nothing: recording, hallucinations, every planner,
+    /// every evaluation, and report.md with Figures 3 and 4 and Table II. Stages are cached.
+    Reproduce(reproduce::ReproduceArgs),
+    /// Merge the shards of an evaluation run (`eval --shard I/N`) into one result.
+    Merge(eval::MergeArgs),
     /// The learned planner: train its network on hallucinated scans.
     Planner {
         #[command(subcommand)]
@@ -90,6 +99,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Data { action } => data::run(&action),
         Command::Hallucinate { action } => halluc::run(&action),
         Command::Planner { action } => planner_cmd::run(&action),
+        Command::Merge(a) => eval::merge(&a).map(|_| ()),
+        Command::Demo(a) => reproduce::demo(&a),
+        Command::Reproduce(a) => reproduce::reproduce(&a),
     }
 }
 

@@ -32,7 +32,7 @@ pub enum PlannerCommand {
 }
 
 /// Arguments of `planner expert-data`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct ExpertDataArgs {
     /// Simulated hours of driving.
     #[arg(long, default_value_t = 8.7)]
@@ -52,7 +52,7 @@ pub struct ExpertDataArgs {
 }
 
 /// Arguments of `planner export`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct ExportArgs {
     /// A training directory (its best/ checkpoint) or a checkpoint directory.
     #[arg(long, value_name = "DIR")]
@@ -76,7 +76,7 @@ pub enum MethodArg {
 }
 
 /// Arguments of `planner train`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
     /// Network.
     #[arg(long, value_enum, default_value = "dyna-lflh")]

@@ -166,3 +166,120 @@ fn config_show_round_trips() {
     let o = run(&["config", "check", p.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+#[test]
+fn shards_merge_into_the_unsharded_result() {
+    let d = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str], out: &std::path::Path| {
+        let mut a = vec![
+            "eval",
+            "--planner",
+            "straight",
+            "--world-ids",
+            "0-9",
+            "--quiet",
+            "--out",
+        ];
+        a.push(out.to_str().unwrap());
+        a.extend_from_slice(extra);
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+            .args(&a)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let whole = d.path().join("whole");
+    run(&[], &whole);
+    let (s0, s1, s2) = (
+        d.path().join("s0"),
+        d.path().join("s1"),
+        d.path().join("s2"),
+    );
+    run(&["--shard", "0/3"], &s0);
+    run(&["--shard", "1/3"], &s1);
+    run(&["--shard", "2/3"], &s2);
+    let merged = d.path().join("merged");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+        .args([
+            "merge",
+            s0.to_str().unwrap(),
+            s1.to_str().unwrap(),
+            s2.to_str().unwrap(),
+            "--out",
+        ])
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let a = std::fs::read_to_string(whole.join("episodes.csv")).unwrap();
+    let b = std::fs::read_to_string(merged.join("episodes.csv")).unwrap();
+    assert_eq!(a, b, "merging the shards gives the unsharded episodes");
+    let sa: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(whole.join("summary.json")).unwrap())
+            .unwrap();
+    let sb: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(merged.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(sa, sb);
+    // Overlapping shards are refused.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+        .args(["merge", s0.to_str().unwrap(), s0.to_str().unwrap(), "--out"])
+        .arg(d.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("overlap"));
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+        .args(["eval", "--shard", "3/3", "--quiet"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("I/N"));
+}
+
+#[test]
+fn demo_runs_end_to_end_and_caches_its_stages() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("demo");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+        .args(["demo", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("Dyna-LfLH (L = 5)") && stdout.contains("DWA"),
+        "{stdout}"
+    );
+    for f in [
+        "report.md",
+        "report/figure3.png",
+        "report/figure4.png",
+        "report/figure4.svg",
+        "report/figure4.csv",
+        "report/table2.csv",
+        "planner/dyna-lflh-5/planner.onnx",
+        "planner/dyna-lflh-5/best/model.safetensors",
+    ] {
+        assert!(out.join(f).exists(), "{f} is missing");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains("Table II") && report.contains("Figure 4") && report.contains("Commit")
+    );
+    // A second run finds every stage cached and redoes nothing.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+        .args(["demo", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    let stages = err.lines().filter(|l| l.starts_with('[')).count();
+    let cached = err
+        .lines()
+        .filter(|l| l.starts_with('[') && l.ends_with(": cached"))
+        .count();
+    assert!(stages >= 10 && stages == cached, "{err}");
+}

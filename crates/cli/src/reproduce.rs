@@ -1,0 +1,783 @@
+//! `dyna-lflh reproduce` and `dyna-lflh demo`: the whole pipeline, stage by stage, with
+//! stages cached by content, and the report with the paper's Figure 3, Figure 4 and Table II.
+//!
+//! A stage's key is a hash of its name, its exact arguments, the configuration text and the
+//! contents of its input files. A stage whose key matches the one recorded after its last
+//! successful run is skipped; otherwise its outputs are removed and it runs again. So an
+//! interrupted run resumes at the first unfinished stage, and a config change redoes only the
+//! stages it reaches.
+
+use crate::config::Config;
+use crate::data::{DataCommand, GenerateArgs};
+use crate::eval::{EvalArgs, OnOff, SuiteArg};
+use crate::figures::PlotArgs;
+use crate::halluc::{HallucCommand, KindArg, SampleArgs, TrainArgs as HallucTrainArgs};
+use crate::output::write_atomic;
+use crate::planner_cmd::{ExpertDataArgs, ExportArgs, MethodArg, PlannerCommand, TrainArgs};
+use anyhow::{Context, Result, anyhow};
+use clap::Args;
+use lflh_sim::Summary;
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Arguments of `dyna-lflh reproduce`.
+#[derive(Debug, Args)]
+pub struct ReproduceArgs {
+    /// Output directory (every stage's results, and report.md).
+    #[arg(long, value_name = "DIR", default_value = "runs/reproduce")]
+    pub out: PathBuf,
+    /// TOML config for every stage (see `dyna-lflh config show`).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Seed of the recording, the trainings and the evaluations.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads of the evaluations [default: all cores].
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Run only shard I of N of every evaluation (`I/N`); the training stages run in full on
+    /// every shard (they are deterministic), so merge the shards' `eval/*` with `dyna-lflh merge`.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+}
+
+/// Arguments of `dyna-lflh demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "runs/demo")]
+    pub out: PathBuf,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+/// FNV-1a over bytes.
+fn fnv(h: &mut u64, bytes: &[u8]) {
+    for b in bytes {
+        *h ^= *b as u64;
+        *h = h.wrapping_mul(0x100000001b3);
+    }
+}
+
+struct Runner {
+    out: PathBuf,
+    config_text: String,
+    stages: Vec<(String, f64, bool)>,
+    total: usize,
+}
+
+impl Runner {
+    /// Runs (or skips) one stage.
+    fn stage(
+        &mut self,
+        name: &str,
+        args: &dyn std::fmt::Debug,
+        inputs: &[PathBuf],
+        outputs: &[PathBuf],
+        f: impl FnOnce() -> Result<()>,
+    ) -> Result<()> {
+        let mut h = 0xcbf29ce484222325u64;
+        fnv(&mut h, name.as_bytes());
+        fnv(&mut h, format!("{args:?}").as_bytes());
+        fnv(&mut h, self.config_text.as_bytes());
+        for i in inputs {
+            let b = std::fs::read(i)
+                .with_context(|| format!("stage {name}: input {} is missing", i.display()))?;
+            fnv(&mut h, &b);
+        }
+        let key = format!("{h:016x}");
+        let marker = self.out.join("stages").join(format!("{name}.json"));
+        let n = self.stages.len() + 1;
+        let cached = std::fs::read_to_string(&marker)
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .is_some_and(|v| v["key"] == key.as_str())
+            && outputs.iter().all(|o| o.exists());
+        if cached {
+            eprintln!("[{n}/{}] {name}: cached", self.total);
+            let secs = std::fs::read_to_string(&marker)
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .and_then(|v| v["seconds"].as_f64())
+                .unwrap_or(0.0);
+            self.stages.push((name.to_string(), secs, true));
+            return Ok(());
+        }
+        eprintln!("[{n}/{}] {name}", self.total);
+        for o in outputs {
+            if o.is_dir() {
+                std::fs::remove_dir_all(o).ok();
+            } else if o.exists() {
+                std::fs::remove_file(o).ok();
+            }
+        }
+        let start = Instant::now();
+        f().with_context(|| format!("stage {name}"))?;
+        let secs = start.elapsed().as_secs_f64();
+        write_atomic(
+            &marker,
+            serde_json::json!({"key": key, "seconds": secs})
+                .to_string()
+                .as_bytes(),
+        )?;
+        self.stages.push((name.to_string(), secs, false));
+        Ok(())
+    }
+}
+
+/// The size of a pipeline run.
+struct Plan {
+    minutes: f64,
+    halluc_epochs: Option<usize>,
+    figure_obstacles: Vec<usize>,
+    static_lflh: bool,
+    sample_stride: usize,
+    histories: Vec<usize>,
+    planner_epochs: Option<usize>,
+    lflh: bool,
+    bc_hours: Option<f64>,
+    baselines: Vec<&'static str>,
+    world_ids: Option<String>,
+    dynabarn_trials: usize,
+    arena_trials: usize,
+}
+
+fn eval_args(
+    suite: SuiteArg,
+    planner: String,
+    out: PathBuf,
+    recovery: Option<OnOff>,
+    trials: usize,
+    world_ids: Option<String>,
+    r: &ReproduceArgs,
+) -> EvalArgs {
+    EvalArgs {
+        suite,
+        worlds: None,
+        keyframes: None,
+        world_ids: if suite == SuiteArg::Dynabarn {
+            world_ids
+        } else {
+            None
+        },
+        planner,
+        shard: r.shard.clone(),
+        recovery,
+        trials: Some(trials),
+        fields: 20,
+        seed: r.seed,
+        out: Some(out),
+        jobs: r.jobs,
+        config: r.config.clone(),
+        resume: false,
+        max_episodes: None,
+        quiet: false,
+    }
+}
+
+fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
+    let cfg = Config::from_arg(r.config.as_deref())?;
+    let out = r.out.clone();
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let n_evals = (plan.histories.len()
+        + plan.lflh as usize
+        + plan.bc_hours.is_some() as usize
+        + plan.baselines.len())
+        * 2;
+    let mut run = Runner {
+        out: out.clone(),
+        config_text: cfg.to_toml(),
+        stages: Vec::new(),
+        total: 1
+            + plan.figure_obstacles.len()
+            + 2 * plan.static_lflh as usize
+            + 2
+            + 1
+            + plan.histories.len()
+            + plan.lflh as usize
+            + 2 * plan.bc_hours.is_some() as usize
+            + 1
+            + n_evals,
+    };
+    let rec = out.join("data/recording.csv");
+    let g = GenerateArgs {
+        minutes: plan.minutes,
+        max_speed: None,
+        seed: r.seed,
+        out: rec.clone(),
+        config: r.config.clone(),
+        quiet: false,
+    };
+    run.stage("recording", &g, &[], std::slice::from_ref(&rec), || {
+        crate::data::run(&DataCommand::Generate(g.clone()))
+    })?;
+    let hdir = |n: &str| out.join("halluc").join(n);
+    let ckpt = |d: &Path| {
+        vec![
+            d.join("checkpoint/state.json"),
+            d.join("checkpoint/model.bpk"),
+        ]
+    };
+    let mut models = Vec::new();
+    for &n in &plan.figure_obstacles {
+        let d = hdir(&format!("dynamic-{n}"));
+        let a = HallucTrainArgs {
+            recording: rec.clone(),
+            kind: KindArg::Dynamic,
+            obstacles: Some(n),
+            epochs: plan.halluc_epochs,
+            seed: Some(r.seed),
+            out: d.clone(),
+            resume: false,
+            config: r.config.clone(),
+            quiet: false,
+        };
+        // A diverging larger model is reported, not fatal: its last good checkpoint is used.
+        let res = run.stage(
+            &format!("halluc-dynamic-{n}"),
+            &a,
+            std::slice::from_ref(&rec),
+            std::slice::from_ref(&d),
+            || match crate::halluc::run(&HallucCommand::Train(a.clone())) {
+                Err(e) if n > 1 && d.join("checkpoint/state.json").exists() => {
+                    eprintln!("warning: {e:#}");
+                    Ok(())
+                }
+                x => x,
+            },
+        );
+        res?;
+        models.push(d);
+    }
+    let dyn1 = hdir("dynamic-1");
+    let stat = hdir("static-10");
+    if plan.static_lflh {
+        let a = HallucTrainArgs {
+            recording: rec.clone(),
+            kind: KindArg::Static,
+            obstacles: None,
+            epochs: plan.halluc_epochs,
+            seed: Some(r.seed),
+            out: stat.clone(),
+            resume: false,
+            config: r.config.clone(),
+            quiet: false,
+        };
+        run.stage(
+            "halluc-static",
+            &a,
+            std::slice::from_ref(&rec),
+            std::slice::from_ref(&stat),
+            || crate::halluc::run(&HallucCommand::Train(a.clone())),
+        )?;
+    }
+    let samples = |d: &Path| {
+        d.with_file_name(format!(
+            "{}-samples.csv",
+            d.file_name().unwrap().to_string_lossy()
+        ))
+    };
+    let mut sample_sources = vec![dyn1.clone()];
+    if plan.static_lflh {
+        sample_sources.push(stat.clone());
+    }
+    for d in &sample_sources {
+        let s = samples(d);
+        let a = SampleArgs {
+            model: d.clone(),
+            recording: rec.clone(),
+            samples: None,
+            stride: Some(plan.sample_stride),
+            seed: Some(r.seed),
+            out: Some(s.clone()),
+            config: r.config.clone(),
+            quiet: false,
+        };
+        let mut inputs = ckpt(d);
+        inputs.push(rec.clone());
+        run.stage(
+            &format!("sample-{}", d.file_name().unwrap().to_string_lossy()),
+            &a,
+            &inputs,
+            &[s.clone(), s.with_extension("json")],
+            || crate::halluc::run(&HallucCommand::Sample(a.clone())),
+        )?;
+    }
+    let fig = out.join("report");
+    let p = PlotArgs {
+        models: models.clone(),
+        recording: rec.clone(),
+        window: None,
+        seed: r.seed,
+        out: fig.clone(),
+    };
+    let mut inputs: Vec<PathBuf> = models.iter().flat_map(|d| ckpt(d)).collect();
+    inputs.push(rec.clone());
+    run.stage("figure3", &p, &inputs, &[fig.join("figure3.png")], || {
+        crate::figures::run(&p)
+    })?;
+
+    let pdir = |n: &str| out.join("planner").join(n);
+    let best = |d: &Path| vec![d.join("best/state.json"), d.join("best/model.bpk")];
+    let mut learned: Vec<(String, String, PathBuf)> = Vec::new();
+    let train = |run: &mut Runner,
+                 name: &str,
+                 method: MethodArg,
+                 history: Option<usize>,
+                 samples: PathBuf,
+                 demos: PathBuf,
+                 extra: Vec<PathBuf>|
+     -> Result<PathBuf> {
+        let d = pdir(name);
+        let a = TrainArgs {
+            method,
+            history,
+            recording: rec.clone(),
+            samples: samples.clone(),
+            demos: demos.clone(),
+            epochs: plan.planner_epochs,
+            seed: Some(r.seed),
+            out: d.clone(),
+            resume: false,
+            config: r.config.clone(),
+            quiet: false,
+        };
+        run.stage(
+            &format!("planner-{name}"),
+            &a,
+            &extra,
+            std::slice::from_ref(&d),
+            || crate::planner_cmd::run(&PlannerCommand::Train(a.clone())),
+        )?;
+        Ok(d)
+    };
+    for &l in &plan.histories {
+        let d = train(
+            &mut run,
+            &format!("dyna-lflh-{l}"),
+            MethodArg::DynaLflh,
+            Some(l),
+            samples(&dyn1),
+            PathBuf::new(),
+            vec![rec.clone(), samples(&dyn1)],
+        )?;
+        learned.push((
+            format!("Dyna-LfLH (L = {l})"),
+            format!("dyna-lflh:{}", d.display()),
+            d,
+        ));
+    }
+    if plan.lflh {
+        let d = train(
+            &mut run,
+            "lflh",
+            MethodArg::Lflh,
+            None,
+            samples(&stat),
+            PathBuf::new(),
+            vec![rec.clone(), samples(&stat)],
+        )?;
+        learned.push(("LfLH".into(), format!("lflh:{}", d.display()), d));
+    }
+    if let Some(hours) = plan.bc_hours {
+        let demos = out.join("bc/demos.csv");
+        let a = ExpertDataArgs {
+            hours,
+            seed: r.seed,
+            out: demos.clone(),
+            config: r.config.clone(),
+            quiet: false,
+        };
+        run.stage("expert-data", &a, &[], std::slice::from_ref(&demos), || {
+            crate::planner_cmd::run(&PlannerCommand::ExpertData(a.clone()))
+        })?;
+        let d = train(
+            &mut run,
+            "bc-5",
+            MethodArg::Bc,
+            Some(5),
+            PathBuf::new(),
+            demos.clone(),
+            vec![demos.clone()],
+        )?;
+        learned.push(("BC (L = 5)".into(), format!("bc:{}", d.display()), d));
+    }
+    // The deployed checkpoint of the main method, exported.
+    if let Some((_, _, d)) = learned.first() {
+        let onnx = d.join("planner.onnx");
+        let a = ExportArgs {
+            model: d.clone(),
+            out: Some(onnx.clone()),
+        };
+        run.stage("export", &a, &best(d), std::slice::from_ref(&onnx), || {
+            crate::planner_cmd::run(&PlannerCommand::Export(a.clone()))
+        })?;
+    }
+    let mut evals: Vec<(String, PathBuf, PathBuf)> = Vec::new();
+    let mut entries: Vec<(String, String, Vec<PathBuf>)> = learned
+        .iter()
+        .map(|(label, spec, d)| (label.clone(), spec.clone(), best(d)))
+        .collect();
+    for b in &plan.baselines {
+        let label = match *b {
+            "dwa" => "DWA",
+            "log-mppi" => "Log-MPPI",
+            "mppi" => "MPPI",
+            other => other,
+        };
+        entries.push((label.to_string(), b.to_string(), Vec::new()));
+    }
+    for (label, spec, inputs) in &entries {
+        let short = spec.split(':').next().unwrap_or(spec);
+        let tag = spec.rsplit(['/', ':']).next().unwrap_or(short).to_string();
+        let name = if spec.contains(':') {
+            format!("{short}-{tag}")
+        } else {
+            short.to_string()
+        };
+        let learned_planner = spec.contains(':');
+        let db = out.join("eval").join(format!("dynabarn-{name}"));
+        let a = eval_args(
+            SuiteArg::Dynabarn,
+            spec.clone(),
+            db.clone(),
+            learned_planner.then_some(OnOff::Off),
+            plan.dynabarn_trials,
+            plan.world_ids.clone(),
+            r,
+        );
+        run.stage(
+            &format!("eval-dynabarn-{name}"),
+            &a,
+            inputs,
+            &[db.join("summary.json")],
+            || crate::eval::run(&a).map(|_| ()),
+        )?;
+        let ar = out.join("eval").join(format!("arena-{name}"));
+        let a = eval_args(
+            SuiteArg::Arena,
+            spec.clone(),
+            ar.clone(),
+            learned_planner.then_some(OnOff::On),
+            plan.arena_trials,
+            None,
+            r,
+        );
+        run.stage(
+            &format!("eval-arena-{name}"),
+            &a,
+            inputs,
+            &[ar.join("summary.json")],
+            || crate::eval::run(&a).map(|_| ()),
+        )?;
+        evals.push((label.clone(), db, ar));
+    }
+    report(&run, r, &cfg, &evals)?;
+    Ok(run)
+}
+
+/// Runs `dyna-lflh reproduce`.
+pub fn reproduce(r: &ReproduceArgs) -> Result<()> {
+    if let Some(s) = &r.shard {
+        crate::eval::parse_shard(s)?;
+    }
+    let start = Instant::now();
+    let plan = Plan {
+        minutes: 10.0,
+        halluc_epochs: None,
+        figure_obstacles: vec![1, 2, 3, 4, 5],
+        static_lflh: true,
+        sample_stride: 1,
+        histories: vec![1, 3, 5, 10],
+        planner_epochs: None,
+        lflh: true,
+        bc_hours: Some(8.7),
+        baselines: vec!["dwa", "log-mppi"],
+        world_ids: None,
+        dynabarn_trials: 3,
+        arena_trials: 20,
+    };
+    pipeline(r, &plan)?;
+    eprintln!(
+        "reproduce: done in {:.0} s; report in {}",
+        start.elapsed().as_secs_f64(),
+        r.out.join("report.md").display()
+    );
+    Ok(())
+}
+
+/// Runs `dyna-lflh demo`.
+pub fn demo(d: &DemoArgs) -> Result<()> {
+    let start = Instant::now();
+    let r = ReproduceArgs {
+        out: d.out.clone(),
+        config: None,
+        seed: d.seed,
+        jobs: None,
+        shard: None,
+    };
+    let plan = Plan {
+        minutes: 10.0,
+        halluc_epochs: None,
+        figure_obstacles: vec![1],
+        static_lflh: false,
+        sample_stride: 2,
+        histories: vec![5],
+        planner_epochs: Some(4),
+        lflh: false,
+        bc_hours: None,
+        baselines: vec!["dwa"],
+        world_ids: Some("0-59".into()),
+        dynabarn_trials: 1,
+        arena_trials: 10,
+    };
+    pipeline(&r, &plan)?;
+    let table = std::fs::read_to_string(d.out.join("report/comparison.txt")).unwrap_or_default();
+    println!("{table}");
+    println!(
+        "demo: done in {:.0} s; report in {}, planner checkpoint in {}, ONNX in {}",
+        start.elapsed().as_secs_f64(),
+        d.out.join("report.md").display(),
+        d.out.join("planner/dyna-lflh-5/best").display(),
+        d.out.join("planner/dyna-lflh-5/planner.onnx").display()
+    );
+    Ok(())
+}
+
+fn read_summary(dir: &Path) -> Result<Summary> {
+    let p = dir.join("summary.json");
+    let t = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+    serde_json::from_str(&t).with_context(|| format!("bad {}", p.display()))
+}
+
+fn report(
+    run: &Runner,
+    r: &ReproduceArgs,
+    cfg: &Config,
+    evals: &[(String, PathBuf, PathBuf)],
+) -> Result<()> {
+    let dir = r.out.join("report");
+    std::fs::create_dir_all(&dir)?;
+    let mut rows = Vec::new();
+    for (label, db, ar) in evals {
+        rows.push((label.clone(), read_summary(db)?, read_summary(ar)?));
+    }
+    // Figure 4 data and table.
+    let tiers = ["easy", "medium", "hard"];
+    let mut f4 = String::from("method,tier,episodes,success_rate,ci_low,ci_high\n");
+    let mut md4 = String::from(
+        "| method | easy | medium | hard | overall [95 % CI] |\n|---|---|---|---|---|\n",
+    );
+    for (label, s, _) in &rows {
+        let mut cells = Vec::new();
+        for t in tiers {
+            let rate = s
+                .tiers
+                .iter()
+                .find(|(k, _)| k.name() == t)
+                .map(|(_, v)| v.clone());
+            if let Some(v) = &rate {
+                let _ = writeln!(
+                    f4,
+                    "{label},{t},{},{:.4},{:.4},{:.4}",
+                    v.episodes, v.success_rate, v.success_ci95[0], v.success_ci95[1]
+                );
+                cells.push(format!("{:.3}", v.success_rate));
+            } else {
+                cells.push("–".into());
+            }
+        }
+        let o = &s.overall;
+        let _ = writeln!(
+            f4,
+            "{label},overall,{},{:.4},{:.4},{:.4}",
+            o.episodes, o.success_rate, o.success_ci95[0], o.success_ci95[1]
+        );
+        let _ = writeln!(
+            md4,
+            "| {label} | {} | {:.3} [{:.3}, {:.3}] |",
+            cells.join(" | "),
+            o.success_rate,
+            o.success_ci95[0],
+            o.success_ci95[1]
+        );
+    }
+    write_atomic(&dir.join("figure4.csv"), f4.as_bytes())?;
+    let mut t2 =
+        String::from("method,episodes,success_rate,time_on_success_mean_s,time_on_success_sd_s\n");
+    let mut md2 =
+        String::from("| method | success rate | traversal time on success (s) |\n|---|---|---|\n");
+    for (label, _, a) in &rows {
+        let o = &a.overall;
+        let fmt = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_default();
+        let _ = writeln!(
+            t2,
+            "{label},{},{:.4},{},{}",
+            o.episodes,
+            o.success_rate,
+            fmt(o.time_success_mean),
+            fmt(o.time_success_sd)
+        );
+        let time = match (o.time_success_mean, o.time_success_sd) {
+            (Some(m), Some(sd)) => format!("{m:.1} ± {sd:.1}"),
+            (Some(m), None) => format!("{m:.1}"),
+            _ => "–".into(),
+        };
+        let _ = writeln!(md2, "| {label} | {:.2} | {time} |", o.success_rate);
+    }
+    write_atomic(&dir.join("table2.csv"), t2.as_bytes())?;
+    figure4(&dir, &rows)?;
+    let comparison = format!("DynaBARN (success rate):\n{md4}\nRoomba arena:\n{md2}");
+    write_atomic(&dir.join("comparison.txt"), comparison.as_bytes())?;
+    write_atomic(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
+    let commit = std::process::Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_else(|| "unknown (not run from a git checkout)".into());
+    let mut md = String::new();
+    let _ = writeln!(md, "# Dyna-LfLH: reproduction report\n");
+    let _ = writeln!(
+        md,
+        "Commit `{commit}`, seed {}, dyna-lflh {}. Configuration: [config.toml](report/config.toml).\n",
+        r.seed,
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(
+        md,
+        "## Figure 3: hallucinated obstacles\n\n![Figure 3](report/figure3.png)\n\nRobot trajectory (blue) and the obstacles' swept cylinders in x-y-time ([SVG](report/figure3.svg)); training curves: [PNG](report/training_curves.png), [SVG](report/training_curves.svg).\n"
+    );
+    let _ = writeln!(
+        md,
+        "## Figure 4: DynaBARN success rate\n\n![Figure 4](report/figure4.png)\n\n{md4}\nData: [figure4.csv](report/figure4.csv), [SVG](report/figure4.svg). Learned planners without recovery.\n"
+    );
+    let _ = writeln!(
+        md,
+        "## Table II: Roomba arena\n\n{md2}\nData: [table2.csv](report/table2.csv). Learned planners with recovery.\n"
+    );
+    let _ = writeln!(md, "## Stages\n\n| stage | seconds | |\n|---|---|---|");
+    for (name, secs, cached) in &run.stages {
+        let _ = writeln!(
+            md,
+            "| {name} | {secs:.1} | {} |",
+            if *cached {
+                "cached (time of the run that made it)"
+            } else {
+                ""
+            }
+        );
+    }
+    write_atomic(&r.out.join("report.md"), md.as_bytes())?;
+    Ok(())
+}
+
+fn figure4(dir: &Path, rows: &[(String, Summary, Summary)]) -> Result<()> {
+    let groups = ["easy", "medium", "hard", "overall"];
+    let colours = [
+        RGBColor(44, 160, 44),
+        RGBColor(255, 127, 14),
+        RGBColor(214, 39, 40),
+        RGBColor(31, 119, 180),
+    ];
+    // Per method: (label, per group (rate, interval)).
+    type Bars = Vec<(String, Vec<Option<(f64, [f64; 2])>>)>;
+    let data: Bars = rows
+        .iter()
+        .map(|(l, s, _)| {
+            let v = groups
+                .iter()
+                .map(|g| {
+                    if *g == "overall" {
+                        Some((s.overall.success_rate, s.overall.success_ci95))
+                    } else {
+                        s.tiers
+                            .iter()
+                            .find(|(k, _)| k.name() == *g)
+                            .map(|(_, r)| (r.success_rate, r.success_ci95))
+                    }
+                })
+                .collect();
+            (l.clone(), v)
+        })
+        .collect();
+    macro_rules! draw {
+        ($root:expr) => {{
+            let root = $root;
+            root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
+            let n = data.len().max(1);
+            let mut chart = ChartBuilder::on(&root)
+                .caption(
+                    "DynaBARN success rate (95 % Wilson intervals)",
+                    ("sans-serif", 20),
+                )
+                .margin(15)
+                .x_label_area_size(60)
+                .y_label_area_size(50)
+                .build_cartesian_2d(0f64..n as f64, 0f64..1.08)
+                .map_err(|e| anyhow!("{e:?}"))?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(0)
+                .y_desc("success rate")
+                .draw()
+                .map_err(|e| anyhow!("{e:?}"))?;
+            // Method names above their groups (inside the plot: no axis labels to misplace).
+            chart
+                .draw_series(data.iter().enumerate().map(|(i, d)| {
+                    Text::new(d.0.clone(), (i as f64 + 0.08, 1.03), ("sans-serif", 13))
+                }))
+                .map_err(|e| anyhow!("{e:?}"))?;
+            for (gi, g) in groups.iter().enumerate() {
+                let c = colours[gi];
+                let bars: Vec<Rectangle<(f64, f64)>> = data
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, d)| d.1[gi].map(|(v, _)| (i, v)))
+                    .map(|(i, v)| {
+                        let x0 = i as f64 + 0.1 + gi as f64 * 0.2;
+                        Rectangle::new([(x0, 0.0), (x0 + 0.18, v)], c.filled())
+                    })
+                    .collect();
+                chart
+                    .draw_series(bars)
+                    .map_err(|e| anyhow!("{e:?}"))?
+                    .label(*g)
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled())
+                    });
+                for (i, d) in data.iter().enumerate() {
+                    if let Some((_, ci)) = d.1[gi] {
+                        let x = i as f64 + 0.19 + gi as f64 * 0.2;
+                        chart
+                            .draw_series(std::iter::once(PathElement::new(
+                                vec![(x, ci[0]), (x, ci[1])],
+                                BLACK.stroke_width(1),
+                            )))
+                            .map_err(|e| anyhow!("{e:?}"))?;
+                    }
+                }
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| anyhow!("{e:?}"))?;
+            root.present().map_err(|e| anyhow!("{e:?}"))?;
+        }};
+    }
+    let size = ((170 * data.len() as u32).max(600), 480);
+    let tmp = dir.join("figure4.tmp.png");
+    draw!(BitMapBackend::new(&tmp, size).into_drawing_area());
+    std::fs::rename(&tmp, dir.join("figure4.png"))?;
+    let mut svg = String::new();
+    draw!(SVGBackend::with_string(&mut svg, size).into_drawing_area());
+    write_atomic(&dir.join("figure4.svg"), svg.as_bytes())?;
+    Ok(())
+}
