@@ -489,7 +489,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
         (Method::DynaLflh, 10),
         (Method::Lflh, 1),
     ] {
-        let net = PlannerNet::new(method, 720, &lflh_learn::Device::default()).fast();
+        let net = PlannerNet::seeded(method, 720, 0, &lflh_learn::Device::default()).fast();
         let spec = NetSpec {
             history: l,
             scan_rate_hz: 10.0,

@@ -716,7 +716,7 @@ fn figure4(dir: &Path, rows: &[(String, Summary, Summary)]) -> Result<()> {
                     ("sans-serif", 20),
                 )
                 .margin(15)
-                .x_label_area_size(60)
+                .x_label_area_size(10)
                 .y_label_area_size(50)
                 .build_cartesian_2d(0f64..n as f64, 0f64..1.08)
                 .map_err(|e| anyhow!("{e:?}"))?;

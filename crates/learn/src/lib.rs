@@ -20,3 +20,7 @@ pub mod recon;
 /// The device tensors run on (burn's; `Device::default()` is the CPU unless `BURN_DEVICE`
 /// names another).
 pub use burn::tensor::Device;
+
+/// Held while a model seeds the device's process-wide generator and draws its initial weights,
+/// so that models built on different threads each get exactly their own seed's weights.
+pub(crate) static INIT_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());

@@ -34,7 +34,7 @@ fn encoder_shapes_follow_the_lflh_stack() {
         "64 channels × 13 after three strided convolutions"
     );
     let d = data(10.0, 1);
-    let enc = Encoder::new(3, &device);
+    let enc = Encoder::seeded(3, 8, &device);
     let x = input_tensor(
         &d[..5].iter().map(|p| p.input.clone()).collect::<Vec<_>>(),
         &device,

@@ -57,8 +57,7 @@ fn onnx_export_matches_the_rust_network() {
         (Method::DynaLflh, 1),
         (Method::Lflh, 1),
     ] {
-        device.seed(17);
-        let fast = PlannerNet::new(method, 720, &device).fast();
+        let fast = PlannerNet::seeded(method, 720, 17, &device).fast();
         let bytes = export(&fast, l, 720, 5.0);
         let model = dir.path().join(format!("{method:?}-{l}.onnx"));
         std::fs::write(&model, &bytes).unwrap();

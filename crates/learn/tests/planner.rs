@@ -130,7 +130,7 @@ fn the_goal_points_along_the_recorded_path() {
 fn the_plain_network_equals_burns() {
     let device = Device::default();
     for method in [Method::DynaLflh, Method::Lflh] {
-        let net = PlannerNet::new(method, 720, &device);
+        let net = PlannerNet::seeded(method, 720, 1, &device);
         let fast = net.fast();
         let mut rng = lflh_core::rng::rng_for(3, &[]);
         use rand::RngExt;
@@ -219,7 +219,7 @@ fn scan_with(ranges: Vec<f32>, stamp: f64) -> Scan {
 
 #[test]
 fn the_safety_check_sees_walls_and_approaching_obstacles() {
-    let net = PlannerNet::new(Method::DynaLflh, 720, &Device::default()).fast();
+    let net = PlannerNet::seeded(Method::DynaLflh, 720, 2, &Device::default()).fast();
     let spec = NetSpec {
         history: 5,
         scan_rate_hz: 10.0,

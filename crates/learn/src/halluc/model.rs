@@ -83,8 +83,7 @@ impl Encoder {
     /// two models built at the same time on different threads still get their own seeds'
     /// weights.
     pub fn seeded(obstacles: usize, seed: u64, device: &Device) -> Self {
-        static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-        let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
+        let _guard = crate::INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
         device.seed(seed);
         let enc = Encoder::new(obstacles, device);
         // burn draws a parameter's initial values lazily, on first use: use them all now,

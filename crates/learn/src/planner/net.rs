@@ -63,7 +63,22 @@ pub struct PlannerNet {
 }
 
 impl PlannerNet {
-    /// A fresh network for `beams`-beam scans.
+    /// A fresh network whose weights depend only on `seed`. burn draws initial values lazily
+    /// from a process-wide generator, so seeding and drawing happen under one lock.
+    pub fn seeded(method: Method, beams: usize, seed: u64, device: &Device) -> Self {
+        let _g = crate::INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+        device.seed(seed);
+        let net = PlannerNet::new(method, beams, device);
+        // Touch every parameter while the generator is ours.
+        let _ = net.forward(
+            Tensor::<3>::zeros([1, 1, beams], device),
+            Tensor::<2>::zeros([1, 2], device),
+        );
+        net
+    }
+
+    /// A network for `beams`-beam scans whose parameters are drawn later, on first use, from
+    /// the device's shared generator (use [`PlannerNet::seeded`] for reproducible weights).
     pub fn new(method: Method, beams: usize, device: &Device) -> Self {
         if method.is_rnn() {
             PlannerNet {

@@ -79,24 +79,10 @@ pub struct PlannerTrainer {
     pub history: Vec<EpochLoss>,
 }
 
-/// A fresh network whose weights depend only on `seed` (see [`crate::halluc::model::Encoder::seeded`]).
-fn seeded_net(method: Method, beams: usize, seed: u64, device: &Device) -> PlannerNet {
-    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    let _g = INIT.lock().unwrap_or_else(|e| e.into_inner());
-    device.seed(seed);
-    let net = PlannerNet::new(method, beams, device);
-    // Parameters are drawn lazily: touch them all under the lock.
-    let _ = net.forward(
-        Tensor::<3>::zeros([1, 1, beams], device),
-        Tensor::<2>::zeros([1, 2], device),
-    );
-    net
-}
-
 impl PlannerTrainer {
     /// A new run on `device` (an autodiff device for training).
     pub fn new(cfg: PlannerTrainConfig, beams: usize, device: Device) -> Self {
-        let net = seeded_net(cfg.method, beams, cfg.seed, &device);
+        let net = PlannerNet::seeded(cfg.method, beams, cfg.seed, &device);
         PlannerTrainer {
             net,
             optim: AdamConfig::new().init(),
