@@ -440,15 +440,7 @@ fn train(a: &TrainArgs) -> Result<()> {
         &infer,
         &mut |_| {},
     );
-    let q = quality(
-        &Decoder::new(model.cfg.decoder.clone()),
-        &model.cfg.recon,
-        &data,
-        &sets,
-        &counts,
-        model.cfg.prior_time,
-    );
-    print!("{}", quality_table(&q, &counts));
+    let q = score(&model, &data, &sets, &counts);
     let report = json!({
         "recording": a.recording,
         "kind": model.cfg.kind,
@@ -473,6 +465,25 @@ fn terms_finite(t: &LossTerms) -> bool {
     [t.total, t.recon, t.loc, t.size, t.vel, t.coll, t.mutual]
         .iter()
         .all(|v| v.is_finite())
+}
+
+/// Scores a model's sets on their windows and prints the metrics.
+fn score(
+    model: &Trainer,
+    data: &[Prepared],
+    sets: &[ObstacleSet],
+    counts: &SampleCounts,
+) -> Quality {
+    let q = quality(
+        &Decoder::new(model.cfg.decoder.clone()),
+        &model.cfg.recon,
+        data,
+        sets,
+        counts,
+        model.cfg.prior_time,
+    );
+    print!("{}", quality_table(&q, counts));
+    q
 }
 
 /// The quality metrics as a table.
@@ -682,15 +693,7 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
     let secs = start.elapsed().as_secs_f64();
     let out = a.out.clone().unwrap_or_else(|| a.model.join("samples.csv"));
     write_atomic(&out, sets_csv(&sets, &times).as_bytes())?;
-    let q = quality(
-        &Decoder::new(model.cfg.decoder.clone()),
-        &model.cfg.recon,
-        &data,
-        &sets,
-        &counts,
-        model.cfg.prior_time,
-    );
-    print!("{}", quality_table(&q, &counts));
+    let q = score(&model, &data, &sets, &counts);
     let meta = json!({
         "model": a.model,
         "recording": a.recording,

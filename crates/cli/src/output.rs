@@ -1,36 +1,14 @@
 //! Writing results: atomic file writes, `episodes.csv`, and the summary table.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use lflh_sim::{EpisodeRow, Rates, Summary};
 use std::fmt::Write as _;
-use std::io::Write;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, flushed to
-/// disk, then renamed over the target. A crash leaves either the old file or the new one,
-/// never a half-written file under the final name.
+/// Writes `bytes` to `path` atomically (see [`lflh_io::write_atomic`]): a crash leaves either
+/// the old file or the new one, never a half-written file under the final name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir)
-        .with_context(|| format!("cannot create directory {}", dir.display()))?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let res = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if res.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    res.with_context(|| format!("cannot write {}", path.display()))
+    Ok(lflh_io::write_atomic(path, bytes)?)
 }
 
 /// Column names of `episodes.csv`.
