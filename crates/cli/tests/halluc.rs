@@ -1,32 +1,9 @@
 //! `dyna-lflh hallucinate decode | train | sample | plot` as a user runs them.
 
+mod common;
+use common::*;
+
 use serde_json::Value;
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "failed:\n{}\n{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
-}
 
 #[test]
 fn decode_follows_the_json_interface() {

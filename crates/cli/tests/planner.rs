@@ -1,31 +1,7 @@
 //! `dyna-lflh planner train` and `eval --planner dyna-lflh:DIR` as a user runs them.
 
-use std::path::Path;
-use std::process::{Command, Output};
-
-fn run(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn ok(o: &Output) {
-    assert!(
-        o.status.success(),
-        "failed:\n{}\n{}",
-        text(&o.stdout),
-        text(&o.stderr)
-    );
-}
+mod common;
+use common::*;
 
 #[test]
 fn hallucinate_train_a_planner_and_evaluate_it() {

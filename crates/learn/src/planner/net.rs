@@ -313,33 +313,13 @@ impl FastNet {
     /// (v, ω) for one data point: `scans` are L scaled scans, oldest first.
     pub fn forward(&self, scans: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
         match self {
-            FastNet::Rnn {
-                in1,
-                rec1,
-                in2,
-                rec2,
-                out,
-            } => {
-                let mut h1 = vec![0f32; HIDDEN];
-                let mut h2 = vec![0f32; HIDDEN];
-                let mut a = vec![0f32; HIDDEN];
-                for x in scans {
-                    in1.apply(x, &mut a);
-                    rec1.accumulate(&h1, &mut a);
-                    for (h, v) in h1.iter_mut().zip(&a) {
-                        *h = v.max(0.0);
-                    }
-                    in2.apply(&h1, &mut a);
-                    rec2.accumulate(&h2, &mut a);
-                    for (h, v) in h2.iter_mut().zip(&a) {
-                        *h = v.max(0.0);
-                    }
-                }
-                leaky(&mut h2);
-                h2.extend_from_slice(&goal);
-                let mut y = [0f32; 2];
-                out.apply(&h2, &mut y);
-                y
+            FastNet::Rnn { .. } => {
+                let proj: Vec<Vec<f32>> = scans
+                    .iter()
+                    .map(|x| self.project(x).expect("an RNN"))
+                    .collect();
+                let refs: Vec<&[f32]> = proj.iter().map(|p| p.as_slice()).collect();
+                self.forward_projected(&refs, goal)
             }
             FastNet::Mlp { l1, l2, out } => {
                 let mut x = scans.last().expect("one scan").to_vec();
