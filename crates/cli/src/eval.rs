@@ -13,6 +13,7 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use lflh_core::rng::hash_str;
 use lflh_sim::data::shared_path;
+use lflh_sim::episode::EpisodeObserver;
 use lflh_sim::{EpisodeRow, EpisodeSpec, Outcome, Suite, Summary};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeSet, HashMap};
@@ -97,6 +98,10 @@ pub struct EvalArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Write one MCAP log per episode into DIR (scan, odometry, TF, commands, obstacles,
+    /// global path; ROS 1 schemas that Foxglove opens as they are).
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
 }
 
 /// First line of `episodes.partial.jsonl`: what run the rows belong to.
@@ -315,31 +320,55 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
     );
     let write_error: Mutex<Option<String>> = Mutex::new(None);
     let started = Instant::now();
+    if let Some(dir) = &args.record {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create recording directory {}", dir.display()))?;
+    }
+    let observe = |spec: EpisodeSpec| -> Result<Option<Box<dyn EpisodeObserver + Send>>, String> {
+        let Some(dir) = &args.record else {
+            return Ok(None);
+        };
+        let name = format!(
+            "{}_{}_t{}.mcap",
+            suite.name,
+            suite.world_name(spec.world),
+            spec.trial
+        );
+        let r = lflh_ros::record::McapRecorder::create(&dir.join(name), &cfg.sim.lidar)?;
+        Ok(Some(Box::new(r)))
+    };
     let run = || {
-        suite.run_many(&todo, factory.as_ref(), &cfg.sim, args.seed, &|row, res| {
-            let line = serde_json::to_string(row).expect("row serialises") + "\n";
-            {
-                let mut f = file.lock().expect("partial file lock");
-                if let Err(e) = f.write_all(line.as_bytes()).and_then(|_| f.flush()) {
-                    *write_error.lock().expect("lock") =
-                        Some(format!("cannot append to {}: {e}", partial_path.display()));
+        suite.run_many_observed(
+            &todo,
+            factory.as_ref(),
+            &cfg.sim,
+            args.seed,
+            &observe,
+            &|row, res| {
+                let line = serde_json::to_string(row).expect("row serialises") + "\n";
+                {
+                    let mut f = file.lock().expect("partial file lock");
+                    if let Err(e) = f.write_all(line.as_bytes()).and_then(|_| f.flush()) {
+                        *write_error.lock().expect("lock") =
+                            Some(format!("cannot append to {}: {e}", partial_path.display()));
+                    }
                 }
-            }
-            {
-                let mut p = planner_seconds.lock().expect("lock");
-                p.0 += res.planner_seconds;
-                p.1 += res.planner_calls as u64;
-            }
-            if row.outcome == Outcome::Success {
-                successes.fetch_add(1, Ordering::Relaxed);
-            }
-            let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
-            bar.set_message(format!(
-                "success {:.2}",
-                successes.load(Ordering::Relaxed) as f64 / n as f64
-            ));
-            bar.inc(1);
-        })
+                {
+                    let mut p = planner_seconds.lock().expect("lock");
+                    p.0 += res.planner_seconds;
+                    p.1 += res.planner_calls as u64;
+                }
+                if row.outcome == Outcome::Success {
+                    successes.fetch_add(1, Ordering::Relaxed);
+                }
+                let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
+                bar.set_message(format!(
+                    "success {:.2}",
+                    successes.load(Ordering::Relaxed) as f64 / n as f64
+                ));
+                bar.inc(1);
+            },
+        )
     };
     let new_rows = match args.jobs {
         Some(j) => rayon::ThreadPoolBuilder::new()

@@ -12,6 +12,7 @@ mod output;
 mod planner_cmd;
 mod planners;
 mod reproduce;
+mod ros;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -62,6 +63,11 @@ enum Command {
         #[command(subcommand)]
         action: halluc::HallucCommand,
     },
+    /// ROS 1: run a planner as a local-planner node, or the simulator over ROS.
+    Ros {
+        #[command(subcommand)]
+        action: ros::RosCommand,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -102,6 +108,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Merge(a) => eval::merge(&a).map(|_| ()),
         Command::Demo(a) => reproduce::demo(&a),
         Command::Reproduce(a) => reproduce::reproduce(&a),
+        Command::Ros { action } => ros::run(&action),
     }
 }
 

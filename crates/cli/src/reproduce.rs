@@ -175,6 +175,7 @@ fn eval_args(
         resume: false,
         max_episodes: None,
         quiet: false,
+        record: None,
     }
 }
 

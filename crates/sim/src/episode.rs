@@ -116,6 +116,15 @@ pub trait EpisodeObserver {
     fn on_step(&mut self, time: f64, robot: &RobotState, world: &World, cmd: Twist);
     /// Called for every scan taken, before the planner sees it.
     fn on_scan(&mut self, _scan: &Scan, _robot: &RobotState) {}
+    /// Called once when the episode has ended (a recorder completes its file here); an
+    /// error fails the episode.
+    fn finish(
+        &mut self,
+        _row: &crate::suite::EpisodeRow,
+        _result: &EpisodeResult,
+    ) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 /// Runs one episode of `planner` in `world` (consumed: the obstacles move), drawing LiDAR

@@ -7,14 +7,14 @@
 
 use crate::arena::ArenaConfig;
 use crate::dynabarn::{DynaBarnTask, KeyframeLibrary, WorldFile, load_world, world_files};
-use crate::episode::{EpisodeResult, Outcome, SimConfig, run_episode};
+use crate::episode::{EpisodeObserver, EpisodeResult, Outcome, SimConfig, run_episode};
 use crate::error::LoadError;
 use crate::random_field::RandomFieldConfig;
 use crate::world::{Tier, World};
 use lflh_core::Vec2;
 use lflh_core::rng::{derive_seed, hash_str, rng_for};
-use lflh_planners::PlannerFactory;
 use lflh_planners::global::GlobalPlannerConfig;
+use lflh_planners::{LocalPlanner, PlannerFactory};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -235,12 +235,50 @@ impl Suite {
         sim: &SimConfig,
         seed: u64,
     ) -> Result<(EpisodeRow, EpisodeResult), String> {
+        self.run_one_observed(spec, factory, sim, seed, None)
+    }
+
+    /// Runs one episode, showing it to `observer` (a recorder, say) as it runs.
+    pub fn run_one_observed(
+        &self,
+        spec: EpisodeSpec,
+        factory: &dyn PlannerFactory,
+        sim: &SimConfig,
+        seed: u64,
+        observer: Option<&mut dyn EpisodeObserver>,
+    ) -> Result<(EpisodeRow, EpisodeResult), String> {
         let (world, t0, tier) = self.build(spec, seed)?;
+        let mut planner = factory.make_privileged(oracle_of(&world, sim));
+        self.run_built(
+            spec,
+            seed,
+            (world, t0, tier),
+            planner.as_mut(),
+            sim,
+            observer,
+        )
+    }
+
+    /// Runs episode `spec` in `built` (what [`Suite::build`] gave for it) with `planner`:
+    /// the same LiDAR noise and outcome record as [`Suite::run_one`], for planners that live
+    /// elsewhere (behind a ROS bridge, say).
+    pub fn run_built(
+        &self,
+        spec: EpisodeSpec,
+        seed: u64,
+        built: (World, f64, Tier),
+        planner: &mut dyn LocalPlanner,
+        sim: &SimConfig,
+        mut observer: Option<&mut dyn EpisodeObserver>,
+    ) -> Result<(EpisodeRow, EpisodeResult), String> {
+        let (world, t0, tier) = built;
         let obstacles = world.field.len();
         let name = world.name.clone();
-        let mut planner = factory.make_privileged(oracle_of(&world, sim));
         let mut rng = rng_for(self.episode_seed(spec, seed), &[2]);
-        let r = run_episode(world, planner.as_mut(), sim, &mut rng, None)?;
+        let r = match observer.as_mut() {
+            Some(o) => run_episode(world, planner, sim, &mut rng, Some(&mut **o))?,
+            None => run_episode(world, planner, sim, &mut rng, None)?,
+        };
         let row = EpisodeRow {
             suite: self.name.clone(),
             world: name,
@@ -255,6 +293,9 @@ impl Suite {
             invalid_commands: r.invalid_commands,
             phase_offset_s: t0,
         };
+        if let Some(o) = observer.as_mut() {
+            o.finish(&row, &r)?;
+        }
         Ok((row, r))
     }
 
@@ -268,16 +309,40 @@ impl Suite {
         seed: u64,
         done: &(dyn Fn(&EpisodeRow, &EpisodeResult) + Sync),
     ) -> Result<Vec<EpisodeRow>, String> {
+        self.run_many_observed(specs, factory, sim, seed, &|_| Ok(None), done)
+    }
+
+    /// [`Suite::run_many`], with an observer per episode from `observe` (a recorder, say).
+    pub fn run_many_observed(
+        &self,
+        specs: &[EpisodeSpec],
+        factory: &dyn PlannerFactory,
+        sim: &SimConfig,
+        seed: u64,
+        observe: &ObserverFactory<'_>,
+        done: &(dyn Fn(&EpisodeRow, &EpisodeResult) + Sync),
+    ) -> Result<Vec<EpisodeRow>, String> {
         specs
             .par_iter()
             .map(|&spec| {
-                let (row, r) = self.run_one(spec, factory, sim, seed)?;
+                let mut obs = observe(spec)?;
+                let (row, r) = self.run_one_observed(
+                    spec,
+                    factory,
+                    sim,
+                    seed,
+                    obs.as_deref_mut().map(|o| o as &mut dyn EpisodeObserver),
+                )?;
                 done(&row, &r);
                 Ok(row)
             })
             .collect()
     }
 }
+
+/// Makes the observer of an episode, or none.
+pub type ObserverFactory<'a> =
+    dyn Fn(EpisodeSpec) -> Result<Option<Box<dyn EpisodeObserver + Send>>, String> + Sync + 'a;
 
 /// The 95 % Wilson score interval of a binomial proportion.
 pub fn wilson_interval(successes: usize, n: usize) -> [f64; 2] {

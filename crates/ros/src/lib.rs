@@ -1,0 +1,17 @@
+//! `lflh-ros`: the robot-facing edges of Dyna-LfLH.
+//!
+//! - [`msgs`]: the ROS 1 message types used here (hand-written, with their MD5 sums and full
+//!   definitions);
+//! - [`convert`]: messages to and from the planners' types (scan resampling, REP 117);
+//! - [`node`]: the local-planner node (`dyna-lflh ros run`), its logic testable without ROS;
+//! - [`bridge`]: the simulator over ROS (`dyna-lflh ros sim`), lock-stepped or real time;
+//! - [`record`]: one MCAP log per episode that Foxglove opens without plug-ins.
+//!
+//! ROS 1 communication goes through `roslibrust`'s native ROS 1 backend (XML-RPC to the
+//! master, TCPROS between nodes); nothing of a ROS installation is needed to build or run.
+
+pub mod bridge;
+pub mod convert;
+pub mod msgs;
+pub mod node;
+pub mod record;

@@ -1,0 +1,355 @@
+//! Episode logs: one MCAP file per episode that Foxglove opens without plug-ins.
+//!
+//! Every channel is ROS 1 (`ros1msg` schemas with full definitions, `ros1` message encoding),
+//! which Foxglove, `mcap` tools and ROS's own libraries decode:
+//!
+//! | topic | type | rate |
+//! |---|---|---|
+//! | `/front/scan` | `sensor_msgs/LaserScan` (frame `front_laser`) | every scan (50 Hz) |
+//! | `/odometry/filtered` | `nav_msgs/Odometry` (robot pose and velocity in `odom`) | every scan |
+//! | `/tf` | `tf2_msgs/TFMessage` (`odom` → `base_link`) | every scan |
+//! | `/tf_static` | `tf2_msgs/TFMessage` (`base_link` → `front_laser`) | once |
+//! | `/cmd_vel` | `geometry_msgs/Twist` | each control step (20 Hz) |
+//! | `/obstacles` | `visualization_msgs/MarkerArray` (discs, ellipses, walls) | 10 Hz |
+//! | `/global_path` | `nav_msgs/Path` | once |
+//! | `/goal` | `geometry_msgs/PoseStamped` | once |
+//!
+//! Log and header times are simulated seconds since the episode began. The outcome (suite,
+//! world, trial, outcome, time, path length, clearance) is a metadata record named
+//! `episode`. The file is written as `NAME.mcap.partial` and renamed to `NAME.mcap` only when
+//! complete, so an interrupted run never leaves a log that looks whole.
+
+use crate::convert::{header, odom_msg, path_msg, pose_msg, scan_msg, twist_msg};
+use crate::msgs::{self, ColorRGBA, Marker, MarkerArray, TFMessage, Time};
+use lflh_core::lidar::{LidarSpec, Scan, Scene};
+use lflh_core::{RobotState, Twist};
+use lflh_planners::Odometry;
+use lflh_sim::episode::{EpisodeObserver, EpisodeResult};
+use lflh_sim::suite::EpisodeRow;
+use lflh_sim::world::World;
+use roslibrust::RosMessageType;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+const EPOCH: Time = Time { secs: 0, nsecs: 0 };
+
+/// Writes one episode's MCAP log.
+pub struct McapRecorder {
+    writer: Option<mcap::Writer<BufWriter<File>>>,
+    partial: PathBuf,
+    path: PathBuf,
+    channels: BTreeMap<&'static str, u16>,
+    seq: u32,
+    lidar: LidarSpec,
+    started: bool,
+    last_cmd: Option<(f64, Twist)>,
+    next_obstacles: f64,
+    scene: Scene,
+    error: Option<String>,
+}
+
+const TOPICS: [&str; 8] = [
+    "/front/scan",
+    "/odometry/filtered",
+    "/tf",
+    "/tf_static",
+    "/cmd_vel",
+    "/obstacles",
+    "/global_path",
+    "/goal",
+];
+
+impl McapRecorder {
+    /// A recorder that will write `path` (through `path.partial` until complete); `lidar` is
+    /// the simulated LiDAR.
+    pub fn create(path: &Path, lidar: &LidarSpec) -> Result<McapRecorder, String> {
+        let partial = path.with_extension("mcap.partial");
+        if let Some(d) = path.parent() {
+            std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
+        }
+        let file = File::create(&partial).map_err(|e| format!("{}: {e}", partial.display()))?;
+        let opts = mcap::WriteOptions::new()
+            .profile("ros1")
+            .library(concat!("dyna-lflh ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd));
+        let mut w = opts
+            .create(BufWriter::new(file))
+            .map_err(|e| format!("{}: {e}", partial.display()))?;
+        let mut channels = BTreeMap::new();
+        let kinds: [(&str, (&str, &str)); 8] = [
+            (TOPICS[0], schema::<msgs::LaserScan>()),
+            (TOPICS[1], schema::<msgs::Odometry>()),
+            (TOPICS[2], schema::<TFMessage>()),
+            (TOPICS[3], schema::<TFMessage>()),
+            (TOPICS[4], schema::<msgs::Twist>()),
+            (TOPICS[5], schema::<MarkerArray>()),
+            (TOPICS[6], schema::<msgs::Path>()),
+            (TOPICS[7], schema::<msgs::PoseStamped>()),
+        ];
+        for (topic, (name, def)) in kinds {
+            let err = |e: mcap::McapError| format!("{}: {e}", partial.display());
+            let sid = w.add_schema(name, "ros1msg", def.as_bytes()).map_err(err)?;
+            let mut meta = BTreeMap::new();
+            meta.insert("md5sum".to_string(), md5_of(name).to_string());
+            let cid = w.add_channel(sid, topic, "ros1", &meta).map_err(err)?;
+            channels.insert(topic, cid);
+        }
+        Ok(McapRecorder {
+            writer: Some(w),
+            partial,
+            path: path.to_path_buf(),
+            channels,
+            seq: 0,
+            lidar: lidar.clone(),
+            started: false,
+            last_cmd: None,
+            next_obstacles: 0.0,
+            scene: Scene::default(),
+            error: None,
+        })
+    }
+
+    fn write<T: Serialize>(&mut self, topic: &'static str, t: f64, msg: &T) {
+        let (Some(w), None) = (self.writer.as_mut(), &self.error) else {
+            return;
+        };
+        let ns = (t.max(0.0) * 1e9).round() as u64;
+        self.seq += 1;
+        let h = mcap::records::MessageHeader {
+            channel_id: self.channels[topic],
+            sequence: self.seq,
+            log_time: ns,
+            publish_time: ns,
+        };
+        if let Err(e) = w.write_to_known_channel(&h, &msgs::to_bytes(msg)) {
+            self.error = Some(format!("{}: {e}", self.partial.display()));
+        }
+    }
+
+    fn start(&mut self, world: &World) {
+        self.started = true;
+        let path = path_msg(&world.task.global_path, header(EPOCH, 0.0, "odom"));
+        self.write("/global_path", 0.0, &path);
+        let g = world.task.goal;
+        let goal = msgs::PoseStamped {
+            header: header(EPOCH, 0.0, "odom"),
+            pose: pose_msg(&lflh_core::Pose2::new(g.x, g.y, 0.0)),
+        };
+        self.write("/goal", 0.0, &goal);
+        let tf = TFMessage {
+            transforms: vec![msgs::TransformStamped {
+                header: header(EPOCH, 0.0, "base_link"),
+                child_frame_id: "front_laser".into(),
+                transform: msgs::Transform {
+                    translation: msgs::Vector3 {
+                        x: self.lidar.mount_x,
+                        y: self.lidar.mount_y,
+                        z: 0.0,
+                    },
+                    rotation: msgs::Quaternion::from_yaw(0.0),
+                },
+            }],
+        };
+        self.write("/tf_static", 0.0, &tf);
+    }
+
+    fn obstacles(&mut self, t: f64, world: &World) {
+        world.fill_scene(&mut self.scene);
+        let h = header(EPOCH, t, "odom");
+        let mut markers = vec![Marker {
+            header: h.clone(),
+            action: Marker::DELETEALL,
+            ..Default::default()
+        }];
+        let red = ColorRGBA {
+            r: 0.9,
+            g: 0.2,
+            b: 0.2,
+            a: 0.8,
+        };
+        let grey = ColorRGBA {
+            r: 0.5,
+            g: 0.5,
+            b: 0.5,
+            a: 1.0,
+        };
+        let mut id = 0;
+        let mut add = |kind: i32,
+                       ns: &str,
+                       x: f64,
+                       y: f64,
+                       sx: f64,
+                       sy: f64,
+                       color: ColorRGBA,
+                       points: Vec<msgs::Point>| {
+            id += 1;
+            markers.push(Marker {
+                header: h.clone(),
+                ns: ns.into(),
+                id,
+                kind,
+                action: Marker::ADD,
+                pose: pose_msg(&lflh_core::Pose2::new(x, y, 0.0)),
+                scale: msgs::Vector3 {
+                    x: sx,
+                    y: sy,
+                    z: if kind == Marker::LINE_LIST { 0.0 } else { 0.5 },
+                },
+                color,
+                points,
+                ..Default::default()
+            });
+        };
+        for c in &self.scene.circles {
+            add(
+                Marker::CYLINDER,
+                "obstacles",
+                c.center.x,
+                c.center.y,
+                2.0 * c.radius,
+                2.0 * c.radius,
+                red,
+                vec![],
+            );
+        }
+        for e in &self.scene.ellipses {
+            add(
+                Marker::CYLINDER,
+                "obstacles",
+                e.center.x,
+                e.center.y,
+                2.0 * e.semi_axes.x,
+                2.0 * e.semi_axes.y,
+                red,
+                vec![],
+            );
+        }
+        for b in &self.scene.boxes {
+            let c = (b.min + b.max) * 0.5;
+            let s = b.max - b.min;
+            add(Marker::CUBE, "walls", c.x, c.y, s.x, s.y, grey, vec![]);
+        }
+        if !self.scene.segments.is_empty() {
+            let pts = self
+                .scene
+                .segments
+                .iter()
+                .flat_map(|s| [s.a, s.b])
+                .map(|p| msgs::Point {
+                    x: p.x,
+                    y: p.y,
+                    z: 0.0,
+                })
+                .collect();
+            add(Marker::LINE_LIST, "walls", 0.0, 0.0, 0.05, 0.0, grey, pts);
+        }
+        self.write("/obstacles", t, &MarkerArray { markers });
+    }
+}
+
+fn schema<T: RosMessageType>() -> (&'static str, &'static str) {
+    let (name, _, def) = msgs::describe::<T>();
+    (name, def)
+}
+
+fn md5_of(name: &str) -> &'static str {
+    match name {
+        "sensor_msgs/LaserScan" => msgs::describe::<msgs::LaserScan>().1,
+        "nav_msgs/Odometry" => msgs::describe::<msgs::Odometry>().1,
+        "tf2_msgs/TFMessage" => msgs::describe::<TFMessage>().1,
+        "geometry_msgs/Twist" => msgs::describe::<msgs::Twist>().1,
+        "visualization_msgs/MarkerArray" => msgs::describe::<MarkerArray>().1,
+        "nav_msgs/Path" => msgs::describe::<msgs::Path>().1,
+        "geometry_msgs/PoseStamped" => msgs::describe::<msgs::PoseStamped>().1,
+        _ => "*",
+    }
+}
+
+impl EpisodeObserver for McapRecorder {
+    fn on_step(&mut self, time: f64, _robot: &RobotState, world: &World, cmd: Twist) {
+        if !self.started {
+            self.start(world);
+        }
+        // The command in force over the step that just ended was chosen at its start.
+        let t_cmd = time - 0.01;
+        let due = match self.last_cmd {
+            None => true,
+            Some((t, c)) => c != cmd || t_cmd - t >= 0.05 - 1e-9,
+        };
+        if due {
+            self.last_cmd = Some((t_cmd.max(0.0), cmd));
+            self.write("/cmd_vel", t_cmd, &twist_msg(cmd));
+        }
+        if time >= self.next_obstacles - 1e-9 {
+            self.next_obstacles += 0.1;
+            self.obstacles(time, world);
+        }
+    }
+
+    fn on_scan(&mut self, scan: &Scan, robot: &RobotState) {
+        let t = scan.stamp;
+        let m = scan_msg(
+            scan,
+            self.lidar.angle_max,
+            header(EPOCH, t, "front_laser"),
+            self.lidar.rate_hz,
+        );
+        self.write("/front/scan", t, &m);
+        let odom = Odometry {
+            pose: robot.pose,
+            twist: robot.twist,
+        };
+        let om = odom_msg(&odom, header(EPOCH, t, "odom"), "base_link");
+        self.write("/odometry/filtered", t, &om);
+        let tf = TFMessage {
+            transforms: vec![msgs::TransformStamped {
+                header: header(EPOCH, t, "odom"),
+                child_frame_id: "base_link".into(),
+                transform: msgs::Transform {
+                    translation: msgs::Vector3 {
+                        x: robot.pose.x,
+                        y: robot.pose.y,
+                        z: 0.0,
+                    },
+                    rotation: msgs::Quaternion::from_yaw(robot.pose.yaw),
+                },
+            }],
+        };
+        self.write("/tf", t, &tf);
+    }
+
+    fn finish(&mut self, row: &EpisodeRow, result: &EpisodeResult) -> Result<(), String> {
+        let mut w = self.writer.take().ok_or("recording already finished")?;
+        if let Some(e) = self.error.take() {
+            return Err(e);
+        }
+        let mut meta = BTreeMap::new();
+        meta.insert("suite".into(), row.suite.clone());
+        meta.insert("world".into(), row.world.clone());
+        meta.insert("trial".into(), row.trial.to_string());
+        meta.insert("outcome".into(), result.outcome.name().into());
+        meta.insert("time_s".into(), format!("{:.2}", result.time));
+        meta.insert("path_length_m".into(), format!("{:.3}", result.path_length));
+        meta.insert(
+            "min_clearance_m".into(),
+            format!("{:.4}", result.min_clearance),
+        );
+        let err = |e: mcap::McapError| format!("{}: {e}", self.partial.display());
+        w.write_metadata(&mcap::records::Metadata {
+            name: "episode".into(),
+            metadata: meta,
+        })
+        .map_err(err)?;
+        w.finish().map_err(err)?;
+        w.into_inner()
+            .into_inner()
+            .map_err(|e| format!("{}: {e}", self.partial.display()))?
+            .sync_all()
+            .map_err(|e| format!("{}: {e}", self.partial.display()))?;
+        std::fs::rename(&self.partial, &self.path)
+            .map_err(|e| format!("{} → {}: {e}", self.partial.display(), self.path.display()))
+    }
+}
