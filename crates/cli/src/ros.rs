@@ -41,6 +41,27 @@ impl MasterArgs {
     }
 }
 
+/// Topic names, shared by the node and the simulator.
+#[derive(Debug, Args)]
+pub struct TopicArgs {
+    /// Scan topic (`sensor_msgs/LaserScan`; the node takes any beam count and field of view).
+    #[arg(long, default_value = "/front/scan")]
+    pub scan_topic: String,
+    /// Odometry topic (`nav_msgs/Odometry`).
+    #[arg(long, default_value = "/odometry/filtered")]
+    pub odom_topic: String,
+    /// Global plan topic (`nav_msgs/Path`, in the odometry frame; the simulator latches it).
+    #[arg(long, default_value = "/move_base/TrajectoryPlannerROS/global_plan")]
+    pub path_topic: String,
+    /// Command topic (`geometry_msgs/Twist`).
+    #[arg(long, default_value = "/cmd_vel")]
+    pub cmd_topic: String,
+    /// The same commands as `geometry_msgs/TwistStamped`, stamped with the odometry they
+    /// answer (zero for stops); what a lock-stepped simulator waits for.
+    #[arg(long, default_value = "/dyna_lflh/cmd_vel_stamped")]
+    pub cmd_stamped_topic: String,
+}
+
 /// When the node runs its planner.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum TriggerArg {
@@ -61,22 +82,8 @@ pub struct RunArgs {
     /// Node name.
     #[arg(long, default_value = "dyna_lflh")]
     pub name: String,
-    /// Scan topic (`sensor_msgs/LaserScan`; any beam count and field of view).
-    #[arg(long, default_value = "/front/scan")]
-    pub scan_topic: String,
-    /// Odometry topic (`nav_msgs/Odometry`).
-    #[arg(long, default_value = "/odometry/filtered")]
-    pub odom_topic: String,
-    /// Global plan topic (`nav_msgs/Path`, in the odometry frame).
-    #[arg(long, default_value = "/move_base/TrajectoryPlannerROS/global_plan")]
-    pub path_topic: String,
-    /// Command topic (`geometry_msgs/Twist`).
-    #[arg(long, default_value = "/cmd_vel")]
-    pub cmd_topic: String,
-    /// The same commands as `geometry_msgs/TwistStamped`, stamped with the odometry they
-    /// answer (zero for stops).
-    #[arg(long, default_value = "/dyna_lflh/cmd_vel_stamped")]
-    pub cmd_stamped_topic: String,
+    #[command(flatten)]
+    pub topics: TopicArgs,
     /// Control rate (Hz).
     #[arg(long, default_value_t = 20.0)]
     pub rate: f64,
@@ -125,21 +132,8 @@ pub struct SimArgs {
     /// Node name.
     #[arg(long, default_value = "dyna_lflh_sim")]
     pub name: String,
-    /// Scan topic.
-    #[arg(long, default_value = "/front/scan")]
-    pub scan_topic: String,
-    /// Odometry topic.
-    #[arg(long, default_value = "/odometry/filtered")]
-    pub odom_topic: String,
-    /// Global plan topic (latched).
-    #[arg(long, default_value = "/move_base/TrajectoryPlannerROS/global_plan")]
-    pub path_topic: String,
-    /// Command topic (real time).
-    #[arg(long, default_value = "/cmd_vel")]
-    pub cmd_topic: String,
-    /// Stamped command topic (lock-step).
-    #[arg(long, default_value = "/dyna_lflh/cmd_vel_stamped")]
-    pub cmd_stamped_topic: String,
+    #[command(flatten)]
+    pub topics: TopicArgs,
     /// How long to wait for a planner to subscribe (s).
     #[arg(long, default_value_t = 30.0)]
     pub wait: f64,
@@ -204,12 +198,13 @@ fn run_node_cmd(a: &RunArgs) -> Result<()> {
         lidar: cfg.sim.lidar.clone(),
         ..NodeConfig::default()
     };
+    let t = &a.topics;
     let topics = NodeTopics {
-        scan: a.scan_topic.clone(),
-        odom: a.odom_topic.clone(),
-        path: a.path_topic.clone(),
-        cmd_vel: a.cmd_topic.clone(),
-        cmd_vel_stamped: a.cmd_stamped_topic.clone(),
+        scan: t.scan_topic.clone(),
+        odom: t.odom_topic.clone(),
+        path: t.path_topic.clone(),
+        cmd_vel: t.cmd_topic.clone(),
+        cmd_vel_stamped: t.cmd_stamped_topic.clone(),
     };
     let core = NodeCore::new(factory.make(), node_cfg);
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -281,11 +276,11 @@ fn run_sim_cmd(a: &SimArgs) -> Result<()> {
     let bridge = BridgeConfig {
         lockstep: a.lockstep,
         topics: BridgeTopics {
-            scan: a.scan_topic.clone(),
-            odom: a.odom_topic.clone(),
-            path: a.path_topic.clone(),
-            cmd_vel: a.cmd_topic.clone(),
-            cmd_vel_stamped: a.cmd_stamped_topic.clone(),
+            scan: a.topics.scan_topic.clone(),
+            odom: a.topics.odom_topic.clone(),
+            path: a.topics.path_topic.clone(),
+            cmd_vel: a.topics.cmd_topic.clone(),
+            cmd_vel_stamped: a.topics.cmd_stamped_topic.clone(),
             ..BridgeTopics::default()
         },
         wait_for_planner: a.wait,

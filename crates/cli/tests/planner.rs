@@ -6,64 +6,8 @@ use common::*;
 #[test]
 fn hallucinate_train_a_planner_and_evaluate_it() {
     let d = tempfile::tempdir().unwrap();
-    let rec = d.path().join("rec.csv");
-    ok(&run(&[
-        "data",
-        "generate",
-        "--minutes",
-        "1",
-        "--seed",
-        "3",
-        "--quiet",
-        "--out",
-        s(&rec),
-    ]));
-    let halluc = d.path().join("h");
-    let hc = d.path().join("h.toml");
-    std::fs::write(&hc, "[hallucinate]\nepochs = 2\nbatches_per_epoch = 2\n").unwrap();
-    ok(&run(&[
-        "hallucinate",
-        "train",
-        "--recording",
-        s(&rec),
-        "--config",
-        s(&hc),
-        "--out",
-        s(&halluc),
-        "--quiet",
-    ]));
-    let sets = d.path().join("sets.csv");
-    ok(&run(&[
-        "hallucinate",
-        "sample",
-        "--model",
-        s(&halluc),
-        "--recording",
-        s(&rec),
-        "--stride",
-        "5",
-        "--out",
-        s(&sets),
-        "--quiet",
-    ]));
-    let out = d.path().join("p");
-    let o = run(&[
-        "planner",
-        "train",
-        "--method",
-        "dyna-lflh",
-        "--history",
-        "3",
-        "--recording",
-        s(&rec),
-        "--samples",
-        s(&sets),
-        "--epochs",
-        "1",
-        "--out",
-        s(&out),
-        "--quiet",
-    ]);
+    let small = small_dyna_lflh(d.path());
+    let (rec, sets, out, o) = (small.recording, small.samples, small.planner, small.train);
     ok(&o);
     assert!(
         text(&o.stderr).contains("data points"),

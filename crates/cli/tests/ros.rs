@@ -281,65 +281,9 @@ fn lockstep_episodes_over_ros_equal_in_process_runs() {
     lockstep_matches_in_process(&m, "dwa", "0");
 
     // A small trained Dyna-LfLH planner, as `ros run --planner dyna-lflh:DIR` takes it.
-    let d = m.dir.path();
-    let rec = d.join("rec.csv");
-    ok(&run(&[
-        "data",
-        "generate",
-        "--minutes",
-        "1",
-        "--seed",
-        "3",
-        "--quiet",
-        "--out",
-        s(&rec),
-    ]));
-    let hc = d.join("h.toml");
-    std::fs::write(&hc, "[hallucinate]\nepochs = 2\nbatches_per_epoch = 2\n").unwrap();
-    let h = d.join("h");
-    ok(&run(&[
-        "hallucinate",
-        "train",
-        "--recording",
-        s(&rec),
-        "--config",
-        s(&hc),
-        "--out",
-        s(&h),
-        "--quiet",
-    ]));
-    let sets = d.join("sets.csv");
-    ok(&run(&[
-        "hallucinate",
-        "sample",
-        "--model",
-        s(&h),
-        "--recording",
-        s(&rec),
-        "--stride",
-        "5",
-        "--out",
-        s(&sets),
-        "--quiet",
-    ]));
-    let p = d.join("p");
-    ok(&run(&[
-        "planner",
-        "train",
-        "--method",
-        "dyna-lflh",
-        "--history",
-        "3",
-        "--recording",
-        s(&rec),
-        "--samples",
-        s(&sets),
-        "--epochs",
-        "1",
-        "--out",
-        s(&p),
-        "--quiet",
-    ]));
+    let small = small_dyna_lflh(m.dir.path());
+    ok(&small.train);
+    let p = small.planner;
     lockstep_matches_in_process(&m, &format!("dyna-lflh:{}", s(&p)), "12");
 }
 

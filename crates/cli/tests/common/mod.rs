@@ -2,7 +2,7 @@
 
 #![allow(dead_code)]
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 /// Runs `dyna-lflh` with `args`.
@@ -31,4 +31,85 @@ pub fn ok(o: &Output) {
         text(&o.stdout),
         text(&o.stderr)
     );
+}
+
+/// What [`small_dyna_lflh`] made.
+pub struct SmallPipeline {
+    /// A generated 1-minute recording.
+    pub recording: PathBuf,
+    /// Obstacle sets sampled from a 2-epoch hallucination model.
+    pub samples: PathBuf,
+    /// The trained planner's directory (Dyna-LfLH, L = 3, one epoch).
+    pub planner: PathBuf,
+    /// What `planner train` printed.
+    pub train: Output,
+}
+
+/// The whole pipeline at the smallest scale, in `dir`: a recording, a hallucination model, its
+/// obstacle sets and a Dyna-LfLH planner trained on them.
+pub fn small_dyna_lflh(dir: &Path) -> SmallPipeline {
+    let recording = dir.join("rec.csv");
+    ok(&run(&[
+        "data",
+        "generate",
+        "--minutes",
+        "1",
+        "--seed",
+        "3",
+        "--quiet",
+        "--out",
+        s(&recording),
+    ]));
+    let hc = dir.join("h.toml");
+    std::fs::write(&hc, "[hallucinate]\nepochs = 2\nbatches_per_epoch = 2\n").unwrap();
+    let h = dir.join("h");
+    ok(&run(&[
+        "hallucinate",
+        "train",
+        "--recording",
+        s(&recording),
+        "--config",
+        s(&hc),
+        "--out",
+        s(&h),
+        "--quiet",
+    ]));
+    let samples = dir.join("sets.csv");
+    ok(&run(&[
+        "hallucinate",
+        "sample",
+        "--model",
+        s(&h),
+        "--recording",
+        s(&recording),
+        "--stride",
+        "5",
+        "--out",
+        s(&samples),
+        "--quiet",
+    ]));
+    let planner = dir.join("p");
+    let train = run(&[
+        "planner",
+        "train",
+        "--method",
+        "dyna-lflh",
+        "--history",
+        "3",
+        "--recording",
+        s(&recording),
+        "--samples",
+        s(&samples),
+        "--epochs",
+        "1",
+        "--out",
+        s(&planner),
+        "--quiet",
+    ]);
+    SmallPipeline {
+        recording,
+        samples,
+        planner,
+        train,
+    }
 }
