@@ -93,6 +93,10 @@ pub struct RunArgs {
     /// When the planner runs.
     #[arg(long, value_enum, default_value = "timer")]
     pub trigger: TriggerArg,
+    /// With `--trigger odometry`: how long to wait for the scan before an odometry message
+    /// before planning with the newest one (s).
+    #[arg(long, default_value_t = 1.0)]
+    pub scan_wait: f64,
     /// Safety check and recovery of learned planners [default: planners.learned.recovery, on].
     #[arg(long, value_enum)]
     pub recovery: Option<OnOff>,
@@ -196,7 +200,7 @@ fn run_node_cmd(a: &RunArgs) -> Result<()> {
         rate_hz: a.rate,
         stale_after: a.stale_after,
         lidar: cfg.sim.lidar.clone(),
-        ..NodeConfig::default()
+        scan_wait: a.scan_wait,
     };
     let t = &a.topics;
     let topics = NodeTopics {

@@ -237,15 +237,16 @@ fn lockstep_matches_in_process(m: &Master, planner: &str, world: &str) -> serde_
     let num = |v: &serde_json::Value| v.as_f64().unwrap();
     let path_len = num(&ros["path_length_m"]);
     assert!(path_len > 1.0, "the robot hardly moved: {ros}");
+    let why = format!("{ros}\n{local:?}\nnode:\n{nlog}\nsim:\n{}", sim.log_text());
     assert_eq!(
         ros["outcome"].as_str().unwrap(),
         field(&local, "outcome"),
-        "{ros}\n{local:?}"
+        "{why}"
     );
     let lt: f64 = field(&local, "time_s").parse().unwrap();
     let lp: f64 = field(&local, "path_length_m").parse().unwrap();
-    assert!((num(&ros["time_s"]) - lt).abs() <= 0.05, "{ros}\n{local:?}");
-    assert!((path_len - lp).abs() <= 0.01, "{ros}\n{local:?}");
+    assert!((num(&ros["time_s"]) - lt).abs() <= 0.05, "{why}");
+    assert!((path_len - lp).abs() <= 0.01, "{why}");
     assert!(rec.exists());
 
     let st: serde_json::Value =

@@ -167,6 +167,10 @@ impl LocalPlanner for RosPlanner<'_> {
     }
 
     fn on_scan(&mut self, scan: &Scan) {
+        if self.failure.is_some() {
+            // The episode only runs out now; flooding the planner helps nobody.
+            return;
+        }
         self.pace(scan.stamp);
         let h = header(self.epoch, scan.stamp, &self.cfg.topics.laser_frame);
         let m = scan_msg(scan, self.lidar_max_angle, h, self.lidar_rate);
@@ -369,8 +373,14 @@ pub fn run_bridge(
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    // Give the planner's other subscriptions (the latched path) and its command publisher a
-    // moment to connect.
+    // Give the planner's subscription to the (latched) path a moment to connect: a planner
+    // that plans along the path needs it before the first step. Planners that take no path
+    // start without it after 2 s.
+    let waited = Instant::now();
+    while !path_pub.has_connected_clients() && waited.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // And its command publisher a moment to reach our subscription.
     std::thread::sleep(Duration::from_millis(300));
 
     let goal: Vec2 = built.0.task.goal;

@@ -45,7 +45,9 @@ pub struct NodeConfig {
     /// The scan geometry the planner was trained on (scans are resampled to it).
     pub lidar: LidarSpec,
     /// With [`Trigger::Odometry`]: how long (s) to wait for the scan that precedes an
-    /// odometry message before planning with the newest scan there is.
+    /// odometry message before planning with the newest scan there is. Long by default: the
+    /// trigger serves lock-stepped simulation, where that scan is sure to come and planning
+    /// without it would break the equality with the in-process run.
     pub scan_wait: f64,
 }
 
@@ -56,7 +58,7 @@ impl Default for NodeConfig {
             rate_hz: 20.0,
             stale_after: 0.5,
             lidar: LidarSpec::default(),
-            scan_wait: 0.1,
+            scan_wait: 1.0,
         }
     }
 }
@@ -179,7 +181,14 @@ impl NodeCore {
             if ns + 1_000_000_000 < self.scan_stamp_ns {
                 self.restart("scan stamps went back by more than 1 s");
             } else {
-                // A repeat or an out-of-order scan: the planner has seen newer.
+                // A repeat (a lock-stepped simulator re-sends) or an out-of-order scan: the
+                // planner has seen it or newer, but the sensor is alive.
+                if ns == self.scan_stamp_ns {
+                    self.scan_arrival = Some(now);
+                    if self.pending.is_some() && self.scan_covers_odom() {
+                        return Ok(self.plan(now));
+                    }
+                }
                 return Ok(None);
             }
         }
@@ -507,7 +516,6 @@ pub async fn run_node(
     let mut stops = 0usize;
     let mut last_stop: Option<String> = None;
     let mut bad_input_logged = std::collections::HashSet::new();
-    let started = Instant::now();
 
     let publish = async |c: &Command| -> anyhow::Result<()> {
         cmd.publish(&crate::convert::twist_msg(c.twist)).await?;
@@ -563,18 +571,21 @@ pub async fn run_node(
         match &c.why {
             Why::Stop(why) => {
                 stops += 1;
-                if last_stop.as_deref() != Some(why.as_str())
-                    && !(why.starts_with("the newest")
-                        && last_stop
-                            .as_deref()
-                            .is_some_and(|l| l.starts_with("the newest")))
-                {
+                // One line per reason: "the newest scan is 0.52 s old" and "… 0.57 s old" are
+                // the same reason.
+                let kind = |w: &str| {
+                    w.split(|c: char| c.is_ascii_digit())
+                        .next()
+                        .unwrap_or("")
+                        .to_string()
+                };
+                if last_stop.as_deref().map(kind) != Some(kind(why)) {
                     log::warn!("{node_name}: stopping the robot: {why}");
                 }
                 last_stop = Some(why.clone());
             }
             Why::Planned | Why::Repeated => {
-                if last_stop.take().is_some() && started.elapsed().as_secs_f64() > 0.0 {
+                if last_stop.take().is_some() {
                     log::info!("{node_name}: inputs are fresh again; driving");
                 }
             }

@@ -101,6 +101,7 @@ fn node(trigger: Trigger, fail: Option<&'static str>) -> (NodeCore, Arc<Mutex<Se
     };
     let cfg = NodeConfig {
         trigger,
+        scan_wait: 0.1,
         ..NodeConfig::default()
     };
     (NodeCore::new(Box::new(p), cfg), seen)
@@ -314,4 +315,27 @@ fn the_watchdog_stops_the_moment_inputs_go_stale_and_once() {
     assert!(n.on_watchdog(ms(t0, 1000)).is_none());
     assert_eq!(n.on_tick(ms(t0, 1001)).unwrap().why, Why::Planned);
     assert!(n.on_watchdog(ms(t0, 1600)).is_some());
+}
+
+#[test]
+fn a_resent_step_is_answered_once_the_plan_is_in() {
+    // Lock-step start-up: the first step arrives before the latched plan; the simulator
+    // re-sends it 0.6 s later, by which time the scan would be stale were a re-sent scan not
+    // taken as a sign of life.
+    let (mut n, seen) = node(Trigger::Odometry, None);
+    let t0 = Instant::now();
+    n.on_scan(&scan_at(0.0), t0).unwrap();
+    let c = n.on_odom(&odom_at(0.0), t0).unwrap().unwrap();
+    assert!(
+        matches!(&c.why, Why::Stop(w) if w.contains("global plan")),
+        "{c:?}"
+    );
+    assert_eq!(c.answers, 0, "a stop must not answer the step");
+    n.on_path(&path());
+    assert!(n.on_scan(&scan_at(0.0), ms(t0, 600)).unwrap().is_none());
+    let c = n.on_odom(&odom_at(0.0), ms(t0, 601)).unwrap().unwrap();
+    assert_eq!(c.why, Why::Planned);
+    assert_eq!(c.answers, EPOCH.to_nanos());
+    let s = seen.lock().unwrap();
+    assert_eq!((s.scans.len(), s.plans.len()), (1, 1));
 }
