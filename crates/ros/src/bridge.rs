@@ -47,6 +47,8 @@ pub struct BridgeTopics {
     pub base_frame: String,
     /// LiDAR frame.
     pub laser_frame: String,
+    /// `visualization_msgs/MarkerArray` out: the obstacles and walls (10 Hz), for RViz.
+    pub obstacles: String,
 }
 
 impl Default for BridgeTopics {
@@ -61,6 +63,7 @@ impl Default for BridgeTopics {
             odom_frame: "odom".into(),
             base_frame: "base_link".into(),
             laser_frame: "front_laser".into(),
+            obstacles: "/obstacles".into(),
         }
     }
 }
@@ -235,6 +238,54 @@ impl LocalPlanner for RosPlanner<'_> {
     }
 }
 
+/// Publishes the obstacles as markers while the episode runs, and passes everything on to
+/// the caller's observer (a recorder, say).
+struct LiveMarkers<'a, 'b> {
+    rt: &'a Runtime,
+    publisher: Publisher<msgs::MarkerArray>,
+    epoch: Time,
+    frame: String,
+    next: f64,
+    scene: lflh_core::Scene,
+    inner: Option<&'b mut dyn EpisodeObserver>,
+}
+
+impl EpisodeObserver for LiveMarkers<'_, '_> {
+    fn on_step(
+        &mut self,
+        time: f64,
+        robot: &lflh_core::RobotState,
+        world: &lflh_sim::world::World,
+        cmd: Twist,
+    ) {
+        if time >= self.next - 1e-9 {
+            self.next += 0.1;
+            let m = crate::record::obstacle_markers(
+                world,
+                header(self.epoch, time, &self.frame),
+                &mut self.scene,
+            );
+            let _ = self.rt.block_on(self.publisher.publish(&m));
+        }
+        if let Some(o) = self.inner.as_deref_mut() {
+            o.on_step(time, robot, world, cmd);
+        }
+    }
+
+    fn on_scan(&mut self, scan: &Scan, robot: &lflh_core::RobotState) {
+        if let Some(o) = self.inner.as_deref_mut() {
+            o.on_scan(scan, robot);
+        }
+    }
+
+    fn finish(&mut self, row: &EpisodeRow, result: &EpisodeResult) -> Result<(), String> {
+        match self.inner.as_deref_mut() {
+            Some(o) => o.finish(row, result),
+            None => Ok(()),
+        }
+    }
+}
+
 fn transform(h: msgs::Header, child: &str, p: &Pose2) -> TransformStamped {
     TransformStamped {
         header: h,
@@ -284,8 +335,8 @@ pub fn run_bridge(
         .build()?;
     let built = suite.build(spec, seed).map_err(|e| anyhow!(e))?;
     let t = &cfg.topics;
-    let (nh, scan_pub, odom_pub, path_pub, tf_pub, static_pub, clock_pub, rx) =
-        rt.block_on(async {
+    let (nh, scan_pub, odom_pub, path_pub, tf_pub, static_pub, clock_pub, marker_pub, rx) = rt
+        .block_on(async {
             let nh = NodeHandle::new(master_uri, node_name)
                 .await
                 .with_context(|| {
@@ -297,6 +348,9 @@ pub fn run_bridge(
             let tf_pub = nh.advertise::<TFMessage>("/tf", 10, false).await?;
             let static_pub = nh.advertise::<TFMessage>("/tf_static", 1, true).await?;
             let clock_pub = nh.advertise::<Clock>("/clock", 10, false).await?;
+            let marker_pub = nh
+                .advertise::<msgs::MarkerArray>(&t.obstacles, 2, false)
+                .await?;
             let (tx, rx) = mpsc::channel();
             if cfg.lockstep {
                 let mut sub = nh
@@ -331,7 +385,7 @@ pub fn run_bridge(
                 });
             }
             anyhow::Ok((
-                nh, scan_pub, odom_pub, path_pub, tf_pub, static_pub, clock_pub, rx,
+                nh, scan_pub, odom_pub, path_pub, tf_pub, static_pub, clock_pub, marker_pub, rx,
             ))
         })?;
     let epoch = Time::from_sec(
@@ -417,9 +471,18 @@ pub fn run_bridge(
         published_odom: 0,
         round_trips: Vec::new(),
     };
+    let mut live = LiveMarkers {
+        rt: &rt,
+        publisher: marker_pub,
+        epoch,
+        frame: t.odom_frame.clone(),
+        next: 0.0,
+        scene: Default::default(),
+        inner: observer,
+    };
     let started = Instant::now();
     let (row, result) = suite
-        .run_built(spec, seed, built, &mut planner, sim, observer)
+        .run_built(spec, seed, built, &mut planner, sim, Some(&mut live))
         .map_err(|e| anyhow!(e))?;
     let wall_s = started.elapsed().as_secs_f64();
     if let Some(f) = planner.failure.take() {

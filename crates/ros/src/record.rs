@@ -157,97 +157,103 @@ impl McapRecorder {
     }
 
     fn obstacles(&mut self, t: f64, world: &World) {
-        world.fill_scene(&mut self.scene);
-        let h = header(EPOCH, t, "odom");
-        let mut markers = vec![Marker {
-            header: h.clone(),
-            action: Marker::DELETEALL,
-            ..Default::default()
-        }];
-        let red = ColorRGBA {
-            r: 0.9,
-            g: 0.2,
-            b: 0.2,
-            a: 0.8,
-        };
-        let grey = ColorRGBA {
-            r: 0.5,
-            g: 0.5,
-            b: 0.5,
-            a: 1.0,
-        };
-        let mut id = 0;
-        let mut add = |kind: i32,
-                       ns: &str,
-                       x: f64,
-                       y: f64,
-                       sx: f64,
-                       sy: f64,
-                       color: ColorRGBA,
-                       points: Vec<msgs::Point>| {
-            id += 1;
-            markers.push(Marker {
-                header: h.clone(),
-                ns: ns.into(),
-                id,
-                kind,
-                action: Marker::ADD,
-                pose: pose_msg(&lflh_core::Pose2::new(x, y, 0.0)),
-                scale: msgs::Vector3 {
-                    x: sx,
-                    y: sy,
-                    z: if kind == Marker::LINE_LIST { 0.0 } else { 0.5 },
-                },
-                color,
-                points,
-                ..Default::default()
-            });
-        };
-        for c in &self.scene.circles {
-            add(
-                Marker::CYLINDER,
-                "obstacles",
-                c.center.x,
-                c.center.y,
-                2.0 * c.radius,
-                2.0 * c.radius,
-                red,
-                vec![],
-            );
-        }
-        for e in &self.scene.ellipses {
-            add(
-                Marker::CYLINDER,
-                "obstacles",
-                e.center.x,
-                e.center.y,
-                2.0 * e.semi_axes.x,
-                2.0 * e.semi_axes.y,
-                red,
-                vec![],
-            );
-        }
-        for b in &self.scene.boxes {
-            let c = (b.min + b.max) * 0.5;
-            let s = b.max - b.min;
-            add(Marker::CUBE, "walls", c.x, c.y, s.x, s.y, grey, vec![]);
-        }
-        if !self.scene.segments.is_empty() {
-            let pts = self
-                .scene
-                .segments
-                .iter()
-                .flat_map(|s| [s.a, s.b])
-                .map(|p| msgs::Point {
-                    x: p.x,
-                    y: p.y,
-                    z: 0.0,
-                })
-                .collect();
-            add(Marker::LINE_LIST, "walls", 0.0, 0.0, 0.05, 0.0, grey, pts);
-        }
-        self.write("/obstacles", t, &MarkerArray { markers });
+        let m = obstacle_markers(world, header(EPOCH, t, "odom"), &mut self.scene);
+        self.write("/obstacles", t, &m);
     }
+}
+
+/// The obstacles and walls of `world` now, as markers stamped with `header` (a DELETEALL
+/// first, so a viewer shows only the current set); `scene` is scratch space.
+pub fn obstacle_markers(world: &World, header: msgs::Header, scene: &mut Scene) -> MarkerArray {
+    world.fill_scene(scene);
+    let h = header;
+    let mut markers = vec![Marker {
+        header: h.clone(),
+        action: Marker::DELETEALL,
+        ..Default::default()
+    }];
+    let red = ColorRGBA {
+        r: 0.9,
+        g: 0.2,
+        b: 0.2,
+        a: 0.8,
+    };
+    let grey = ColorRGBA {
+        r: 0.5,
+        g: 0.5,
+        b: 0.5,
+        a: 1.0,
+    };
+    let mut id = 0;
+    let mut add = |kind: i32,
+                   ns: &str,
+                   x: f64,
+                   y: f64,
+                   sx: f64,
+                   sy: f64,
+                   color: ColorRGBA,
+                   points: Vec<msgs::Point>| {
+        id += 1;
+        markers.push(Marker {
+            header: h.clone(),
+            ns: ns.into(),
+            id,
+            kind,
+            action: Marker::ADD,
+            pose: pose_msg(&lflh_core::Pose2::new(x, y, 0.0)),
+            scale: msgs::Vector3 {
+                x: sx,
+                y: sy,
+                z: if kind == Marker::LINE_LIST { 0.0 } else { 0.5 },
+            },
+            color,
+            points,
+            ..Default::default()
+        });
+    };
+    for c in &scene.circles {
+        add(
+            Marker::CYLINDER,
+            "obstacles",
+            c.center.x,
+            c.center.y,
+            2.0 * c.radius,
+            2.0 * c.radius,
+            red,
+            vec![],
+        );
+    }
+    for e in &scene.ellipses {
+        add(
+            Marker::CYLINDER,
+            "obstacles",
+            e.center.x,
+            e.center.y,
+            2.0 * e.semi_axes.x,
+            2.0 * e.semi_axes.y,
+            red,
+            vec![],
+        );
+    }
+    for b in &scene.boxes {
+        let c = (b.min + b.max) * 0.5;
+        let s = b.max - b.min;
+        add(Marker::CUBE, "walls", c.x, c.y, s.x, s.y, grey, vec![]);
+    }
+    if !scene.segments.is_empty() {
+        let pts = scene
+            .segments
+            .iter()
+            .flat_map(|s| [s.a, s.b])
+            .map(|p| msgs::Point {
+                x: p.x,
+                y: p.y,
+                z: 0.0,
+            })
+            .collect();
+        add(Marker::LINE_LIST, "walls", 0.0, 0.0, 0.05, 0.0, grey, pts);
+    }
+    MarkerArray { markers }
 }
 
 fn schema<T: RosMessageType>() -> (&'static str, &'static str) {
