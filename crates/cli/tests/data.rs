@@ -134,26 +134,10 @@ fn recording_config_is_checked() {
 
 /// The fixture interpreter (see `crates/io/tests/real_files.rs`), if there is one.
 fn bag_python() -> Option<PathBuf> {
-    let mut c: Vec<PathBuf> = Vec::new();
-    if let Some(p) = std::env::var_os("LFLH_FIXTURE_PYTHON") {
-        c.push(p.into());
-    }
-    c.extend(["/usr/bin/python3".into(), "python3".into()]);
-    let found = c.into_iter().find(|py| {
-        Command::new(py)
-            .args(["-c", "import rosbag, nav_msgs.msg, geometry_msgs.msg"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    });
-    if found.is_none() {
-        let msg = "no Python with rosbag and the ROS message packages; install python3-rosbag, \
-                   python3-nav-msgs and python3-geometry-msgs (.ci/run does)";
-        if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
-            panic!("{msg}");
-        }
-        eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
-    }
-    found
+    lflh_core::fixture::python_with(
+        "rosbag, nav_msgs.msg, geometry_msgs.msg",
+        "install python3-rosbag, python3-nav-msgs and python3-geometry-msgs (.ci/run does)",
+    )
 }
 
 #[test]

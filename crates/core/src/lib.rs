@@ -9,12 +9,14 @@
 //! - [`rng`]: seeding, so that every random draw is reproducible.
 //! - [`recording`]: 50 Hz open-space recordings (pose, velocity, command) and their statistics;
 //! - [`explore`]: generated recordings, the Jackal driving under a smooth random command;
-//! - [`plan`]: body-frame plan windows and the cubic B-spline basis of the hallucination decoder.
+//! - [`plan`]: body-frame plan windows and the cubic B-spline basis of the hallucination decoder;
+//! - [`fixture`]: for tests that need outside tools (a Python with some modules).
 //!
 //! It is not a simulator (that is `lflh-sim`) and knows nothing of planners or learning.
 
 pub mod explore;
 pub mod field;
+pub mod fixture;
 pub mod geom;
 pub mod lidar;
 pub mod motion;

@@ -22,31 +22,11 @@ fn fixtures() -> PathBuf {
 
 /// An interpreter that can import `modules`, or `None` (after saying so) when there is none.
 fn python_with(modules: &str) -> Option<PathBuf> {
-    let mut candidates: Vec<PathBuf> = Vec::new();
-    if let Some(p) = std::env::var_os("LFLH_FIXTURE_PYTHON") {
-        candidates.push(p.into());
-    }
-    candidates.push("/usr/bin/python3".into());
-    candidates.push("python3".into());
-    for py in candidates {
-        let ok = Command::new(&py)
-            .args(["-c", &format!("import {modules}")])
-            .output()
-            .is_ok_and(|o| o.status.success());
-        if ok {
-            return Some(py);
-        }
-    }
-    let msg = format!(
-        "no Python with `{modules}` found (tried $LFLH_FIXTURE_PYTHON, /usr/bin/python3, \
-         python3); install Debian's python3-rosbag, python3-nav-msgs and python3-geometry-msgs, \
-         and `pip install mcap mcap-ros2-support` (.ci/run does both)"
-    );
-    if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
-        panic!("{msg}");
-    }
-    eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
-    None
+    lflh_core::fixture::python_with(
+        modules,
+        "install Debian's python3-rosbag, python3-nav-msgs and python3-geometry-msgs, \
+         and `pip install mcap mcap-ros2-support` (.ci/run does both)",
+    )
 }
 
 /// Runs a fixture script; returns the file it wrote.

@@ -10,27 +10,10 @@ use std::process::Command;
 
 /// An interpreter with onnxruntime and numpy, or `None` (after saying so).
 fn python() -> Option<PathBuf> {
-    let mut candidates: Vec<PathBuf> = Vec::new();
-    if let Some(p) = std::env::var_os("LFLH_FIXTURE_PYTHON") {
-        candidates.push(p.into());
-    }
-    candidates.push("python3".into());
-    for py in candidates {
-        let ok = Command::new(&py)
-            .args(["-c", "import onnxruntime, numpy"])
-            .output()
-            .is_ok_and(|o| o.status.success());
-        if ok {
-            return Some(py);
-        }
-    }
-    let msg = "no Python with onnxruntime and numpy (tried $LFLH_FIXTURE_PYTHON, python3); \
-               `pip install onnxruntime numpy` (.ci/run does)";
-    if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
-        panic!("{msg}");
-    }
-    eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
-    None
+    lflh_core::fixture::python_with(
+        "onnxruntime, numpy",
+        "`pip install onnxruntime numpy` (.ci/run does)",
+    )
 }
 
 const RUN: &str = r#"

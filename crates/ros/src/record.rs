@@ -27,7 +27,6 @@ use lflh_planners::Odometry;
 use lflh_sim::episode::{EpisodeObserver, EpisodeResult};
 use lflh_sim::suite::EpisodeRow;
 use lflh_sim::world::World;
-use roslibrust::RosMessageType;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -79,21 +78,21 @@ impl McapRecorder {
             .create(BufWriter::new(file))
             .map_err(|e| format!("{}: {e}", partial.display()))?;
         let mut channels = BTreeMap::new();
-        let kinds: [(&str, (&str, &str)); 8] = [
-            (TOPICS[0], schema::<msgs::LaserScan>()),
-            (TOPICS[1], schema::<msgs::Odometry>()),
-            (TOPICS[2], schema::<TFMessage>()),
-            (TOPICS[3], schema::<TFMessage>()),
-            (TOPICS[4], schema::<msgs::Twist>()),
-            (TOPICS[5], schema::<MarkerArray>()),
-            (TOPICS[6], schema::<msgs::Path>()),
-            (TOPICS[7], schema::<msgs::PoseStamped>()),
+        let kinds: [(&str, (&str, &str, &str)); 8] = [
+            (TOPICS[0], msgs::describe::<msgs::LaserScan>()),
+            (TOPICS[1], msgs::describe::<msgs::Odometry>()),
+            (TOPICS[2], msgs::describe::<TFMessage>()),
+            (TOPICS[3], msgs::describe::<TFMessage>()),
+            (TOPICS[4], msgs::describe::<msgs::Twist>()),
+            (TOPICS[5], msgs::describe::<MarkerArray>()),
+            (TOPICS[6], msgs::describe::<msgs::Path>()),
+            (TOPICS[7], msgs::describe::<msgs::PoseStamped>()),
         ];
-        for (topic, (name, def)) in kinds {
+        for (topic, (name, md5, def)) in kinds {
             let err = |e: mcap::McapError| format!("{}: {e}", partial.display());
             let sid = w.add_schema(name, "ros1msg", def.as_bytes()).map_err(err)?;
             let mut meta = BTreeMap::new();
-            meta.insert("md5sum".to_string(), md5_of(name).to_string());
+            meta.insert("md5sum".to_string(), md5.to_string());
             let cid = w.add_channel(sid, topic, "ros1", &meta).map_err(err)?;
             channels.insert(topic, cid);
         }
@@ -254,24 +253,6 @@ pub fn obstacle_markers(world: &World, header: msgs::Header, scene: &mut Scene) 
         add(Marker::LINE_LIST, "walls", 0.0, 0.0, 0.05, 0.0, grey, pts);
     }
     MarkerArray { markers }
-}
-
-fn schema<T: RosMessageType>() -> (&'static str, &'static str) {
-    let (name, _, def) = msgs::describe::<T>();
-    (name, def)
-}
-
-fn md5_of(name: &str) -> &'static str {
-    match name {
-        "sensor_msgs/LaserScan" => msgs::describe::<msgs::LaserScan>().1,
-        "nav_msgs/Odometry" => msgs::describe::<msgs::Odometry>().1,
-        "tf2_msgs/TFMessage" => msgs::describe::<TFMessage>().1,
-        "geometry_msgs/Twist" => msgs::describe::<msgs::Twist>().1,
-        "visualization_msgs/MarkerArray" => msgs::describe::<MarkerArray>().1,
-        "nav_msgs/Path" => msgs::describe::<msgs::Path>().1,
-        "geometry_msgs/PoseStamped" => msgs::describe::<msgs::PoseStamped>().1,
-        _ => "*",
-    }
 }
 
 impl EpisodeObserver for McapRecorder {

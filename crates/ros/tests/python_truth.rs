@@ -19,31 +19,11 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
 fn python_with(modules: &str) -> Option<PathBuf> {
-    let mut candidates: Vec<PathBuf> = Vec::new();
-    if let Some(p) = std::env::var_os("LFLH_FIXTURE_PYTHON") {
-        candidates.push(p.into());
-    }
-    candidates.push("/usr/bin/python3".into());
-    candidates.push("python3".into());
-    for py in candidates {
-        let ok = Command::new(&py)
-            .args(["-c", &format!("import {modules}")])
-            .output()
-            .is_ok_and(|o| o.status.success());
-        if ok {
-            return Some(py);
-        }
-    }
-    let msg = format!(
-        "no Python with `{modules}` (tried $LFLH_FIXTURE_PYTHON, /usr/bin/python3, python3); \
-         install Debian's ros-core, python3-sensor-msgs, python3-nav-msgs, python3-tf2-msgs, \
-         python3-visualization-msgs and `pip install mcap mcap-ros1-support` (.ci/run does)"
-    );
-    if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
-        panic!("{msg}");
-    }
-    eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
-    None
+    lflh_core::fixture::python_with(
+        modules,
+        "install Debian's ros-core, python3-sensor-msgs, python3-nav-msgs, python3-tf2-msgs, \
+         python3-visualization-msgs and `pip install mcap mcap-ros1-support` (.ci/run does)",
+    )
 }
 
 fn run_python(py: &PathBuf, script: &str, input: &str) -> String {
