@@ -334,7 +334,7 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             suite.world_name(spec.world),
             spec.trial
         );
-        let r = lflh_ros::record::McapRecorder::create(&dir.join(name), &cfg.sim.lidar)?;
+        let r = lflh_ros::record::McapRecorder::create(&dir.join(name), &cfg.sim)?;
         Ok(Some(Box::new(r)))
     };
     let run = || {

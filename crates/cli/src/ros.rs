@@ -292,10 +292,9 @@ fn run_sim_cmd(a: &SimArgs) -> Result<()> {
         ..BridgeConfig::default()
     };
     let mut recorder = match &a.record {
-        Some(p) => Some(
-            lflh_ros::record::McapRecorder::create(p, &cfg.sim.lidar)
-                .map_err(anyhow::Error::msg)?,
-        ),
+        Some(p) => {
+            Some(lflh_ros::record::McapRecorder::create(p, &cfg.sim).map_err(anyhow::Error::msg)?)
+        }
         None => None,
     };
     let run = run_bridge(

@@ -24,7 +24,7 @@ use crate::msgs::{self, ColorRGBA, Marker, MarkerArray, TFMessage, Time};
 use lflh_core::lidar::{LidarSpec, Scan, Scene};
 use lflh_core::{RobotState, Twist};
 use lflh_planners::Odometry;
-use lflh_sim::episode::{EpisodeObserver, EpisodeResult};
+use lflh_sim::episode::{EpisodeObserver, EpisodeResult, SimConfig};
 use lflh_sim::suite::EpisodeRow;
 use lflh_sim::world::World;
 use serde::Serialize;
@@ -43,6 +43,8 @@ pub struct McapRecorder {
     channels: BTreeMap<&'static str, u16>,
     seq: u32,
     lidar: LidarSpec,
+    dt: f64,
+    control_period: f64,
     started: bool,
     last_cmd: Option<(f64, Twist)>,
     next_obstacles: f64,
@@ -62,9 +64,9 @@ const TOPICS: [&str; 8] = [
 ];
 
 impl McapRecorder {
-    /// A recorder that will write `path` (through `path.partial` until complete); `lidar` is
-    /// the simulated LiDAR.
-    pub fn create(path: &Path, lidar: &LidarSpec) -> Result<McapRecorder, String> {
+    /// A recorder that will write `path` (through `path.partial` until complete) of episodes
+    /// simulated with `sim` (its LiDAR, physics step and control rate).
+    pub fn create(path: &Path, sim: &SimConfig) -> Result<McapRecorder, String> {
         let partial = path.with_extension("mcap.partial");
         if let Some(d) = path.parent() {
             std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
@@ -102,7 +104,9 @@ impl McapRecorder {
             path: path.to_path_buf(),
             channels,
             seq: 0,
-            lidar: lidar.clone(),
+            lidar: sim.lidar.clone(),
+            dt: sim.dt,
+            control_period: 1.0 / sim.control_rate_hz,
             started: false,
             last_cmd: None,
             next_obstacles: 0.0,
@@ -261,10 +265,10 @@ impl EpisodeObserver for McapRecorder {
             self.start(world);
         }
         // The command in force over the step that just ended was chosen at its start.
-        let t_cmd = time - 0.01;
+        let t_cmd = time - self.dt;
         let due = match self.last_cmd {
             None => true,
-            Some((t, c)) => c != cmd || t_cmd - t >= 0.05 - 1e-9,
+            Some((t, c)) => c != cmd || t_cmd - t >= self.control_period - 1e-9,
         };
         if due {
             self.last_cmd = Some((t_cmd.max(0.0), cmd));

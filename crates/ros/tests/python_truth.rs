@@ -297,7 +297,7 @@ fn episode_logs_read_back_with_the_mcap_python_package() {
     let sim = SimConfig::default();
     let d = tempfile::tempdir().unwrap();
     let path = d.path().join("ep.mcap");
-    let mut rec = McapRecorder::create(&path, &sim.lidar).unwrap();
+    let mut rec = McapRecorder::create(&path, &sim).unwrap();
     let factory = FnFactory::new("straight", || {
         Box::new(StraightPlanner::new(StraightConfig::default())) as Box<dyn LocalPlanner>
     });

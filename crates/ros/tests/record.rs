@@ -27,7 +27,7 @@ fn a_log_is_complete_or_marked_partial() {
     let factory = FnFactory::new("straight", || {
         Box::new(StraightPlanner::new(StraightConfig::default())) as Box<dyn LocalPlanner>
     });
-    let mut rec = McapRecorder::create(&path, &sim.lidar).unwrap();
+    let mut rec = McapRecorder::create(&path, &sim).unwrap();
     let (row, _) = suite()
         .run_one_observed(
             EpisodeSpec { world: 0, trial: 1 },
@@ -74,7 +74,7 @@ fn a_log_is_complete_or_marked_partial() {
 
     // A recorder that never finishes (a killed run) leaves only the partial file.
     let other = d.path().join("killed.mcap");
-    let rec = McapRecorder::create(&other, &sim.lidar).unwrap();
+    let rec = McapRecorder::create(&other, &sim).unwrap();
     drop(rec);
     assert!(!other.exists());
     assert!(d.path().join("killed.mcap.partial").exists());
