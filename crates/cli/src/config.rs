@@ -43,6 +43,8 @@ pub struct Config {
     pub arena: ArenaConfig,
     /// Random dynamic fields.
     pub field: RandomFieldConfig,
+    /// The validation suite's generated DynaBARN-style worlds.
+    pub dynagen: lflh_sim::dynagen::DynaGenConfig,
     /// The global planner on the static map (what every local planner follows).
     pub global_planner: GlobalPlannerConfig,
     /// Planner parameters.

@@ -32,6 +32,9 @@ pub enum SuiteArg {
     Arena,
     /// Seeded random dynamic fields (training worlds, not a benchmark).
     Field,
+    /// The validation suite: 60 DynaBARN-style generated worlds (config `[dynagen]`), on
+    /// which every learned setting is chosen; not a test set.
+    Dynagen,
 }
 
 /// A switch.
@@ -70,7 +73,7 @@ pub struct EvalArgs {
     /// Safety check and recovery of learned planners [default: planners.learned.recovery, on].
     #[arg(long, value_enum)]
     pub recovery: Option<OnOff>,
-    /// Trials per world [default: 3 for dynabarn, 20 for arena, 1 for field].
+    /// Trials per world [default: 3 for dynabarn, 4 for dynagen, 20 for arena, 1 for field].
     #[arg(long)]
     pub trials: Option<usize>,
     /// Number of random fields (suite `field`).
@@ -177,6 +180,10 @@ pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
         SuiteArg::Field => {
             Suite::random_fields(cfg.field.clone(), args.fields, &cfg.global_planner)
         }
+        SuiteArg::Dynagen => {
+            cfg.dynagen.validate().map_err(anyhow::Error::msg)?;
+            Suite::dynagen(&cfg.dynagen, cfg.dynabarn.clone(), &cfg.global_planner)?
+        }
     })
 }
 
@@ -191,6 +198,7 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
     let factory = planner_factory(&args.planner, &cfg)?;
     let trials = args.trials.unwrap_or(match args.suite {
         SuiteArg::Dynabarn => 3,
+        SuiteArg::Dynagen => 4,
         SuiteArg::Arena => 20,
         SuiteArg::Field => 1,
     });

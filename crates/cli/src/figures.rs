@@ -372,3 +372,79 @@ where
     }
     Ok(())
 }
+
+/// One distribution of the encounter figure: a label and its encounters.
+pub type Distribution<'a> = (String, &'a [lflh_learn::halluc::stats::Encounter]);
+
+/// Writes the encounter histograms (speed, heading relative to the robot, closest approach,
+/// time of closest approach), one line per distribution, to `<stem>.png` and `<stem>.svg`.
+pub fn encounter_figure(stem: &Path, dists: &[Distribution]) -> Result<()> {
+    render!(stem, (1400, 380), |root| encounter_panels(root, dists));
+    Ok(())
+}
+
+fn encounter_panels<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    dists: &[Distribution],
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    use lflh_learn::halluc::stats::{Encounter, histogram};
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("{e:?}");
+    type Get = fn(&Encounter) -> f64;
+    let panels: [(&str, Get, f64, f64, usize); 4] = [
+        ("speed (m/s)", |x| x.speed, 0.0, 2.5, 25),
+        ("heading relative to the robot (deg)", |x| x.heading_deg, -180.0, 180.0, 24),
+        ("closest approach, surface (m)", |x| x.closest, -0.5, 2.0, 25),
+        ("time of closest approach (s)", |x| x.closest_time, 0.0, 2.1, 21),
+    ];
+    let areas = root.split_evenly((1, panels.len()));
+    for (area, (name, get, lo, hi, bins)) in areas.iter().zip(panels) {
+        let hists: Vec<Vec<f64>> = dists
+            .iter()
+            .map(|(_, d)| histogram(d.iter().map(get), lo, hi, bins))
+            .collect();
+        let top = hists
+            .iter()
+            .flatten()
+            .copied()
+            .fold(0.0f64, f64::max)
+            .max(1e-3);
+        let mut chart = ChartBuilder::on(area)
+            .caption(name, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(30)
+            .y_label_area_size(45)
+            .build_cartesian_2d(lo..hi, 0.0..top * 1.1)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .y_desc("share")
+            .draw()
+            .map_err(e)?;
+        let w = (hi - lo) / bins as f64;
+        for (i, ((label, _), h)) in dists.iter().zip(&hists).enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            // A step line per distribution, so that overlapping ones stay readable.
+            let mut pts = Vec::with_capacity(2 * bins);
+            for (k, v) in h.iter().enumerate() {
+                pts.push((lo + k as f64 * w, *v));
+                pts.push((lo + (k + 1) as f64 * w, *v));
+            }
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))
+                .map_err(e)?
+                .label(label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 12))
+            .draw()
+            .map_err(e)?;
+    }
+    Ok(())
+}

@@ -19,7 +19,10 @@ use lflh_learn::Device;
 use lflh_learn::decoder::{Decoder, DecoderParams, Obstacle, Shape};
 use lflh_learn::halluc::data::Prepared;
 use lflh_learn::halluc::model::Kind;
-use lflh_learn::halluc::sample::{ObstacleSet, Quality, SampleCounts, quality, sample};
+use lflh_learn::halluc::broad::{Proposal, sample_proposed};
+use lflh_learn::halluc::sample::{
+    ObstacleSet, Quality, SampleConfig, SampleCounts, model_draws, quality, sample,
+};
 use lflh_learn::halluc::train::{HallucConfig, LossTerms, TrainError, Trainer};
 use serde::Deserialize;
 use serde_json::{Value, json};
@@ -38,6 +41,40 @@ pub enum HallucCommand {
     Sample(SampleArgs),
     /// Render Figure 3 (x-y-time hallucinations) and the training curves.
     Plot(crate::figures::PlotArgs),
+    /// Diagnostics: speed, heading, closest approach and its time of the obstacles in
+    /// sample files, next to the same figures for suites' obstacles (JSON and a histogram
+    /// figure).
+    Stats(StatsArgs),
+}
+
+/// Arguments of `hallucinate stats`.
+#[derive(Debug, Clone, Args)]
+pub struct StatsArgs {
+    /// Obstacle-set files (`hallucinate sample` output); repeat for several.
+    #[arg(long = "samples", value_name = "FILE")]
+    pub samples: Vec<PathBuf>,
+    /// The recording the sets belong to.
+    #[arg(long, value_name = "FILE", default_value = "runs/data/recording.csv")]
+    pub recording: PathBuf,
+    /// Suites to compare with: `dynabarn` (set A), `dynabarn=DIR` (any worlds, e.g. set B),
+    /// `dynagen` (the validation suite), `arena`, `field`; repeat for several.
+    #[arg(long = "suite", value_name = "SUITE")]
+    pub suites: Vec<String>,
+    /// Trials per suite world (phase offsets differ per trial).
+    #[arg(long, default_value_t = 3)]
+    pub trials: usize,
+    /// Speed of the nominal robot that drives a suite's global path (m/s).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Only obstacles that come this close to the robot count (surface distance, m).
+    #[arg(long, default_value_t = 1.0)]
+    pub relevance: f64,
+    /// Output directory (stats.json, stats.png, stats.svg).
+    #[arg(long, value_name = "DIR", default_value = "runs/halluc/stats")]
+    pub out: PathBuf,
+    /// TOML config (suite settings).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 /// Arguments of `hallucinate decode`.
@@ -110,6 +147,12 @@ pub struct SampleArgs {
     /// Seed of the draws [default: sample.seed].
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Where obstacles come from: `model` (the model's draws, the paper's), `critical` (the
+    /// model's critical point with a broadly drawn velocity, decoder-checked) or `broad`
+    /// (no model: critical points near the straight line, decoder-checked) [default:
+    /// sample.proposal, model].
+    #[arg(long, value_name = "P")]
+    pub proposal: Option<lflh_learn::halluc::broad::Proposal>,
     /// Output CSV [default: <model>/samples.csv]; the metrics go beside it (.json).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -128,6 +171,7 @@ pub fn run(cmd: &HallucCommand) -> Result<()> {
         HallucCommand::Train(a) => train(a),
         HallucCommand::Sample(a) => sample_cmd(a),
         HallucCommand::Plot(a) => crate::figures::run(a),
+        HallucCommand::Stats(a) => stats_cmd(a),
     }
 }
 
@@ -658,9 +702,13 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
     if let Some(s) = a.seed {
         scfg.seed = s;
     }
+    if let Some(p) = a.proposal {
+        scfg.proposal = p;
+    }
     if scfg.samples_per_window == 0 || scfg.stride == 0 {
         bail!("--samples and --stride must be positive");
     }
+    scfg.broad.validate().map_err(anyhow::Error::msg)?;
     let device = Device::default();
     let model = load_model(&a.model, device.clone())?;
     let rec = lflh_io::read_recording(&a.recording)?;
@@ -680,15 +728,53 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
         .progress_chars("=> "),
     );
     let start = Instant::now();
-    let (sets, counts) = sample(
-        &model.model,
-        model.cfg.kind,
-        model.cfg.radius,
-        &data,
-        &scfg,
-        &device,
-        &mut |n| bar.inc(n as u64),
-    );
+    let mut rejects = None;
+    let (sets, counts) = match scfg.proposal {
+        Proposal::Model => sample(
+            &model.model,
+            model.cfg.kind,
+            model.cfg.radius,
+            &data,
+            &scfg,
+            &device,
+            &mut |n| bar.inc(n as u64),
+        ),
+        p => {
+            if p == Proposal::Critical && model.cfg.kind != Kind::Dynamic {
+                bail!("--proposal critical needs a dynamic model (this one is static)");
+            }
+            let chosen: Vec<Prepared> = data.iter().step_by(scfg.stride).cloned().collect();
+            let draws = if p == Proposal::Critical {
+                model_draws(
+                    &model.model,
+                    model.cfg.kind,
+                    model.cfg.radius,
+                    &chosen,
+                    scfg.samples_per_window,
+                    scfg.seed,
+                    &device,
+                )
+            } else {
+                Default::default()
+            };
+            let decoder = Decoder::new(model.cfg.decoder.clone());
+            let stride1 = SampleConfig {
+                stride: 1,
+                ..scfg.clone()
+            };
+            let (sets, counts, r) = sample_proposed(
+                p,
+                &chosen,
+                &stride1,
+                &scfg.broad,
+                &decoder,
+                &|w, k| draws.get(&w.index).map(|d| d[k % d.len()].clone()).unwrap_or_default(),
+                &|n| bar.inc(n as u64),
+            );
+            rejects = Some(r);
+            (sets, counts)
+        }
+    };
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     let out = a.out.clone().unwrap_or_else(|| a.model.join("samples.csv"));
@@ -701,6 +787,7 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
         "obstacles": model.cfg.obstacles,
         "sample": scfg,
         "counts": counts,
+        "rejected_by": rejects,
         "quality": q,
         "seconds": secs,
     });
@@ -715,5 +802,117 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
         counts.windows,
         secs
     );
+    Ok(())
+}
+
+fn stats_cmd(a: &StatsArgs) -> Result<()> {
+    use crate::eval::{EvalArgs, SuiteArg, build_suite};
+    use lflh_learn::halluc::stats::{EncounterStats, set_encounters, suite_encounters};
+    if a.samples.is_empty() && a.suites.is_empty() {
+        bail!("nothing to describe: give --samples FILE and/or --suite NAME");
+    }
+    if !(a.speed > 0.0 && a.relevance > 0.0) {
+        bail!("--speed and --relevance must be positive");
+    }
+    let cfg = Config::from_arg(a.config.as_deref())?;
+    let mut dists: Vec<(String, Vec<lflh_learn::halluc::stats::Encounter>)> = Vec::new();
+    if !a.samples.is_empty() {
+        let data = prepared_windows(&a.recording, 0.1)?;
+        for f in &a.samples {
+            let text = std::fs::read_to_string(f)
+                .with_context(|| format!("cannot read {}", f.display()))?;
+            let sets = parse_sets_csv(&text, f)?;
+            let label = f
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
+            dists.push((label, set_encounters(&data, &sets, a.relevance)));
+        }
+    }
+    for name in &a.suites {
+        let (kind, worlds) = match name.split_once('=') {
+            Some((k, w)) => (k, Some(PathBuf::from(w))),
+            None => (name.as_str(), None),
+        };
+        let suite = match kind {
+            "dynabarn" => SuiteArg::Dynabarn,
+            "dynagen" => SuiteArg::Dynagen,
+            "arena" => SuiteArg::Arena,
+            "field" => SuiteArg::Field,
+            _ => bail!("--suite {name}: expected dynabarn, dynabarn=DIR, dynagen, arena or field"),
+        };
+        let args = EvalArgs {
+            suite,
+            worlds: worlds.clone(),
+            keyframes: None,
+            world_ids: None,
+            planner: "straight".into(),
+            shard: None,
+            recovery: None,
+            trials: Some(a.trials),
+            fields: 60,
+            seed: 0,
+            out: None,
+            jobs: None,
+            config: a.config.clone(),
+            resume: false,
+            max_episodes: None,
+            quiet: true,
+            record: None,
+        };
+        let s = build_suite(&args, &cfg)?;
+        let label = match &worlds {
+            Some(w) => format!(
+                "{kind} {}",
+                w.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+            ),
+            None => kind.to_string(),
+        };
+        let e = suite_encounters(&s, a.trials, 0, a.speed, a.relevance)
+            .map_err(|e| anyhow::anyhow!("suite {name}: {e}"))?;
+        dists.push((label, e));
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+    let mut table = String::new();
+    let _ = writeln!(
+        table,
+        "{:<28} {:>7}  {:>16}  {:>5} {:>6} {:>7} {:>5}  {:>17}  {:>15}",
+        "obstacles", "count", "speed 5/50/95 %", "with", "across", "towards", "slow", "closest 5/50/95 %", "t closest 50 %"
+    );
+    let mut json_rows = serde_json::Map::new();
+    for (label, e) in &dists {
+        let st = EncounterStats::of(e);
+        let _ = writeln!(
+            table,
+            "{:<28} {:>7}  {:>4.2}/{:>4.2}/{:>4.2} m/s  {:>5.2} {:>6.2} {:>7.2} {:>5.2}  {:>5.2}/{:>4.2}/{:>4.2} m  {:>13.2} s",
+            label,
+            st.count,
+            st.speed_q[0],
+            st.speed_q[2],
+            st.speed_q[4],
+            st.with_robot,
+            st.across,
+            st.towards,
+            st.slow,
+            st.closest_q[0],
+            st.closest_q[2],
+            st.closest_q[4],
+            st.closest_time_q[2]
+        );
+        json_rows.insert(label.clone(), serde_json::to_value(&st)?);
+    }
+    print!("{table}");
+    let meta = json!({
+        "relevance_m": a.relevance,
+        "nominal_speed_m_s": a.speed,
+        "trials": a.trials,
+        "distributions": json_rows,
+    });
+    write_atomic(&a.out.join("stats.json"), serde_json::to_string_pretty(&meta)?.as_bytes())?;
+    write_atomic(&a.out.join("stats.txt"), table.as_bytes())?;
+    let refs: Vec<crate::figures::Distribution> =
+        dists.iter().map(|(l, e)| (l.clone(), e.as_slice())).collect();
+    crate::figures::encounter_figure(&a.out.join("stats"), &refs)?;
+    println!("wrote {}/stats.json, stats.png, stats.svg", a.out.display());
     Ok(())
 }

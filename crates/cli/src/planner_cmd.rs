@@ -12,7 +12,11 @@ use lflh_learn::planner::bc::{DemoDataset, collect, demo_csv, parse_demo_csv};
 use lflh_learn::planner::data::{PlannerDataset, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory, NetSpec};
 use lflh_learn::planner::net::Method;
-use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
+use lflh_learn::planner::select::Validator;
+use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer, SelectOn};
+
+/// Run seed of the closed-loop validation (the reports use seed 0 on the test suites).
+pub const SELECT_SEED: u64 = 100;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -75,6 +79,15 @@ pub enum MethodArg {
     Bc,
 }
 
+/// Checkpoint selection on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SelectArg {
+    /// The epoch with the lowest validation loss.
+    Loss,
+    /// The epoch with the highest success on the generated validation suite.
+    Dynagen,
+}
+
 /// Arguments of `planner train`.
 #[derive(Debug, Clone, Args)]
 pub struct TrainArgs {
@@ -107,6 +120,10 @@ pub struct TrainArgs {
     /// lowest validation loss, what `eval` deploys; history.csv).
     #[arg(long, value_name = "DIR", default_value = "runs/planner/dyna-lflh-5")]
     pub out: PathBuf,
+    /// What picks best/: `loss` (lowest validation loss) or `dynagen` (highest closed-loop
+    /// success on the generated validation suite) [default: planner_train.select_on].
+    #[arg(long, value_enum, value_name = "HOW")]
+    pub select_on: Option<SelectArg>,
     /// Continue the run in --out.
     #[arg(long)]
     pub resume: bool,
@@ -149,6 +166,12 @@ fn train(a: &TrainArgs) -> Result<()> {
     }
     if let Some(s) = a.seed {
         cfg.seed = s;
+    }
+    if let Some(s) = a.select_on {
+        cfg.select_on = match s {
+            SelectArg::Loss => SelectOn::Loss,
+            SelectArg::Dynagen => SelectOn::Dynagen,
+        };
     }
     cfg.dataset.validate().map_err(anyhow::Error::msg)?;
     let data: Box<dyn PointSource> = if cfg.method == Method::Bc {
@@ -228,6 +251,35 @@ fn train(a: &TrainArgs) -> Result<()> {
     bar.set_position(per_epoch * t.epoch as u64);
     let start = Instant::now();
     let first = t.epoch;
+    let validator = match t.cfg.select_on {
+        SelectOn::Loss => None,
+        SelectOn::Dynagen => {
+            file_cfg.dynagen.validate().map_err(anyhow::Error::msg)?;
+            let suite = lflh_sim::suite::Suite::dynagen(
+                &file_cfg.dynagen,
+                file_cfg.dynabarn.clone(),
+                &file_cfg.global_planner,
+            )?;
+            let deploy = DeployConfig {
+                recovery: false,
+                ..file_cfg.planners.learned.clone()
+            };
+            Some(Validator::new(
+                suite,
+                t.cfg.select_trials,
+                SELECT_SEED,
+                file_cfg.sim.clone(),
+                deploy,
+            ))
+        }
+    };
+    // The selection so far (kept beside the checkpoints, so that a resumed run goes on).
+    let sel_path = a.out.join("selection.json");
+    let mut selection: Vec<(usize, f64, f64)> = std::fs::read_to_string(&sel_path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    selection.retain(|s| s.0 < t.epoch);
     while t.epoch < t.cfg.epochs {
         let e = t.epoch;
         let l = t.epoch(data, &train_idx, &val_idx, &mut |k, loss| {
@@ -241,21 +293,52 @@ fn train(a: &TrainArgs) -> Result<()> {
                 ckpt.display()
             );
         }
-        bar.println(format!(
-            "epoch {e}: training loss {:.4}, validation loss {:.4}",
-            l.train, l.validation
-        ));
         // The deployed network is the one with the lowest validation loss (early stopping:
-        // mode-collapsed hallucinations make consecutive windows nearly alike, and the
-        // network overfits after a few epochs).
-        let best = t
-            .history
-            .iter()
-            .map(|h| h.validation)
-            .fold(f64::INFINITY, f64::min);
-        if l.validation <= best || !a.out.join("best").join("state.json").exists() {
+        // the network overfits after a few epochs), or, with closed-loop selection, the one
+        // that succeeds most often on the validation suite.
+        let success = match &validator {
+            Some(v) => {
+                let d = &t.cfg.dataset;
+                let spec = NetSpec {
+                    history: d.history,
+                    scan_rate_hz: d.scan_rate_hz,
+                    clip: d.clip,
+                    beams: t.beams,
+                };
+                v.rates(t.net.fast(), spec)
+                    .map_err(|e| anyhow::anyhow!("closed-loop validation: {e}"))?
+                    .success_rate
+            }
+            None => f64::NAN,
+        };
+        bar.println(format!(
+            "epoch {e}: training loss {:.4}, validation loss {:.4}{}",
+            l.train,
+            l.validation,
+            if success.is_nan() {
+                String::new()
+            } else {
+                format!(", validation success {success:.3}")
+            }
+        ));
+        let better = match &validator {
+            None => {
+                let best = t
+                    .history
+                    .iter()
+                    .map(|h| h.validation)
+                    .fold(f64::INFINITY, f64::min);
+                l.validation <= best
+            }
+            Some(_) => selection
+                .iter()
+                .all(|&(_, s, v)| success > s || (success == s && l.validation <= v)),
+        };
+        selection.push((e, success, l.validation));
+        if better || !a.out.join("best").join("state.json").exists() {
             t.save(&a.out.join("best"))?;
         }
+        write_atomic(&sel_path, serde_json::to_string(&selection)?.as_bytes())?;
         t.save(&ckpt)?;
         write_atomic(&a.out.join("history.csv"), history_csv(&t).as_bytes())?;
     }

@@ -13,6 +13,7 @@
 pub mod arena;
 pub mod data;
 pub mod dynabarn;
+pub mod dynagen;
 pub mod episode;
 pub mod error;
 pub mod random_field;

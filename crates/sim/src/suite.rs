@@ -126,6 +126,28 @@ impl Suite {
         })
     }
 
+    /// The validation suite: DynaBARN-style generated worlds ([`crate::dynagen`]), named
+    /// `dynagen`, with DynaBARN's task.
+    pub fn dynagen(
+        cfg: &crate::dynagen::DynaGenConfig,
+        task: DynaBarnTask,
+        global: &GlobalPlannerConfig,
+    ) -> Result<Suite, LoadError> {
+        let worlds = cfg.worlds();
+        let paths = worlds
+            .par_iter()
+            .map(|w| w.global_path(&task, global))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Suite {
+            name: "dynagen".into(),
+            source: SuiteSource::DynaBarn {
+                worlds,
+                task,
+                paths,
+            },
+        })
+    }
+
     /// The Roomba arena suite.
     pub fn arena(cfg: ArenaConfig, global: &GlobalPlannerConfig) -> Result<Suite, String> {
         let path = cfg.global_path(global)?;

@@ -1,7 +1,9 @@
 //! Learned hallucination: an encoder proposes obstacles that would make a recorded plan
 //! optimal, and the fixed differentiable decoder checks the proposal by re-planning.
 
+pub mod broad;
 pub mod data;
 pub mod model;
 pub mod sample;
+pub mod stats;
 pub mod train;

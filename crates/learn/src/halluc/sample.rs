@@ -33,6 +33,11 @@ pub struct SampleConfig {
     pub batch: usize,
     /// Seed of the draws.
     pub seed: u64,
+    /// Where the obstacles come from: the model's draws (`model`, the paper's), the model's
+    /// critical point with a broad velocity (`critical`), or no model (`broad`).
+    pub proposal: crate::halluc::broad::Proposal,
+    /// Settings of the `critical` and `broad` proposals.
+    pub broad: crate::halluc::broad::BroadConfig,
 }
 
 impl Default for SampleConfig {
@@ -46,6 +51,8 @@ impl Default for SampleConfig {
             max_tries_factor: 10,
             batch: 512,
             seed: 0,
+            proposal: crate::halluc::broad::Proposal::Model,
+            broad: crate::halluc::broad::BroadConfig::default(),
         }
     }
 }
@@ -70,7 +77,7 @@ pub struct SampleCounts {
     pub accepted: usize,
     /// Draws made in all.
     pub draws: usize,
-    /// Draws rejected by the clearance test.
+    /// Draws rejected (by the clearance test; for the decoder-checked proposals, by any test).
     pub rejected: usize,
     /// Windows that reached the try limit before S sets were accepted.
     pub windows_short: usize,
@@ -328,4 +335,39 @@ fn rms_spread(p: &[[f64; 2]]) -> f64 {
         .sum::<f64>()
         / n)
         .sqrt()
+}
+
+/// `per_window` raw draws of the model for every window of `data` (no rejection test), by
+/// window sample index, seeded by (seed, window, draw): what the critical proposal starts
+/// from.
+pub fn model_draws(
+    model: &Encoder,
+    kind: Kind,
+    radius: f64,
+    data: &[Prepared],
+    per_window: usize,
+    seed: u64,
+    device: &Device,
+) -> std::collections::HashMap<usize, Vec<Vec<Obstacle>>> {
+    let n = model.obstacles();
+    let mut out: std::collections::HashMap<usize, Vec<Vec<Obstacle>>> = Default::default();
+    for chunk in data.chunks(512) {
+        let mut batch = Vec::new();
+        let mut eps = Vec::new();
+        for p in chunk {
+            for k in 0..per_window {
+                let mut rng = rng_for(seed, &[29, p.index as u64, k as u64]);
+                eps.extend((0..n * PARAMS).map(|_| {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    z as f32
+                }));
+                batch.push(p);
+            }
+        }
+        let sets = draw_sets(model, kind, radius, &batch, &eps, device);
+        for (set, p) in sets.into_iter().zip(batch) {
+            out.entry(p.index).or_default().push(set);
+        }
+    }
+    out
 }

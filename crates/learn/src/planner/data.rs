@@ -35,6 +35,13 @@ pub struct DatasetConfig {
     pub scan_rate_hz: f64,
     /// Distance along the recorded trajectory of the local goal (m).
     pub goal_distance: f64,
+    /// Where the training goal comes from: `along` the recorded trajectory (the paper's; it
+    /// tells the network where the plan goes, avoidance included) or the `chord`, the
+    /// straight line between the plan window's ends (i − 8 … i + 112), as a straight global
+    /// path would be at deployment.
+    pub goal_mode: GoalMode,
+    /// Gaussian noise on the goal's direction during training (degrees, σ; 0 = none).
+    pub goal_noise_deg: f64,
     /// Ranges are clipped here (m).
     pub clip: f64,
     /// Noise added after the clip (m).
@@ -66,6 +73,8 @@ impl Default for DatasetConfig {
             history: 5,
             scan_rate_hz: 10.0,
             goal_distance: 2.5,
+            goal_mode: GoalMode::Along,
+            goal_noise_deg: 0.0,
             clip: 5.0,
             noise_std: 0.03,
             extra_obstacles: 5,
@@ -106,6 +115,17 @@ impl DatasetConfig {
     pub fn scan_stride(&self) -> usize {
         (50.0 / self.scan_rate_hz).round().max(1.0) as usize
     }
+}
+
+/// Where a hallucination data point's local goal comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GoalMode {
+    /// `goal_distance` along the recorded trajectory (the paper's).
+    Along,
+    /// `goal_distance` ahead of the robot's projection on the straight line between the plan
+    /// window's first and last samples.
+    Chord,
 }
 
 /// What a data point draws its obstacles from.
@@ -370,7 +390,15 @@ impl PointSource for PlannerDataset {
                 *r = v as f32;
             }
         }
-        let g = goal_at(&self.rec, it.end, cfg.goal_distance);
+        let mut g = match cfg.goal_mode {
+            GoalMode::Along => goal_at(&self.rec, it.end, cfg.goal_distance),
+            GoalMode::Chord => chord_goal_at(&self.rec, it.end, cfg.goal_distance),
+        };
+        if augment && cfg.goal_noise_deg > 0.0 {
+            let a: f64 = rand_distr::StandardNormal.sample(&mut rng);
+            let a = a * cfg.goal_noise_deg.to_radians();
+            g = Vec2::new(g.x * a.cos() - g.y * a.sin(), g.x * a.sin() + g.y * a.cos());
+        }
         let cmd = samples[it.end].cmd;
         let mut goal = [g.x as f32, g.y as f32];
         let mut c = [cmd.v as f32, cmd.omega as f32];
@@ -431,6 +459,25 @@ fn has_history(rec: &Recording, end: usize, span: usize) -> bool {
     }
     let s = rec.samples();
     ((s[end].t - s[end - span].t) - span as f64 * 0.02).abs() < 0.011
+}
+
+/// The chord goal of sample `i`: the unit vector, in the robot frame at `i`, towards the
+/// point `dist` metres ahead of the robot's projection on the straight line from sample
+/// i − 8 to sample i + 112 (the plan window's ends, clamped to the recording), the way a
+/// straight global path gives the goal at deployment.
+pub fn chord_goal_at(rec: &Recording, i: usize, dist: f64) -> Vec2 {
+    let s = rec.samples();
+    let a = s[i.saturating_sub(WINDOW_BEFORE)].pose.position();
+    let b = s[(i + 112).min(s.len() - 1)].pose.position();
+    let pose = s[i].pose;
+    let Some(dir) = (b - a).normalized() else {
+        return goal_at(rec, i, dist);
+    };
+    let along = (pose.position() - a).dot(dir);
+    let target = a + dir * (along + dist);
+    pose.inverse_transform_point(target)
+        .normalized()
+        .unwrap_or(Vec2::new(1.0, 0.0))
 }
 
 /// The local goal of sample `i`: the unit vector, in the robot frame at `i`, towards the

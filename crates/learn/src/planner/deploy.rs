@@ -98,6 +98,10 @@ pub struct LearnedPlanner {
     footprint: Vec<Vec2>,
     /// What the safety layer did in this episode.
     pub counts: SafetyCounts,
+    /// When set, every control step keeps the network's input here (scaled scans [L × beams],
+    /// oldest first, and the goal): for checking deployment against training.
+    pub last_input: Option<(Vec<f32>, [f32; 2])>,
+    record: bool,
 }
 
 impl LearnedPlanner {
@@ -130,7 +134,29 @@ impl LearnedPlanner {
             scan_geometry: None,
             footprint,
             counts: SafetyCounts::default(),
+            last_input: None,
+            record: false,
         }
+    }
+
+    /// Keep each control step's network input in [`LearnedPlanner::last_input`].
+    pub fn record_inputs(&mut self, on: bool) {
+        self.record = on;
+    }
+
+    /// The network's input for a goal: the L scaled scans (the first repeated while the
+    /// history is short), oldest first, and the goal.
+    pub fn network_input(&self, goal: Vec2) -> Option<(Vec<f32>, [f32; 2])> {
+        let first = &self.history.front()?.1;
+        let pad = self.spec.history.saturating_sub(self.history.len());
+        let mut x = Vec::with_capacity(self.spec.history * first.len());
+        for _ in 0..pad {
+            x.extend_from_slice(first);
+        }
+        for h in &self.history {
+            x.extend_from_slice(&h.1);
+        }
+        Some((x, [goal.x as f32, goal.y as f32]))
     }
 
     /// The network's command for the current history and a goal unit vector.
@@ -284,6 +310,9 @@ impl LocalPlanner for LearnedPlanner {
         );
         let g = pose.inverse_transform_point(target);
         let goal = g.normalized().unwrap_or(Vec2::new(1.0, 0.0));
+        if self.record {
+            self.last_input = self.network_input(goal);
+        }
         let cmd = self.network_command(goal);
         if !self.cfg.recovery || self.is_safe(cmd) {
             return cmd;

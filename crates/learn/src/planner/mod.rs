@@ -6,4 +6,5 @@ pub mod data;
 pub mod deploy;
 pub mod net;
 pub mod onnx;
+pub mod select;
 pub mod train;

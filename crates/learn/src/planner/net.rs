@@ -60,15 +60,30 @@ pub struct Mlp {
 pub struct PlannerNet {
     rnn: Option<Rnn>,
     mlp: Option<Mlp>,
+    /// The goal also enters the RNN's first layer at every step.
+    #[module(skip)]
+    goal_in: bool,
 }
 
 impl PlannerNet {
     /// A fresh network whose weights depend only on `seed`. burn draws initial values lazily
     /// from a process-wide generator, so seeding and drawing happen under one lock.
     pub fn seeded(method: Method, beams: usize, seed: u64, device: &Device) -> Self {
+        Self::seeded_with(method, beams, false, seed, device)
+    }
+
+    /// [`PlannerNet::seeded`] with the goal also fed to the RNN's first layer at every step
+    /// (`goal_at_input`; the paper's network sees it only at the output layer).
+    pub fn seeded_with(
+        method: Method,
+        beams: usize,
+        goal_at_input: bool,
+        seed: u64,
+        device: &Device,
+    ) -> Self {
         let _g = crate::INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
         device.seed(seed);
-        let net = PlannerNet::new(method, beams, device);
+        let net = PlannerNet::new_with(method, beams, goal_at_input, device);
         // Touch every parameter while the generator is ours.
         let _ = net.forward(
             Tensor::<3>::zeros([1, 1, beams], device),
@@ -80,10 +95,16 @@ impl PlannerNet {
     /// A network for `beams`-beam scans whose parameters are drawn later, on first use, from
     /// the device's shared generator (use [`PlannerNet::seeded`] for reproducible weights).
     pub fn new(method: Method, beams: usize, device: &Device) -> Self {
+        Self::new_with(method, beams, false, device)
+    }
+
+    /// [`PlannerNet::new`], optionally with the goal at the RNN's input.
+    pub fn new_with(method: Method, beams: usize, goal_at_input: bool, device: &Device) -> Self {
         if method.is_rnn() {
+            let inputs = beams + if goal_at_input { 2 } else { 0 };
             PlannerNet {
                 rnn: Some(Rnn {
-                    in1: LinearConfig::new(beams, HIDDEN).init(device),
+                    in1: LinearConfig::new(inputs, HIDDEN).init(device),
                     rec1: LinearConfig::new(HIDDEN, HIDDEN)
                         .with_bias(false)
                         .init(device),
@@ -94,6 +115,7 @@ impl PlannerNet {
                     out: LinearConfig::new(HIDDEN + 2, 2).init(device),
                 }),
                 mlp: None,
+                goal_in: goal_at_input,
             }
         } else {
             PlannerNet {
@@ -103,6 +125,7 @@ impl PlannerNet {
                     l2: LinearConfig::new(HIDDEN, HIDDEN).init(device),
                     out: LinearConfig::new(HIDDEN, 2).init(device),
                 }),
+                goal_in: false,
             }
         }
     }
@@ -114,11 +137,15 @@ impl PlannerNet {
             let dev = scans.device();
             let mut h1 = Tensor::<2>::zeros([b, HIDDEN], &dev);
             let mut h2 = Tensor::<2>::zeros([b, HIDDEN], &dev);
+            let goal_in = self.goal_in;
             for t in 0..l {
-                let x = scans
+                let mut x = scans
                     .clone()
                     .slice([0..b, t..t + 1, 0..beams])
                     .reshape([b, beams]);
+                if goal_in {
+                    x = Tensor::cat(vec![x, goal.clone()], 1);
+                }
                 h1 = relu(r.in1.forward(x) + r.rec1.forward(h1));
                 h2 = relu(r.in2.forward(h1.clone()) + r.rec2.forward(h2));
             }
@@ -139,6 +166,7 @@ impl PlannerNet {
         let dense = |l: &Linear| Dense::from_linear(l);
         match (&self.rnn, &self.mlp) {
             (Some(r), _) => FastNet::Rnn {
+                goal_in: self.goal_in,
                 in1: dense(&r.in1),
                 rec1: dense(&r.rec1),
                 in2: dense(&r.in2),
@@ -231,6 +259,8 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 pub enum FastNet {
     /// Dyna-LfLH RNN.
     Rnn {
+        /// Whether the goal is part of layer 1's input (its last two columns).
+        goal_in: bool,
         /// Input projection of layer 1.
         in1: Dense,
         /// Recurrence of layer 1.
@@ -267,9 +297,17 @@ impl FastNet {
     /// of once per control step.
     pub fn project(&self, scan: &[f32]) -> Option<Vec<f32>> {
         match self {
-            FastNet::Rnn { in1, .. } => {
-                let mut a = vec![0f32; in1.outputs];
-                in1.apply(scan, &mut a);
+            FastNet::Rnn { in1, goal_in, .. } => {
+                let mut a = in1.b.clone();
+                if *goal_in {
+                    // The scan part only; the goal's two columns are added per step.
+                    for (o, ao) in a.iter_mut().enumerate() {
+                        let row = &in1.w[o * in1.inputs..o * in1.inputs + scan.len()];
+                        *ao += dot(row, scan);
+                    }
+                } else {
+                    in1.accumulate(scan, &mut a);
+                }
                 Some(a)
             }
             FastNet::Mlp { .. } => None,
@@ -279,11 +317,12 @@ impl FastNet {
     /// The RNN's output from the input projections of its L scans ([`FastNet::project`]).
     pub fn forward_projected(&self, proj: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
         let FastNet::Rnn {
+            goal_in,
+            in1,
             rec1,
             in2,
             rec2,
             out,
-            ..
         } = self
         else {
             panic!("forward_projected is for the RNN");
@@ -293,6 +332,13 @@ impl FastNet {
         let mut a = vec![0f32; HIDDEN];
         for p in proj {
             a.copy_from_slice(p);
+            if *goal_in {
+                let n = in1.inputs - 2;
+                for (o, ao) in a.iter_mut().enumerate() {
+                    let row = &in1.w[o * in1.inputs + n..(o + 1) * in1.inputs];
+                    *ao += row[0] * goal[0] + row[1] * goal[1];
+                }
+            }
             rec1.accumulate(&h1, &mut a);
             for (h, v) in h1.iter_mut().zip(&a) {
                 *h = v.max(0.0);

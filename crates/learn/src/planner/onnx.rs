@@ -165,6 +165,7 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
     };
     let out = match net {
         FastNet::Rnn {
+            goal_in,
             in1,
             rec1,
             in2,
@@ -174,7 +175,10 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
             let mut h1: Option<String> = None;
             let mut h2: Option<String> = None;
             for t in 0..history {
-                let x = step(&mut g, t);
+                let mut x = step(&mut g, t);
+                if *goal_in {
+                    x = g.node("Concat", &[&x, "goal"], vec![attr_int("axis", 1)]);
+                }
                 // The same initializers serve every step (named once).
                 let mut a = if t == 0 {
                     g.dense("in1", in1, &x)

@@ -25,6 +25,14 @@ pub struct PlannerTrainConfig {
     pub learning_rate: f64,
     /// Seed of initialisation and shuffling.
     pub seed: u64,
+    /// How `best/` is chosen: `loss` (the lowest validation loss) or `dynagen` (the highest
+    /// closed-loop success on the generated validation suite, ties to the lower loss).
+    pub select_on: SelectOn,
+    /// Trials per world of the closed-loop selection (60 worlds each).
+    pub select_trials: usize,
+    /// Feed the local goal to the RNN's first layer at every step as well (the paper's
+    /// network sees it only at the output layer, so no hidden unit combines goal and scan).
+    pub goal_at_input: bool,
     /// The data points.
     pub dataset: DatasetConfig,
 }
@@ -37,9 +45,22 @@ impl Default for PlannerTrainConfig {
             epochs: 4,
             learning_rate: 1e-3,
             seed: 0,
+            goal_at_input: false,
+            select_on: SelectOn::Loss,
+            select_trials: 1,
             dataset: DatasetConfig::default(),
         }
     }
+}
+
+/// What picks the deployed checkpoint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SelectOn {
+    /// Lowest validation loss.
+    Loss,
+    /// Highest success on the generated validation suite (closed loop).
+    Dynagen,
 }
 
 /// Loss figures of one epoch.
@@ -82,7 +103,7 @@ pub struct PlannerTrainer {
 impl PlannerTrainer {
     /// A new run on `device` (an autodiff device for training).
     pub fn new(cfg: PlannerTrainConfig, beams: usize, device: Device) -> Self {
-        let net = PlannerNet::seeded(cfg.method, beams, cfg.seed, &device);
+        let net = PlannerNet::seeded_with(cfg.method, beams, cfg.goal_at_input, cfg.seed, &device);
         PlannerTrainer {
             net,
             optim: AdamConfig::new().init(),
@@ -138,7 +159,7 @@ impl PlannerTrainer {
             let grads = GradientsParams::from_grads(loss.backward(), &self.net);
             let net = std::mem::replace(
                 &mut self.net,
-                PlannerNet::new(self.cfg.method, 1, &self.device),
+                PlannerNet::new_with(self.cfg.method, 1, self.cfg.goal_at_input, &self.device),
             );
             self.net = self.optim.step(self.cfg.learning_rate, net, grads);
             progress(k, v);

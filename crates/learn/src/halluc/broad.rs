@@ -1,0 +1,349 @@
+//! Diverse, fast hallucinations that still explain the plan: propose obstacles broadly and
+//! keep those the decoder agrees with.
+//!
+//! The learned model collapses to one slow obstacle per window that escorts the robot (the
+//! mode collapse the paper reports). Two proposals replace its draws here, both checked by
+//! the same acceptance test:
+//!
+//! - **critical** (the original Dyna-LfLH data generation, LfH-CP's
+//!   `render_demo_2D`): the model's obstacle gives a *critical point*, its centre at the
+//!   instant it comes closest to the recorded plan; a new velocity is drawn broadly (speed
+//!   uniform in `speed`, heading uniform over the circle) and the obstacle is rolled out
+//!   through that point at that instant;
+//! - **broad** (no model): the critical instant is uniform in `critical_time`, the critical
+//!   point is the no-avoidance straight line r₀ → r₁₆ at that instant plus isotropic
+//!   Gaussian noise (σ = `position_std`), and the velocity is drawn as above.
+//!
+//! Acceptance, for every obstacle of a set and then for the set: (1) collision-free, the
+//! obstacle's surface stays more than `reject_clearance` from the recorded robot at the same
+//! instant over the whole window (r₀ and the 106 label samples); (2) relevant, it comes
+//! within `relevance` of the robot at some instant; (3) consistent, the decoder's re-plan
+//! against the set is no further from the recorded plan than the no-obstacle re-plan plus
+//! `max_extra_rms` (RMS position error): the recorded manoeuvre is still what the convex
+//! planner would do among these obstacles. The decoder takes 30–60 µs per window, so tens
+//! of thousands of windows × tens of draws stay in seconds.
+
+use crate::decoder::{Decoder, Obstacle, Shape};
+use crate::halluc::data::{Prepared, centre_at, label_path, surface_clearance};
+use crate::halluc::sample::{ObstacleSet, SampleCounts, SampleConfig};
+use crate::recon::{ReconWeights, loss_and_grad};
+use lflh_core::plan::{NUM_CONTROL_POINTS, SplineBasis, reference_time};
+use lflh_core::rng::{Rng, rng_for};
+use rand::RngExt;
+use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+/// Where a set's obstacles come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Proposal {
+    /// The learned model's draws, LfLH's clearance test only (the paper's pipeline).
+    #[default]
+    Model,
+    /// The model's critical point with a broadly drawn velocity, decoder-checked.
+    Critical,
+    /// Model-free: a critical point near the straight line, broad velocity, decoder-checked.
+    Broad,
+}
+
+impl std::str::FromStr for Proposal {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "model" => Ok(Proposal::Model),
+            "critical" => Ok(Proposal::Critical),
+            "broad" => Ok(Proposal::Broad),
+            _ => Err(format!(
+                "unknown proposal {s:?} (expected model, critical or broad)"
+            )),
+        }
+    }
+}
+
+/// Settings of the critical and broad proposals and their acceptance test.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BroadConfig {
+    /// Obstacle speed range (m/s), uniform.
+    pub speed: [f64; 2],
+    /// Range of the critical instant (s after the window's t = 0), uniform (broad only).
+    pub critical_time: [f64; 2],
+    /// σ of the critical point around the straight line (m, broad only).
+    pub position_std: f64,
+    /// An obstacle must come this close (surface to robot centre, same instant) (m).
+    pub relevance: f64,
+    /// Largest RMS position error the set may add to the no-obstacle re-plan (m).
+    pub max_extra_rms: f64,
+    /// Obstacles per set for the broad proposal (the critical one takes the model's).
+    pub obstacles: usize,
+    /// Their radius (m).
+    pub radius: f64,
+}
+
+impl Default for BroadConfig {
+    fn default() -> Self {
+        BroadConfig {
+            speed: [0.0, 2.0],
+            critical_time: [0.2, 2.1],
+            position_std: 0.6,
+            relevance: 1.0,
+            max_extra_rms: 0.03,
+            obstacles: 1,
+            radius: 0.5,
+        }
+    }
+}
+
+impl BroadConfig {
+    /// Checks the values the types cannot.
+    pub fn validate(&self) -> Result<(), String> {
+        let ok = self.speed[0] >= 0.0
+            && self.speed[1] >= self.speed[0]
+            && self.critical_time[1] >= self.critical_time[0]
+            && self.critical_time[0] >= 0.0
+            && self.position_std >= 0.0
+            && self.relevance > 0.0
+            && self.max_extra_rms >= 0.0
+            && self.radius > 0.0
+            && (1..=20).contains(&self.obstacles);
+        if ok {
+            Ok(())
+        } else {
+            Err("sample.broad: speed and critical_time must be [low, high] with 0 ≤ low ≤ high, \
+                 position_std and max_extra_rms ≥ 0, relevance and radius > 0, obstacles 1 … 20"
+                .into())
+        }
+    }
+}
+
+/// A velocity drawn broadly: speed uniform in `speed`, heading uniform.
+fn broad_velocity(cfg: &BroadConfig, rng: &mut Rng) -> [f64; 2] {
+    let s = if cfg.speed[1] > cfg.speed[0] {
+        rng.random_range(cfg.speed[0]..=cfg.speed[1])
+    } else {
+        cfg.speed[0]
+    };
+    let h = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+    [s * h.cos(), s * h.sin()]
+}
+
+/// The instant in [0, 2.1] s at which `o` comes closest to the recorded robot, and its
+/// centre then: the obstacle's critical point.
+pub fn critical_point(o: &Obstacle, p: &Prepared) -> (f64, [f64; 2]) {
+    let mut best = (f64::INFINITY, 0.0);
+    for (t, q) in label_path(p) {
+        let c = centre_at(o, t);
+        let d = (q[0] - c[0]).hypot(q[1] - c[1]);
+        if d < best.0 {
+            best = (d, t);
+        }
+    }
+    (best.1, centre_at(o, best.1))
+}
+
+/// An obstacle through `point` at instant `t` with velocity `v`.
+fn through(point: [f64; 2], t: f64, v: [f64; 2], radius: f64) -> Obstacle {
+    Obstacle {
+        p0: [point[0] - v[0] * t, point[1] - v[1] * t],
+        v,
+        shape: Shape::Circle(radius),
+    }
+}
+
+/// The broad proposal's obstacle: a critical point near the straight line r₀ → r₁₆.
+fn broad_obstacle(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> Obstacle {
+    let [lo, hi] = cfg.critical_time;
+    let t = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+    let (t0, t1) = (reference_time(0), reference_time(NUM_CONTROL_POINTS - 1));
+    let f = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
+    let (a, b) = (p.refs[0], p.refs[NUM_CONTROL_POINTS - 1]);
+    let nx: f64 = StandardNormal.sample(rng);
+    let ny: f64 = StandardNormal.sample(rng);
+    let point = [
+        a[0] + (b[0] - a[0]) * f + cfg.position_std * nx,
+        a[1] + (b[1] - a[1]) * f + cfg.position_std * ny,
+    ];
+    through(point, t, broad_velocity(cfg, rng), cfg.radius)
+}
+
+/// What the acceptance test needs of one window, computed once.
+pub struct WindowCheck {
+    none_rms: Option<f64>,
+}
+
+/// RMS position error of the decoder's re-plan of `p` against `set` (`None` if it fails).
+pub fn replan_rms(decoder: &Decoder, basis: &SplineBasis, p: &Prepared, set: &[Obstacle]) -> Option<f64> {
+    let sol = decoder.solve(&p.refs, set).ok()?;
+    let w = ReconWeights {
+        position: 1.0,
+        speed: 0.0,
+        yaw_rate: 0.0,
+    };
+    let l = loss_and_grad(basis, &sol.control_points, &p.target, &w).0;
+    // The position term is ½Σ‖e‖².
+    Some((2.0 * l.position / basis.times.len() as f64).sqrt())
+}
+
+impl WindowCheck {
+    /// The no-obstacle re-plan's error of `p`.
+    pub fn new(decoder: &Decoder, basis: &SplineBasis, p: &Prepared) -> Self {
+        WindowCheck {
+            none_rms: replan_rms(decoder, basis, p, &[]),
+        }
+    }
+}
+
+/// Why a proposed obstacle or set was turned down.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Kept.
+    Accepted,
+    /// It touches the recorded robot (closer than the reject clearance).
+    Collides,
+    /// It never comes within the relevance distance.
+    Irrelevant,
+    /// The decoder's re-plan departs from the recording.
+    Inconsistent,
+}
+
+/// The per-obstacle tests (collision, relevance).
+pub fn check_obstacle(scfg: &SampleConfig, cfg: &BroadConfig, p: &Prepared, o: &Obstacle) -> Verdict {
+    let first = std::iter::once((reference_time(0), p.refs[0]));
+    let d = surface_clearance(o, first.chain(label_path(p)));
+    if d <= scfg.reject_clearance {
+        Verdict::Collides
+    } else if d > cfg.relevance {
+        Verdict::Irrelevant
+    } else {
+        Verdict::Accepted
+    }
+}
+
+/// The set test (decoder consistency).
+pub fn check_set(
+    cfg: &BroadConfig,
+    decoder: &Decoder,
+    basis: &SplineBasis,
+    w: &WindowCheck,
+    p: &Prepared,
+    set: &[Obstacle],
+) -> Verdict {
+    match (w.none_rms, replan_rms(decoder, basis, p, set)) {
+        (Some(none), Some(with)) if with <= none + cfg.max_extra_rms => Verdict::Accepted,
+        _ => Verdict::Inconsistent,
+    }
+}
+
+/// Counts of the acceptance test, by reason.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RejectCounts {
+    /// Obstacles that touched the robot.
+    pub collides: usize,
+    /// Obstacles that never came near.
+    pub irrelevant: usize,
+    /// Sets the decoder disagreed with.
+    pub inconsistent: usize,
+}
+
+/// Draws S accepted sets per window (every `stride`-th) with the critical or broad proposal.
+/// `model_sets(window_index, try)` gives the model's draw for the critical proposal (ignored
+/// by the broad one). Every draw is seeded by (seed, window, try), so results do not depend
+/// on threads or batching. `progress` gets windows finished.
+pub fn sample_proposed(
+    proposal: Proposal,
+    data: &[Prepared],
+    scfg: &SampleConfig,
+    cfg: &BroadConfig,
+    decoder: &Decoder,
+    model_sets: &(dyn Fn(&Prepared, usize) -> Vec<Obstacle> + Sync),
+    progress: &(dyn Fn(usize) + Sync),
+) -> (Vec<ObstacleSet>, SampleCounts, RejectCounts) {
+    let s = scfg.samples_per_window.max(1);
+    let max_tries = scfg.max_tries_factor.max(1) * s;
+    let basis = SplineBasis::label();
+    let chosen: Vec<&Prepared> = data.iter().step_by(scfg.stride.max(1)).collect();
+    let per: Vec<(Vec<ObstacleSet>, SampleCounts, RejectCounts)> = chosen
+        .par_chunks(64)
+        .flat_map_iter(|chunk| {
+            let out: Vec<_> = chunk
+                .iter()
+                .map(|p| {
+                    let check = WindowCheck::new(decoder, &basis, p);
+                    let mut c = SampleCounts {
+                        windows: 1,
+                        ..Default::default()
+                    };
+                    let mut r = RejectCounts::default();
+                    let mut sets = Vec::new();
+                    for k in 0..max_tries {
+                        if sets.len() == s {
+                            break;
+                        }
+                        let mut rng = rng_for(scfg.seed, &[23, p.index as u64, k as u64]);
+                        let set: Vec<Obstacle> = match proposal {
+                            Proposal::Broad => (0..cfg.obstacles)
+                                .map(|_| broad_obstacle(cfg, p, &mut rng))
+                                .collect(),
+                            _ => model_sets(p, k)
+                                .iter()
+                                .map(|o| {
+                                    let (t, point) = critical_point(o, p);
+                                    let radius = match o.shape {
+                                        Shape::Circle(r) => r,
+                                        Shape::Ellipse([a, b]) => a.max(b),
+                                    };
+                                    through(point, t, broad_velocity(cfg, &mut rng), radius)
+                                })
+                                .collect(),
+                        };
+                        c.draws += 1;
+                        let mut verdict = Verdict::Accepted;
+                        for o in &set {
+                            verdict = check_obstacle(scfg, cfg, p, o);
+                            if verdict != Verdict::Accepted {
+                                break;
+                            }
+                        }
+                        if verdict == Verdict::Accepted {
+                            verdict = check_set(cfg, decoder, &basis, &check, p, &set);
+                        }
+                        match verdict {
+                            Verdict::Accepted => sets.push(ObstacleSet {
+                                window: p.index,
+                                sample: sets.len(),
+                                obstacles: set,
+                            }),
+                            Verdict::Collides => r.collides += 1,
+                            Verdict::Irrelevant => r.irrelevant += 1,
+                            Verdict::Inconsistent => r.inconsistent += 1,
+                        }
+                    }
+                    c.rejected = c.draws - sets.len();
+                    c.accepted = sets.len();
+                    if sets.len() < s {
+                        c.windows_short = 1;
+                    }
+                    (sets, c, r)
+                })
+                .collect();
+            progress(chunk.len());
+            out
+        })
+        .collect();
+    let mut sets = Vec::new();
+    let mut counts = SampleCounts::default();
+    let mut rejects = RejectCounts::default();
+    for (s, c, r) in per {
+        sets.extend(s);
+        counts.windows += c.windows;
+        counts.accepted += c.accepted;
+        counts.draws += c.draws;
+        counts.rejected += c.rejected;
+        counts.windows_short += c.windows_short;
+        rejects.collides += r.collides;
+        rejects.irrelevant += r.irrelevant;
+        rejects.inconsistent += r.inconsistent;
+    }
+    (sets, counts, rejects)
+}
