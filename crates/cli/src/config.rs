@@ -59,25 +59,80 @@ pub struct Config {
     pub planner_train: lflh_learn::planner::train::PlannerTrainConfig,
 }
 
+/// The named presets: TOML overlays on the defaults. `paper` restores every setting of the
+/// paper-faithful pipeline that the defaults change (the README lists each change with its
+/// measured effect); `default` is the defaults themselves.
+pub const PRESETS: &[(&str, &str)] = &[
+    ("default", ""),
+    ("paper", include_str!("../presets/paper.toml")),
+];
+
+/// Lays `over` onto `base`, table by table (values of `over` win).
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 impl Config {
-    /// Reads a config file (keys it omits keep their defaults) and validates it.
+    /// Reads a config file (keys it omits keep their defaults, or its preset's) and
+    /// validates it.
     pub fn load(path: &Path) -> Result<Config> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read config file {}", path.display()))?;
         Self::parse(&text).with_context(|| format!("in config file {}", path.display()))
     }
 
-    /// Parses and validates TOML text.
+    /// The text of a named preset.
+    pub fn preset_text(name: &str) -> Result<&'static str> {
+        PRESETS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| *t)
+            .ok_or_else(|| {
+                let names: Vec<&str> = PRESETS.iter().map(|(n, _)| *n).collect();
+                anyhow::anyhow!("unknown preset `{name}` (presets: {})", names.join(", "))
+            })
+    }
+
+    /// A named preset's configuration.
+    pub fn preset(name: &str) -> Result<Config> {
+        Self::parse(Self::preset_text(name)?).with_context(|| format!("in preset {name}"))
+    }
+
+    /// Parses and validates TOML text. A top-level `preset = "NAME"` starts from that preset
+    /// instead of the defaults.
     pub fn parse(text: &str) -> Result<Config> {
-        let cfg: Config =
-            toml::from_str(text).map_err(|e| anyhow::anyhow!("{}", e.to_string().trim_end()))?;
+        let terr = |e: toml::de::Error| anyhow::anyhow!("{}", e.to_string().trim_end());
+        let mut table: toml::Table = toml::from_str(text).map_err(terr)?;
+        if let Some(p) = table.remove("preset") {
+            let name = p
+                .as_str()
+                .ok_or_else(|| anyhow::anyhow!("`preset` must be a string (a preset's name)"))?;
+            let mut base: toml::Table = toml::from_str(Self::preset_text(name)?).map_err(terr)?;
+            if base.contains_key("preset") {
+                bail!("preset {name} names another preset");
+            }
+            merge(&mut base, table);
+            table = base;
+        }
+        let cfg: Config = toml::Value::Table(table).try_into().map_err(terr)?;
         cfg.validate()?;
         Ok(cfg)
     }
 
-    /// The defaults, or the file's contents when one is given.
+    /// The defaults, or the file's contents when one is given; `--config paper` (a preset's
+    /// name that is not a file) takes the preset.
     pub fn from_arg(path: Option<&Path>) -> Result<Config> {
         match path {
+            Some(p) if !p.exists() && PRESETS.iter().any(|(n, _)| Path::new(n) == p) => {
+                Config::preset(&p.to_string_lossy())
+            }
             Some(p) => Config::load(p),
             None => Ok(Config::default()),
         }
@@ -165,6 +220,23 @@ mod tests {
         assert_eq!(c.sim.lidar.beams, 360);
         assert_eq!(c.sim.lidar.range_max, 30.0);
         assert_eq!(c.dynabarn, DynaBarnTask::default());
+    }
+
+    #[test]
+    fn presets_overlay_the_defaults_and_files_overlay_presets() {
+        let paper = Config::preset("paper").unwrap();
+        assert_ne!(
+            paper,
+            Config::default(),
+            "the paper preset changes something"
+        );
+        let c = Config::parse("preset = \"paper\"\n[sim.lidar]\nbeams = 360\n").unwrap();
+        assert_eq!(c.sim.lidar.beams, 360);
+        assert_eq!(c.planner_train, paper.planner_train);
+        assert_eq!(c.sample, paper.sample);
+        let e = format!("{:#}", Config::parse("preset = \"nope\"\n").unwrap_err());
+        assert!(e.contains("nope") && e.contains("paper"), "{e}");
+        assert_eq!(Config::from_arg(Some(Path::new("paper"))).unwrap(), paper);
     }
 
     #[test]

@@ -395,12 +395,30 @@ where
     type Get = fn(&Encounter) -> f64;
     let panels: [(&str, Get, f64, f64, usize); 4] = [
         ("speed (m/s)", |x| x.speed, 0.0, 2.5, 25),
-        ("heading relative to the robot (deg)", |x| x.heading_deg, -180.0, 180.0, 24),
-        ("closest approach, surface (m)", |x| x.closest, -0.5, 2.0, 25),
-        ("time of closest approach (s)", |x| x.closest_time, 0.0, 2.1, 21),
+        (
+            "heading relative to the robot (deg)",
+            |x| x.heading_deg,
+            -180.0,
+            180.0,
+            24,
+        ),
+        (
+            "closest approach, surface (m)",
+            |x| x.closest,
+            -0.5,
+            2.0,
+            25,
+        ),
+        (
+            "time of closest approach (s)",
+            |x| x.closest_time,
+            0.0,
+            2.1,
+            21,
+        ),
     ];
     let areas = root.split_evenly((1, panels.len()));
-    for (area, (name, get, lo, hi, bins)) in areas.iter().zip(panels) {
+    for (pi, (area, (name, get, lo, hi, bins))) in areas.iter().zip(panels).enumerate() {
         let hists: Vec<Vec<f64>> = dists
             .iter()
             .map(|(_, d)| histogram(d.iter().map(get), lo, hi, bins))
@@ -418,11 +436,7 @@ where
             .y_label_area_size(45)
             .build_cartesian_2d(lo..hi, 0.0..top * 1.1)
             .map_err(e)?;
-        chart
-            .configure_mesh()
-            .y_desc("share")
-            .draw()
-            .map_err(e)?;
+        chart.configure_mesh().y_desc("share").draw().map_err(e)?;
         let w = (hi - lo) / bins as f64;
         for (i, ((label, _), h)) in dists.iter().zip(&hists).enumerate() {
             let c = COLOURS[i % COLOURS.len()];
@@ -438,13 +452,17 @@ where
                 .label(label.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 12))
-            .draw()
-            .map_err(e)?;
+        // One legend, in the speed panel's upper right (the others read the same colours).
+        if pi == 0 {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 11))
+                .draw()
+                .map_err(e)?;
+        }
     }
     Ok(())
 }

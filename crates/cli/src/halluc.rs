@@ -17,9 +17,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use lflh_core::plan::windows;
 use lflh_learn::Device;
 use lflh_learn::decoder::{Decoder, DecoderParams, Obstacle, Shape};
+use lflh_learn::halluc::broad::{Proposal, sample_proposed};
 use lflh_learn::halluc::data::Prepared;
 use lflh_learn::halluc::model::Kind;
-use lflh_learn::halluc::broad::{Proposal, sample_proposed};
 use lflh_learn::halluc::sample::{
     ObstacleSet, Quality, SampleConfig, SampleCounts, model_draws, quality, sample,
 };
@@ -727,6 +727,21 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
         .expect("valid template")
         .progress_chars("=> "),
     );
+    if model.cfg.kind != Kind::Dynamic && scfg.proposal != Proposal::Model {
+        // The broad proposals draw moving circles: a static (LfLH) model keeps its own draws.
+        if a.proposal.is_some() {
+            bail!(
+                "--proposal {:?} is for dynamic models; {} is a static one (use --proposal model)",
+                scfg.proposal,
+                a.model.display()
+            );
+        }
+        eprintln!(
+            "note: {} is a static model; sampling its own draws (proposal model)",
+            a.model.display()
+        );
+        scfg.proposal = Proposal::Model;
+    }
     let start = Instant::now();
     let mut rejects = None;
     let (sets, counts) = match scfg.proposal {
@@ -740,9 +755,6 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
             &mut |n| bar.inc(n as u64),
         ),
         p => {
-            if p == Proposal::Critical && model.cfg.kind != Kind::Dynamic {
-                bail!("--proposal critical needs a dynamic model (this one is static)");
-            }
             let chosen: Vec<Prepared> = data.iter().step_by(scfg.stride).cloned().collect();
             let draws = if p == Proposal::Critical {
                 model_draws(
@@ -768,7 +780,12 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
                 &stride1,
                 &scfg.broad,
                 &decoder,
-                &|w, k| draws.get(&w.index).map(|d| d[k % d.len()].clone()).unwrap_or_default(),
+                &|w, k| {
+                    draws
+                        .get(&w.index)
+                        .map(|d| d[k % d.len()].clone())
+                        .unwrap_or_default()
+                },
                 &|n| bar.inc(n as u64),
             );
             rejects = Some(r);
@@ -864,7 +881,9 @@ fn stats_cmd(a: &StatsArgs) -> Result<()> {
         let label = match &worlds {
             Some(w) => format!(
                 "{kind} {}",
-                w.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+                w.file_name()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
             ),
             None => kind.to_string(),
         };
@@ -872,12 +891,21 @@ fn stats_cmd(a: &StatsArgs) -> Result<()> {
             .map_err(|e| anyhow::anyhow!("suite {name}: {e}"))?;
         dists.push((label, e));
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
     let mut table = String::new();
     let _ = writeln!(
         table,
         "{:<28} {:>7}  {:>16}  {:>5} {:>6} {:>7} {:>5}  {:>17}  {:>15}",
-        "obstacles", "count", "speed 5/50/95 %", "with", "across", "towards", "slow", "closest 5/50/95 %", "t closest 50 %"
+        "obstacles",
+        "count",
+        "speed 5/50/95 %",
+        "with",
+        "across",
+        "towards",
+        "slow",
+        "closest 5/50/95 %",
+        "t closest 50 %"
     );
     let mut json_rows = serde_json::Map::new();
     for (label, e) in &dists {
@@ -908,10 +936,15 @@ fn stats_cmd(a: &StatsArgs) -> Result<()> {
         "trials": a.trials,
         "distributions": json_rows,
     });
-    write_atomic(&a.out.join("stats.json"), serde_json::to_string_pretty(&meta)?.as_bytes())?;
+    write_atomic(
+        &a.out.join("stats.json"),
+        serde_json::to_string_pretty(&meta)?.as_bytes(),
+    )?;
     write_atomic(&a.out.join("stats.txt"), table.as_bytes())?;
-    let refs: Vec<crate::figures::Distribution> =
-        dists.iter().map(|(l, e)| (l.clone(), e.as_slice())).collect();
+    let refs: Vec<crate::figures::Distribution> = dists
+        .iter()
+        .map(|(l, e)| (l.clone(), e.as_slice()))
+        .collect();
     crate::figures::encounter_figure(&a.out.join("stats"), &refs)?;
     println!("wrote {}/stats.json, stats.png, stats.svg", a.out.display());
     Ok(())

@@ -15,8 +15,10 @@ use lflh_learn::planner::net::Method;
 use lflh_learn::planner::select::Validator;
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer, SelectOn};
 
-/// Run seed of the closed-loop validation (the reports use seed 0 on the test suites).
-pub const SELECT_SEED: u64 = 100;
+/// Run seed of the closed-loop checkpoint selection on the validation suite (the validation
+/// figures are reported with seed 100, other trials of the same worlds; the test reports use
+/// seed 0 on DynaBARN and the arena).
+pub const SELECT_SEED: u64 = 101;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -33,6 +35,20 @@ pub enum PlannerCommand {
     /// Export a trained network as ONNX (inputs: raw ranges and goal; output: v, ω) and its
     /// weights as safetensors.
     Export(ExportArgs),
+    /// Ask a trained network what it commands in canonical situations (open space, a still
+    /// obstacle ahead, crossing and head-on obstacles): a blind network answers all alike.
+    Probe(ProbeArgs),
+}
+
+/// Arguments of `planner probe`.
+#[derive(Debug, Clone, Args)]
+pub struct ProbeArgs {
+    /// A training directory (its best/ checkpoint) or a checkpoint directory.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Speed of the robot while the history was taken (m/s).
+    #[arg(long, default_value_t = 0.8)]
+    pub speed: f64,
 }
 
 /// Arguments of `planner expert-data`.
@@ -141,7 +157,30 @@ pub fn run(cmd: &PlannerCommand) -> Result<()> {
         PlannerCommand::Train(a) => train(a),
         PlannerCommand::Export(a) => export(a),
         PlannerCommand::ExpertData(a) => expert_data(a),
+        PlannerCommand::Probe(a) => probe(a),
     }
+}
+
+fn probe(a: &ProbeArgs) -> Result<()> {
+    use lflh_learn::planner::probe::{answer, probes};
+    let dir = checkpoint_dir(&a.model)?;
+    let t = PlannerTrainer::load(&dir, Device::default())?;
+    let net = t.net.fast();
+    let d = &t.cfg.dataset;
+    let lidar = lflh_core::LidarSpec::default();
+    println!(
+        "{} ({:?}, L = {}), robot driving at {:.2} m/s, goal straight ahead:",
+        dir.display(),
+        t.cfg.method,
+        d.history,
+        a.speed
+    );
+    println!("{:<40} {:>7} {:>9}", "situation", "v (m/s)", "ω (rad/s)");
+    for p in probes() {
+        let y = answer(&net, &p, d.history, d.scan_rate_hz, d.clip, a.speed, &lidar);
+        println!("{:<40} {:>7.3} {:>9.3}", p.name, y[0], y[1]);
+    }
+    Ok(())
 }
 
 fn train(a: &TrainArgs) -> Result<()> {

@@ -41,6 +41,13 @@ pub struct ReproduceArgs {
     /// every shard (they are deterministic), so merge the shards' `eval/*` with `dyna-lflh merge`.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
+    /// Training seeds of every learned planner (seed, seed + 1, …); the report gives the mean
+    /// ± sd over them.
+    #[arg(long, default_value_t = 3)]
+    pub train_seeds: usize,
+    /// Leave out the paper-faithful Dyna-LfLH row (the `paper` preset's sampling and training).
+    #[arg(long)]
+    pub no_paper_row: bool,
 }
 
 /// Arguments of `dyna-lflh demo`.
@@ -52,6 +59,12 @@ pub struct DemoArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Training seeds of each planner (the report gives mean ± sd over them).
+    #[arg(long, default_value_t = 1)]
+    pub train_seeds: usize,
+    /// Leave out the paper-faithful Dyna-LfLH row.
+    #[arg(long)]
+    pub no_paper_row: bool,
 }
 
 /// FNV-1a over bytes.
@@ -139,6 +152,8 @@ struct Plan {
     planner_epochs: Option<usize>,
     lflh: bool,
     bc_hours: Option<f64>,
+    train_seeds: usize,
+    paper_row: bool,
     baselines: Vec<&'static str>,
     world_ids: Option<String>,
     dynabarn_trials: usize,
@@ -183,11 +198,12 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
     let cfg = Config::from_arg(r.config.as_deref())?;
     let out = r.out.clone();
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let n_evals = (plan.histories.len()
+    let k = plan.train_seeds.max(1);
+    let n_learned = plan.histories.len()
         + plan.lflh as usize
         + plan.bc_hours.is_some() as usize
-        + plan.baselines.len())
-        * 2;
+        + plan.paper_row as usize;
+    let n_evals = (n_learned * k + plan.baselines.len()) * 2;
     let mut run = Runner {
         out: out.clone(),
         config_text: cfg.to_toml(),
@@ -197,9 +213,9 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             + 2 * plan.static_lflh as usize
             + 2
             + 1
-            + plan.histories.len()
-            + plan.lflh as usize
-            + 2 * plan.bc_hours.is_some() as usize
+            + n_learned * k
+            + plan.paper_row as usize
+            + plan.bc_hours.is_some() as usize
             + 1
             + n_evals,
     };
@@ -324,38 +340,53 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
 
     let pdir = |n: &str| out.join("planner").join(n);
     let best = |d: &Path| vec![d.join("best/state.json"), d.join("best/model.bpk")];
-    let mut learned: Vec<(String, String, PathBuf)> = Vec::new();
+    // Per learned method: its label, planner kind and one training directory per seed.
+    let mut learned: Vec<(String, String, Vec<PathBuf>)> = Vec::new();
+    let seeds: Vec<u64> = (0..plan.train_seeds.max(1) as u64)
+        .map(|k| r.seed + k)
+        .collect();
     let train = |run: &mut Runner,
                  name: &str,
                  method: MethodArg,
                  history: Option<usize>,
                  samples: PathBuf,
                  demos: PathBuf,
-                 extra: Vec<PathBuf>|
-     -> Result<PathBuf> {
-        let d = pdir(name);
-        let a = TrainArgs {
-            method,
-            history,
-            recording: rec.clone(),
-            samples: samples.clone(),
-            demos: demos.clone(),
-            epochs: plan.planner_epochs,
-            seed: Some(r.seed),
-            out: d.clone(),
-            select_on: None,
-            resume: false,
-            config: r.config.clone(),
-            quiet: false,
-        };
-        run.stage(
-            &format!("planner-{name}"),
-            &a,
-            &extra,
-            std::slice::from_ref(&d),
-            || crate::planner_cmd::run(&PlannerCommand::Train(a.clone())),
-        )?;
-        Ok(d)
+                 extra: Vec<PathBuf>,
+                 config: Option<PathBuf>|
+     -> Result<Vec<PathBuf>> {
+        let mut dirs = Vec::new();
+        for (k, &seed) in seeds.iter().enumerate() {
+            // The first seed keeps the plain name (what `demo` prints and exports).
+            let dname = if k == 0 {
+                name.to_string()
+            } else {
+                format!("{name}-s{k}")
+            };
+            let d = pdir(&dname);
+            let a = TrainArgs {
+                method,
+                history,
+                recording: rec.clone(),
+                samples: samples.clone(),
+                demos: demos.clone(),
+                epochs: plan.planner_epochs,
+                seed: Some(seed),
+                out: d.clone(),
+                select_on: None,
+                resume: false,
+                config: config.clone(),
+                quiet: false,
+            };
+            run.stage(
+                &format!("planner-{dname}"),
+                &a,
+                &extra,
+                std::slice::from_ref(&d),
+                || crate::planner_cmd::run(&PlannerCommand::Train(a.clone())),
+            )?;
+            dirs.push(d);
+        }
+        Ok(dirs)
     };
     for &l in &plan.histories {
         let d = train(
@@ -366,10 +397,49 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             samples(&dyn1),
             PathBuf::new(),
             vec![rec.clone(), samples(&dyn1)],
+            r.config.clone(),
+        )?;
+        learned.push((format!("Dyna-LfLH (L = {l})"), "dyna-lflh".into(), d));
+    }
+    if plan.paper_row {
+        // The paper-faithful pipeline beside the default one: the model's own draws and the
+        // paper's training settings (the `paper` preset), from the same recording and model.
+        let paper_cfg = out.join("config-paper.toml");
+        write_atomic(&paper_cfg, b"preset = \"paper\"\n")?;
+        let s = hdir("dynamic-1-samples-paper.csv");
+        let a = SampleArgs {
+            model: dyn1.clone(),
+            recording: rec.clone(),
+            samples: None,
+            stride: Some(plan.sample_stride),
+            seed: Some(r.seed),
+            proposal: None,
+            out: Some(s.clone()),
+            config: Some(paper_cfg.clone()),
+            quiet: false,
+        };
+        let mut inputs = ckpt(&dyn1);
+        inputs.push(rec.clone());
+        run.stage(
+            "sample-dynamic-1-paper",
+            &a,
+            &inputs,
+            &[s.clone(), s.with_extension("json")],
+            || crate::halluc::run(&HallucCommand::Sample(a.clone())),
+        )?;
+        let d = train(
+            &mut run,
+            "dyna-lflh-5-paper",
+            MethodArg::DynaLflh,
+            Some(5),
+            s.clone(),
+            PathBuf::new(),
+            vec![rec.clone(), s.clone()],
+            Some(paper_cfg),
         )?;
         learned.push((
-            format!("Dyna-LfLH (L = {l})"),
-            format!("dyna-lflh:{}", d.display()),
+            "Dyna-LfLH (L = 5), paper preset".into(),
+            "dyna-lflh".into(),
             d,
         ));
     }
@@ -382,8 +452,9 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             samples(&stat),
             PathBuf::new(),
             vec![rec.clone(), samples(&stat)],
+            r.config.clone(),
         )?;
-        learned.push(("LfLH".into(), format!("lflh:{}", d.display()), d));
+        learned.push(("LfLH".into(), "lflh".into(), d));
     }
     if let Some(hours) = plan.bc_hours {
         let demos = out.join("bc/demos.csv");
@@ -405,11 +476,12 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             PathBuf::new(),
             demos.clone(),
             vec![demos.clone()],
+            r.config.clone(),
         )?;
-        learned.push(("BC (L = 5)".into(), format!("bc:{}", d.display()), d));
+        learned.push(("BC (L = 5)".into(), "bc".into(), d));
     }
     // The deployed checkpoint of the main method, exported.
-    if let Some((_, _, d)) = learned.first() {
+    if let Some(d) = learned.first().and_then(|(_, _, d)| d.first()) {
         let onnx = d.join("planner.onnx");
         let a = ExportArgs {
             model: d.clone(),
@@ -419,10 +491,17 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             crate::planner_cmd::run(&PlannerCommand::Export(a.clone()))
         })?;
     }
-    let mut evals: Vec<(String, PathBuf, PathBuf)> = Vec::new();
-    let mut entries: Vec<(String, String, Vec<PathBuf>)> = learned
+    // Per method: its label and (planner spec, inputs) per seed.
+    type Entry = (String, Vec<(String, Vec<PathBuf>)>);
+    let mut entries: Vec<Entry> = learned
         .iter()
-        .map(|(label, spec, d)| (label.clone(), spec.clone(), best(d)))
+        .map(|(label, kind, dirs)| {
+            let runs = dirs
+                .iter()
+                .map(|d| (format!("{kind}:{}", d.display()), best(d)))
+                .collect();
+            (label.clone(), runs)
+        })
         .collect();
     for b in &plan.baselines {
         let label = match *b {
@@ -431,52 +510,57 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             "mppi" => "MPPI",
             other => other,
         };
-        entries.push((label.to_string(), b.to_string(), Vec::new()));
+        entries.push((label.to_string(), vec![(b.to_string(), Vec::new())]));
     }
-    for (label, spec, inputs) in &entries {
-        let short = spec.split(':').next().unwrap_or(spec);
-        let tag = spec.rsplit(['/', ':']).next().unwrap_or(short).to_string();
-        let name = if spec.contains(':') {
-            format!("{short}-{tag}")
-        } else {
-            short.to_string()
-        };
-        let learned_planner = spec.contains(':');
-        let db = out.join("eval").join(format!("dynabarn-{name}"));
-        let a = eval_args(
-            SuiteArg::Dynabarn,
-            spec.clone(),
-            db.clone(),
-            learned_planner.then_some(OnOff::Off),
-            plan.dynabarn_trials,
-            plan.world_ids.clone(),
-            r,
-        );
-        run.stage(
-            &format!("eval-dynabarn-{name}"),
-            &a,
-            inputs,
-            &[db.join("summary.json")],
-            || crate::eval::run(&a).map(|_| ()),
-        )?;
-        let ar = out.join("eval").join(format!("arena-{name}"));
-        let a = eval_args(
-            SuiteArg::Arena,
-            spec.clone(),
-            ar.clone(),
-            learned_planner.then_some(OnOff::On),
-            plan.arena_trials,
-            None,
-            r,
-        );
-        run.stage(
-            &format!("eval-arena-{name}"),
-            &a,
-            inputs,
-            &[ar.join("summary.json")],
-            || crate::eval::run(&a).map(|_| ()),
-        )?;
-        evals.push((label.clone(), db, ar));
+    let mut evals: Vec<(String, Vec<(PathBuf, PathBuf)>)> = Vec::new();
+    for (label, runs) in &entries {
+        let mut dirs = Vec::new();
+        for (spec, inputs) in runs {
+            let short = spec.split(':').next().unwrap_or(spec);
+            let tag = spec.rsplit(['/', ':']).next().unwrap_or(short).to_string();
+            let name = if spec.contains(':') {
+                format!("{short}-{tag}")
+            } else {
+                short.to_string()
+            };
+            let learned_planner = spec.contains(':');
+            let db = out.join("eval").join(format!("dynabarn-{name}"));
+            let a = eval_args(
+                SuiteArg::Dynabarn,
+                spec.clone(),
+                db.clone(),
+                learned_planner.then_some(OnOff::Off),
+                plan.dynabarn_trials,
+                plan.world_ids.clone(),
+                r,
+            );
+            run.stage(
+                &format!("eval-dynabarn-{name}"),
+                &a,
+                inputs,
+                &[db.join("summary.json")],
+                || crate::eval::run(&a).map(|_| ()),
+            )?;
+            let ar = out.join("eval").join(format!("arena-{name}"));
+            let a = eval_args(
+                SuiteArg::Arena,
+                spec.clone(),
+                ar.clone(),
+                learned_planner.then_some(OnOff::On),
+                plan.arena_trials,
+                None,
+                r,
+            );
+            run.stage(
+                &format!("eval-arena-{name}"),
+                &a,
+                inputs,
+                &[ar.join("summary.json")],
+                || crate::eval::run(&a).map(|_| ()),
+            )?;
+            dirs.push((db, ar));
+        }
+        evals.push((label.clone(), dirs));
     }
     report(&run, r, &cfg, &evals)?;
     Ok(run)
@@ -498,6 +582,8 @@ pub fn reproduce(r: &ReproduceArgs) -> Result<()> {
         planner_epochs: None,
         lflh: true,
         bc_hours: Some(8.7),
+        train_seeds: r.train_seeds,
+        paper_row: !r.no_paper_row,
         baselines: vec!["dwa", "log-mppi"],
         world_ids: None,
         dynabarn_trials: 3,
@@ -521,6 +607,8 @@ pub fn demo(d: &DemoArgs) -> Result<()> {
         seed: d.seed,
         jobs: None,
         shard: None,
+        train_seeds: d.train_seeds,
+        no_paper_row: d.no_paper_row,
     };
     let plan = Plan {
         minutes: 10.0,
@@ -532,6 +620,8 @@ pub fn demo(d: &DemoArgs) -> Result<()> {
         planner_epochs: Some(4),
         lflh: false,
         bc_hours: None,
+        train_seeds: d.train_seeds,
+        paper_row: !d.no_paper_row,
         baselines: vec!["dwa"],
         world_ids: Some("0-59".into()),
         dynabarn_trials: 1,
@@ -556,80 +646,163 @@ fn read_summary(dir: &Path) -> Result<Summary> {
     serde_json::from_str(&t).with_context(|| format!("bad {}", p.display()))
 }
 
+/// Mean and sample standard deviation (0 for one value).
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let sd = if v.len() > 1 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (m, sd)
+}
+
+/// A success rate over seeds: the value for one, mean ± sd for several.
+fn rate_cell(v: &[f64]) -> String {
+    let (m, sd) = mean_sd(v);
+    if v.len() > 1 {
+        format!("{m:.3} ± {sd:.3}")
+    } else {
+        format!("{m:.3}")
+    }
+}
+
+/// One report row: a method's DynaBARN and arena summaries, one per training seed.
+struct Row {
+    label: String,
+    dynabarn: Vec<Summary>,
+    arena: Vec<Summary>,
+}
+
+impl Row {
+    /// Per seed, the success rate of a tier (`overall` included).
+    fn rates(&self, tier: &str) -> Vec<f64> {
+        self.dynabarn
+            .iter()
+            .filter_map(|s| {
+                if tier == "overall" {
+                    Some(s.overall.success_rate)
+                } else {
+                    s.tiers
+                        .iter()
+                        .find(|(k, _)| k.name() == tier)
+                        .map(|(_, v)| v.success_rate)
+                }
+            })
+            .collect()
+    }
+}
+
 fn report(
     run: &Runner,
     r: &ReproduceArgs,
     cfg: &Config,
-    evals: &[(String, PathBuf, PathBuf)],
+    evals: &[(String, Vec<(PathBuf, PathBuf)>)],
 ) -> Result<()> {
     let dir = r.out.join("report");
     std::fs::create_dir_all(&dir)?;
     let mut rows = Vec::new();
-    for (label, db, ar) in evals {
-        rows.push((label.clone(), read_summary(db)?, read_summary(ar)?));
+    for (label, runs) in evals {
+        let mut row = Row {
+            label: label.clone(),
+            dynabarn: Vec::new(),
+            arena: Vec::new(),
+        };
+        for (db, ar) in runs {
+            row.dynabarn.push(read_summary(db)?);
+            row.arena.push(read_summary(ar)?);
+        }
+        rows.push(row);
     }
     // Figure 4 data and table.
     let tiers = ["easy", "medium", "hard"];
-    let mut f4 = String::from("method,tier,episodes,success_rate,ci_low,ci_high\n");
+    let mut f4 = String::from("method,tier,seed,episodes,success_rate,ci_low,ci_high\n");
     let mut md4 = String::from(
-        "| method | easy | medium | hard | overall [95 % CI] |\n|---|---|---|---|---|\n",
+        "| method | seeds | easy | medium | hard | overall |\n|---|---|---|---|---|---|\n",
     );
-    for (label, s, _) in &rows {
-        let mut cells = Vec::new();
-        for t in tiers {
-            let rate = s
-                .tiers
-                .iter()
-                .find(|(k, _)| k.name() == t)
-                .map(|(_, v)| v.clone());
-            if let Some(v) = &rate {
-                let _ = writeln!(
-                    f4,
-                    "{label},{t},{},{:.4},{:.4},{:.4}",
-                    v.episodes, v.success_rate, v.success_ci95[0], v.success_ci95[1]
-                );
-                cells.push(format!("{:.3}", v.success_rate));
-            } else {
-                cells.push("–".into());
+    for row in &rows {
+        for (k, s) in row.dynabarn.iter().enumerate() {
+            for t in tiers {
+                if let Some((_, v)) = s.tiers.iter().find(|(x, _)| x.name() == t) {
+                    let _ = writeln!(
+                        f4,
+                        "{},{t},{k},{},{:.4},{:.4},{:.4}",
+                        row.label, v.episodes, v.success_rate, v.success_ci95[0], v.success_ci95[1]
+                    );
+                }
             }
+            let o = &s.overall;
+            let _ = writeln!(
+                f4,
+                "{},overall,{k},{},{:.4},{:.4},{:.4}",
+                row.label, o.episodes, o.success_rate, o.success_ci95[0], o.success_ci95[1]
+            );
         }
-        let o = &s.overall;
-        let _ = writeln!(
-            f4,
-            "{label},overall,{},{:.4},{:.4},{:.4}",
-            o.episodes, o.success_rate, o.success_ci95[0], o.success_ci95[1]
-        );
+        let cells: Vec<String> = tiers.iter().map(|t| rate_cell(&row.rates(t))).collect();
+        let overall = if row.dynabarn.len() == 1 {
+            let o = &row.dynabarn[0].overall;
+            format!(
+                "{:.3} [{:.3}, {:.3}]",
+                o.success_rate, o.success_ci95[0], o.success_ci95[1]
+            )
+        } else {
+            rate_cell(&row.rates("overall"))
+        };
         let _ = writeln!(
             md4,
-            "| {label} | {} | {:.3} [{:.3}, {:.3}] |",
-            cells.join(" | "),
-            o.success_rate,
-            o.success_ci95[0],
-            o.success_ci95[1]
+            "| {} | {} | {} | {overall} |",
+            row.label,
+            row.dynabarn.len(),
+            cells.join(" | ")
         );
     }
     write_atomic(&dir.join("figure4.csv"), f4.as_bytes())?;
-    let mut t2 =
-        String::from("method,episodes,success_rate,time_on_success_mean_s,time_on_success_sd_s\n");
-    let mut md2 =
-        String::from("| method | success rate | traversal time on success (s) |\n|---|---|---|\n");
-    for (label, _, a) in &rows {
-        let o = &a.overall;
+    let mut t2 = String::from(
+        "method,seed,episodes,success_rate,time_on_success_mean_s,time_on_success_sd_s\n",
+    );
+    let mut md2 = String::from(
+        "| method | seeds | success rate | traversal time on success (s) |\n|---|---|---|---|\n",
+    );
+    for row in &rows {
         let fmt = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_default();
-        let _ = writeln!(
-            t2,
-            "{label},{},{:.4},{},{}",
-            o.episodes,
-            o.success_rate,
-            fmt(o.time_success_mean),
-            fmt(o.time_success_sd)
-        );
-        let time = match (o.time_success_mean, o.time_success_sd) {
-            (Some(m), Some(sd)) => format!("{m:.1} ± {sd:.1}"),
-            (Some(m), None) => format!("{m:.1}"),
-            _ => "–".into(),
+        for (k, a) in row.arena.iter().enumerate() {
+            let o = &a.overall;
+            let _ = writeln!(
+                t2,
+                "{},{k},{},{:.4},{},{}",
+                row.label,
+                o.episodes,
+                o.success_rate,
+                fmt(o.time_success_mean),
+                fmt(o.time_success_sd)
+            );
+        }
+        let rates: Vec<f64> = row.arena.iter().map(|a| a.overall.success_rate).collect();
+        let times: Vec<f64> = row
+            .arena
+            .iter()
+            .filter_map(|a| a.overall.time_success_mean)
+            .collect();
+        let time = match (row.arena.as_slice(), times.is_empty()) {
+            (_, true) => "–".into(),
+            ([one], false) => match (one.overall.time_success_mean, one.overall.time_success_sd) {
+                (Some(m), Some(sd)) => format!("{m:.1} ± {sd:.1}"),
+                (Some(m), None) => format!("{m:.1}"),
+                _ => "–".into(),
+            },
+            _ => {
+                let (m, sd) = mean_sd(&times);
+                format!("{m:.1} ± {sd:.1} (over seeds)")
+            }
         };
-        let _ = writeln!(md2, "| {label} | {:.2} | {time} |", o.success_rate);
+        let _ = writeln!(
+            md2,
+            "| {} | {} | {} | {time} |",
+            row.label,
+            row.arena.len(),
+            rate_cell(&rates)
+        );
     }
     write_atomic(&dir.join("table2.csv"), t2.as_bytes())?;
     figure4(&dir, &rows)?;
@@ -657,7 +830,7 @@ fn report(
     );
     let _ = writeln!(
         md,
-        "## Figure 4: DynaBARN success rate\n\n![Figure 4](report/figure4.png)\n\n{md4}\nData: [figure4.csv](report/figure4.csv), [SVG](report/figure4.svg). Learned planners without recovery.\n"
+        "## Figure 4: DynaBARN success rate\n\n![Figure 4](report/figure4.png)\n\n{md4}\nData: [figure4.csv](report/figure4.csv), [SVG](report/figure4.svg). Learned planners without recovery. With several training seeds a cell is the mean ± sd over them (the bars: ± 1 sd); with one, the overall rate has its 95 % Wilson interval. No setting was chosen on DynaBARN or the arena: they are test sets only (settings are chosen on the generated `dynagen` validation suite).\n"
     );
     let _ = writeln!(
         md,
@@ -679,7 +852,7 @@ fn report(
     Ok(())
 }
 
-fn figure4(dir: &Path, rows: &[(String, Summary, Summary)]) -> Result<()> {
+fn figure4(dir: &Path, rows: &[Row]) -> Result<()> {
     let groups = ["easy", "medium", "hard", "overall"];
     let colours = [
         RGBColor(44, 160, 44),
@@ -691,21 +864,31 @@ fn figure4(dir: &Path, rows: &[(String, Summary, Summary)]) -> Result<()> {
     type Bars = Vec<(String, Vec<Option<(f64, [f64; 2])>>)>;
     let data: Bars = rows
         .iter()
-        .map(|(l, s, _)| {
+        .map(|row| {
             let v = groups
                 .iter()
                 .map(|g| {
-                    if *g == "overall" {
-                        Some((s.overall.success_rate, s.overall.success_ci95))
+                    if row.dynabarn.len() > 1 {
+                        // Several seeds: mean ± 1 sd.
+                        let rates = row.rates(g);
+                        (!rates.is_empty()).then(|| {
+                            let (m, sd) = mean_sd(&rates);
+                            (m, [(m - sd).max(0.0), (m + sd).min(1.0)])
+                        })
                     } else {
-                        s.tiers
-                            .iter()
-                            .find(|(k, _)| k.name() == *g)
-                            .map(|(_, r)| (r.success_rate, r.success_ci95))
+                        let s = row.dynabarn.first()?;
+                        if *g == "overall" {
+                            Some((s.overall.success_rate, s.overall.success_ci95))
+                        } else {
+                            s.tiers
+                                .iter()
+                                .find(|(k, _)| k.name() == *g)
+                                .map(|(_, r)| (r.success_rate, r.success_ci95))
+                        }
                     }
                 })
                 .collect();
-            (l.clone(), v)
+            (row.label.clone(), v)
         })
         .collect();
     macro_rules! draw {
@@ -715,7 +898,7 @@ fn figure4(dir: &Path, rows: &[(String, Summary, Summary)]) -> Result<()> {
             let n = data.len().max(1);
             let mut chart = ChartBuilder::on(&root)
                 .caption(
-                    "DynaBARN success rate (95 % Wilson intervals)",
+                    "DynaBARN success rate (one seed: 95 % Wilson interval; several: ± 1 sd)",
                     ("sans-serif", 20),
                 )
                 .margin(15)

@@ -52,9 +52,21 @@ fn deployment_feeds_the_network_what_training_fed_it() {
     let sim = SimConfig::default();
     let expert = ExpertConfig::default();
     let seed = 9;
-    let (points, _) = collect(15.0, seed, &fields, &global, &expert, &sim, 2.5, &mut |_| {}).unwrap();
+    let (points, _) = collect(
+        15.0,
+        seed,
+        &fields,
+        &global,
+        &expert,
+        &sim,
+        2.5,
+        &mut |_| {},
+    )
+    .unwrap();
     let fs = FIELD_SEED_OFFSET + seed * 1_000_000;
-    let mine: Vec<usize> = (0..points.len()).filter(|&i| points[i].field == fs).collect();
+    let mine: Vec<usize> = (0..points.len())
+        .filter(|&i| points[i].field == fs)
+        .collect();
     assert!(mine.len() > 50, "{} points in the first field", mine.len());
 
     // The same episode again, with the learned planner riding along.
@@ -98,7 +110,10 @@ fn deployment_feeds_the_network_what_training_fed_it() {
             // Training keeps metres (the network scales by 1/clip); deployment keeps scaled.
             worst = worst.max((a * 5.0 - b).abs());
         }
-        assert!(worst < 0.01, "point {i} at t = {t}: scans differ by up to {worst} m");
+        assert!(
+            worst < 0.01,
+            "point {i} at t = {t}: scans differ by up to {worst} m"
+        );
         assert!(
             (g[0] - goal[0]).abs() < 1e-5 && (g[1] - goal[1]).abs() < 1e-5,
             "point {i}: goal {g:?} deployed, {goal:?} trained"

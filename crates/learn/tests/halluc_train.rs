@@ -66,6 +66,7 @@ fn sampling_rejects_draws_near_the_robot_and_is_reproducible() {
         stride: 3,
         // A demanding clearance so that the untrained model's draws are often rejected.
         reject_clearance: 1.0,
+        max_tries_factor: 10,
         ..SampleConfig::default()
     };
     let (sets, counts) = sample(&enc, Kind::Dynamic, 0.5, &d, &cfg, &device, &mut |_| {});
@@ -198,4 +199,92 @@ fn short_training_beats_the_no_obstacle_baseline() {
         "after training the obstacles must explain over half of the no-obstacle error: {q:?}"
     );
     assert!(q.collision_free_fraction > 0.8, "{q:?}");
+}
+
+#[test]
+fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
+    use lflh_learn::decoder::DecoderParams;
+    use lflh_learn::halluc::broad::{BroadConfig, Proposal, hits_default, sample_proposed};
+    let d = data(30.0, 4);
+    let decoder = Decoder::new(DecoderParams::default());
+    let scfg = SampleConfig {
+        stride: 4,
+        ..SampleConfig::default()
+    };
+    let cfg = BroadConfig::default();
+    let label = |p: &Prepared| -> Vec<(f64, [f64; 2])> {
+        let mut v = vec![(reference_time(0), p.refs[0])];
+        v.extend(
+            p.target
+                .pos
+                .iter()
+                .enumerate()
+                .map(|(k, q)| (k as f64 * 0.02, [q.x, q.y])),
+        );
+        v
+    };
+    for proposal in [Proposal::Broad, Proposal::Counterfactual] {
+        let run = || {
+            sample_proposed(proposal, &d, &scfg, &cfg, &decoder, &|_, _| Vec::new(), &|_| {})
+        };
+        let (sets, counts, rejects) = run();
+        assert!(!sets.is_empty(), "{proposal:?}: nothing accepted");
+        assert_eq!(counts.accepted, sets.len());
+        assert_eq!(
+            counts.draws,
+            counts.accepted + rejects.collides + rejects.irrelevant + rejects.inconsistent
+        );
+        assert!(counts.draws <= counts.windows * scfg.max_tries_factor * scfg.samples_per_window);
+        let by: std::collections::HashMap<usize, &Prepared> =
+            d.iter().map(|p| (p.index, p)).collect();
+        let mut fast = 0;
+        let mut hitting = 0;
+        for s in &sets {
+            let p = by[&s.window];
+            for o in &s.obstacles {
+                // Brute force over the recorded motion at the same instants.
+                let dmin = label(p)
+                    .iter()
+                    .map(|&(t, q)| {
+                        let c = [o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t];
+                        (q[0] - c[0]).hypot(q[1] - c[1]) - 0.5
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                assert!(dmin > scfg.reject_clearance, "a kept obstacle touches the robot");
+                assert!(dmin <= cfg.relevance + 1e-9, "a kept obstacle never comes near");
+                if o.v[0].hypot(o.v[1]) > 1.0 {
+                    fast += 1;
+                }
+            }
+            // The decoder's re-plan with the set stays within the tolerance.
+            let rms = |set: &[lflh_learn::decoder::Obstacle]| {
+                let sol = decoder.solve(&p.refs, set).unwrap();
+                let basis = lflh_core::plan::SplineBasis::label();
+                let w = lflh_learn::recon::ReconWeights {
+                    position: 1.0,
+                    speed: 0.0,
+                    yaw_rate: 0.0,
+                };
+                let l = lflh_learn::recon::loss_and_grad(&basis, &sol.control_points, &p.target, &w).0;
+                (2.0 * l.position / 106.0).sqrt()
+            };
+            assert!(rms(&s.obstacles) <= rms(&[]) + cfg.max_extra_rms + 1e-9);
+            if hits_default(&cfg, p, &s.obstacles[0]) {
+                hitting += 1;
+            }
+        }
+        // Broad draws are fast about half the time. Counterfactual sets that would have hit
+        // the robot driving straight at full speed are a large share (neutral draws, 15 %,
+        // pass the tests far more often, so they make up about half of the kept sets);
+        // broad ones seldom do.
+        assert!(fast * 4 > sets.len(), "{proposal:?}: {fast} fast of {}", sets.len());
+        if proposal == Proposal::Counterfactual {
+            assert!(hitting * 3 > sets.len(), "{hitting} of {} hit the default", sets.len());
+        } else {
+            assert!(hitting * 5 < sets.len(), "{hitting} of {} broad sets hit", sets.len());
+        }
+        // Reproducible.
+        let (again, _, _) = run();
+        assert_eq!(again, sets);
+    }
 }

@@ -2,7 +2,7 @@
 //! against the Rust planner's own forward pass.
 
 use lflh_learn::Device;
-use lflh_learn::planner::net::{Method, PlannerNet};
+use lflh_learn::planner::net::{Arch, Method, PlannerNet};
 use lflh_learn::planner::onnx::export;
 use rand::RngExt;
 use std::path::PathBuf;
@@ -35,14 +35,30 @@ fn onnx_export_matches_the_rust_network() {
     let script = dir.path().join("run.py");
     std::fs::write(&script, RUN).unwrap();
     let device = Device::default();
-    for (method, l) in [
-        (Method::DynaLflh, 5usize),
-        (Method::DynaLflh, 1),
-        (Method::Lflh, 1),
+    let pooled = Arch {
+        goal_at_input: true,
+        pool: 8,
+    };
+    for (method, l, arch) in [
+        (Method::DynaLflh, 5usize, Arch::default()),
+        (Method::DynaLflh, 1, Arch::default()),
+        (Method::Lflh, 1, Arch::default()),
+        (Method::DynaLflh, 5, pooled),
+        (
+            Method::Lflh,
+            1,
+            Arch {
+                pool: 8,
+                ..Arch::default()
+            },
+        ),
     ] {
-        let fast = PlannerNet::seeded(method, 720, 17, &device).fast();
+        let fast = PlannerNet::seeded_with(method, 720, arch, 17, &device).fast();
         let bytes = export(&fast, l, 720, 5.0);
-        let model = dir.path().join(format!("{method:?}-{l}.onnx"));
+        let model = dir.path().join(format!(
+            "{method:?}-{l}-{}-{}.onnx",
+            arch.pool, arch.goal_at_input
+        ));
         std::fs::write(&model, &bytes).unwrap();
         let mut rng = lflh_core::rng::rng_for(5, &[l as u64]);
         let b = 3;

@@ -9,9 +9,11 @@ use lflh_core::{LidarSpec, Pose2, Scan, Twist, Vec2};
 use lflh_learn::Device;
 use lflh_learn::decoder::{Obstacle, Shape};
 use lflh_learn::halluc::sample::ObstacleSet;
-use lflh_learn::planner::data::{DatasetConfig, PlannerDataset, PointSource, Source, goal_at};
+use lflh_learn::planner::data::{
+    DatasetConfig, GoalMode, PlannerDataset, PointSource, Source, goal_at,
+};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
-use lflh_learn::planner::net::{Method, PlannerNet, scans_tensor};
+use lflh_learn::planner::net::{Arch, Method, PlannerNet, scans_tensor};
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
 use lflh_planners::LocalPlanner;
 use std::sync::Arc;
@@ -95,8 +97,34 @@ fn rendered_scans_match_the_disc_geometry() {
         }
         assert!(hits > 10);
     }
+    // The default goal (chord): 2.5 m ahead of the robot's projection on the line from
+    // sample 192 to sample 312, in the robot frame; computed here by hand.
+    let s = rec.samples();
+    let (a, b, pose) = (s[192].pose, s[312].pose, s[200].pose);
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let n = dx.hypot(dy);
+    let (ux, uy) = (dx / n, dy / n);
+    let along = (pose.x - a.x) * ux + (pose.y - a.y) * uy + 2.5;
+    let (tx, ty) = (a.x + ux * along - pose.x, a.y + uy * along - pose.y);
+    let (c, sn) = (pose.yaw.cos(), pose.yaw.sin());
+    let (gx, gy) = (c * tx + sn * ty, -sn * tx + c * ty);
+    let m = gx.hypot(gy);
+    assert!(
+        (goal[0] as f64 - gx / m).abs() < 1e-5 && (goal[1] as f64 - gy / m).abs() < 1e-5,
+        "{goal:?} vs ({}, {})",
+        gx / m,
+        gy / m
+    );
+    // The paper's goal: 2.5 m along the recorded trajectory.
+    let paper = DatasetConfig {
+        goal_mode: GoalMode::Along,
+        ..cfg.clone()
+    };
+    let (pdata, _) =
+        PlannerDataset::new(rec.clone(), sets_at(&[200]), paper, spec.clone()).unwrap();
+    let (_, pgoal, _) = pdata.render_one(0, 0, false);
     let g = goal_at(&rec, 200, 2.5);
-    assert_eq!(goal, [g.x as f32, g.y as f32]);
+    assert_eq!(pgoal, [g.x as f32, g.y as f32]);
     assert!((g.norm() - 1.0).abs() < 1e-9);
     assert_eq!(cmd, [s[200].cmd.v as f32, s[200].cmd.omega as f32]);
 
@@ -129,8 +157,19 @@ fn the_goal_points_along_the_recorded_path() {
 #[test]
 fn the_plain_network_equals_burns() {
     let device = Device::default();
-    for method in [Method::DynaLflh, Method::Lflh] {
-        let net = PlannerNet::seeded(method, 720, 1, &device);
+    let plain = Arch::default();
+    let pooled = Arch {
+        goal_at_input: true,
+        pool: 8,
+    };
+    for (method, arch) in [
+        (Method::DynaLflh, plain),
+        (Method::Lflh, plain),
+        (Method::DynaLflh, pooled),
+        (Method::DynaLflh, Arch { pool: 1, ..pooled }),
+        (Method::Lflh, Arch { pool: 4, ..plain }),
+    ] {
+        let net = PlannerNet::seeded_with(method, 720, arch, 1, &device);
         let fast = net.fast();
         let mut rng = lflh_core::rng::rng_for(3, &[]);
         use rand::RngExt;
@@ -166,7 +205,7 @@ fn the_plain_network_equals_burns() {
             for k in 0..2 {
                 assert!(
                     (f[k] - y[2 * b + k]).abs() < 1e-5,
-                    "{method:?}: {f:?} vs {:?}",
+                    "{method:?} {arch:?}: {f:?} vs {:?}",
                     &y[2 * b..2 * b + 2]
                 );
             }
@@ -207,6 +246,34 @@ fn training_lowers_the_validation_loss_and_resumes_exactly() {
         "validation loss {before} → {}",
         a.validation
     );
+}
+
+#[test]
+fn checkpoints_from_before_the_new_settings_load_as_the_paper_network() {
+    // A checkpoint of the paper's network, saved, then its config stripped of the keys that
+    // did not exist when such checkpoints were written.
+    let cfg = PlannerTrainConfig {
+        goal_at_input: false,
+        pool: 1,
+        ..Default::default()
+    };
+    let t = PlannerTrainer::new(cfg, 720, Device::default());
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("ck");
+    t.save(&ck).unwrap();
+    let sp = ck.join("state.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&sp).unwrap()).unwrap();
+    let c = v["config"].as_object_mut().unwrap();
+    for k in ["goal_at_input", "pool", "loss_weights", "select_on", "select_trials"] {
+        assert!(c.remove(k).is_some(), "{k} is saved");
+    }
+    c["dataset"].as_object_mut().unwrap().remove("goal_mode");
+    std::fs::write(&sp, serde_json::to_vec(&v).unwrap()).unwrap();
+    let back = PlannerTrainer::load(&ck, Device::default()).unwrap();
+    assert_eq!(back.cfg.pool, 1);
+    assert!(!back.cfg.goal_at_input);
+    assert_eq!(back.net.fast(), t.net.fast());
 }
 
 fn scan_with(ranges: Vec<f32>, stamp: f64) -> Scan {

@@ -25,7 +25,7 @@
 
 use crate::decoder::{Decoder, Obstacle, Shape};
 use crate::halluc::data::{Prepared, centre_at, label_path, surface_clearance};
-use crate::halluc::sample::{ObstacleSet, SampleCounts, SampleConfig};
+use crate::halluc::sample::{ObstacleSet, SampleConfig, SampleCounts};
 use crate::recon::{ReconWeights, loss_and_grad};
 use lflh_core::plan::{NUM_CONTROL_POINTS, SplineBasis, reference_time};
 use lflh_core::rng::{Rng, rng_for};
@@ -45,6 +45,11 @@ pub enum Proposal {
     Critical,
     /// Model-free: a critical point near the straight line, broad velocity, decoder-checked.
     Broad,
+    /// Model-free obstacles that matter: each would hit the robot had it driven straight at
+    /// full speed towards the window's end (`default_speed` along r₀ → r₁₆) but misses the
+    /// recorded motion, so the recorded deviation (turning, slowing) is what avoids it; a
+    /// share `neutral_share` of the draws are broad ones (consistent, hitting nothing).
+    Counterfactual,
 }
 
 impl std::str::FromStr for Proposal {
@@ -54,8 +59,9 @@ impl std::str::FromStr for Proposal {
             "model" => Ok(Proposal::Model),
             "critical" => Ok(Proposal::Critical),
             "broad" => Ok(Proposal::Broad),
+            "counterfactual" => Ok(Proposal::Counterfactual),
             _ => Err(format!(
-                "unknown proposal {s:?} (expected model, critical or broad)"
+                "unknown proposal {s:?} (expected model, critical, broad or counterfactual)"
             )),
         }
     }
@@ -75,6 +81,18 @@ pub struct BroadConfig {
     pub relevance: f64,
     /// Largest RMS position error the set may add to the no-obstacle re-plan (m).
     pub max_extra_rms: f64,
+    /// Where the no-obstacle re-plan misses the recording by more than `explain_floor` (RMS,
+    /// m), the set must remove at least this share of that error (0 = consistency only).
+    pub min_explained: f64,
+    /// See `min_explained` (m).
+    pub explain_floor: f64,
+    /// Speed of the no-avoidance default motion of the counterfactual proposal (m/s).
+    pub default_speed: f64,
+    /// σ of its critical point around the default motion (m).
+    pub default_std: f64,
+    /// Share of counterfactual *draws* made as broad ones instead (they pass the tests more
+    /// often: with 0.15, about half of the kept sets are such neutral ones).
+    pub neutral_share: f64,
     /// Obstacles per set for the broad proposal (the critical one takes the model's).
     pub obstacles: usize,
     /// Their radius (m).
@@ -89,6 +107,11 @@ impl Default for BroadConfig {
             position_std: 0.6,
             relevance: 1.0,
             max_extra_rms: 0.03,
+            min_explained: 0.0,
+            explain_floor: 0.1,
+            default_speed: 1.0,
+            default_std: 0.3,
+            neutral_share: 0.15,
             obstacles: 1,
             radius: 0.5,
         }
@@ -105,13 +128,18 @@ impl BroadConfig {
             && self.position_std >= 0.0
             && self.relevance > 0.0
             && self.max_extra_rms >= 0.0
+            && (0.0..1.0).contains(&self.min_explained)
+            && self.explain_floor >= 0.0
+            && self.default_speed > 0.0
+            && self.default_std >= 0.0
+            && (0.0..=1.0).contains(&self.neutral_share)
             && self.radius > 0.0
             && (1..=20).contains(&self.obstacles);
         if ok {
             Ok(())
         } else {
             Err("sample.broad: speed and critical_time must be [low, high] with 0 ≤ low ≤ high, \
-                 position_std and max_extra_rms ≥ 0, relevance and radius > 0, obstacles 1 … 20"
+                 position_std, max_extra_rms and explain_floor ≥ 0, min_explained in [0, 1), relevance and radius > 0, obstacles 1 … 20"
                 .into())
         }
     }
@@ -154,7 +182,11 @@ fn through(point: [f64; 2], t: f64, v: [f64; 2], radius: f64) -> Obstacle {
 /// The broad proposal's obstacle: a critical point near the straight line r₀ → r₁₆.
 fn broad_obstacle(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> Obstacle {
     let [lo, hi] = cfg.critical_time;
-    let t = if hi > lo { rng.random_range(lo..=hi) } else { lo };
+    let t = if hi > lo {
+        rng.random_range(lo..=hi)
+    } else {
+        lo
+    };
     let (t0, t1) = (reference_time(0), reference_time(NUM_CONTROL_POINTS - 1));
     let f = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
     let (a, b) = (p.refs[0], p.refs[NUM_CONTROL_POINTS - 1]);
@@ -167,13 +199,56 @@ fn broad_obstacle(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> Obstacle {
     through(point, t, broad_velocity(cfg, rng), cfg.radius)
 }
 
+/// The counterfactual default motion at `t`: from the origin (the robot at t = 0) at
+/// `default_speed` towards the window's end r₁₆.
+fn default_position(cfg: &BroadConfig, p: &Prepared, t: f64) -> [f64; 2] {
+    let b = p.refs[NUM_CONTROL_POINTS - 1];
+    let n = b[0].hypot(b[1]);
+    let d = if n > 1e-6 {
+        [b[0] / n, b[1] / n]
+    } else {
+        [1.0, 0.0]
+    };
+    [d[0] * cfg.default_speed * t, d[1] * cfg.default_speed * t]
+}
+
+/// The counterfactual proposal's obstacle: on the default motion at a random instant, with a
+/// broad velocity.
+fn counterfactual_obstacle(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> Obstacle {
+    let [lo, hi] = cfg.critical_time;
+    let t = if hi > lo {
+        rng.random_range(lo..=hi)
+    } else {
+        lo
+    };
+    let c = default_position(cfg, p, t);
+    let nx: f64 = StandardNormal.sample(rng);
+    let ny: f64 = StandardNormal.sample(rng);
+    let point = [c[0] + cfg.default_std * nx, c[1] + cfg.default_std * ny];
+    through(point, t, broad_velocity(cfg, rng), cfg.radius)
+}
+
+/// Whether `o` touches the default motion at some instant of the window (0 … 2.1 s).
+pub fn hits_default(cfg: &BroadConfig, p: &Prepared, o: &Obstacle) -> bool {
+    let path = (0..106).map(|k| {
+        let t = k as f64 * 0.02;
+        (t, default_position(cfg, p, t))
+    });
+    surface_clearance(o, path) <= 0.0
+}
+
 /// What the acceptance test needs of one window, computed once.
 pub struct WindowCheck {
     none_rms: Option<f64>,
 }
 
 /// RMS position error of the decoder's re-plan of `p` against `set` (`None` if it fails).
-pub fn replan_rms(decoder: &Decoder, basis: &SplineBasis, p: &Prepared, set: &[Obstacle]) -> Option<f64> {
+pub fn replan_rms(
+    decoder: &Decoder,
+    basis: &SplineBasis,
+    p: &Prepared,
+    set: &[Obstacle],
+) -> Option<f64> {
     let sol = decoder.solve(&p.refs, set).ok()?;
     let w = ReconWeights {
         position: 1.0,
@@ -208,7 +283,12 @@ pub enum Verdict {
 }
 
 /// The per-obstacle tests (collision, relevance).
-pub fn check_obstacle(scfg: &SampleConfig, cfg: &BroadConfig, p: &Prepared, o: &Obstacle) -> Verdict {
+pub fn check_obstacle(
+    scfg: &SampleConfig,
+    cfg: &BroadConfig,
+    p: &Prepared,
+    o: &Obstacle,
+) -> Verdict {
     let first = std::iter::once((reference_time(0), p.refs[0]));
     let d = surface_clearance(o, first.chain(label_path(p)));
     if d <= scfg.reject_clearance {
@@ -230,7 +310,13 @@ pub fn check_set(
     set: &[Obstacle],
 ) -> Verdict {
     match (w.none_rms, replan_rms(decoder, basis, p, set)) {
-        (Some(none), Some(with)) if with <= none + cfg.max_extra_rms => Verdict::Accepted,
+        (Some(none), Some(with)) if with <= none + cfg.max_extra_rms => {
+            if none > cfg.explain_floor && with > (1.0 - cfg.min_explained) * none {
+                Verdict::Inconsistent
+            } else {
+                Verdict::Accepted
+            }
+        }
         _ => Verdict::Inconsistent,
     }
 }
@@ -281,9 +367,22 @@ pub fn sample_proposed(
                             break;
                         }
                         let mut rng = rng_for(scfg.seed, &[23, p.index as u64, k as u64]);
+                        // Counterfactual sets: the first obstacle matters, unless this set
+                        // is one of the neutral share.
+                        let neutral = proposal == Proposal::Counterfactual
+                            && rng.random_bool(cfg.neutral_share);
                         let set: Vec<Obstacle> = match proposal {
                             Proposal::Broad => (0..cfg.obstacles)
                                 .map(|_| broad_obstacle(cfg, p, &mut rng))
+                                .collect(),
+                            Proposal::Counterfactual => (0..cfg.obstacles)
+                                .map(|i| {
+                                    if i == 0 && !neutral {
+                                        counterfactual_obstacle(cfg, p, &mut rng)
+                                    } else {
+                                        broad_obstacle(cfg, p, &mut rng)
+                                    }
+                                })
                                 .collect(),
                             _ => model_sets(p, k)
                                 .iter()
@@ -304,6 +403,13 @@ pub fn sample_proposed(
                             if verdict != Verdict::Accepted {
                                 break;
                             }
+                        }
+                        if verdict == Verdict::Accepted
+                            && proposal == Proposal::Counterfactual
+                            && !neutral
+                            && !hits_default(cfg, p, &set[0])
+                        {
+                            verdict = Verdict::Irrelevant;
                         }
                         if verdict == Verdict::Accepted {
                             verdict = check_set(cfg, decoder, &basis, &check, p, &set);

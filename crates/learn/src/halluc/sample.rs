@@ -27,7 +27,8 @@ pub struct SampleConfig {
     pub check_first: usize,
     /// …to this one (inclusive), each at its own time (LfLH: r₃…r₁₃, τ = 0.3…1.8 s).
     pub check_last: usize,
-    /// Draws per window at most, as a multiple of S (LfLH: 10).
+    /// Draws per window at most, as a multiple of S (LfLH: 10; here 40, as the broad
+    /// proposals reject most of their draws).
     pub max_tries_factor: usize,
     /// Windows per encoder batch.
     pub batch: usize,
@@ -48,10 +49,10 @@ impl Default for SampleConfig {
             reject_clearance: 0.3,
             check_first: 3,
             check_last: 13,
-            max_tries_factor: 10,
+            max_tries_factor: 40,
             batch: 512,
             seed: 0,
-            proposal: crate::halluc::broad::Proposal::Model,
+            proposal: crate::halluc::broad::Proposal::Counterfactual,
             broad: crate::halluc::broad::BroadConfig::default(),
         }
     }

@@ -87,7 +87,8 @@ fn radius_of(o: &Obstacle) -> f64 {
 /// The encounters of obstacle sets with their windows' recorded plans (`data` holds the
 /// windows; sets whose window is missing are skipped), keeping those within `relevance`.
 pub fn set_encounters(data: &[Prepared], sets: &[ObstacleSet], relevance: f64) -> Vec<Encounter> {
-    let by: std::collections::HashMap<usize, &Prepared> = data.iter().map(|p| (p.index, p)).collect();
+    let by: std::collections::HashMap<usize, &Prepared> =
+        data.iter().map(|p| (p.index, p)).collect();
     let mut out = Vec::new();
     for s in sets {
         let Some(p) = by.get(&s.window) else { continue };

@@ -6,5 +6,6 @@ pub mod data;
 pub mod deploy;
 pub mod net;
 pub mod onnx;
+pub mod probe;
 pub mod select;
 pub mod train;

@@ -63,27 +63,29 @@ pub struct PlannerNet {
     /// The goal also enters the RNN's first layer at every step.
     #[module(skip)]
     goal_in: bool,
+    /// Beams per sector of the min-pooling in front of the first layer (1 = none).
+    #[module(skip)]
+    pool: usize,
 }
 
 impl PlannerNet {
     /// A fresh network whose weights depend only on `seed`. burn draws initial values lazily
     /// from a process-wide generator, so seeding and drawing happen under one lock.
     pub fn seeded(method: Method, beams: usize, seed: u64, device: &Device) -> Self {
-        Self::seeded_with(method, beams, false, seed, device)
+        Self::seeded_with(method, beams, Arch::default(), seed, device)
     }
 
-    /// [`PlannerNet::seeded`] with the goal also fed to the RNN's first layer at every step
-    /// (`goal_at_input`; the paper's network sees it only at the output layer).
+    /// [`PlannerNet::seeded`] with the architecture's options ([`Arch`]).
     pub fn seeded_with(
         method: Method,
         beams: usize,
-        goal_at_input: bool,
+        arch: Arch,
         seed: u64,
         device: &Device,
     ) -> Self {
         let _g = crate::INIT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
         device.seed(seed);
-        let net = PlannerNet::new_with(method, beams, goal_at_input, device);
+        let net = PlannerNet::new_with(method, beams, arch, device);
         // Touch every parameter while the generator is ours.
         let _ = net.forward(
             Tensor::<3>::zeros([1, 1, beams], device),
@@ -95,13 +97,17 @@ impl PlannerNet {
     /// A network for `beams`-beam scans whose parameters are drawn later, on first use, from
     /// the device's shared generator (use [`PlannerNet::seeded`] for reproducible weights).
     pub fn new(method: Method, beams: usize, device: &Device) -> Self {
-        Self::new_with(method, beams, false, device)
+        Self::new_with(method, beams, Arch::default(), device)
     }
 
-    /// [`PlannerNet::new`], optionally with the goal at the RNN's input.
-    pub fn new_with(method: Method, beams: usize, goal_at_input: bool, device: &Device) -> Self {
+    /// [`PlannerNet::new`] with the architecture's options. `beams` must be a multiple of
+    /// `arch.pool`.
+    pub fn new_with(method: Method, beams: usize, arch: Arch, device: &Device) -> Self {
+        let pool = arch.pool.max(1);
+        let cells = beams.div_ceil(pool);
+        let goal_at_input = arch.goal_at_input;
         if method.is_rnn() {
-            let inputs = beams + if goal_at_input { 2 } else { 0 };
+            let inputs = cells + if goal_at_input { 2 } else { 0 };
             PlannerNet {
                 rnn: Some(Rnn {
                     in1: LinearConfig::new(inputs, HIDDEN).init(device),
@@ -116,22 +122,35 @@ impl PlannerNet {
                 }),
                 mlp: None,
                 goal_in: goal_at_input,
+                pool,
             }
         } else {
             PlannerNet {
                 rnn: None,
                 mlp: Some(Mlp {
-                    l1: LinearConfig::new(beams + 2, HIDDEN).init(device),
+                    l1: LinearConfig::new(cells + 2, HIDDEN).init(device),
                     l2: LinearConfig::new(HIDDEN, HIDDEN).init(device),
                     out: LinearConfig::new(HIDDEN, 2).init(device),
                 }),
                 goal_in: false,
+                pool,
             }
         }
     }
 
     /// (v, ω) [B, 2] from scans [B, L, beams] (already scaled to 0 … 1) and goals [B, 2].
     pub fn forward(&self, scans: Tensor<3>, goal: Tensor<2>) -> Tensor<2> {
+        let scans = if self.pool > 1 {
+            // Min-pool sectors of `pool` beams: the nearest return of each sector.
+            let [b, l, beams] = scans.dims();
+            let cells = beams / self.pool;
+            scans
+                .reshape([b, l, cells, self.pool])
+                .min_dim(3)
+                .reshape([b, l, cells])
+        } else {
+            scans
+        };
         let [b, l, beams] = scans.dims();
         if let Some(r) = &self.rnn {
             let dev = scans.device();
@@ -166,6 +185,7 @@ impl PlannerNet {
         let dense = |l: &Linear| Dense::from_linear(l);
         match (&self.rnn, &self.mlp) {
             (Some(r), _) => FastNet::Rnn {
+                pool: self.pool,
                 goal_in: self.goal_in,
                 in1: dense(&r.in1),
                 rec1: dense(&r.rec1),
@@ -174,6 +194,7 @@ impl PlannerNet {
                 out: dense(&r.out),
             },
             (None, Some(m)) => FastNet::Mlp {
+                pool: self.pool,
                 l1: dense(&m.l1),
                 l2: dense(&m.l2),
                 out: dense(&m.out),
@@ -259,6 +280,8 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 pub enum FastNet {
     /// Dyna-LfLH RNN.
     Rnn {
+        /// Beams per min-pooled sector (1 = none).
+        pool: usize,
         /// Whether the goal is part of layer 1's input (its last two columns).
         goal_in: bool,
         /// Input projection of layer 1.
@@ -274,6 +297,8 @@ pub enum FastNet {
     },
     /// LfLH MLP.
     Mlp {
+        /// Beams per min-pooled sector (1 = none).
+        pool: usize,
         /// First layer on [scan, goal].
         l1: Dense,
         /// Second layer.
@@ -281,6 +306,38 @@ pub enum FastNet {
         /// Output layer.
         out: Dense,
     },
+}
+
+/// Min-pools sectors of `pool` beams (the nearest return of each; the last sector may be
+/// shorter); `pool` ≤ 1 keeps the scan.
+pub fn pool_scan(scan: &[f32], pool: usize) -> std::borrow::Cow<'_, [f32]> {
+    if pool <= 1 {
+        return std::borrow::Cow::Borrowed(scan);
+    }
+    std::borrow::Cow::Owned(
+        scan.chunks(pool)
+            .map(|c| c.iter().copied().fold(f32::INFINITY, f32::min))
+            .collect(),
+    )
+}
+
+/// Options of the network's shape (all off: the paper's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Arch {
+    /// The goal also enters the RNN's first layer at every step.
+    pub goal_at_input: bool,
+    /// Min-pool the scan in sectors of this many beams first (1 = none).
+    pub pool: usize,
+}
+
+impl Default for Arch {
+    fn default() -> Self {
+        Arch {
+            goal_at_input: false,
+            pool: 1,
+        }
+    }
 }
 
 fn leaky(v: &mut [f32]) {
@@ -297,7 +354,11 @@ impl FastNet {
     /// of once per control step.
     pub fn project(&self, scan: &[f32]) -> Option<Vec<f32>> {
         match self {
-            FastNet::Rnn { in1, goal_in, .. } => {
+            FastNet::Rnn {
+                in1, goal_in, pool, ..
+            } => {
+                let pooled = pool_scan(scan, *pool);
+                let scan = pooled.as_ref();
                 let mut a = in1.b.clone();
                 if *goal_in {
                     // The scan part only; the goal's two columns are added per step.
@@ -319,6 +380,7 @@ impl FastNet {
         let FastNet::Rnn {
             goal_in,
             in1,
+            pool: _,
             rec1,
             in2,
             rec2,
@@ -367,8 +429,8 @@ impl FastNet {
                 let refs: Vec<&[f32]> = proj.iter().map(|p| p.as_slice()).collect();
                 self.forward_projected(&refs, goal)
             }
-            FastNet::Mlp { l1, l2, out } => {
-                let mut x = scans.last().expect("one scan").to_vec();
+            FastNet::Mlp { l1, l2, out, pool } => {
+                let mut x = pool_scan(scans.last().expect("one scan"), *pool).into_owned();
                 x.extend_from_slice(&goal);
                 let mut a = vec![0f32; HIDDEN];
                 l1.apply(&x, &mut a);

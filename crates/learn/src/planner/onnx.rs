@@ -113,6 +113,16 @@ fn attr_int(name: &str, v: i64) -> Pb {
     a
 }
 
+fn attr_ints(name: &str, v: &[i64]) -> Pb {
+    let mut a = Pb::default();
+    a.str(1, name);
+    for &x in v {
+        a.int(8, x as u64);
+    }
+    a.int(20, 7);
+    a
+}
+
 fn attr_float(name: &str, v: f32) -> Pb {
     let mut a = Pb::default();
     a.str(1, name);
@@ -152,9 +162,23 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
     g.tensor_f32("clip", &[], &[clip]);
     g.tensor_f32("inv_clip", &[], &[1.0 / clip]);
     g.tensor_i64("axis1", &[1]);
-    g.tensor_i64("flat", &[-1, beams as i64]);
+    let pool = match net {
+        FastNet::Rnn { pool, .. } | FastNet::Mlp { pool, .. } => (*pool).max(1),
+    };
+    let cells = beams / pool;
+    g.tensor_i64("flat", &[-1, cells as i64]);
     let clipped = g.node("Min", &["scans", "clip"], vec![]);
-    let scaled = g.node("Mul", &[&clipped, "inv_clip"], vec![]);
+    let mut scaled = g.node("Mul", &[&clipped, "inv_clip"], vec![]);
+    if pool > 1 {
+        // Min-pool sectors of `pool` beams: [N, L, beams] → [N, L, cells, pool] → min.
+        g.tensor_i64("sectors", &[0, 0, cells as i64, pool as i64]);
+        let r = g.node("Reshape", &[&scaled, "sectors"], vec![]);
+        scaled = g.node(
+            "ReduceMin",
+            &[&r],
+            vec![attr_ints("axes", &[3]), attr_int("keepdims", 0)],
+        );
+    }
     let step = |g: &mut Graph, t: usize| -> String {
         let s = format!("t{t}");
         let e = format!("t{}", t + 1);
@@ -166,6 +190,7 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
     let out = match net {
         FastNet::Rnn {
             goal_in,
+            pool: _,
             in1,
             rec1,
             in2,
@@ -216,7 +241,7 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
             let z = g.node("Concat", &[&lr, "goal"], vec![attr_int("axis", 1)]);
             g.dense("out", out, &z)
         }
-        FastNet::Mlp { l1, l2, out } => {
+        FastNet::Mlp { l1, l2, out, .. } => {
             let x = step(&mut g, history - 1);
             let z = g.node("Concat", &[&x, "goal"], vec![attr_int("axis", 1)]);
             let a = g.dense("l1", l1, &z);

@@ -4,8 +4,8 @@
 
 use crate::planner::deploy::{DeployConfig, LearnedFactory, NetSpec};
 use crate::planner::net::FastNet;
-use lflh_sim::suite::{EpisodeSpec, Rates, Suite};
 use lflh_sim::SimConfig;
+use lflh_sim::suite::{EpisodeSpec, Rates, Suite};
 use std::sync::Arc;
 
 /// A closed-loop validation run: a suite, its episodes and the run seed.
@@ -24,7 +24,13 @@ pub struct Validator {
 
 impl Validator {
     /// `trials` trials of every world of `suite`.
-    pub fn new(suite: Suite, trials: usize, seed: u64, sim: SimConfig, deploy: DeployConfig) -> Self {
+    pub fn new(
+        suite: Suite,
+        trials: usize,
+        seed: u64,
+        sim: SimConfig,
+        deploy: DeployConfig,
+    ) -> Self {
         let specs = suite.episodes(trials.max(1));
         Validator {
             suite,
@@ -49,4 +55,3 @@ impl Validator {
         Ok(Rates::of(&rows))
     }
 }
-

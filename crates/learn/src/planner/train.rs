@@ -30,9 +30,16 @@ pub struct PlannerTrainConfig {
     pub select_on: SelectOn,
     /// Trials per world of the closed-loop selection (60 worlds each).
     pub select_trials: usize,
+    /// Weights of the squared errors of v and ω (the paper's: 1, 1; ω's variance in an
+    /// open-space recording is ten times v's, so with equal weights the loss all but
+    /// ignores speed).
+    pub loss_weights: [f64; 2],
     /// Feed the local goal to the RNN's first layer at every step as well (the paper's
     /// network sees it only at the output layer, so no hidden unit combines goal and scan).
     pub goal_at_input: bool,
+    /// Min-pool the scan in sectors of this many beams before the first layer (1 = none,
+    /// the paper's; the beam count must be a multiple).
+    pub pool: usize,
     /// The data points.
     pub dataset: DatasetConfig,
 }
@@ -42,14 +49,46 @@ impl Default for PlannerTrainConfig {
         PlannerTrainConfig {
             method: Method::DynaLflh,
             batch_size: 256,
-            epochs: 4,
+            epochs: 8,
             learning_rate: 1e-3,
             seed: 0,
-            goal_at_input: false,
-            select_on: SelectOn::Loss,
-            select_trials: 1,
+            goal_at_input: true,
+            pool: 8,
+            loss_weights: [1.0, 1.0],
+            select_on: SelectOn::Dynagen,
+            select_trials: 4,
             dataset: DatasetConfig::default(),
         }
+    }
+}
+
+impl PlannerTrainConfig {
+    /// The network's shape options.
+    pub fn arch(&self) -> crate::planner::net::Arch {
+        crate::planner::net::Arch {
+            goal_at_input: self.goal_at_input,
+            pool: self.pool.max(1),
+        }
+    }
+}
+
+/// Checkpoints written before a setting existed were trained the paper's way: a key missing
+/// from a saved config takes the value that was in force then, not today's default.
+fn fill_legacy(c: &mut serde_json::Value) {
+    use serde_json::json;
+    let Some(o) = c.as_object_mut() else { return };
+    for (k, v) in [
+        ("goal_at_input", json!(false)),
+        ("pool", json!(1)),
+        ("loss_weights", json!([1.0, 1.0])),
+        ("select_on", json!("loss")),
+        ("select_trials", json!(1)),
+    ] {
+        o.entry(k).or_insert(v);
+    }
+    if let Some(d) = o.get_mut("dataset").and_then(|d| d.as_object_mut()) {
+        d.entry("goal_mode").or_insert(json!("along"));
+        d.entry("goal_noise_deg").or_insert(json!(0.0));
     }
 }
 
@@ -103,7 +142,7 @@ pub struct PlannerTrainer {
 impl PlannerTrainer {
     /// A new run on `device` (an autodiff device for training).
     pub fn new(cfg: PlannerTrainConfig, beams: usize, device: Device) -> Self {
-        let net = PlannerNet::seeded_with(cfg.method, beams, cfg.goal_at_input, cfg.seed, &device);
+        let net = PlannerNet::seeded_with(cfg.method, beams, cfg.arch(), cfg.seed, &device);
         PlannerTrainer {
             net,
             optim: AdamConfig::new().init(),
@@ -135,7 +174,12 @@ impl PlannerTrainer {
         let g = Tensor::<2>::from_data(TensorData::new(b.goal, [b.len, 2]), &self.device);
         let y = Tensor::<2>::from_data(TensorData::new(b.cmd, [b.len, 2]), &self.device);
         let p = self.net.forward(x, g);
-        ((p - y).square().sum_dim(1).mean().reshape([1]), b.len)
+        let [wv, ww] = self.cfg.loss_weights;
+        let w = Tensor::<2>::from_data(
+            TensorData::new(vec![wv as f32, ww as f32], [1, 2]),
+            &self.device,
+        );
+        (((p - y).square() * w).sum_dim(1).mean().reshape([1]), b.len)
     }
 
     /// One pass over `train` (shuffled by (seed, epoch)), then the loss on `val`.
@@ -159,7 +203,7 @@ impl PlannerTrainer {
             let grads = GradientsParams::from_grads(loss.backward(), &self.net);
             let net = std::mem::replace(
                 &mut self.net,
-                PlannerNet::new_with(self.cfg.method, 1, self.cfg.goal_at_input, &self.device),
+                PlannerNet::new_with(self.cfg.method, 1, self.cfg.arch(), &self.device),
             );
             self.net = self.optim.step(self.cfg.learning_rate, net, grads);
             progress(k, v);
@@ -222,8 +266,10 @@ impl PlannerTrainer {
         let text = std::fs::read_to_string(&sp).map_err(|e| err(&sp, e.to_string()))?;
         let v: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| err(&sp, e.to_string()))?;
-        let cfg: PlannerTrainConfig = serde_json::from_value(v["config"].clone())
-            .map_err(|e| err(&sp, format!("bad config: {e}")))?;
+        let mut c = v["config"].clone();
+        fill_legacy(&mut c);
+        let cfg: PlannerTrainConfig =
+            serde_json::from_value(c).map_err(|e| err(&sp, format!("bad config: {e}")))?;
         let beams = v["beams"]
             .as_u64()
             .ok_or_else(|| err(&sp, "no beam count".into()))? as usize;
