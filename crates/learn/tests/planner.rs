@@ -97,8 +97,18 @@ fn rendered_scans_match_the_disc_geometry() {
         }
         assert!(hits > 10);
     }
-    // The default goal (chord): 2.5 m ahead of the robot's projection on the line from
-    // sample 192 to sample 312, in the robot frame; computed here by hand.
+    // The default goal: 2.5 m along the recorded trajectory.
+    let g = goal_at(&rec, 200, 2.5);
+    assert_eq!(goal, [g.x as f32, g.y as f32]);
+    // The chord goal: 2.5 m ahead of the robot's projection on the line from sample 192 to
+    // sample 312, in the robot frame; computed here by hand.
+    let chord = DatasetConfig {
+        goal_mode: GoalMode::Chord,
+        ..cfg.clone()
+    };
+    let (cdata, _) =
+        PlannerDataset::new(rec.clone(), sets_at(&[200]), chord, spec.clone()).unwrap();
+    let (_, cgoal, _) = cdata.render_one(0, 0, false);
     let s = rec.samples();
     let (a, b, pose) = (s[192].pose, s[312].pose, s[200].pose);
     let (dx, dy) = (b.x - a.x, b.y - a.y);
@@ -110,21 +120,11 @@ fn rendered_scans_match_the_disc_geometry() {
     let (gx, gy) = (c * tx + sn * ty, -sn * tx + c * ty);
     let m = gx.hypot(gy);
     assert!(
-        (goal[0] as f64 - gx / m).abs() < 1e-5 && (goal[1] as f64 - gy / m).abs() < 1e-5,
-        "{goal:?} vs ({}, {})",
+        (cgoal[0] as f64 - gx / m).abs() < 1e-5 && (cgoal[1] as f64 - gy / m).abs() < 1e-5,
+        "{cgoal:?} vs ({}, {})",
         gx / m,
         gy / m
     );
-    // The paper's goal: 2.5 m along the recorded trajectory.
-    let paper = DatasetConfig {
-        goal_mode: GoalMode::Along,
-        ..cfg.clone()
-    };
-    let (pdata, _) =
-        PlannerDataset::new(rec.clone(), sets_at(&[200]), paper, spec.clone()).unwrap();
-    let (_, pgoal, _) = pdata.render_one(0, 0, false);
-    let g = goal_at(&rec, 200, 2.5);
-    assert_eq!(pgoal, [g.x as f32, g.y as f32]);
     assert!((g.norm() - 1.0).abs() < 1e-9);
     assert_eq!(cmd, [s[200].cmd.v as f32, s[200].cmd.omega as f32]);
 

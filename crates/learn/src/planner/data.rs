@@ -73,7 +73,7 @@ impl Default for DatasetConfig {
             history: 5,
             scan_rate_hz: 10.0,
             goal_distance: 2.5,
-            goal_mode: GoalMode::Chord,
+            goal_mode: GoalMode::Along,
             goal_noise_deg: 0.0,
             clip: 5.0,
             noise_std: 0.03,

@@ -52,7 +52,7 @@ impl Default for PlannerTrainConfig {
             epochs: 8,
             learning_rate: 1e-3,
             seed: 0,
-            goal_at_input: true,
+            goal_at_input: false,
             pool: 8,
             loss_weights: [1.0, 1.0],
             select_on: SelectOn::Dynagen,
