@@ -225,7 +225,15 @@ fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
     };
     for proposal in [Proposal::Broad, Proposal::Counterfactual] {
         let run = || {
-            sample_proposed(proposal, &d, &scfg, &cfg, &decoder, &|_, _| Vec::new(), &|_| {})
+            sample_proposed(
+                proposal,
+                &d,
+                &scfg,
+                &cfg,
+                &decoder,
+                &|_, _| Vec::new(),
+                &|_| {},
+            )
         };
         let (sets, counts, rejects) = run();
         assert!(!sets.is_empty(), "{proposal:?}: nothing accepted");
@@ -250,8 +258,14 @@ fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
                         (q[0] - c[0]).hypot(q[1] - c[1]) - 0.5
                     })
                     .fold(f64::INFINITY, f64::min);
-                assert!(dmin > scfg.reject_clearance, "a kept obstacle touches the robot");
-                assert!(dmin <= cfg.relevance + 1e-9, "a kept obstacle never comes near");
+                assert!(
+                    dmin > scfg.reject_clearance,
+                    "a kept obstacle touches the robot"
+                );
+                assert!(
+                    dmin <= cfg.relevance + 1e-9,
+                    "a kept obstacle never comes near"
+                );
                 if o.v[0].hypot(o.v[1]) > 1.0 {
                     fast += 1;
                 }
@@ -265,7 +279,8 @@ fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
                     speed: 0.0,
                     yaw_rate: 0.0,
                 };
-                let l = lflh_learn::recon::loss_and_grad(&basis, &sol.control_points, &p.target, &w).0;
+                let l =
+                    lflh_learn::recon::loss_and_grad(&basis, &sol.control_points, &p.target, &w).0;
                 (2.0 * l.position / 106.0).sqrt()
             };
             assert!(rms(&s.obstacles) <= rms(&[]) + cfg.max_extra_rms + 1e-9);
@@ -277,11 +292,23 @@ fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
         // the robot driving straight at full speed are a large share (neutral draws, 15 %,
         // pass the tests far more often, so they make up about half of the kept sets);
         // broad ones seldom do.
-        assert!(fast * 4 > sets.len(), "{proposal:?}: {fast} fast of {}", sets.len());
+        assert!(
+            fast * 4 > sets.len(),
+            "{proposal:?}: {fast} fast of {}",
+            sets.len()
+        );
         if proposal == Proposal::Counterfactual {
-            assert!(hitting * 3 > sets.len(), "{hitting} of {} hit the default", sets.len());
+            assert!(
+                hitting * 3 > sets.len(),
+                "{hitting} of {} hit the default",
+                sets.len()
+            );
         } else {
-            assert!(hitting * 5 < sets.len(), "{hitting} of {} broad sets hit", sets.len());
+            assert!(
+                hitting * 5 < sets.len(),
+                "{hitting} of {} broad sets hit",
+                sets.len()
+            );
         }
         // Reproducible.
         let (again, _, _) = run();

@@ -265,7 +265,13 @@ fn checkpoints_from_before_the_new_settings_load_as_the_paper_network() {
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&sp).unwrap()).unwrap();
     let c = v["config"].as_object_mut().unwrap();
-    for k in ["goal_at_input", "pool", "loss_weights", "select_on", "select_trials"] {
+    for k in [
+        "goal_at_input",
+        "pool",
+        "loss_weights",
+        "select_on",
+        "select_trials",
+    ] {
         assert!(c.remove(k).is_some(), "{k} is saved");
     }
     c["dataset"].as_object_mut().unwrap().remove("goal_mode");

@@ -101,7 +101,12 @@ impl DynaGenConfig {
                 ));
             }
         }
-        if self.per_tier == 0 || !(self.radius > 0.0) || !(self.speed_std >= 0.0) {
+        if self.per_tier == 0
+            || self.radius.is_nan()
+            || self.radius <= 0.0
+            || self.speed_std.is_nan()
+            || self.speed_std < 0.0
+        {
             return Err("dynagen: per_tier and radius must be positive, speed_std ≥ 0".into());
         }
         Ok(())

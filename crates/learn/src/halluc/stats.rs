@@ -205,6 +205,55 @@ pub fn histogram(values: impl Iterator<Item = f64>, lo: f64, hi: f64, bins: usiz
     h
 }
 
+/// The obstacle track of a world instance from its start, every `dt` for `duration` seconds
+/// (the world's field is copied, so the world itself is untouched).
+pub fn world_track(world: &lflh_sim::world::World, duration: f64, dt: f64) -> Track {
+    let mut field = world.field.clone();
+    let n = (duration / dt).ceil() as usize + 1;
+    let mut frames = Vec::with_capacity(n);
+    for _ in 0..n {
+        let v = field.velocities();
+        frames.push(
+            field
+                .circles()
+                .iter()
+                .zip(v)
+                .map(|(c, v)| (c.center, c.radius, v))
+                .collect(),
+        );
+        field.step(dt);
+    }
+    Track { dt, frames }
+}
+
+/// The encounters of a nominal robot (global path at `speed`) over every episode of
+/// `suite` with `trials` trials and run seed `seed`.
+pub fn suite_encounters(
+    suite: &lflh_sim::suite::Suite,
+    trials: usize,
+    seed: u64,
+    speed: f64,
+    relevance: f64,
+) -> Result<Vec<Encounter>, String> {
+    use rayon::prelude::*;
+    let per: Vec<Result<Vec<Encounter>, String>> = suite
+        .episodes(trials)
+        .par_iter()
+        .map(|&spec| {
+            let (world, _, _) = suite.build(spec, seed)?;
+            let path = &world.task.global_path;
+            let len: f64 = path.windows(2).map(|w| w[1].dist(w[0])).sum();
+            let track = world_track(&world, len / speed + 2.5, 0.05);
+            Ok(track_encounters(&track, path, speed, 0.5, relevance))
+        })
+        .collect();
+    let mut out = Vec::new();
+    for p in per {
+        out.extend(p?);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -259,53 +308,4 @@ mod tests {
         assert_eq!(h[1], 0.5);
         assert_eq!(h[9], 0.25);
     }
-}
-
-/// The obstacle track of a world instance from its start, every `dt` for `duration` seconds
-/// (the world's field is copied, so the world itself is untouched).
-pub fn world_track(world: &lflh_sim::world::World, duration: f64, dt: f64) -> Track {
-    let mut field = world.field.clone();
-    let n = (duration / dt).ceil() as usize + 1;
-    let mut frames = Vec::with_capacity(n);
-    for _ in 0..n {
-        let v = field.velocities();
-        frames.push(
-            field
-                .circles()
-                .iter()
-                .zip(v)
-                .map(|(c, v)| (c.center, c.radius, v))
-                .collect(),
-        );
-        field.step(dt);
-    }
-    Track { dt, frames }
-}
-
-/// The encounters of a nominal robot (global path at `speed`) over every episode of
-/// `suite` with `trials` trials and run seed `seed`.
-pub fn suite_encounters(
-    suite: &lflh_sim::suite::Suite,
-    trials: usize,
-    seed: u64,
-    speed: f64,
-    relevance: f64,
-) -> Result<Vec<Encounter>, String> {
-    use rayon::prelude::*;
-    let per: Vec<Result<Vec<Encounter>, String>> = suite
-        .episodes(trials)
-        .par_iter()
-        .map(|&spec| {
-            let (world, _, _) = suite.build(spec, seed)?;
-            let path = &world.task.global_path;
-            let len: f64 = path.windows(2).map(|w| w[1].dist(w[0])).sum();
-            let track = world_track(&world, len / speed + 2.5, 0.05);
-            Ok(track_encounters(&track, path, speed, 0.5, relevance))
-        })
-        .collect();
-    let mut out = Vec::new();
-    for p in per {
-        out.extend(p?);
-    }
-    Ok(out)
 }
