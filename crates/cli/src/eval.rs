@@ -107,6 +107,33 @@ pub struct EvalArgs {
     pub record: Option<PathBuf>,
 }
 
+impl EvalArgs {
+    /// The arguments that only name a suite (for commands that build one to look at it,
+    /// not to evaluate a planner): `straight`, one trial, run seed 0, quiet; change fields on
+    /// top as needed.
+    pub fn for_suite(suite: SuiteArg, worlds: Option<PathBuf>, config: Option<PathBuf>) -> Self {
+        EvalArgs {
+            suite,
+            worlds,
+            keyframes: None,
+            world_ids: None,
+            planner: "straight".into(),
+            shard: None,
+            recovery: None,
+            trials: None,
+            fields: 20,
+            seed: 0,
+            out: None,
+            jobs: None,
+            config,
+            resume: false,
+            max_episodes: None,
+            quiet: true,
+            record: None,
+        }
+    }
+}
+
 /// First line of `episodes.partial.jsonl`: what run the rows belong to.
 #[derive(Debug, Serialize, Deserialize, PartialEq)]
 struct PartialHeader {

@@ -21,7 +21,7 @@ use lflh_learn::halluc::broad::{Proposal, sample_proposed};
 use lflh_learn::halluc::data::Prepared;
 use lflh_learn::halluc::model::Kind;
 use lflh_learn::halluc::sample::{
-    ObstacleSet, Quality, SampleConfig, SampleCounts, model_draws, quality, sample,
+    ObstacleSet, Quality, SampleCounts, model_draws, quality, sample,
 };
 use lflh_learn::halluc::train::{HallucConfig, LossTerms, TrainError, Trainer};
 use serde::Deserialize;
@@ -755,8 +755,8 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
             &mut |n| bar.inc(n as u64),
         ),
         p => {
-            let chosen: Vec<Prepared> = data.iter().step_by(scfg.stride).cloned().collect();
             let draws = if p == Proposal::Critical {
+                let chosen: Vec<Prepared> = data.iter().step_by(scfg.stride).cloned().collect();
                 model_draws(
                     &model.model,
                     model.cfg.kind,
@@ -770,14 +770,10 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
                 Default::default()
             };
             let decoder = Decoder::new(model.cfg.decoder.clone());
-            let stride1 = SampleConfig {
-                stride: 1,
-                ..scfg.clone()
-            };
             let (sets, counts, r) = sample_proposed(
                 p,
-                &chosen,
-                &stride1,
+                &data,
+                &scfg,
                 &scfg.broad,
                 &decoder,
                 &|w, k| {
@@ -859,23 +855,9 @@ fn stats_cmd(a: &StatsArgs) -> Result<()> {
             _ => bail!("--suite {name}: expected dynabarn, dynabarn=DIR, dynagen, arena or field"),
         };
         let args = EvalArgs {
-            suite,
-            worlds: worlds.clone(),
-            keyframes: None,
-            world_ids: None,
-            planner: "straight".into(),
-            shard: None,
-            recovery: None,
             trials: Some(a.trials),
             fields: 60,
-            seed: 0,
-            out: None,
-            jobs: None,
-            config: a.config.clone(),
-            resume: false,
-            max_episodes: None,
-            quiet: true,
-            record: None,
+            ..EvalArgs::for_suite(suite, worlds.clone(), a.config.clone())
         };
         let s = build_suite(&args, &cfg)?;
         let label = match &worlds {

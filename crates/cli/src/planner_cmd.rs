@@ -10,7 +10,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use lflh_learn::Device;
 use lflh_learn::planner::bc::{DemoDataset, collect, demo_csv, parse_demo_csv};
 use lflh_learn::planner::data::{PlannerDataset, PointSource};
-use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory, NetSpec};
+use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory};
 use lflh_learn::planner::net::Method;
 use lflh_learn::planner::select::Validator;
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer, SelectOn};
@@ -337,14 +337,7 @@ fn train(a: &TrainArgs) -> Result<()> {
         // that succeeds most often on the validation suite.
         let success = match &validator {
             Some(v) => {
-                let d = &t.cfg.dataset;
-                let spec = NetSpec {
-                    history: d.history,
-                    scan_rate_hz: d.scan_rate_hz,
-                    clip: d.clip,
-                    beams: t.beams,
-                };
-                v.rates(t.net.fast(), spec)
+                v.rates(t.net.fast(), t.net_spec())
                     .map_err(|e| anyhow::anyhow!("closed-loop validation: {e}"))?
                     .success_rate
             }
@@ -515,7 +508,6 @@ pub fn learned_factory(method: &str, dir: &Path, cfg: &DeployConfig) -> Result<L
             t.cfg.method
         );
     }
-    let d = &t.cfg.dataset;
     Ok(LearnedFactory {
         name: format!(
             "{method}:{}{}",
@@ -525,12 +517,7 @@ pub fn learned_factory(method: &str, dir: &Path, cfg: &DeployConfig) -> Result<L
             if cfg.recovery { "" } else { ":no-recovery" }
         ),
         net: Arc::new(t.net.fast()),
-        spec: NetSpec {
-            history: d.history,
-            scan_rate_hz: d.scan_rate_hz,
-            clip: d.clip,
-            beams: t.beams,
-        },
+        spec: t.net_spec(),
         cfg: cfg.clone(),
     })
 }

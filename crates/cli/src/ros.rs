@@ -245,23 +245,10 @@ fn run_node_cmd(a: &RunArgs) -> Result<()> {
 fn run_sim_cmd(a: &SimArgs) -> Result<()> {
     let cfg = Config::from_arg(a.config.as_deref())?;
     let eval_args = EvalArgs {
-        suite: a.suite,
-        worlds: a.worlds.clone(),
-        keyframes: None,
-        world_ids: None,
-        planner: "straight".into(),
-        shard: None,
-        recovery: None,
         trials: Some(a.trial + 1),
         fields: (a.world.max(0) as usize + 1).max(20),
         seed: a.seed,
-        out: None,
-        jobs: None,
-        config: a.config.clone(),
-        resume: false,
-        max_episodes: None,
-        quiet: true,
-        record: None,
+        ..EvalArgs::for_suite(a.suite, a.worlds.clone(), a.config.clone())
     };
     let suite = build_suite(&eval_args, &cfg)?;
     let world = match a.suite {

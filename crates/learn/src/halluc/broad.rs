@@ -18,15 +18,18 @@
 //! obstacle's surface stays more than `reject_clearance` from the recorded robot at the same
 //! instant over the whole window (r₀ and the 106 label samples); (2) relevant, it comes
 //! within `relevance` of the robot at some instant; (3) consistent, the decoder's re-plan
-//! against the set is no further from the recorded plan than the no-obstacle re-plan plus
-//! `max_extra_rms` (RMS position error): the recorded manoeuvre is still what the convex
+//! against the set is no further from the recorded plan (RMS position error) than the
+//! no-obstacle re-plan plus `max_extra_rms` where the no-obstacle re-plan is within
+//! `explain_floor` of the recording, and no further than (1 − `min_explained`) times the
+//! no-obstacle error where it is not (so with `min_explained` = 0 a set may not make a
+//! curved plan's re-plan worse at all): the recorded manoeuvre is still what the convex
 //! planner would do among these obstacles. The decoder takes 30–60 µs per window, so tens
 //! of thousands of windows × tens of draws stay in seconds.
 
 use crate::decoder::{Decoder, Obstacle, Shape};
 use crate::halluc::data::{Prepared, centre_at, label_path, surface_clearance};
-use crate::halluc::sample::{ObstacleSet, SampleConfig, SampleCounts};
-use crate::recon::{ReconWeights, loss_and_grad};
+use crate::halluc::sample::{ObstacleSet, SampleConfig, SampleCounts, recon_with};
+use crate::recon::ReconWeights;
 use lflh_core::plan::{NUM_CONTROL_POINTS, SplineBasis, reference_time};
 use lflh_core::rng::{Rng, rng_for};
 use rand::RngExt;
@@ -79,10 +82,11 @@ pub struct BroadConfig {
     pub position_std: f64,
     /// An obstacle must come this close (surface to robot centre, same instant) (m).
     pub relevance: f64,
-    /// Largest RMS position error the set may add to the no-obstacle re-plan (m).
+    /// Largest RMS position error the set may add to the no-obstacle re-plan where that one
+    /// is within `explain_floor` of the recording (m).
     pub max_extra_rms: f64,
     /// Where the no-obstacle re-plan misses the recording by more than `explain_floor` (RMS,
-    /// m), the set must remove at least this share of that error (0 = consistency only).
+    /// m), the set must remove at least this share of that error (0: it may not add any).
     pub min_explained: f64,
     /// See `min_explained` (m).
     pub explain_floor: f64,
@@ -249,13 +253,12 @@ pub fn replan_rms(
     p: &Prepared,
     set: &[Obstacle],
 ) -> Option<f64> {
-    let sol = decoder.solve(&p.refs, set).ok()?;
     let w = ReconWeights {
         position: 1.0,
         speed: 0.0,
         yaw_rate: 0.0,
     };
-    let l = loss_and_grad(basis, &sol.control_points, &p.target, &w).0;
+    let l = recon_with(decoder, basis, &w, p, set)?;
     // The position term is ½Σ‖e‖².
     Some((2.0 * l.position / basis.times.len() as f64).sqrt())
 }
@@ -442,11 +445,7 @@ pub fn sample_proposed(
     let mut rejects = RejectCounts::default();
     for (s, c, r) in per {
         sets.extend(s);
-        counts.windows += c.windows;
-        counts.accepted += c.accepted;
-        counts.draws += c.draws;
-        counts.rejected += c.rejected;
-        counts.windows_short += c.windows_short;
+        counts.add(&c);
         rejects.collides += r.collides;
         rejects.irrelevant += r.irrelevant;
         rejects.inconsistent += r.inconsistent;

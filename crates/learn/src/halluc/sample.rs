@@ -85,6 +85,15 @@ pub struct SampleCounts {
 }
 
 impl SampleCounts {
+    /// Adds another run's counts (of other windows) to these.
+    pub fn add(&mut self, o: &SampleCounts) {
+        self.windows += o.windows;
+        self.accepted += o.accepted;
+        self.draws += o.draws;
+        self.rejected += o.rejected;
+        self.windows_short += o.windows_short;
+    }
+
     /// Fraction of draws that passed the clearance test.
     pub fn collision_free_fraction(&self) -> f64 {
         if self.draws == 0 {

@@ -140,6 +140,17 @@ pub struct PlannerTrainer {
 }
 
 impl PlannerTrainer {
+    /// What a deployed planner needs to know of this network's training.
+    pub fn net_spec(&self) -> crate::planner::deploy::NetSpec {
+        let d = &self.cfg.dataset;
+        crate::planner::deploy::NetSpec {
+            history: d.history,
+            scan_rate_hz: d.scan_rate_hz,
+            clip: d.clip,
+            beams: self.beams,
+        }
+    }
+
     /// A new run on `device` (an autodiff device for training).
     pub fn new(cfg: PlannerTrainConfig, beams: usize, device: Device) -> Self {
         let net = PlannerNet::seeded_with(cfg.method, beams, cfg.arch(), cfg.seed, &device);
