@@ -555,6 +555,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
                 v: [0.3, -0.4],
                 shape: lflh_learn::decoder::Shape::Circle(0.5),
             }],
+            goal: None,
         })
         .collect();
     let (data, _) = PlannerDataset::new(rec, sets, DatasetConfig::default(), LidarSpec::default())

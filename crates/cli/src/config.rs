@@ -142,6 +142,8 @@ impl Config {
     pub fn validate(&self) -> Result<()> {
         self.recording.validate(&self.sim.robot)?;
         self.hallucinate.validate().map_err(anyhow::Error::msg)?;
+        self.planner_train.validate().map_err(anyhow::Error::msg)?;
+        self.sample.broad.validate().map_err(anyhow::Error::msg)?;
         self.sim.step_ratios().map_err(anyhow::Error::msg)?;
         let r = &self.sim.robot;
         for (name, v) in [

@@ -148,9 +148,11 @@ pub struct SampleArgs {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Where obstacles come from: `model` (the model's draws, the paper's), `critical` (the
-    /// model's critical point with a broadly drawn velocity, decoder-checked) or `broad`
-    /// (no model: critical points near the straight line, decoder-checked) [default:
-    /// sample.proposal, model].
+    /// model's critical point with a broadly drawn velocity), `broad` (no model: critical
+    /// points near the straight line), `counterfactual` (obstacles that would hit a
+    /// straight full-speed motion but miss the recorded one) or `detour` (the same for a
+    /// goal of the set's own, turned from the straight line); all but `model` are
+    /// decoder-checked [default: sample.proposal, counterfactual; the paper preset: model].
     #[arg(long, value_name = "P")]
     pub proposal: Option<lflh_learn::halluc::broad::Proposal>,
     /// Output CSV [default: <model>/samples.csv]; the metrics go beside it (.json).
@@ -587,12 +589,16 @@ pub fn load_model(dir: &Path, device: Device) -> Result<Trainer> {
 }
 
 /// The header of the obstacle-set CSV.
-pub const SETS_HEADER: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b";
+pub const SETS_HEADER: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b,goal_x,goal_y";
+
+/// The header of obstacle-set files written before sets carried a goal (still read).
+pub const SETS_HEADER_V1: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b";
 
 /// Obstacle sets as CSV: one row per obstacle; `window` is the index of the window's t = 0
 /// sample in the recording and `t` its time; positions are in the body frame at t = 0 and
 /// the centre at time τ after it is (x0 + vx·τ, y0 + vy·τ); a, b are the semi-axes (both the
-/// radius for circles).
+/// radius for circles); goal_x, goal_y are the set's own local goal (a unit vector in the
+/// same frame, repeated on each of its rows), empty where the data set's goal mode decides.
 pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
     let mut s = String::from(SETS_HEADER);
     s.push('\n');
@@ -602,9 +608,13 @@ pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
                 Shape::Circle(r) => (r, r),
                 Shape::Ellipse([a, b]) => (a, b),
             };
+            let goal = set
+                .goal
+                .map(|g| format!("{:.6},{:.6}", g[0], g[1]))
+                .unwrap_or_else(|| ",".into());
             let _ = writeln!(
                 s,
-                "{},{:.2},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+                "{},{:.2},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{goal}",
                 set.window,
                 times.get(set.window).copied().unwrap_or(f64::NAN),
                 set.sample,
@@ -624,13 +634,14 @@ pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
 /// Reads obstacle sets written by [`sets_csv`]; errors name the file and line.
 pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
     let mut lines = text.lines().enumerate();
-    match lines.next() {
-        Some((_, h)) if h.trim() == SETS_HEADER => {}
+    let fields = match lines.next() {
+        Some((_, h)) if h.trim() == SETS_HEADER => 12,
+        Some((_, h)) if h.trim() == SETS_HEADER_V1 => 10,
         _ => bail!(
             "{}: not an obstacle-set file (the first line must be `{SETS_HEADER}`)",
             path.display()
         ),
-    }
+    };
     let mut sets: Vec<ObstacleSet> = Vec::new();
     for (n, line) in lines {
         if line.trim().is_empty() {
@@ -639,8 +650,8 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
         let f: Vec<&str> = line.split(',').collect();
         let bad =
             |what: &str| anyhow::anyhow!("{} line {}: {what}: `{line}`", path.display(), n + 1);
-        if f.len() != 10 {
-            return Err(bad("expected 10 fields"));
+        if f.len() != fields {
+            return Err(bad(&format!("expected {fields} fields")));
         }
         let int = |i: usize| {
             f[i].trim()
@@ -659,6 +670,16 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
         if !(a > 0.0 && b > 0.0) {
             return Err(bad("sizes must be positive"));
         }
+        let goal = if fields == 12 && !(f[10].trim().is_empty() && f[11].trim().is_empty()) {
+            let g = [num(10)?, num(11)?];
+            let n = g[0].hypot(g[1]);
+            if !(0.5..=1.5).contains(&n) {
+                return Err(bad("the goal must be a unit vector"));
+            }
+            Some([g[0] / n, g[1] / n])
+        } else {
+            None
+        };
         let o = Obstacle {
             p0: [num(4)?, num(5)?],
             v: [num(6)?, num(7)?],
@@ -670,6 +691,9 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
         };
         match sets.last_mut() {
             Some(s) if s.window == window && s.sample == sample => {
+                if s.goal != goal {
+                    return Err(bad("the rows of a set must share its goal"));
+                }
                 if obstacle != s.obstacles.len() {
                     return Err(bad("obstacles of a set must be numbered 0, 1, … in order"));
                 }
@@ -683,6 +707,7 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
                     window,
                     sample,
                     obstacles: vec![o],
+                    goal,
                 });
             }
         }

@@ -8,7 +8,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use lflh_learn::Device;
-use lflh_learn::planner::bc::{DemoDataset, collect, demo_csv, parse_demo_csv};
+use lflh_learn::planner::bc::{DemoDataset, Student, collect, demo_csv, parse_demo_csv};
 use lflh_learn::planner::data::{PlannerDataset, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory};
 use lflh_learn::planner::net::Method;
@@ -66,6 +66,13 @@ pub struct ExpertDataArgs {
     /// TOML config (sections [field], [planners.expert], [sim]).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// DAgger: a trained BC planner (training or checkpoint directory) drives, with the safety
+    /// layer off, while the expert labels every point with its own command.
+    #[arg(long, value_name = "DIR")]
+    pub student: Option<PathBuf>,
+    /// With --student: share of control steps at which the expert's command is applied.
+    #[arg(long, default_value_t = 0.0)]
+    pub beta: f64,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -212,7 +219,7 @@ fn train(a: &TrainArgs) -> Result<()> {
             SelectArg::Dynagen => SelectOn::Dynagen,
         };
     }
-    cfg.dataset.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate().map_err(anyhow::Error::msg)?;
     let data: Box<dyn PointSource> = if cfg.method == Method::Bc {
         let text = std::fs::read_to_string(&a.demos).with_context(|| {
             format!(
@@ -405,6 +412,20 @@ fn expert_data(a: &ExpertDataArgs) -> Result<()> {
         .expect("valid template")
         .progress_chars("=> "),
     );
+    let student = match &a.student {
+        Some(dir) => {
+            let deploy = DeployConfig {
+                recovery: false,
+                ..cfg.planners.learned.clone()
+            };
+            Some(learned_factory("bc", dir, &deploy)?)
+        }
+        None => None,
+    };
+    let student = student.as_ref().map(|f| Student {
+        factory: f,
+        beta: a.beta,
+    });
     let start = Instant::now();
     let (points, rep) = collect(
         a.hours * 3600.0,
@@ -414,13 +435,19 @@ fn expert_data(a: &ExpertDataArgs) -> Result<()> {
         &cfg.planners.expert,
         &cfg.sim,
         cfg.planners.learned.goal_distance,
+        student.as_ref(),
         &mut |f| bar.set_position((f * 1000.0) as u64),
     )
     .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
     write_atomic(&a.out, demo_csv(&points).as_bytes())?;
     println!(
-        "expert: {} episodes, {:.2} simulated hours in {:.0} s; success {:.3}, collision {:.3}; {} demonstration points",
+        "{}: {} episodes, {:.2} simulated hours in {:.0} s; success {:.3}, collision {:.3}; {} demonstration points",
+        if student.is_some() {
+            "student under the expert's labels"
+        } else {
+            "expert"
+        },
         rep.episodes,
         rep.seconds / 3600.0,
         start.elapsed().as_secs_f64(),
@@ -440,7 +467,8 @@ fn export(a: &ExportArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| a.model.join("planner.onnx"));
     let d = &t.cfg.dataset;
-    let bytes = lflh_learn::planner::onnx::export(&t.net.fast(), d.history, t.beams, d.clip as f32);
+    let bytes = lflh_learn::planner::onnx::export(&t.net.fast(), d.history, t.beams, d.clip as f32)
+        .with_context(|| format!("cannot export {}", a.model.display()))?;
     write_atomic(&out, &bytes)?;
     let weights = std::fs::read(ckpt.join("model.safetensors"))
         .with_context(|| format!("cannot read {}", ckpt.join("model.safetensors").display()))?;

@@ -463,6 +463,8 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             seed: r.seed,
             out: demos.clone(),
             config: r.config.clone(),
+            student: None,
+            beta: 0.0,
             quiet: false,
         };
         run.stage("expert-data", &a, &[], std::slice::from_ref(&demos), || {

@@ -22,6 +22,7 @@ fn demonstrations_render_what_the_simulator_saw() {
         &ExpertConfig::default(),
         &sim,
         2.5,
+        None,
         &mut |_| {},
     )
     .unwrap();
@@ -96,4 +97,112 @@ fn demonstrations_render_what_the_simulator_saw() {
     let (train, val) = ds.split();
     assert!(!train.is_empty() && !val.is_empty());
     assert!(train.iter().all(|i| !val.contains(i)));
+}
+
+#[test]
+fn with_a_student_the_student_drives_and_the_expert_labels() {
+    use lflh_learn::planner::bc::Student;
+    use lflh_planners::FnFactory;
+    use lflh_planners::straight::{StraightConfig, StraightPlanner};
+    let fields = RandomFieldConfig::default();
+    let global = GlobalPlannerConfig::default();
+    let sim = SimConfig::default();
+    let expert = ExpertConfig::default();
+    let run = |student: Option<&Student<'_>>| {
+        collect(
+            20.0,
+            6,
+            &fields,
+            &global,
+            &expert,
+            &sim,
+            2.5,
+            student,
+            &mut |_| {},
+        )
+        .unwrap()
+        .0
+    };
+    let alone = run(None);
+    let straight = FnFactory::new("straight", || {
+        Box::new(StraightPlanner::new(StraightConfig::default()))
+            as Box<dyn lflh_planners::LocalPlanner>
+    });
+    // β = 1: the expert drives every step, so the data are the expert's own.
+    let all_expert = run(Some(&Student {
+        factory: &straight,
+        beta: 1.0,
+    }));
+    assert_eq!(all_expert, alone);
+    // β = 0: the straight planner drives and the expert only labels. Independent truth: the
+    // driving does not depend on the labeller, so a different expert gives the same poses and
+    // other labels.
+    let dagger = run(Some(&Student {
+        factory: &straight,
+        beta: 0.0,
+    }));
+    let other = ExpertConfig {
+        v_max: 0.5,
+        ..expert.clone()
+    };
+    let relabelled = collect(
+        20.0,
+        6,
+        &fields,
+        &global,
+        &other,
+        &sim,
+        2.5,
+        Some(&Student {
+            factory: &straight,
+            beta: 0.0,
+        }),
+        &mut |_| {},
+    )
+    .unwrap()
+    .0;
+    assert!(dagger.len() > 50);
+    assert_eq!(dagger.len(), relabelled.len());
+    for (a, b) in dagger.iter().zip(&relabelled) {
+        assert_eq!((a.times, a.poses, a.goal), (b.times, b.poses, b.goal));
+        assert!(b.cmd.v <= 0.5 + 1e-9);
+    }
+    assert!(
+        dagger.iter().any(|p| p.cmd.v > 0.6),
+        "labels from the expert"
+    );
+    // And the student's path is not the expert's.
+    assert_ne!(
+        dagger.iter().map(|p| p.poses[9]).collect::<Vec<_>>(),
+        alone.iter().map(|p| p.poses[9]).collect::<Vec<_>>()
+    );
+    assert!(
+        bad_input_is_refused(&fields, &global, &expert, &sim, &straight),
+        "β outside [0, 1] must be refused"
+    );
+}
+
+fn bad_input_is_refused(
+    fields: &RandomFieldConfig,
+    global: &GlobalPlannerConfig,
+    expert: &ExpertConfig,
+    sim: &SimConfig,
+    f: &dyn lflh_planners::PlannerFactory,
+) -> bool {
+    let st = lflh_learn::planner::bc::Student {
+        factory: f,
+        beta: 1.5,
+    };
+    collect(
+        5.0,
+        1,
+        fields,
+        global,
+        expert,
+        sim,
+        2.5,
+        Some(&st),
+        &mut |_| {},
+    )
+    .is_err_and(|e| e.contains("β"))
 }

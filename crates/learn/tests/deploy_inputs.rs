@@ -60,6 +60,7 @@ fn deployment_feeds_the_network_what_training_fed_it() {
         &expert,
         &sim,
         2.5,
+        None,
         &mut |_| {},
     )
     .unwrap();

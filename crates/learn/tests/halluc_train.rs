@@ -204,14 +204,21 @@ fn short_training_beats_the_no_obstacle_baseline() {
 #[test]
 fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
     use lflh_learn::decoder::DecoderParams;
-    use lflh_learn::halluc::broad::{BroadConfig, Proposal, hits_default, sample_proposed};
+    use lflh_learn::halluc::broad::{
+        BroadConfig, Proposal, chord_direction, hits_default, sample_proposed,
+    };
     let d = data(30.0, 4);
     let decoder = Decoder::new(DecoderParams::default());
     let scfg = SampleConfig {
         stride: 4,
         ..SampleConfig::default()
     };
-    let cfg = BroadConfig::default();
+    let plain = BroadConfig::default();
+    let mirror = BroadConfig {
+        block_mirror: true,
+        obstacles: 2,
+        ..plain.clone()
+    };
     let label = |p: &Prepared| -> Vec<(f64, [f64; 2])> {
         let mut v = vec![(reference_time(0), p.refs[0])];
         v.extend(
@@ -223,13 +230,18 @@ fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
         );
         v
     };
-    for proposal in [Proposal::Broad, Proposal::Counterfactual] {
+    for (proposal, cfg) in [
+        (Proposal::Broad, &plain),
+        (Proposal::Counterfactual, &plain),
+        (Proposal::Detour, &plain),
+        (Proposal::Detour, &mirror),
+    ] {
         let run = || {
             sample_proposed(
                 proposal,
                 &d,
                 &scfg,
-                &cfg,
+                cfg,
                 &decoder,
                 &|_, _| Vec::new(),
                 &|_| {},
@@ -284,9 +296,57 @@ fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
                 (2.0 * l.position / 106.0).sqrt()
             };
             assert!(rms(&s.obstacles) <= rms(&[]) + cfg.max_extra_rms + 1e-9);
-            if hits_default(&cfg, p, &s.obstacles[0]) {
+            let chord = chord_direction(p);
+            let dir = match s.goal {
+                Some(g) => {
+                    assert_eq!(proposal, Proposal::Detour, "only detour sets carry a goal");
+                    assert!((g[0].hypot(g[1]) - 1.0).abs() < 1e-9);
+                    // Within ±detour_deg of the chord r₀ → r₁₆.
+                    let turn = (chord[0] * g[1] - chord[1] * g[0])
+                        .atan2(chord[0] * g[0] + chord[1] * g[1]);
+                    assert!(turn.abs() <= cfg.detour_deg.to_radians() + 1e-9);
+                    g
+                }
+                None => chord,
+            };
+            // Brute force: the default motion along `dir` at full speed, every 0.02 s.
+            let o = &s.obstacles[0];
+            let hit = (0..106).any(|k| {
+                let t = k as f64 * 0.02;
+                let q = [
+                    dir[0] * cfg.default_speed * t,
+                    dir[1] * cfg.default_speed * t,
+                ];
+                let c = [o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t];
+                (q[0] - c[0]).hypot(q[1] - c[1]) <= 0.5
+            });
+            assert_eq!(hit, hits_default(cfg, dir, o));
+            if s.goal.is_some() {
+                assert!(hit, "a detour set must block the way to its goal");
+                if cfg.block_mirror {
+                    // The second obstacle blocks the recorded motion mirrored across the
+                    // goal's line: brute force over the label instants.
+                    let m = &s.obstacles[1];
+                    let blocked = label(p).iter().skip(1).any(|&(t, q)| {
+                        let a = 2.0 * (q[0] * dir[0] + q[1] * dir[1]);
+                        let r = [a * dir[0] - q[0], a * dir[1] - q[1]];
+                        let c = [m.p0[0] + m.v[0] * t, m.p0[1] + m.v[1] * t];
+                        (r[0] - c[0]).hypot(r[1] - c[1]) <= 0.5
+                    });
+                    assert!(blocked, "the mirrored motion is free");
+                }
+            }
+            if hit {
                 hitting += 1;
             }
+        }
+        if proposal == Proposal::Detour {
+            let with_goal = sets.iter().filter(|s| s.goal.is_some()).count();
+            assert!(
+                with_goal * 4 > sets.len() && with_goal < sets.len(),
+                "{with_goal} of {} detour sets carry a goal",
+                sets.len()
+            );
         }
         // Broad draws are fast about half the time. Counterfactual sets that would have hit
         // the robot driving straight at full speed are a large share (neutral draws, 15 %,
@@ -297,7 +357,7 @@ fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
             "{proposal:?}: {fast} fast of {}",
             sets.len()
         );
-        if proposal == Proposal::Counterfactual {
+        if proposal != Proposal::Broad {
             assert!(
                 hitting * 3 > sets.len(),
                 "{hitting} of {} hit the default",

@@ -38,8 +38,23 @@ fn onnx_export_matches_the_rust_network() {
     let pooled = Arch {
         goal_at_input: true,
         pool: 8,
+        ..Arch::default()
+    };
+    let patches = Arch {
+        encoder: lflh_learn::planner::net::Encoder::Patches,
+        pool: 8,
+        ..Arch::default()
     };
     for (method, l, arch) in [
+        (Method::DynaLflh, 5usize, patches),
+        (
+            Method::Lflh,
+            1,
+            Arch {
+                history: 1,
+                ..patches
+            },
+        ),
         (Method::DynaLflh, 5usize, Arch::default()),
         (Method::DynaLflh, 1, Arch::default()),
         (Method::Lflh, 1, Arch::default()),
@@ -54,7 +69,7 @@ fn onnx_export_matches_the_rust_network() {
         ),
     ] {
         let fast = PlannerNet::seeded_with(method, 720, arch, 17, &device).fast();
-        let bytes = export(&fast, l, 720, 5.0);
+        let bytes = export(&fast, l, 720, 5.0).unwrap();
         let model = dir.path().join(format!(
             "{method:?}-{l}-{}-{}.onnx",
             arch.pool, arch.goal_at_input
@@ -111,4 +126,16 @@ fn onnx_export_matches_the_rust_network() {
             }
         }
     }
+}
+
+#[test]
+fn the_categorical_head_is_refused_with_a_reason() {
+    let device = Device::default();
+    let arch = Arch {
+        bins: [6, 13],
+        ..Arch::default()
+    };
+    let fast = PlannerNet::seeded_with(Method::DynaLflh, 720, arch, 17, &device).fast();
+    let e = export(&fast, 5, 720, 5.0).unwrap_err().to_string();
+    assert!(e.contains("categorical head (6 × 13 bins)"), "{e}");
 }

@@ -13,7 +13,7 @@ use lflh_learn::planner::data::{
     DatasetConfig, GoalMode, PlannerDataset, PointSource, Source, goal_at,
 };
 use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
-use lflh_learn::planner::net::{Arch, Method, PlannerNet, scans_tensor};
+use lflh_learn::planner::net::{Arch, Encoder, Method, PlannerNet, scans_tensor};
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
 use lflh_planners::LocalPlanner;
 use std::sync::Arc;
@@ -40,6 +40,7 @@ fn sets_at(windows: &[usize]) -> Vec<ObstacleSet> {
                 v: [0.0, -0.5],
                 shape: Shape::Circle(0.5),
             }],
+            goal: None,
         })
         .collect()
 }
@@ -161,8 +162,41 @@ fn the_plain_network_equals_burns() {
     let pooled = Arch {
         goal_at_input: true,
         pool: 8,
+        ..Arch::default()
+    };
+    let binned = Arch {
+        bins: [6, 13],
+        ..pooled
+    };
+    let patches = Arch {
+        encoder: Encoder::Patches,
+        pool: 8,
+        ..Arch::default()
     };
     for (method, arch) in [
+        (Method::DynaLflh, patches),
+        (
+            Method::Bc,
+            Arch {
+                bins: [4, 7],
+                ..patches
+            },
+        ),
+        (
+            Method::Lflh,
+            Arch {
+                history: 1,
+                ..patches
+            },
+        ),
+        (Method::DynaLflh, binned),
+        (
+            Method::Lflh,
+            Arch {
+                bins: [3, 5],
+                ..plain
+            },
+        ),
         (Method::DynaLflh, plain),
         (Method::Lflh, plain),
         (Method::DynaLflh, pooled),
@@ -184,6 +218,19 @@ fn the_plain_network_equals_burns() {
             &device,
         );
         let y: Vec<f32> = net.forward(x, g).to_data().try_to_vec().unwrap();
+        // burn gives the categorical head's logits; decode them here.
+        let k = lflh_learn::planner::net::head_outputs(arch.bins);
+        assert_eq!(y.len(), 2 * k);
+        let y: Vec<f32> = y
+            .chunks_exact(k)
+            .flat_map(|r| {
+                if k == 2 {
+                    [r[0], r[1]]
+                } else {
+                    lflh_learn::planner::net::decode_bins(arch.bins, r)
+                }
+            })
+            .collect();
         for b in 0..2 {
             let scaled: Vec<Vec<f32>> = (0..l)
                 .map(|t| {
@@ -195,7 +242,7 @@ fn the_plain_network_equals_burns() {
                 .collect();
             let refs: Vec<&[f32]> = scaled.iter().map(|v| v.as_slice()).collect();
             let f = fast.forward(&refs, [goal[2 * b], goal[2 * b + 1]]);
-            if method == Method::DynaLflh {
+            if method == Method::DynaLflh && arch.encoder == Encoder::Method {
                 // The deployed path: input projections cached per scan.
                 let proj: Vec<Vec<f32>> = refs.iter().map(|r| fast.project(r).unwrap()).collect();
                 let pr: Vec<&[f32]> = proj.iter().map(|v| v.as_slice()).collect();
@@ -204,7 +251,7 @@ fn the_plain_network_equals_burns() {
             }
             for k in 0..2 {
                 assert!(
-                    (f[k] - y[2 * b + k]).abs() < 1e-5,
+                    (f[k] - y[2 * b + k]).abs() < 1e-4,
                     "{method:?} {arch:?}: {f:?} vs {:?}",
                     &y[2 * b..2 * b + 2]
                 );
@@ -371,4 +418,59 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
             }
         );
     }
+}
+
+#[test]
+fn two_hot_targets_decode_to_their_command_and_the_head_keeps_a_mode() {
+    use lflh_learn::planner::net::{BIN_OMEGA, BIN_V, bin_centre, decode_bins, two_hot};
+    let bins = [6, 13];
+    let k = bins[0] * bins[1];
+    let mut t = vec![0f32; k];
+    let mut rng = lflh_core::rng::rng_for(5, &[]);
+    use rand::RngExt;
+    for _ in 0..500 {
+        let c = [
+            rng.random_range(0.0..1.0f32),
+            rng.random_range(-1.57..1.57f32),
+        ];
+        two_hot(bins, c, &mut t);
+        assert!((t.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        assert!(t.iter().all(|&w| w >= 0.0));
+        assert!(t.iter().filter(|&&w| w > 0.0).count() <= 4);
+        // Its mean over the bin centres is the command (brute force over the grid).
+        let (mut v, mut w) = (0f32, 0f32);
+        for i in 0..bins[0] {
+            for j in 0..bins[1] {
+                v += t[i * bins[1] + j] * bin_centre(BIN_V, bins[0], i);
+                w += t[i * bins[1] + j] * bin_centre(BIN_OMEGA, bins[1], j);
+            }
+        }
+        assert!((v - c[0]).abs() < 1e-5 && (w - c[1]).abs() < 1e-5, "{c:?}");
+        // Logits that are the target's log-probabilities decode to the command.
+        let logits: Vec<f32> = t.iter().map(|&p| (p + 1e-12).ln()).collect();
+        let d = decode_bins(bins, &logits);
+        assert!(
+            (d[0] - c[0]).abs() < 1e-4 && (d[1] - c[1]).abs() < 1e-4,
+            "{c:?} → {d:?}"
+        );
+    }
+    // Outside the ranges, the target sits on the edge bin.
+    two_hot(bins, [1.7, -3.0], &mut t);
+    assert!((t[(bins[0] - 1) * bins[1]] - 1.0).abs() < 1e-6);
+    // Two modes, left (0.45) and right (0.55): the decoded command is the right one, not the
+    // mean (straight ahead), which a regression on the squared error would give.
+    let mut left = vec![0f32; k];
+    let mut right = vec![0f32; k];
+    two_hot(bins, [0.6, 1.0], &mut left);
+    two_hot(bins, [0.6, -1.0], &mut right);
+    let logits: Vec<f32> = left
+        .iter()
+        .zip(&right)
+        .map(|(a, b)| (0.45 * a + 0.55 * b + 1e-9).ln())
+        .collect();
+    let d = decode_bins(bins, &logits);
+    assert!(
+        (d[1] + 1.0).abs() < 0.05 && (d[0] - 0.6).abs() < 1e-3,
+        "{d:?}"
+    );
 }

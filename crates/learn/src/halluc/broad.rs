@@ -53,6 +53,14 @@ pub enum Proposal {
     /// recorded motion, so the recorded deviation (turning, slowing) is what avoids it; a
     /// share `neutral_share` of the draws are broad ones (consistent, hitting nothing).
     Counterfactual,
+    /// Counterfactual obstacles for a goal of the set's own: the goal is the direction
+    /// r₀ → r₁₆ turned by an angle uniform in ±`detour_deg`, the obstacle would hit the robot
+    /// had it driven straight at full speed towards that goal, and misses the recorded
+    /// motion. The set carries its goal, and the planner is trained with it, so the network
+    /// sees a goal that is blocked and the recorded motion that goes round the obstacle
+    /// (as at deployment, where the goal lies on the global path and not on the recorded
+    /// avoidance). Neutral draws keep the data set's goal.
+    Detour,
 }
 
 impl std::str::FromStr for Proposal {
@@ -63,8 +71,9 @@ impl std::str::FromStr for Proposal {
             "critical" => Ok(Proposal::Critical),
             "broad" => Ok(Proposal::Broad),
             "counterfactual" => Ok(Proposal::Counterfactual),
+            "detour" => Ok(Proposal::Detour),
             _ => Err(format!(
-                "unknown proposal {s:?} (expected model, critical, broad or counterfactual)"
+                "unknown proposal {s:?} (expected model, critical, broad, counterfactual or detour)"
             )),
         }
     }
@@ -97,6 +106,12 @@ pub struct BroadConfig {
     /// Share of counterfactual *draws* made as broad ones instead (they pass the tests more
     /// often: with 0.15, about half of the kept sets are such neutral ones).
     pub neutral_share: f64,
+    /// Largest turn of the detour proposal's goal from r₀ → r₁₆ (degrees, uniform in ±).
+    pub detour_deg: f64,
+    /// Counterfactual and detour sets: the second obstacle must also block the recorded
+    /// motion's mirror image across the default motion's line (the other way round the first
+    /// obstacle), so that the recorded side is the one way past (needs `obstacles` ≥ 2).
+    pub block_mirror: bool,
     /// Obstacles per set for the broad proposal (the critical one takes the model's).
     pub obstacles: usize,
     /// Their radius (m).
@@ -116,6 +131,8 @@ impl Default for BroadConfig {
             default_speed: 1.0,
             default_std: 0.3,
             neutral_share: 0.15,
+            detour_deg: 45.0,
+            block_mirror: false,
             obstacles: 1,
             radius: 0.5,
         }
@@ -137,13 +154,16 @@ impl BroadConfig {
             && self.default_speed > 0.0
             && self.default_std >= 0.0
             && (0.0..=1.0).contains(&self.neutral_share)
+            && (0.0..=180.0).contains(&self.detour_deg)
+            && (!self.block_mirror || self.obstacles >= 2)
             && self.radius > 0.0
             && (1..=20).contains(&self.obstacles);
         if ok {
             Ok(())
         } else {
             Err("sample.broad: speed and critical_time must be [low, high] with 0 ≤ low ≤ high, \
-                 position_std, max_extra_rms and explain_floor ≥ 0, min_explained in [0, 1), relevance and radius > 0, obstacles 1 … 20"
+                 position_std, max_extra_rms and explain_floor ≥ 0, min_explained in [0, 1), relevance, default_speed and radius > 0, \
+                 default_std ≥ 0, neutral_share in [0, 1], detour_deg in [0, 180], obstacles 1 … 20 (≥ 2 with block_mirror)"
                 .into())
         }
     }
@@ -203,40 +223,89 @@ fn broad_obstacle(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> Obstacle {
     through(point, t, broad_velocity(cfg, rng), cfg.radius)
 }
 
-/// The counterfactual default motion at `t`: from the origin (the robot at t = 0) at
-/// `default_speed` towards the window's end r₁₆.
-fn default_position(cfg: &BroadConfig, p: &Prepared, t: f64) -> [f64; 2] {
+/// The unit vector from the robot at t = 0 towards the window's end r₁₆ (ahead if r₁₆ is
+/// at the robot).
+pub fn chord_direction(p: &Prepared) -> [f64; 2] {
     let b = p.refs[NUM_CONTROL_POINTS - 1];
     let n = b[0].hypot(b[1]);
-    let d = if n > 1e-6 {
+    if n > 1e-6 {
         [b[0] / n, b[1] / n]
     } else {
         [1.0, 0.0]
-    };
+    }
+}
+
+/// The counterfactual default motion at `t`: from the origin (the robot at t = 0) at
+/// `default_speed` along the unit vector `d`.
+fn default_position(cfg: &BroadConfig, d: [f64; 2], t: f64) -> [f64; 2] {
     [d[0] * cfg.default_speed * t, d[1] * cfg.default_speed * t]
 }
 
-/// The counterfactual proposal's obstacle: on the default motion at a random instant, with a
-/// broad velocity.
-fn counterfactual_obstacle(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> Obstacle {
+/// The detour proposal's goal: the chord direction turned by an angle uniform in
+/// ±`detour_deg`.
+fn detour_goal(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> [f64; 2] {
+    let [x, y] = chord_direction(p);
+    let m = cfg.detour_deg.to_radians();
+    let a = if m > 0.0 {
+        rng.random_range(-m..=m)
+    } else {
+        0.0
+    };
+    let (s, c) = a.sin_cos();
+    [x * c - y * s, x * s + y * c]
+}
+
+/// The counterfactual proposal's obstacle: on the default motion along `d` at a random
+/// instant, with a broad velocity.
+fn counterfactual_obstacle(cfg: &BroadConfig, d: [f64; 2], rng: &mut Rng) -> Obstacle {
     let [lo, hi] = cfg.critical_time;
     let t = if hi > lo {
         rng.random_range(lo..=hi)
     } else {
         lo
     };
-    let c = default_position(cfg, p, t);
+    let c = default_position(cfg, d, t);
     let nx: f64 = StandardNormal.sample(rng);
     let ny: f64 = StandardNormal.sample(rng);
     let point = [c[0] + cfg.default_std * nx, c[1] + cfg.default_std * ny];
     through(point, t, broad_velocity(cfg, rng), cfg.radius)
 }
 
-/// Whether `o` touches the default motion at some instant of the window (0 … 2.1 s).
-pub fn hits_default(cfg: &BroadConfig, p: &Prepared, o: &Obstacle) -> bool {
+/// The recorded motion's label path mirrored across the line through the origin along `d`.
+fn mirrored_path(p: &Prepared, d: [f64; 2]) -> impl Iterator<Item = (f64, [f64; 2])> + '_ {
+    label_path(p).map(move |(t, q)| {
+        let a = 2.0 * (q[0] * d[0] + q[1] * d[1]);
+        (t, [a * d[0] - q[0], a * d[1] - q[1]])
+    })
+}
+
+/// An obstacle on the mirrored recorded motion at a random instant, with a broad velocity.
+fn mirror_obstacle(cfg: &BroadConfig, p: &Prepared, d: [f64; 2], rng: &mut Rng) -> Obstacle {
+    let [lo, hi] = cfg.critical_time;
+    let t = if hi > lo {
+        rng.random_range(lo..=hi)
+    } else {
+        lo
+    };
+    let k = ((t / 0.02).round() as usize).min(p.target.pos.len().saturating_sub(1));
+    let (t, c) = mirrored_path(p, d).nth(k).unwrap_or((0.0, [0.0, 0.0]));
+    let nx: f64 = StandardNormal.sample(rng);
+    let ny: f64 = StandardNormal.sample(rng);
+    let point = [c[0] + cfg.default_std * nx, c[1] + cfg.default_std * ny];
+    through(point, t, broad_velocity(cfg, rng), cfg.radius)
+}
+
+/// Whether `o` touches the recorded motion's mirror image across the line along `d`.
+pub fn hits_mirror(p: &Prepared, d: [f64; 2], o: &Obstacle) -> bool {
+    surface_clearance(o, mirrored_path(p, d)) <= 0.0
+}
+
+/// Whether `o` touches the default motion along `d` at some instant of the window
+/// (0 … 2.1 s).
+pub fn hits_default(cfg: &BroadConfig, d: [f64; 2], o: &Obstacle) -> bool {
     let path = (0..106).map(|k| {
         let t = k as f64 * 0.02;
-        (t, default_position(cfg, p, t))
+        (t, default_position(cfg, d, t))
     });
     surface_clearance(o, path) <= 0.0
 }
@@ -370,18 +439,29 @@ pub fn sample_proposed(
                             break;
                         }
                         let mut rng = rng_for(scfg.seed, &[23, p.index as u64, k as u64]);
-                        // Counterfactual sets: the first obstacle matters, unless this set
-                        // is one of the neutral share.
-                        let neutral = proposal == Proposal::Counterfactual
-                            && rng.random_bool(cfg.neutral_share);
+                        // Counterfactual and detour sets: the first obstacle matters, unless
+                        // this set is one of the neutral share.
+                        let matters =
+                            matches!(proposal, Proposal::Counterfactual | Proposal::Detour);
+                        let neutral = matters && rng.random_bool(cfg.neutral_share);
+                        // The direction the no-avoidance motion would take, and the goal the
+                        // set carries (detour sets only).
+                        let (dir, goal) = if proposal == Proposal::Detour && !neutral {
+                            let g = detour_goal(cfg, p, &mut rng);
+                            (g, Some(g))
+                        } else {
+                            (chord_direction(p), None)
+                        };
                         let set: Vec<Obstacle> = match proposal {
                             Proposal::Broad => (0..cfg.obstacles)
                                 .map(|_| broad_obstacle(cfg, p, &mut rng))
                                 .collect(),
-                            Proposal::Counterfactual => (0..cfg.obstacles)
+                            Proposal::Counterfactual | Proposal::Detour => (0..cfg.obstacles)
                                 .map(|i| {
                                     if i == 0 && !neutral {
-                                        counterfactual_obstacle(cfg, p, &mut rng)
+                                        counterfactual_obstacle(cfg, dir, &mut rng)
+                                    } else if i == 1 && !neutral && cfg.block_mirror {
+                                        mirror_obstacle(cfg, p, dir, &mut rng)
                                     } else {
                                         broad_obstacle(cfg, p, &mut rng)
                                     }
@@ -408,9 +488,10 @@ pub fn sample_proposed(
                             }
                         }
                         if verdict == Verdict::Accepted
-                            && proposal == Proposal::Counterfactual
+                            && matters
                             && !neutral
-                            && !hits_default(cfg, p, &set[0])
+                            && (!hits_default(cfg, dir, &set[0])
+                                || (cfg.block_mirror && !hits_mirror(p, dir, &set[1])))
                         {
                             verdict = Verdict::Irrelevant;
                         }
@@ -422,6 +503,7 @@ pub fn sample_proposed(
                                 window: p.index,
                                 sample: sets.len(),
                                 obstacles: set,
+                                goal,
                             }),
                             Verdict::Collides => r.collides += 1,
                             Verdict::Irrelevant => r.irrelevant += 1,

@@ -67,6 +67,9 @@ pub struct ObstacleSet {
     pub sample: usize,
     /// The obstacles, in the window's body frame at t = 0 (centre p0 + v·t).
     pub obstacles: Vec<Obstacle>,
+    /// The local goal the set was made for (a unit vector in the same frame), where the
+    /// proposal chose one (the detour proposal); `None`: the data set's goal mode decides.
+    pub goal: Option<[f64; 2]>,
 }
 
 /// Counts of a sampling run.
@@ -199,6 +202,7 @@ pub fn sample(
                     window: p.index,
                     sample: i,
                     obstacles: set,
+                    goal: None,
                 });
             }
         }

@@ -8,6 +8,12 @@
 //! so that every obstacle's position is a function of time: the loader rebuilds the field
 //! from its seed and renders each scan exactly as the simulator saw it (same walls, same
 //! obstacles, same pose), without keeping any scan in memory.
+//!
+//! With a *student* (DAgger, Ross et al. 2011; not in the paper), a trained planner drives
+//! and the expert only labels: at every control step both are asked, the student's command is
+//! applied (the expert's with probability β), and the expert's is recorded. The data then
+//! covers the states the student reaches by its own mistakes, which the expert's own driving
+//! never visits.
 
 use crate::planner::data::{DatasetConfig, PointSource};
 use lflh_core::rng::rng_for;
@@ -15,6 +21,7 @@ use lflh_core::{Lidar, LidarSpec, Pose2, RobotState, Scan, Scene, Twist, Vec2};
 use lflh_planners::expert::{ExpertConfig, PrivilegedExpert};
 use lflh_planners::global::GlobalPlannerConfig;
 use lflh_planners::path::local_goal;
+use lflh_planners::{LocalPlanner, Observation, PlannerFactory};
 use lflh_sim::episode::EpisodeObserver;
 use lflh_sim::random_field::RandomFieldConfig;
 use lflh_sim::world::World;
@@ -24,6 +31,7 @@ use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 use std::fmt::Write as _;
 use std::path::Path;
+use std::sync::{Arc, Mutex};
 
 /// Scans kept per demonstration point (any history up to this can be trained).
 pub const MAX_HISTORY: usize = 10;
@@ -75,6 +83,53 @@ struct Recorder {
     goal: Vec2,
     lookahead: f64,
     dt: f64,
+    /// The expert's latest command where a student drives (DAgger); `None`: the applied one.
+    label: Option<Arc<Mutex<Twist>>>,
+}
+
+/// A student driving while the expert labels (DAgger).
+pub struct Student<'a> {
+    /// Makes the student planner.
+    pub factory: &'a dyn PlannerFactory,
+    /// Share of control steps at which the expert's own command is applied instead.
+    pub beta: f64,
+}
+
+/// Asks both planners at every control step and applies the student's command (the
+/// expert's with probability β); the expert's goes to `label`.
+struct Mixed {
+    expert: PrivilegedExpert,
+    student: Box<dyn LocalPlanner>,
+    beta: f64,
+    rng: lflh_core::rng::Rng,
+    label: Arc<Mutex<Twist>>,
+}
+
+impl LocalPlanner for Mixed {
+    fn name(&self) -> &str {
+        "dagger"
+    }
+
+    fn reset(&mut self) {
+        self.expert.reset();
+        self.student.reset();
+    }
+
+    fn on_scan(&mut self, scan: &Scan) {
+        self.expert.on_scan(scan);
+        self.student.on_scan(scan);
+    }
+
+    fn plan(&mut self, obs: &Observation) -> Twist {
+        let e = self.expert.plan(obs);
+        let s = self.student.plan(obs);
+        *self.label.lock().unwrap_or_else(|p| p.into_inner()) = e;
+        if self.rng.random_bool(self.beta) {
+            e
+        } else {
+            s
+        }
+    }
 }
 
 impl EpisodeObserver for Recorder {
@@ -101,6 +156,10 @@ impl EpisodeObserver for Recorder {
         let pose = last.1;
         let target = local_goal(&self.path, pose.position(), self.lookahead, self.goal);
         let g = pose.inverse_transform_point(target);
+        let cmd = match &self.label {
+            Some(l) => *l.lock().unwrap_or_else(|p| p.into_inner()),
+            None => cmd,
+        };
         self.points.push(DemoPoint {
             field: self.field,
             times: std::array::from_fn(|i| h[i].0),
@@ -111,8 +170,9 @@ impl EpisodeObserver for Recorder {
     }
 }
 
-/// Drives the expert in random fields until `seconds` of simulated driving are recorded.
-/// Episodes run in parallel, in rounds, so the result does not depend on the thread count.
+/// Drives the expert (or, with `student`, the student under the expert's labels) in random
+/// fields until `seconds` of simulated driving are recorded. Episodes run in parallel, in
+/// rounds, so the result does not depend on the thread count.
 #[allow(clippy::too_many_arguments)]
 pub fn collect(
     seconds: f64,
@@ -122,8 +182,17 @@ pub fn collect(
     expert: &ExpertConfig,
     sim: &SimConfig,
     lookahead: f64,
+    student: Option<&Student<'_>>,
     progress: &mut dyn FnMut(f64),
 ) -> Result<(Vec<DemoPoint>, CollectReport), String> {
+    if let Some(s) = student
+        && !(0.0..=1.0).contains(&s.beta)
+    {
+        return Err(format!(
+            "the expert's share β must be in [0, 1] (got {})",
+            s.beta
+        ));
+    }
     let fields = demo_fields(fields);
     let mut points = Vec::new();
     let mut rep = CollectReport::default();
@@ -139,7 +208,18 @@ pub fn collect(
             .map(|&fs| {
                 let world = fields.generate(fs, global);
                 let oracle = lflh_sim::suite::oracle_of(&world, sim);
-                let mut planner = PrivilegedExpert::new(expert.clone(), Some(oracle));
+                let exp = PrivilegedExpert::new(expert.clone(), Some(oracle));
+                let label = student.map(|_| Arc::new(Mutex::new(Twist::ZERO)));
+                let mut planner: Box<dyn LocalPlanner> = match (student, &label) {
+                    (Some(st), Some(l)) => Box::new(Mixed {
+                        expert: exp,
+                        student: st.factory.make(),
+                        beta: st.beta,
+                        rng: rng_for(fs, &[9]),
+                        label: l.clone(),
+                    }),
+                    _ => Box::new(exp),
+                };
                 let mut rec = Recorder {
                     field: fs,
                     scans: Vec::new(),
@@ -148,9 +228,10 @@ pub fn collect(
                     goal: world.task.goal,
                     lookahead,
                     dt: sim.dt,
+                    label,
                 };
                 let mut rng = rng_for(fs, &[7]);
-                let r = run_episode(world, &mut planner, sim, &mut rng, Some(&mut rec))?;
+                let r = run_episode(world, planner.as_mut(), sim, &mut rng, Some(&mut rec))?;
                 Ok((rec, r))
             })
             .collect();

@@ -6,8 +6,9 @@
 //! recorded pose at that instant against the hallucinated obstacles at the same instant
 //! (centre p0 + v·τ, τ ≤ 0 for the history) and up to five random moving obstacles that never
 //! come near the robot's recorded trajectory; the local goal (unit vector towards the point
-//! 2.5 m further along the recorded trajectory, in the robot frame at the last scan); and the
-//! recorded command there. Windows driven faster than 0.9 m/s also appear once with no
+//! 2.5 m further along the recorded trajectory, in the robot frame at the last scan, or the
+//! set's own goal where its proposal chose one, see `Proposal::Detour`); and the recorded
+//! command there. Windows driven faster than 0.9 m/s also appear once with no
 //! obstacles at all (open space). Ranges are clipped at 5 m, then get Gaussian noise
 //! (σ = 0.03 m); half the points are mirrored (beam order reversed, goal y and ω negated).
 //!
@@ -390,9 +391,15 @@ impl PointSource for PlannerDataset {
                 *r = v as f32;
             }
         }
-        let mut g = match cfg.goal_mode {
-            GoalMode::Along => goal_at(&self.rec, it.end, cfg.goal_distance),
-            GoalMode::Chord => chord_goal_at(&self.rec, it.end, cfg.goal_distance),
+        // A set made for a goal of its own (the detour proposal) is learnt with that goal.
+        let own = match it.source {
+            Source::Hallucinated(s) => self.sets[s].goal,
+            Source::OpenSpace => None,
+        };
+        let mut g = match (own, cfg.goal_mode) {
+            (Some([x, y]), _) => Vec2::new(x, y),
+            (None, GoalMode::Along) => goal_at(&self.rec, it.end, cfg.goal_distance),
+            (None, GoalMode::Chord) => chord_goal_at(&self.rec, it.end, cfg.goal_distance),
         };
         if augment && cfg.goal_noise_deg > 0.0 {
             let a: f64 = rand_distr::StandardNormal.sample(&mut rng);

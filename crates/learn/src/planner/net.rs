@@ -5,6 +5,20 @@
 //!   layer to (v, ω);
 //! - LfLH: an MLP 722 → 256 → 256 → 2 (leaky ReLU) on the last scan and the goal.
 //!
+//! A third network, of our own (`Arch::encoder = patches`, not the paper's), shares its
+//! first layers across bearings: the scan history is cut into overlapping angular patches
+//! (2·`pool` beams wide, every `pool` beams, all L scans of each), one small MLP (32 → 32,
+//! ReLU) encodes every patch with the same weights, and an MLP on the patch features and the
+//! goal (256, 256, ReLU) gives (v, ω). A dense first layer must learn to see an obstacle at
+//! every bearing separately; the shared patch encoder learns it once.
+//!
+//! Either may end in a categorical head instead of (v, ω) ([`Arch::bins`], not the paper's):
+//! logits over a grid of K_v × K_ω commands, trained with the cross-entropy of a two-hot
+//! (bilinear) target, and decoded as the probability-weighted mean of the most likely bin and
+//! its neighbours. A regression on the mean squared error answers a situation with two good
+//! commands (round an obstacle on the left or on the right) with their mean, straight into
+//! it; the categorical head keeps one of the modes.
+//!
 //! [`FastNet`] holds the same weights as plain f32 matrices: one control step runs without a
 //! tensor library, in a few hundred microseconds at most, and is what the deployed planner
 //! uses. The tests check that both give the same outputs.
@@ -55,17 +69,45 @@ pub struct Mlp {
     out: Linear,
 }
 
+/// The shared patch encoder and its head.
+#[derive(Module, Debug)]
+pub struct Patches {
+    p1: Linear,
+    p2: Linear,
+    h1: Linear,
+    h2: Linear,
+    out: Linear,
+}
+
+/// Features per patch of the patch encoder.
+pub const PATCH_FEATURES: usize = 32;
+
+/// Which network reads the scans.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Encoder {
+    /// The method's own network (the paper's: the RNN for Dyna-LfLH and BC, the MLP for LfLH).
+    #[default]
+    Method,
+    /// The shared patch encoder over all L scans.
+    Patches,
+}
+
 /// A planner network of either kind.
 #[derive(Module, Debug)]
 pub struct PlannerNet {
     rnn: Option<Rnn>,
     mlp: Option<Mlp>,
+    patches: Option<Patches>,
     /// The goal also enters the RNN's first layer at every step.
     #[module(skip)]
     goal_in: bool,
     /// Beams per sector of the min-pooling in front of the first layer (1 = none).
     #[module(skip)]
     pool: usize,
+    /// Bins of the categorical head ([0, 0]: the (v, ω) regression).
+    #[module(skip)]
+    bins: [usize; 2],
 }
 
 impl PlannerNet {
@@ -88,7 +130,7 @@ impl PlannerNet {
         let net = PlannerNet::new_with(method, beams, arch, device);
         // Touch every parameter while the generator is ours.
         let _ = net.forward(
-            Tensor::<3>::zeros([1, 1, beams], device),
+            Tensor::<3>::zeros([1, arch.history.max(1), beams], device),
             Tensor::<2>::zeros([1, 2], device),
         );
         net
@@ -106,6 +148,24 @@ impl PlannerNet {
         let pool = arch.pool.max(1);
         let cells = beams.div_ceil(pool);
         let goal_at_input = arch.goal_at_input;
+        let bins = arch.bins;
+        let outputs = head_outputs(bins);
+        if arch.encoder == Encoder::Patches {
+            return PlannerNet {
+                rnn: None,
+                mlp: None,
+                patches: Some(Patches {
+                    p1: LinearConfig::new(arch.history * 2 * pool, PATCH_FEATURES).init(device),
+                    p2: LinearConfig::new(PATCH_FEATURES, PATCH_FEATURES).init(device),
+                    h1: LinearConfig::new(cells * PATCH_FEATURES + 2, HIDDEN).init(device),
+                    h2: LinearConfig::new(HIDDEN, HIDDEN).init(device),
+                    out: LinearConfig::new(HIDDEN + 2, outputs).init(device),
+                }),
+                goal_in: false,
+                pool,
+                bins,
+            };
+        }
         if method.is_rnn() {
             let inputs = cells + if goal_at_input { 2 } else { 0 };
             PlannerNet {
@@ -118,11 +178,13 @@ impl PlannerNet {
                     rec2: LinearConfig::new(HIDDEN, HIDDEN)
                         .with_bias(false)
                         .init(device),
-                    out: LinearConfig::new(HIDDEN + 2, 2).init(device),
+                    out: LinearConfig::new(HIDDEN + 2, outputs).init(device),
                 }),
                 mlp: None,
+                patches: None,
                 goal_in: goal_at_input,
                 pool,
+                bins,
             }
         } else {
             PlannerNet {
@@ -130,16 +192,43 @@ impl PlannerNet {
                 mlp: Some(Mlp {
                     l1: LinearConfig::new(cells + 2, HIDDEN).init(device),
                     l2: LinearConfig::new(HIDDEN, HIDDEN).init(device),
-                    out: LinearConfig::new(HIDDEN, 2).init(device),
+                    out: LinearConfig::new(HIDDEN, outputs).init(device),
                 }),
+                patches: None,
                 goal_in: false,
                 pool,
+                bins,
             }
         }
     }
 
-    /// (v, ω) [B, 2] from scans [B, L, beams] (already scaled to 0 … 1) and goals [B, 2].
+    /// The categorical head's bins ([0, 0] for the regression).
+    pub fn bins(&self) -> [usize; 2] {
+        self.bins
+    }
+
+    /// (v, ω) [B, 2] from scans [B, L, beams] (already scaled to 0 … 1) and goals [B, 2];
+    /// with the categorical head, its logits [B, K_v·K_ω] (v-major) instead.
     pub fn forward(&self, scans: Tensor<3>, goal: Tensor<2>) -> Tensor<2> {
+        if let Some(m) = &self.patches {
+            let [b, l, n] = scans.dims();
+            let s = self.pool;
+            let cells = n / s;
+            let dev = scans.device();
+            // Patch c holds beams [c·s, c·s + 2s) of every scan; beyond the last beam, the
+            // range is the clip (nothing seen).
+            let a = scans.reshape([b, l, cells, s]);
+            let pad = Tensor::<4>::ones([b, l, 1, s], &dev);
+            let next = Tensor::cat(vec![a.clone().slice([0..b, 0..l, 1..cells, 0..s]), pad], 2);
+            let p = Tensor::cat(vec![a, next], 3)
+                .swap_dims(1, 2)
+                .reshape([b * cells, l * 2 * s]);
+            let f = relu(m.p1.forward(p));
+            let f = relu(m.p2.forward(f)).reshape([b, cells * PATCH_FEATURES]);
+            let z = relu(m.h1.forward(Tensor::cat(vec![f, goal.clone()], 1)));
+            let z = relu(m.h2.forward(z));
+            return m.out.forward(Tensor::cat(vec![z, goal], 1));
+        }
         let scans = if self.pool > 1 {
             // Min-pool sectors of `pool` beams: the nearest return of each sector.
             let [b, l, beams] = scans.dims();
@@ -183,9 +272,21 @@ impl PlannerNet {
     /// The plain-Rust copy of the weights.
     pub fn fast(&self) -> FastNet {
         let dense = |l: &Linear| Dense::from_linear(l);
+        if let Some(m) = &self.patches {
+            return FastNet::Patches {
+                pool: self.pool,
+                bins: self.bins,
+                p1: dense(&m.p1),
+                p2: dense(&m.p2),
+                h1: dense(&m.h1),
+                h2: dense(&m.h2),
+                out: dense(&m.out),
+            };
+        }
         match (&self.rnn, &self.mlp) {
             (Some(r), _) => FastNet::Rnn {
                 pool: self.pool,
+                bins: self.bins,
                 goal_in: self.goal_in,
                 in1: dense(&r.in1),
                 rec1: dense(&r.rec1),
@@ -195,6 +296,7 @@ impl PlannerNet {
             },
             (None, Some(m)) => FastNet::Mlp {
                 pool: self.pool,
+                bins: self.bins,
                 l1: dense(&m.l1),
                 l2: dense(&m.l2),
                 out: dense(&m.out),
@@ -282,6 +384,8 @@ pub enum FastNet {
     Rnn {
         /// Beams per min-pooled sector (1 = none).
         pool: usize,
+        /// Bins of the categorical head ([0, 0]: regression).
+        bins: [usize; 2],
         /// Whether the goal is part of layer 1's input (its last two columns).
         goal_in: bool,
         /// Input projection of layer 1.
@@ -295,10 +399,29 @@ pub enum FastNet {
         /// Output layer on [leaky ReLU(h₂), goal].
         out: Dense,
     },
+    /// The shared patch encoder ([`Encoder::Patches`]).
+    Patches {
+        /// Beams between patch starts (a patch is twice as wide).
+        pool: usize,
+        /// Bins of the categorical head ([0, 0]: regression).
+        bins: [usize; 2],
+        /// Patch layer 1 (L·2·pool → 32).
+        p1: Dense,
+        /// Patch layer 2 (32 → 32).
+        p2: Dense,
+        /// Head layer 1 on [patch features, goal].
+        h1: Dense,
+        /// Head layer 2.
+        h2: Dense,
+        /// Output layer on [head, goal].
+        out: Dense,
+    },
     /// LfLH MLP.
     Mlp {
         /// Beams per min-pooled sector (1 = none).
         pool: usize,
+        /// Bins of the categorical head ([0, 0]: regression).
+        bins: [usize; 2],
         /// First layer on [scan, goal].
         l1: Dense,
         /// Second layer.
@@ -306,6 +429,65 @@ pub enum FastNet {
         /// Output layer.
         out: Dense,
     },
+}
+
+impl FastNet {
+    /// The patch encoder's (v, ω) or logits' command for L scaled scans.
+    fn patches_forward(&self, scans: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
+        let FastNet::Patches {
+            pool,
+            bins,
+            p1,
+            p2,
+            h1,
+            h2,
+            out,
+        } = self
+        else {
+            unreachable!("called on the patch encoder only");
+        };
+        let s = *pool;
+        let n = scans[0].len();
+        let cells = n / s;
+        let mut x = vec![0f32; scans.len() * 2 * s];
+        let mut a = vec![0f32; PATCH_FEATURES];
+        let mut f = vec![0f32; cells * PATCH_FEATURES + 2];
+        for c in 0..cells {
+            // The patch's inputs scan by scan: beams c·s … c·s + 2s, the clip beyond the end.
+            for (t, scan) in scans.iter().enumerate() {
+                for j in 0..2 * s {
+                    let k = c * s + j;
+                    x[t * 2 * s + j] = if k < cells * s { scan[k] } else { 1.0 };
+                }
+            }
+            p1.apply(&x, &mut a);
+            for v in a.iter_mut() {
+                *v = v.max(0.0);
+            }
+            let fc = &mut f[c * PATCH_FEATURES..(c + 1) * PATCH_FEATURES];
+            p2.apply(&a, fc);
+            for v in fc.iter_mut() {
+                *v = v.max(0.0);
+            }
+        }
+        f[cells * PATCH_FEATURES] = goal[0];
+        f[cells * PATCH_FEATURES + 1] = goal[1];
+        let mut z1 = vec![0f32; HIDDEN];
+        h1.apply(&f, &mut z1);
+        for v in z1.iter_mut() {
+            *v = v.max(0.0);
+        }
+        let mut z2 = vec![0f32; HIDDEN + 2];
+        h2.apply(&z1, &mut z2[..HIDDEN]);
+        for v in z2[..HIDDEN].iter_mut() {
+            *v = v.max(0.0);
+        }
+        z2[HIDDEN] = goal[0];
+        z2[HIDDEN + 1] = goal[1];
+        let mut y = vec![0f32; out.outputs];
+        out.apply(&z2, &mut y);
+        head_command(*bins, &y)
+    }
 }
 
 /// Min-pools sectors of `pool` beams (the nearest return of each; the last sector may be
@@ -329,6 +511,12 @@ pub struct Arch {
     pub goal_at_input: bool,
     /// Min-pool the scan in sectors of this many beams first (1 = none).
     pub pool: usize,
+    /// A categorical head over K_v × K_ω command bins ([0, 0]: the (v, ω) regression).
+    pub bins: [usize; 2],
+    /// Which network reads the scans.
+    pub encoder: Encoder,
+    /// Scans per data point (the patch encoder's input size depends on it).
+    pub history: usize,
 }
 
 impl Default for Arch {
@@ -336,7 +524,91 @@ impl Default for Arch {
         Arch {
             goal_at_input: false,
             pool: 1,
+            bins: [0, 0],
+            encoder: Encoder::Method,
+            history: 5,
         }
+    }
+}
+
+/// Speed range of the categorical head's bins (m/s): the robot's forward range.
+pub const BIN_V: [f32; 2] = [0.0, 1.0];
+/// Yaw-rate range of the categorical head's bins (rad/s).
+pub const BIN_OMEGA: [f32; 2] = [-1.57, 1.57];
+
+/// Outputs of the last layer: 2, or K_v·K_ω for the categorical head.
+pub fn head_outputs(bins: [usize; 2]) -> usize {
+    if is_categorical(bins) {
+        bins[0] * bins[1]
+    } else {
+        2
+    }
+}
+
+/// Whether `bins` selects the categorical head (both at least 2; [0, 0] is the regression).
+pub fn is_categorical(bins: [usize; 2]) -> bool {
+    bins[0] >= 2 && bins[1] >= 2
+}
+
+/// Centre of bin `k` of `n` spread evenly over `range` (ends included).
+pub fn bin_centre(range: [f32; 2], n: usize, k: usize) -> f32 {
+    range[0] + (range[1] - range[0]) * k as f32 / (n - 1) as f32
+}
+
+/// The two neighbouring bins of `x` and the weight of the upper one (`x` clamped to the range).
+fn split(range: [f32; 2], n: usize, x: f32) -> (usize, f32) {
+    let u = ((x - range[0]) / (range[1] - range[0])).clamp(0.0, 1.0) * (n - 1) as f32;
+    let i = (u.floor() as usize).min(n - 2);
+    (i, u - i as f32)
+}
+
+/// The two-hot target of `cmd` over the K_v × K_ω grid (v-major) into `out`: bilinear
+/// weights on the four bins round it, so its mean over the bin centres is `cmd` (clamped to
+/// the grid's ranges).
+pub fn two_hot(bins: [usize; 2], cmd: [f32; 2], out: &mut [f32]) {
+    let [nv, nw] = bins;
+    debug_assert_eq!(out.len(), nv * nw);
+    out.fill(0.0);
+    let (i, fv) = split(BIN_V, nv, cmd[0]);
+    let (j, fw) = split(BIN_OMEGA, nw, cmd[1]);
+    for (di, wv) in [(0, 1.0 - fv), (1, fv)] {
+        for (dj, ww) in [(0, 1.0 - fw), (1, fw)] {
+            out[(i + di) * nw + j + dj] += wv * ww;
+        }
+    }
+}
+
+/// The command of categorical logits (v-major): the most likely bin, refined by the
+/// probability-weighted mean of the bin centres in its 3 × 3 neighbourhood.
+pub fn decode_bins(bins: [usize; 2], logits: &[f32]) -> [f32; 2] {
+    let [nv, nw] = bins;
+    let (best, _) = logits
+        .iter()
+        .enumerate()
+        .fold((0, f32::NEG_INFINITY), |(bi, bl), (i, &l)| {
+            if l > bl { (i, l) } else { (bi, bl) }
+        });
+    let (bi, bj) = (best / nw, best % nw);
+    let top = logits[best];
+    let (mut sum, mut v, mut w) = (0f32, 0f32, 0f32);
+    for i in bi.saturating_sub(1)..=(bi + 1).min(nv - 1) {
+        for j in bj.saturating_sub(1)..=(bj + 1).min(nw - 1) {
+            // Relative to the top logit, so the exponentials cannot overflow.
+            let p = (logits[i * nw + j] - top).exp();
+            sum += p;
+            v += p * bin_centre(BIN_V, nv, i);
+            w += p * bin_centre(BIN_OMEGA, nw, j);
+        }
+    }
+    [v / sum, w / sum]
+}
+
+/// The command from the last layer's outputs: (v, ω) as they are, or decoded bins.
+fn head_command(bins: [usize; 2], y: &[f32]) -> [f32; 2] {
+    if is_categorical(bins) {
+        decode_bins(bins, y)
+    } else {
+        [y[0], y[1]]
     }
 }
 
@@ -371,7 +643,7 @@ impl FastNet {
                 }
                 Some(a)
             }
-            FastNet::Mlp { .. } => None,
+            FastNet::Mlp { .. } | FastNet::Patches { .. } => None,
         }
     }
 
@@ -381,6 +653,7 @@ impl FastNet {
             goal_in,
             in1,
             pool: _,
+            bins,
             rec1,
             in2,
             rec2,
@@ -413,9 +686,18 @@ impl FastNet {
         }
         leaky(&mut h2);
         h2.extend_from_slice(&goal);
-        let mut y = [0f32; 2];
+        let mut y = vec![0f32; out.outputs];
         out.apply(&h2, &mut y);
-        y
+        head_command(*bins, &y)
+    }
+
+    /// The categorical head's bins ([0, 0] for the regression).
+    pub fn bins(&self) -> [usize; 2] {
+        match self {
+            FastNet::Rnn { bins, .. }
+            | FastNet::Mlp { bins, .. }
+            | FastNet::Patches { bins, .. } => *bins,
+        }
     }
 
     /// (v, ω) for one data point: `scans` are L scaled scans, oldest first.
@@ -429,7 +711,14 @@ impl FastNet {
                 let refs: Vec<&[f32]> = proj.iter().map(|p| p.as_slice()).collect();
                 self.forward_projected(&refs, goal)
             }
-            FastNet::Mlp { l1, l2, out, pool } => {
+            FastNet::Patches { .. } => self.patches_forward(scans, goal),
+            FastNet::Mlp {
+                l1,
+                l2,
+                out,
+                pool,
+                bins,
+            } => {
                 let mut x = pool_scan(scans.last().expect("one scan"), *pool).into_owned();
                 x.extend_from_slice(&goal);
                 let mut a = vec![0f32; HIDDEN];
@@ -438,9 +727,9 @@ impl FastNet {
                 let mut b = vec![0f32; HIDDEN];
                 l2.apply(&a, &mut b);
                 leaky(&mut b);
-                let mut y = [0f32; 2];
+                let mut y = vec![0f32; out.outputs];
                 out.apply(&b, &mut y);
-                y
+                head_command(*bins, &y)
             }
         }
     }

@@ -4,9 +4,21 @@
 //! inputs `scans` [N, L, beams] (metres) and `goal` [N, 2] (unit vector, robot frame);
 //! output `cmd` [N, 2] = (v, ω). The RNN is unrolled over its L scans. Only standard
 //! operators are used (Slice, Reshape, Min, Mul, Gemm, Add, Relu, LeakyRelu, Concat), so any
-//! ONNX runtime runs it.
+//! ONNX runtime runs it (the patch encoder adds Pad and Transpose). Networks with the categorical head are not exported yet (their
+//! decoding takes an arg-max and a neighbourhood mean): [`export`] says so.
 
-use crate::planner::net::{Dense, FastNet};
+use crate::planner::net::{Dense, FastNet, is_categorical};
+
+/// A network the export cannot write.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// The categorical head.
+    #[error(
+        "the network has a categorical head ({0} × {1} bins), which the ONNX export does not write yet; \
+         deploy it with the project's own planner (eval, demo, the ROS node)"
+    )]
+    Categorical(usize, usize),
+}
 
 /// Protobuf wire encoding, just what ONNX needs.
 #[derive(Default)]
@@ -153,7 +165,16 @@ fn value_info(name: &str, dims: &[Option<usize>]) -> Pb {
 }
 
 /// The ONNX model bytes of `net` for `history` scans of `beams` beams clipped at `clip`.
-pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8> {
+pub fn export(
+    net: &FastNet,
+    history: usize,
+    beams: usize,
+    clip: f32,
+) -> Result<Vec<u8>, ExportError> {
+    let bins = net.bins();
+    if is_categorical(bins) {
+        return Err(ExportError::Categorical(bins[0], bins[1]));
+    }
     let mut g = Graph {
         nodes: Vec::new(),
         inits: Vec::new(),
@@ -162,14 +183,15 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
     g.tensor_f32("clip", &[], &[clip]);
     g.tensor_f32("inv_clip", &[], &[1.0 / clip]);
     g.tensor_i64("axis1", &[1]);
-    let pool = match net {
-        FastNet::Rnn { pool, .. } | FastNet::Mlp { pool, .. } => (*pool).max(1),
+    let (pool, min_pool) = match net {
+        FastNet::Rnn { pool, .. } | FastNet::Mlp { pool, .. } => ((*pool).max(1), true),
+        FastNet::Patches { pool, .. } => ((*pool).max(1), false),
     };
     let cells = beams / pool;
     g.tensor_i64("flat", &[-1, cells as i64]);
     let clipped = g.node("Min", &["scans", "clip"], vec![]);
     let mut scaled = g.node("Mul", &[&clipped, "inv_clip"], vec![]);
-    if pool > 1 {
+    if pool > 1 && min_pool {
         // Min-pool sectors of `pool` beams: [N, L, beams] → [N, L, cells, pool] → min.
         g.tensor_i64("sectors", &[0, 0, cells as i64, pool as i64]);
         let r = g.node("Reshape", &[&scaled, "sectors"], vec![]);
@@ -191,6 +213,7 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
         FastNet::Rnn {
             goal_in,
             pool: _,
+            bins: _,
             in1,
             rec1,
             in2,
@@ -250,6 +273,49 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
             let b = g.node("LeakyRelu", &[&b], vec![attr_float("alpha", 0.01)]);
             g.dense("out", out, &b)
         }
+        FastNet::Patches {
+            p1,
+            p2,
+            h1,
+            h2,
+            out,
+            ..
+        } => {
+            // Patch c: beams [c·s, c·s + 2s) of every scan, the clip (1 after scaling) past
+            // the last beam; [N, L, beams] → [N·cells, L·2s], as the Rust network builds it.
+            let s = pool as i64;
+            let c = cells as i64;
+            g.tensor_i64("patch_cells", &[0, 0, c, s]);
+            let r = g.node("Reshape", &[&scaled, "patch_cells"], vec![]);
+            g.tensor_i64("patch_pads", &[0, 0, 0, 0, 0, 0, 1, 0]);
+            g.tensor_f32("one", &[], &[1.0]);
+            let padded = g.node("Pad", &[&r, "patch_pads", "one"], vec![]);
+            g.tensor_i64("patch_from", &[1]);
+            g.tensor_i64("patch_to", &[c + 1]);
+            g.tensor_i64("axis2", &[2]);
+            let next = g.node(
+                "Slice",
+                &[&padded, "patch_from", "patch_to", "axis2"],
+                vec![],
+            );
+            let p = g.node("Concat", &[&r, &next], vec![attr_int("axis", 3)]);
+            let p = g.node("Transpose", &[&p], vec![attr_ints("perm", &[0, 2, 1, 3])]);
+            g.tensor_i64("patch_rows", &[-1, history as i64 * 2 * s]);
+            let x = g.node("Reshape", &[&p, "patch_rows"], vec![]);
+            let a = g.dense("p1", p1, &x);
+            let a = g.node("Relu", &[&a], vec![]);
+            let f = g.dense("p2", p2, &a);
+            let f = g.node("Relu", &[&f], vec![]);
+            g.tensor_i64("patch_features", &[-1, c * p2.outputs as i64]);
+            let f = g.node("Reshape", &[&f, "patch_features"], vec![]);
+            let z = g.node("Concat", &[&f, "goal"], vec![attr_int("axis", 1)]);
+            let z = g.dense("h1", h1, &z);
+            let z = g.node("Relu", &[&z], vec![]);
+            let z = g.dense("h2", h2, &z);
+            let z = g.node("Relu", &[&z], vec![]);
+            let z = g.node("Concat", &[&z, "goal"], vec![attr_int("axis", 1)]);
+            g.dense("out", out, &z)
+        }
     };
     // Name the output.
     let mut id = Pb::default();
@@ -279,7 +345,7 @@ pub fn export(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8>
     model.str(3, env!("CARGO_PKG_VERSION"));
     model.msg(7, graph);
     model.msg(8, opset);
-    model.0
+    Ok(model.0)
 }
 
 /// A Gemm on initializers already added under `name`.

@@ -40,6 +40,13 @@ pub struct PlannerTrainConfig {
     /// Min-pool the scan in sectors of this many beams before the first layer (1 = none,
     /// the paper's; the beam count must be a multiple).
     pub pool: usize,
+    /// A categorical head over K_v × K_ω command bins, trained with the cross-entropy of a
+    /// two-hot target ([0, 0]: the paper's (v, ω) regression on the squared error; see
+    /// [`crate::planner::net`]).
+    pub bins: [usize; 2],
+    /// Which network reads the scans: `method` (the method's own, the paper's) or `patches`
+    /// (the shared patch encoder, patches 2·`pool` beams wide every `pool` beams).
+    pub encoder: crate::planner::net::Encoder,
     /// The data points.
     pub dataset: DatasetConfig,
 }
@@ -54,6 +61,8 @@ impl Default for PlannerTrainConfig {
             seed: 0,
             goal_at_input: false,
             pool: 8,
+            bins: [0, 0],
+            encoder: crate::planner::net::Encoder::Method,
             loss_weights: [1.0, 1.0],
             select_on: SelectOn::Dynagen,
             select_trials: 4,
@@ -63,11 +72,28 @@ impl Default for PlannerTrainConfig {
 }
 
 impl PlannerTrainConfig {
+    /// Checks the values the types cannot (the data set's included).
+    pub fn validate(&self) -> Result<(), String> {
+        let [nv, nw] = self.bins;
+        if !(self.bins == [0, 0] || ((2..=64).contains(&nv) && (2..=64).contains(&nw))) {
+            return Err(format!(
+                "planner_train.bins must be [0, 0] (regression) or two counts in 2 … 64 (got [{nv}, {nw}])"
+            ));
+        }
+        if self.pool == 0 {
+            return Err("planner_train.pool must be at least 1".into());
+        }
+        self.dataset.validate()
+    }
+
     /// The network's shape options.
     pub fn arch(&self) -> crate::planner::net::Arch {
         crate::planner::net::Arch {
             goal_at_input: self.goal_at_input,
             pool: self.pool.max(1),
+            bins: self.bins,
+            encoder: self.encoder,
+            history: self.dataset.history,
         }
     }
 }
@@ -80,6 +106,8 @@ fn fill_legacy(c: &mut serde_json::Value) {
     for (k, v) in [
         ("goal_at_input", json!(false)),
         ("pool", json!(1)),
+        ("bins", json!([0, 0])),
+        ("encoder", json!("method")),
         ("loss_weights", json!([1.0, 1.0])),
         ("select_on", json!("loss")),
         ("select_trials", json!(1)),
@@ -183,8 +211,20 @@ impl PlannerTrainer {
             &self.device,
         );
         let g = Tensor::<2>::from_data(TensorData::new(b.goal, [b.len, 2]), &self.device);
-        let y = Tensor::<2>::from_data(TensorData::new(b.cmd, [b.len, 2]), &self.device);
         let p = self.net.forward(x, g);
+        let bins = self.net.bins();
+        if crate::planner::net::is_categorical(bins) {
+            // Cross-entropy of the two-hot targets.
+            let k = bins[0] * bins[1];
+            let mut t = vec![0f32; b.len * k];
+            for (c, row) in b.cmd.chunks_exact(2).zip(t.chunks_exact_mut(k)) {
+                crate::planner::net::two_hot(bins, [c[0], c[1]], row);
+            }
+            let t = Tensor::<2>::from_data(TensorData::new(t, [b.len, k]), &self.device);
+            let lp = burn::tensor::activation::log_softmax(p, 1);
+            return ((lp * t).sum_dim(1).mean().neg().reshape([1]), b.len);
+        }
+        let y = Tensor::<2>::from_data(TensorData::new(b.cmd, [b.len, 2]), &self.device);
         let [wv, ww] = self.cfg.loss_weights;
         let w = Tensor::<2>::from_data(
             TensorData::new(vec![wv as f32, ww as f32], [1, 2]),
