@@ -257,5 +257,20 @@ mod tests {
             Config::parse("[sim.lidar]\nbeams = 1\n").unwrap_err()
         );
         assert!(e.contains("beams"), "{e}");
+        for (text, key) in [
+            ("[planner_train]\nbins = [1, 5]\n", "planner_train.bins"),
+            ("[planner_train]\npool = 0\n", "planner_train.pool"),
+            ("[sample.broad]\nblock_mirror = true\n", "block_mirror"),
+            ("[sample.broad]\ndetour_deg = 200.0\n", "detour_deg"),
+        ] {
+            let e = format!("{:#}", Config::parse(text).unwrap_err());
+            assert!(e.contains(key), "{text}: {e}");
+        }
+        // The options themselves parse.
+        let c = Config::parse(
+            "[planner_train]\nbins = [6, 13]\nencoder = \"patches\"\n[sample]\nproposal = \"detour\"\n[sample.broad]\nblock_mirror = true\nobstacles = 2\n",
+        )
+        .unwrap();
+        assert_eq!(c.planner_train.bins, [6, 13]);
     }
 }

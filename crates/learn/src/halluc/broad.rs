@@ -155,15 +155,19 @@ impl BroadConfig {
             && self.default_std >= 0.0
             && (0.0..=1.0).contains(&self.neutral_share)
             && (0.0..=180.0).contains(&self.detour_deg)
-            && (!self.block_mirror || self.obstacles >= 2)
             && self.radius > 0.0
             && (1..=20).contains(&self.obstacles);
-        if ok {
+        if ok && self.block_mirror && self.obstacles < 2 {
+            Err(format!(
+                "sample.broad.block_mirror needs a second obstacle: set sample.broad.obstacles to 2 or more (got {})",
+                self.obstacles
+            ))
+        } else if ok {
             Ok(())
         } else {
             Err("sample.broad: speed and critical_time must be [low, high] with 0 ≤ low ≤ high, \
                  position_std, max_extra_rms and explain_floor ≥ 0, min_explained in [0, 1), relevance, default_speed and radius > 0, \
-                 default_std ≥ 0, neutral_share in [0, 1], detour_deg in [0, 180], obstacles 1 … 20 (≥ 2 with block_mirror)"
+                 default_std ≥ 0, neutral_share in [0, 1], detour_deg in [0, 180], obstacles 1 … 20"
                 .into())
         }
     }
