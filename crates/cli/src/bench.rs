@@ -556,6 +556,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
                 shape: lflh_learn::decoder::Shape::Circle(0.5),
             }],
             goal: None,
+            label: None,
         })
         .collect();
     let (data, _) = PlannerDataset::new(rec, sets, DatasetConfig::default(), LidarSpec::default())

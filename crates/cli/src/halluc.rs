@@ -589,7 +589,7 @@ pub fn load_model(dir: &Path, device: Device) -> Result<Trainer> {
 }
 
 /// The header of the obstacle-set CSV.
-pub const SETS_HEADER: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b,goal_x,goal_y";
+pub const SETS_HEADER: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b,goal_x,goal_y,label";
 
 /// The header of obstacle-set files written before sets carried a goal (still read).
 pub const SETS_HEADER_V1: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b";
@@ -598,7 +598,8 @@ pub const SETS_HEADER_V1: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b";
 /// sample in the recording and `t` its time; positions are in the body frame at t = 0 and
 /// the centre at time τ after it is (x0 + vx·τ, y0 + vy·τ); a, b are the semi-axes (both the
 /// radius for circles); goal_x, goal_y are the set's own local goal (a unit vector in the
-/// same frame, repeated on each of its rows), empty where the data set's goal mode decides.
+/// same frame, repeated on each of its rows), empty where the data set's goal mode decides;
+/// `label` the recording sample whose command labels the set, empty for the window's own.
 pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
     let mut s = String::from(SETS_HEADER);
     s.push('\n');
@@ -612,9 +613,10 @@ pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
                 .goal
                 .map(|g| format!("{:.6},{:.6}", g[0], g[1]))
                 .unwrap_or_else(|| ",".into());
+            let label = set.label.map(|l| l.to_string()).unwrap_or_default();
             let _ = writeln!(
                 s,
-                "{},{:.2},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{goal}",
+                "{},{:.2},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{goal},{label}",
                 set.window,
                 times.get(set.window).copied().unwrap_or(f64::NAN),
                 set.sample,
@@ -635,7 +637,7 @@ pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
 pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
     let mut lines = text.lines().enumerate();
     let fields = match lines.next() {
-        Some((_, h)) if h.trim() == SETS_HEADER => 12,
+        Some((_, h)) if h.trim() == SETS_HEADER => 13,
         Some((_, h)) if h.trim() == SETS_HEADER_V1 => 10,
         _ => bail!(
             "{}: not an obstacle-set file (the first line must be `{SETS_HEADER}`)",
@@ -670,13 +672,18 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
         if !(a > 0.0 && b > 0.0) {
             return Err(bad("sizes must be positive"));
         }
-        let goal = if fields == 12 && !(f[10].trim().is_empty() && f[11].trim().is_empty()) {
+        let goal = if fields == 13 && !(f[10].trim().is_empty() && f[11].trim().is_empty()) {
             let g = [num(10)?, num(11)?];
             let n = g[0].hypot(g[1]);
             if !(0.5..=1.5).contains(&n) {
                 return Err(bad("the goal must be a unit vector"));
             }
             Some([g[0] / n, g[1] / n])
+        } else {
+            None
+        };
+        let label = if fields == 13 && !f[12].trim().is_empty() {
+            Some(int(12)?)
         } else {
             None
         };
@@ -691,8 +698,8 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
         };
         match sets.last_mut() {
             Some(s) if s.window == window && s.sample == sample => {
-                if s.goal != goal {
-                    return Err(bad("the rows of a set must share its goal"));
+                if s.goal != goal || s.label != label {
+                    return Err(bad("the rows of a set must share its goal and label"));
                 }
                 if obstacle != s.obstacles.len() {
                     return Err(bad("obstacles of a set must be numbered 0, 1, … in order"));
@@ -708,6 +715,7 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
                     sample,
                     obstacles: vec![o],
                     goal,
+                    label,
                 });
             }
         }

@@ -159,14 +159,17 @@ fn train_resume_sample_and_plot() {
     let mut lines = csv.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "window,t,sample,obstacle,x0,y0,vx,vy,a,b,goal_x,goal_y"
+        "window,t,sample,obstacle,x0,y0,vx,vy,a,b,goal_x,goal_y,label"
     );
-    // The default proposal sets no goal of its own: the last two fields are empty.
+    // The default proposal sets no goal or label of its own: the last three fields are empty.
     let rows: Vec<Vec<f64>> = lines
         .map(|l| {
             let f: Vec<&str> = l.split(',').collect();
-            assert_eq!(f.len(), 12, "{l}");
-            assert!(f[10].is_empty() && f[11].is_empty(), "{l}");
+            assert_eq!(f.len(), 13, "{l}");
+            assert!(
+                f[10].is_empty() && f[11].is_empty() && f[12].is_empty(),
+                "{l}"
+            );
             f[..10].iter().map(|v| v.parse().unwrap()).collect()
         })
         .collect();

@@ -375,3 +375,74 @@ fn decoder_checked_proposals_keep_only_sets_that_pass_every_test() {
         assert_eq!(again, sets);
     }
 }
+
+#[test]
+fn relabelled_sets_take_a_clear_motion_from_a_similar_start_that_gets_further() {
+    use lflh_learn::decoder::DecoderParams;
+    use lflh_learn::halluc::broad::{BroadConfig, Proposal, sample_proposed};
+    let d = data(120.0, 5);
+    let decoder = Decoder::new(DecoderParams::default());
+    let scfg = SampleConfig {
+        stride: 8,
+        ..SampleConfig::default()
+    };
+    let cfg = BroadConfig {
+        relabel: true,
+        ..BroadConfig::default()
+    };
+    let (sets, _, _) = sample_proposed(
+        Proposal::Detour,
+        &d,
+        &scfg,
+        &cfg,
+        &decoder,
+        &|_, _| Vec::new(),
+        &|_| {},
+    );
+    let by: std::collections::HashMap<usize, &Prepared> = d.iter().map(|p| (p.index, p)).collect();
+    let mut relabelled = 0;
+    for s in &sets {
+        let Some(l) = s.label else { continue };
+        relabelled += 1;
+        let g = s.goal.expect("only sets with a goal are relabelled");
+        let (own, other) = (by[&s.window], by[&l]);
+        // A similar start: the same 0.1 m/s × 0.2 rad/s bucket.
+        assert_eq!(
+            (own.target.v[0] / 0.1).round(),
+            (other.target.v[0] / 0.1).round()
+        );
+        assert_eq!(
+            (own.target.omega[0] / 0.2).round(),
+            (other.target.omega[0] / 0.2).round()
+        );
+        // Further towards the goal at the window's end than the window's own motion.
+        let end = |p: &Prepared| {
+            let e = p.target.pos[p.target.pos.len() - 1];
+            e.x * g[0] + e.y * g[1]
+        };
+        assert!(end(other) > end(own));
+        // Clear of every obstacle (brute force at every third label instant, as chosen).
+        for o in &s.obstacles {
+            let dmin = other
+                .target
+                .pos
+                .iter()
+                .enumerate()
+                .step_by(3)
+                .map(|(k, q)| {
+                    let t = k as f64 * 0.02;
+                    let c = [o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t];
+                    (q.x - c[0]).hypot(q.y - c[1]) - 0.5
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!(dmin > scfg.reject_clearance, "{dmin}");
+        }
+    }
+    assert!(
+        relabelled * 4 > sets.len(),
+        "{relabelled} of {}",
+        sets.len()
+    );
+    // Sets without a goal keep their own label.
+    assert!(sets.iter().all(|s| s.goal.is_some() || s.label.is_none()));
+}

@@ -41,6 +41,7 @@ fn sets_at(windows: &[usize]) -> Vec<ObstacleSet> {
                 shape: Shape::Circle(0.5),
             }],
             goal: None,
+            label: None,
         })
         .collect()
 }
@@ -473,4 +474,49 @@ fn two_hot_targets_decode_to_their_command_and_the_head_keeps_a_mode() {
         (d[1] + 1.0).abs() < 0.05 && (d[0] - 0.6).abs() < 1e-3,
         "{d:?}"
     );
+}
+
+#[test]
+fn set_goals_labels_and_the_label_horizon_reach_the_data_point() {
+    let rec = recording(30.0);
+    let s = rec.samples();
+    let mut sets = sets_at(&[200, 300]);
+    sets[0].goal = Some([0.6, -0.8]);
+    sets[1].label = Some(700);
+    for horizon in [0.0, 0.5] {
+        let cfg = DatasetConfig {
+            noise_std: 0.0,
+            label_horizon: horizon,
+            ..DatasetConfig::default()
+        };
+        let (data, _) =
+            PlannerDataset::new(rec.clone(), sets.clone(), cfg, LidarSpec::default()).unwrap();
+        let at = |k: usize| {
+            data.items()
+                .iter()
+                .position(|it| it.source == Source::Hallucinated(k))
+                .unwrap()
+        };
+        // Independent truth: the mean recorded command over [t, t + horizon].
+        let mean = |from: usize| {
+            let n = (horizon / 0.02).round() as usize + 1;
+            let v: f64 = s[from..from + n].iter().map(|p| p.cmd.v).sum::<f64>() / n as f64;
+            let w: f64 = s[from..from + n].iter().map(|p| p.cmd.omega).sum::<f64>() / n as f64;
+            [v as f32, w as f32]
+        };
+        let (_, goal, cmd) = data.render_one(at(0), 0, false);
+        assert_eq!(goal, [0.6, -0.8], "the set's own goal");
+        let want = mean(200);
+        assert!((cmd[0] - want[0]).abs() < 1e-5 && (cmd[1] - want[1]).abs() < 1e-5);
+        let (_, _, cmd) = data.render_one(at(1), 0, false);
+        let want = mean(700);
+        assert!(
+            (cmd[0] - want[0]).abs() < 1e-5 && (cmd[1] - want[1]).abs() < 1e-5,
+            "the relabelled window's command: {cmd:?} vs {want:?}"
+        );
+    }
+    // A label past the recording is refused.
+    let mut bad = sets_at(&[200]);
+    bad[0].label = Some(s.len());
+    assert!(PlannerDataset::new(rec, bad, DatasetConfig::default(), LidarSpec::default()).is_err());
 }

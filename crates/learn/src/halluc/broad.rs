@@ -112,6 +112,11 @@ pub struct BroadConfig {
     /// motion's mirror image across the default motion's line (the other way round the first
     /// obstacle), so that the recorded side is the one way past (needs `obstacles` ≥ 2).
     pub block_mirror: bool,
+    /// Relabel sets that carry a goal (detour) with the recorded motion that is best among
+    /// windows with a similar start (speed within 0.1 m/s, yaw rate within 0.2 rad/s): of
+    /// up to 256 such windows whose recorded motion, started from this window's pose,
+    /// clears the set's obstacles, the one that gets furthest towards the goal.
+    pub relabel: bool,
     /// Obstacles per set for the broad proposal (the critical one takes the model's).
     pub obstacles: usize,
     /// Their radius (m).
@@ -133,6 +138,7 @@ impl Default for BroadConfig {
             neutral_share: 0.15,
             detour_deg: 45.0,
             block_mirror: false,
+            relabel: false,
             obstacles: 1,
             radius: 0.5,
         }
@@ -508,6 +514,7 @@ pub fn sample_proposed(
                                 sample: sets.len(),
                                 obstacles: set,
                                 goal,
+                                label: None,
                             }),
                             Verdict::Collides => r.collides += 1,
                             Verdict::Irrelevant => r.irrelevant += 1,
@@ -536,5 +543,62 @@ pub fn sample_proposed(
         rejects.irrelevant += r.irrelevant;
         rejects.inconsistent += r.inconsistent;
     }
+    if cfg.relabel {
+        relabel(&mut sets, data, scfg);
+    }
     (sets, counts, rejects)
+}
+
+/// Start-state bucket of a window: its speed in 0.1 m/s and yaw rate in 0.2 rad/s steps.
+fn start_bucket(p: &Prepared) -> (i64, i64) {
+    (
+        (p.target.v[0] / 0.1).round() as i64,
+        (p.target.omega[0] / 0.2).round() as i64,
+    )
+}
+
+/// See [`BroadConfig::relabel`]. Seeded per set, so the result does not depend on threads.
+pub fn relabel(sets: &mut [ObstacleSet], data: &[Prepared], scfg: &SampleConfig) {
+    let mut buckets: std::collections::HashMap<(i64, i64), Vec<usize>> = Default::default();
+    for (i, p) in data.iter().enumerate() {
+        buckets.entry(start_bucket(p)).or_default().push(i);
+    }
+    let by_index: std::collections::HashMap<usize, usize> =
+        data.iter().enumerate().map(|(i, p)| (p.index, i)).collect();
+    sets.par_iter_mut().for_each(|set| {
+        let (Some(g), Some(&own)) = (set.goal, by_index.get(&set.window)) else {
+            return;
+        };
+        let Some(cands) = buckets.get(&start_bucket(&data[own])) else {
+            return;
+        };
+        let progress = |p: &Prepared| {
+            let e = p.target.pos[p.target.pos.len() - 1];
+            e.x * g[0] + e.y * g[1]
+        };
+        let clear = |p: &Prepared| {
+            // Every third label instant: 0.06 s, well under an obstacle's 0.3 m margin at 2 m/s.
+            set.obstacles
+                .iter()
+                .all(|o| surface_clearance(o, label_path(p).step_by(3)) > scfg.reject_clearance)
+        };
+        let mut rng = rng_for(scfg.seed, &[29, set.window as u64, set.sample as u64]);
+        let picks: Vec<usize> = if cands.len() <= 256 {
+            cands.clone()
+        } else {
+            (0..256)
+                .map(|_| cands[rng.random_range(0..cands.len())])
+                .collect()
+        };
+        let mut best = (progress(&data[own]), own);
+        for &c in &picks {
+            let q = progress(&data[c]);
+            if q > best.0 + 1e-9 && clear(&data[c]) {
+                best = (q, c);
+            }
+        }
+        if best.1 != own {
+            set.label = Some(data[best.1].index);
+        }
+    });
 }

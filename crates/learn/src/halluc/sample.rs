@@ -70,6 +70,9 @@ pub struct ObstacleSet {
     /// The local goal the set was made for (a unit vector in the same frame), where the
     /// proposal chose one (the detour proposal); `None`: the data set's goal mode decides.
     pub goal: Option<[f64; 2]>,
+    /// The recording sample whose command labels the set, where the relabelling chose another
+    /// window's motion (`BroadConfig::relabel`); `None`: the window's own command.
+    pub label: Option<usize>,
 }
 
 /// Counts of a sampling run.
@@ -203,6 +206,7 @@ pub fn sample(
                     sample: i,
                     obstacles: set,
                     goal: None,
+                    label: None,
                 });
             }
         }

@@ -43,6 +43,12 @@ pub struct DatasetConfig {
     pub goal_mode: GoalMode,
     /// Gaussian noise on the goal's direction during training (degrees, σ; 0 = none).
     pub goal_noise_deg: f64,
+    /// The label is the mean recorded command over this long from the window's t = 0 (s;
+    /// 0 = the command at t = 0, the paper's). The recording's commands change slowly, so the
+    /// command at t = 0 is mostly the robot's current motion; the manoeuvre that the
+    /// obstacles are placed to explain comes later in the window. Hallucinated data only
+    /// (a demonstration holds one command).
+    pub label_horizon: f64,
     /// Ranges are clipped here (m).
     pub clip: f64,
     /// Noise added after the clip (m).
@@ -76,6 +82,7 @@ impl Default for DatasetConfig {
             goal_distance: 2.5,
             goal_mode: GoalMode::Along,
             goal_noise_deg: 0.0,
+            label_horizon: 0.0,
             clip: 5.0,
             noise_std: 0.03,
             extra_obstacles: 5,
@@ -108,6 +115,12 @@ impl DatasetConfig {
         }
         if self.extra_speed[0] > self.extra_speed[1] || self.extra_speed[0] < 0.0 {
             return Err("dataset.extra_speed must be [low, high] with 0 ≤ low ≤ high".into());
+        }
+        if !(0.0..=2.1).contains(&self.label_horizon) {
+            return Err(format!(
+                "dataset.label_horizon must be in [0, 2.1] s, the plan window (got {})",
+                self.label_horizon
+            ));
         }
         Ok(())
     }
@@ -260,6 +273,15 @@ impl PlannerDataset {
                     len: samples.len(),
                 });
             }
+            if let Some(l) = s.label
+                && l >= samples.len()
+            {
+                return Err(DatasetError::BadWindow {
+                    set: i,
+                    window: l,
+                    len: samples.len(),
+                });
+            }
             if !has_history(&rec, s.window, span) {
                 skipped += 1;
                 continue;
@@ -406,7 +428,26 @@ impl PointSource for PlannerDataset {
             let a = a * cfg.goal_noise_deg.to_radians();
             g = Vec2::new(g.x * a.cos() - g.y * a.sin(), g.x * a.sin() + g.y * a.cos());
         }
-        let cmd = samples[it.end].cmd;
+        // A relabelled set takes the command of the window whose motion was chosen for it.
+        let label = match it.source {
+            Source::Hallucinated(s) => self.sets[s].label,
+            Source::OpenSpace => None,
+        };
+        let from = label.unwrap_or(it.end).min(samples.len() - 1);
+        let cmd = if cfg.label_horizon > 0.0 {
+            let t0 = samples[from].t;
+            let span: Vec<_> = samples[from..]
+                .iter()
+                .take_while(|s| s.t - t0 <= cfg.label_horizon + 1e-9)
+                .collect();
+            let n = span.len().max(1) as f64;
+            lflh_core::Twist {
+                v: span.iter().map(|s| s.cmd.v).sum::<f64>() / n,
+                omega: span.iter().map(|s| s.cmd.omega).sum::<f64>() / n,
+            }
+        } else {
+            samples[from].cmd
+        };
         let mut goal = [g.x as f32, g.y as f32];
         let mut c = [cmd.v as f32, cmd.omega as f32];
         if augment && rng.random_bool(cfg.mirror_prob) {

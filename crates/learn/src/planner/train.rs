@@ -117,6 +117,7 @@ fn fill_legacy(c: &mut serde_json::Value) {
     if let Some(d) = o.get_mut("dataset").and_then(|d| d.as_object_mut()) {
         d.entry("goal_mode").or_insert(json!("along"));
         d.entry("goal_noise_deg").or_insert(json!(0.0));
+        d.entry("label_horizon").or_insert(json!(0.0));
     }
 }
 
