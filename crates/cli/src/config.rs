@@ -262,6 +262,22 @@ mod tests {
             ("[planner_train]\npool = 0\n", "planner_train.pool"),
             ("[sample.broad]\nblock_mirror = true\n", "block_mirror"),
             ("[sample.broad]\ndetour_deg = 200.0\n", "detour_deg"),
+            ("[planner_train]\nlearning_rate = -1.0\n", "learning_rate"),
+            ("[planner_train]\nbatch_size = 0\n", "batch_size"),
+            ("[planner_train]\nepochs = 0\n", "epochs"),
+            (
+                "[planner_train.dataset]\nvalidation_fraction = 0.0\n",
+                "validation_fraction",
+            ),
+            (
+                "[planner_train.dataset]\nvalidation_fraction = 2.0\n",
+                "validation_fraction",
+            ),
+            ("[planner_train.dataset]\nhistory = 0\n", "history"),
+            (
+                "[planner_train.dataset]\nscan_rate_hz = 0.0\n",
+                "scan_rate_hz",
+            ),
         ] {
             let e = format!("{:#}", Config::parse(text).unwrap_err());
             assert!(e.contains(key), "{text}: {e}");

@@ -110,8 +110,15 @@ impl DatasetConfig {
         if !(self.scan_rate_hz > 0.0 && self.clip > 0.0 && self.goal_distance > 0.0) {
             return Err("dataset.scan_rate_hz, clip and goal_distance must be positive".into());
         }
-        if !(self.noise_std >= 0.0 && (0.0..1.0).contains(&self.validation_fraction)) {
-            return Err("dataset.noise_std must be ≥ 0 and validation_fraction in [0, 1)".into());
+        if !(self.noise_std >= 0.0
+            && self.validation_fraction > 0.0
+            && self.validation_fraction < 1.0)
+        {
+            // A validation fraction of 0 leaves no validation data: its loss would be NaN.
+            return Err(format!(
+                "dataset.noise_std must be ≥ 0 and validation_fraction in (0, 1) (got {}, {})",
+                self.noise_std, self.validation_fraction
+            ));
         }
         if self.extra_speed[0] > self.extra_speed[1] || self.extra_speed[0] < 0.0 {
             return Err("dataset.extra_speed must be [low, high] with 0 ≤ low ≤ high".into());

@@ -83,6 +83,18 @@ impl PlannerTrainConfig {
         if self.pool == 0 {
             return Err("planner_train.pool must be at least 1".into());
         }
+        if !(self.learning_rate > 0.0 && self.learning_rate.is_finite()) {
+            return Err(format!(
+                "planner_train.learning_rate must be a positive number (got {})",
+                self.learning_rate
+            ));
+        }
+        if self.batch_size == 0 || self.epochs == 0 || self.select_trials == 0 {
+            return Err(format!(
+                "planner_train.batch_size, epochs and select_trials must be at least 1 (got {}, {}, {})",
+                self.batch_size, self.epochs, self.select_trials
+            ));
+        }
         self.dataset.validate()
     }
 
