@@ -213,24 +213,33 @@ fn through(point: [f64; 2], t: f64, v: [f64; 2], radius: f64) -> Obstacle {
     }
 }
 
-/// The broad proposal's obstacle: a critical point near the straight line r₀ → r₁₆.
-fn broad_obstacle(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> Obstacle {
+/// A critical instant, uniform in `critical_time`.
+fn critical_instant(cfg: &BroadConfig, rng: &mut Rng) -> f64 {
     let [lo, hi] = cfg.critical_time;
-    let t = if hi > lo {
+    if hi > lo {
         rng.random_range(lo..=hi)
     } else {
         lo
-    };
+    }
+}
+
+/// An obstacle with a broad velocity whose centre at instant `t` is `c` plus isotropic
+/// Gaussian noise of σ = `std`.
+fn obstacle_near(cfg: &BroadConfig, c: [f64; 2], std: f64, t: f64, rng: &mut Rng) -> Obstacle {
+    let nx: f64 = StandardNormal.sample(rng);
+    let ny: f64 = StandardNormal.sample(rng);
+    let point = [c[0] + std * nx, c[1] + std * ny];
+    through(point, t, broad_velocity(cfg, rng), cfg.radius)
+}
+
+/// The broad proposal's obstacle: a critical point near the straight line r₀ → r₁₆.
+fn broad_obstacle(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> Obstacle {
+    let t = critical_instant(cfg, rng);
     let (t0, t1) = (reference_time(0), reference_time(NUM_CONTROL_POINTS - 1));
     let f = ((t - t0) / (t1 - t0)).clamp(0.0, 1.0);
     let (a, b) = (p.refs[0], p.refs[NUM_CONTROL_POINTS - 1]);
-    let nx: f64 = StandardNormal.sample(rng);
-    let ny: f64 = StandardNormal.sample(rng);
-    let point = [
-        a[0] + (b[0] - a[0]) * f + cfg.position_std * nx,
-        a[1] + (b[1] - a[1]) * f + cfg.position_std * ny,
-    ];
-    through(point, t, broad_velocity(cfg, rng), cfg.radius)
+    let c = [a[0] + (b[0] - a[0]) * f, a[1] + (b[1] - a[1]) * f];
+    obstacle_near(cfg, c, cfg.position_std, t, rng)
 }
 
 /// The unit vector from the robot at t = 0 towards the window's end r₁₆ (ahead if r₁₆ is
@@ -268,17 +277,8 @@ fn detour_goal(cfg: &BroadConfig, p: &Prepared, rng: &mut Rng) -> [f64; 2] {
 /// The counterfactual proposal's obstacle: on the default motion along `d` at a random
 /// instant, with a broad velocity.
 fn counterfactual_obstacle(cfg: &BroadConfig, d: [f64; 2], rng: &mut Rng) -> Obstacle {
-    let [lo, hi] = cfg.critical_time;
-    let t = if hi > lo {
-        rng.random_range(lo..=hi)
-    } else {
-        lo
-    };
-    let c = default_position(cfg, d, t);
-    let nx: f64 = StandardNormal.sample(rng);
-    let ny: f64 = StandardNormal.sample(rng);
-    let point = [c[0] + cfg.default_std * nx, c[1] + cfg.default_std * ny];
-    through(point, t, broad_velocity(cfg, rng), cfg.radius)
+    let t = critical_instant(cfg, rng);
+    obstacle_near(cfg, default_position(cfg, d, t), cfg.default_std, t, rng)
 }
 
 /// The recorded motion's label path mirrored across the line through the origin along `d`.
@@ -291,18 +291,10 @@ fn mirrored_path(p: &Prepared, d: [f64; 2]) -> impl Iterator<Item = (f64, [f64; 
 
 /// An obstacle on the mirrored recorded motion at a random instant, with a broad velocity.
 fn mirror_obstacle(cfg: &BroadConfig, p: &Prepared, d: [f64; 2], rng: &mut Rng) -> Obstacle {
-    let [lo, hi] = cfg.critical_time;
-    let t = if hi > lo {
-        rng.random_range(lo..=hi)
-    } else {
-        lo
-    };
+    let t = critical_instant(cfg, rng);
     let k = ((t / 0.02).round() as usize).min(p.target.pos.len().saturating_sub(1));
     let (t, c) = mirrored_path(p, d).nth(k).unwrap_or((0.0, [0.0, 0.0]));
-    let nx: f64 = StandardNormal.sample(rng);
-    let ny: f64 = StandardNormal.sample(rng);
-    let point = [c[0] + cfg.default_std * nx, c[1] + cfg.default_std * ny];
-    through(point, t, broad_velocity(cfg, rng), cfg.radius)
+    obstacle_near(cfg, c, cfg.default_std, t, rng)
 }
 
 /// Whether `o` touches the recorded motion's mirror image across the line along `d`.
@@ -583,15 +575,15 @@ pub fn relabel(sets: &mut [ObstacleSet], data: &[Prepared], scfg: &SampleConfig)
                 .all(|o| surface_clearance(o, label_path(p).step_by(3)) > scfg.reject_clearance)
         };
         let mut rng = rng_for(scfg.seed, &[29, set.window as u64, set.sample as u64]);
-        let picks: Vec<usize> = if cands.len() <= 256 {
-            cands.clone()
-        } else {
-            (0..256)
-                .map(|_| cands[rng.random_range(0..cands.len())])
-                .collect()
-        };
+        let n = cands.len();
         let mut best = (progress(&data[own]), own);
-        for &c in &picks {
+        for k in 0..n.min(256) {
+            // Every candidate when there are few, else 256 drawn with replacement.
+            let c = if n <= 256 {
+                cands[k]
+            } else {
+                cands[rng.random_range(0..n)]
+            };
             let q = progress(&data[c]);
             if q > best.0 + 1e-9 && clear(&data[c]) {
                 best = (q, c);

@@ -420,10 +420,11 @@ impl PointSource for PlannerDataset {
                 *r = v as f32;
             }
         }
-        // A set made for a goal of its own (the detour proposal) is learnt with that goal.
-        let own = match it.source {
-            Source::Hallucinated(s) => self.sets[s].goal,
-            Source::OpenSpace => None,
+        // A set made for a goal of its own (the detour proposal) is learnt with that goal, and
+        // a relabelled set with the command of the window whose motion was chosen for it.
+        let (own, label) = match it.source {
+            Source::Hallucinated(s) => (self.sets[s].goal, self.sets[s].label),
+            Source::OpenSpace => (None, None),
         };
         let mut g = match (own, cfg.goal_mode) {
             (Some([x, y]), _) => Vec2::new(x, y),
@@ -435,12 +436,7 @@ impl PointSource for PlannerDataset {
             let a = a * cfg.goal_noise_deg.to_radians();
             g = Vec2::new(g.x * a.cos() - g.y * a.sin(), g.x * a.sin() + g.y * a.cos());
         }
-        // A relabelled set takes the command of the window whose motion was chosen for it.
-        let label = match it.source {
-            Source::Hallucinated(s) => self.sets[s].label,
-            Source::OpenSpace => None,
-        };
-        let from = label.unwrap_or(it.end).min(samples.len() - 1);
+        let from = label.unwrap_or(it.end);
         let cmd = if cfg.label_horizon > 0.0 {
             let t0 = samples[from].t;
             let span: Vec<_> = samples[from..]

@@ -461,27 +461,19 @@ impl FastNet {
                 }
             }
             p1.apply(&x, &mut a);
-            for v in a.iter_mut() {
-                *v = v.max(0.0);
-            }
+            relu_in_place(&mut a);
             let fc = &mut f[c * PATCH_FEATURES..(c + 1) * PATCH_FEATURES];
             p2.apply(&a, fc);
-            for v in fc.iter_mut() {
-                *v = v.max(0.0);
-            }
+            relu_in_place(fc);
         }
         f[cells * PATCH_FEATURES] = goal[0];
         f[cells * PATCH_FEATURES + 1] = goal[1];
         let mut z1 = vec![0f32; HIDDEN];
         h1.apply(&f, &mut z1);
-        for v in z1.iter_mut() {
-            *v = v.max(0.0);
-        }
+        relu_in_place(&mut z1);
         let mut z2 = vec![0f32; HIDDEN + 2];
         h2.apply(&z1, &mut z2[..HIDDEN]);
-        for v in z2[..HIDDEN].iter_mut() {
-            *v = v.max(0.0);
-        }
+        relu_in_place(&mut z2[..HIDDEN]);
         z2[HIDDEN] = goal[0];
         z2[HIDDEN + 1] = goal[1];
         let mut y = vec![0f32; out.outputs];
@@ -609,6 +601,12 @@ fn head_command(bins: [usize; 2], y: &[f32]) -> [f32; 2] {
         decode_bins(bins, y)
     } else {
         [y[0], y[1]]
+    }
+}
+
+fn relu_in_place(v: &mut [f32]) {
+    for x in v {
+        *x = x.max(0.0);
     }
 }
 
