@@ -495,6 +495,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
             scan_rate_hz: 10.0,
             clip: 5.0,
             beams: 720,
+            velocity_input: false,
         };
         let mut p = LearnedPlanner::new(
             "bench",

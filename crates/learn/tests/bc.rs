@@ -42,6 +42,30 @@ fn demonstrations_render_what_the_simulator_saw() {
     let back = parse_demo_csv(&demo_csv(&points), &f).unwrap();
     assert_eq!(back.len(), points.len());
     assert!((back[7].poses[3].x - points[7].poses[3].x).abs() < 1e-6);
+    assert!((back[7].vel.omega - points[7].vel.omega).abs() < 1e-6);
+    // The robot moves in a demonstration, and its velocity is kept.
+    assert!(points.iter().any(|p| p.vel.v > 0.3));
+    assert!(points.iter().all(|p| p.vel.is_finite()));
+    // A file written before the velocity was kept still reads, without it, and cannot
+    // train a network that takes it.
+    let old: String = demo_csv(&points[..20])
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            f[..f.len() - 2].join(",") + "\n"
+        })
+        .collect();
+    let back = parse_demo_csv(&old, &f).unwrap();
+    assert_eq!(back.len(), 20);
+    assert!(back.iter().all(|p| p.vel.v.is_nan()));
+    let vcfg = DatasetConfig {
+        velocity_input: true,
+        ..DatasetConfig::default()
+    };
+    let err = DemoDataset::new(back, &fields, &global, vcfg, LidarSpec::default())
+        .err()
+        .expect("refused");
+    assert!(err.contains("velocity"), "{err}");
     assert!(
         parse_demo_csv("field,t0\n1,2\n", &f)
             .unwrap_err()
@@ -60,7 +84,9 @@ fn demonstrations_render_what_the_simulator_saw() {
     // Independent truth: the world stepped forward as the simulator steps it.
     for &i in &[0usize, points.len() / 2, points.len() - 1] {
         let p = &points[i];
-        let (scans, goal, cmd) = ds.render_one(i, 0, false);
+        let lflh_learn::planner::data::Point {
+            scans, goal, cmd, ..
+        } = ds.render_one(i, 0, false);
         let mut world = demo_fields(&fields).generate(p.field, &global);
         let mut scene = Scene::default();
         let t_last = p.times[9];

@@ -3,7 +3,7 @@
 //! path) and once with a learned planner riding along that keeps its network input at every
 //! control step (the deployment path). At every demonstration point the two inputs must
 //! agree tensor by tensor: beam order and direction, frame, scan timing and history spacing,
-//! clipping, scaling and the goal.
+//! clipping, scaling, the goal and the robot's velocity (the network here takes it).
 
 use lflh_core::rng::rng_for;
 use lflh_core::{LidarSpec, Scan, Twist};
@@ -11,7 +11,7 @@ use lflh_learn::Device;
 use lflh_learn::planner::bc::{DemoDataset, FIELD_SEED_OFFSET, collect, demo_fields};
 use lflh_learn::planner::data::{DatasetConfig, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
-use lflh_learn::planner::net::{Method, PlannerNet};
+use lflh_learn::planner::net::{Arch, Method, PlannerNet};
 use lflh_planners::expert::{ExpertConfig, PrivilegedExpert};
 use lflh_planners::global::GlobalPlannerConfig;
 use lflh_planners::{LocalPlanner, Observation};
@@ -25,7 +25,7 @@ use std::sync::Arc;
 struct RideAlong {
     expert: PrivilegedExpert,
     learned: LearnedPlanner,
-    inputs: Vec<(f64, Vec<f32>, [f32; 2])>,
+    inputs: Vec<(f64, Vec<f32>, Vec<f32>)>,
 }
 
 impl LocalPlanner for RideAlong {
@@ -73,12 +73,19 @@ fn deployment_feeds_the_network_what_training_fed_it() {
     // The same episode again, with the learned planner riding along.
     let world = demo_fields(&fields).generate(fs, &global);
     let oracle = oracle_of(&world, &sim);
-    let net = PlannerNet::seeded(Method::Bc, 720, 3, &Device::default()).fast();
+    // A network that takes the velocity, so that its part of the input is compared too.
+    let arch = Arch {
+        context: 4,
+        ..Arch::default()
+    };
+    let net = PlannerNet::seeded_with(Method::Bc, 720, arch, 3, &Device::default()).fast();
+    assert_eq!(net.context(), 4);
     let spec = NetSpec {
         history: 5,
         scan_rate_hz: 10.0,
         clip: 5.0,
         beams: 720,
+        velocity_input: true,
     };
     let mut learned = LearnedPlanner::new("l", Arc::new(net), spec, DeployConfig::default());
     learned.record_inputs(true);
@@ -94,6 +101,7 @@ fn deployment_feeds_the_network_what_training_fed_it() {
     // (σ = 1 mm) is the only allowed difference.
     let cfg = DatasetConfig {
         noise_std: 0.0,
+        velocity_input: true,
         ..DatasetConfig::default()
     };
     let ds = DemoDataset::new(points.clone(), &fields, &global, cfg, LidarSpec::default()).unwrap();
@@ -104,7 +112,12 @@ fn deployment_feeds_the_network_what_training_fed_it() {
         let Some((_, x, g)) = ride.inputs.iter().find(|(tt, _, _)| (tt - t).abs() < 1e-6) else {
             panic!("no control step at the demonstration time {t}");
         };
-        let (scans, goal, _) = ds.render_one(i, 0, false);
+        let lflh_learn::planner::data::Point {
+            scans,
+            goal,
+            velocity,
+            ..
+        } = ds.render_one(i, 0, false);
         assert_eq!(x.len(), scans.len());
         let mut worst = 0f32;
         for (a, b) in x.iter().zip(&scans) {
@@ -118,6 +131,12 @@ fn deployment_feeds_the_network_what_training_fed_it() {
         assert!(
             (g[0] - goal[0]).abs() < 1e-5 && (g[1] - goal[1]).abs() < 1e-5,
             "point {i}: goal {g:?} deployed, {goal:?} trained"
+        );
+        assert_eq!(g.len(), 4);
+        assert!(
+            (g[2] - velocity[0]).abs() < 1e-5 && (g[3] - velocity[1]).abs() < 1e-5,
+            "point {i}: velocity {:?} deployed, {velocity:?} trained",
+            &g[2..]
         );
         compared += 1;
     }

@@ -23,7 +23,7 @@ import onnxruntime as ort
 model, inputs = sys.argv[1], json.load(open(sys.argv[2]))
 s = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
 scans = np.array(inputs["scans"], dtype=np.float32).reshape(inputs["shape"])
-goal = np.array(inputs["goal"], dtype=np.float32).reshape(-1, 2)
+goal = np.array(inputs["goal"], dtype=np.float32).reshape(inputs["shape"][0], -1)
 (out,) = s.run(["cmd"], {"scans": scans, "goal": goal})
 print(json.dumps(out.astype(float).ravel().tolist()))
 "#;
@@ -48,6 +48,22 @@ fn onnx_export_matches_the_rust_network() {
     for (method, l, arch) in [
         (Method::DynaLflh, 5usize, patches),
         (
+            Method::DynaLflh,
+            5usize,
+            Arch {
+                context: 4,
+                ..pooled
+            },
+        ),
+        (
+            Method::DynaLflh,
+            5usize,
+            Arch {
+                context: 4,
+                ..patches
+            },
+        ),
+        (
             Method::Lflh,
             1,
             Arch {
@@ -71,8 +87,8 @@ fn onnx_export_matches_the_rust_network() {
         let fast = PlannerNet::seeded_with(method, 720, arch, 17, &device).fast();
         let bytes = export(&fast, l, 720, 5.0).unwrap();
         let model = dir.path().join(format!(
-            "{method:?}-{l}-{}-{}.onnx",
-            arch.pool, arch.goal_at_input
+            "{method:?}-{l}-{}-{}-{}.onnx",
+            arch.pool, arch.goal_at_input, arch.context
         ));
         std::fs::write(&model, &bytes).unwrap();
         let mut rng = lflh_core::rng::rng_for(5, &[l as u64]);
@@ -81,10 +97,17 @@ fn onnx_export_matches_the_rust_network() {
         let scans: Vec<f32> = (0..b * l * 720)
             .map(|_| rng.random_range(0.1..8.0f32))
             .collect();
+        let c = arch.context;
         let goal: Vec<f32> = (0..b)
             .flat_map(|_| {
                 let a = rng.random_range(-3.0..3.0f32);
-                [a.cos(), a.sin()]
+                let v = [
+                    a.cos(),
+                    a.sin(),
+                    rng.random_range(0.0..1.0f32),
+                    rng.random_range(-1.5..1.5f32),
+                ];
+                v[..c].to_vec()
             })
             .collect();
         let inputs = dir.path().join("in.json");
@@ -116,7 +139,7 @@ fn onnx_export_matches_the_rust_network() {
                 })
                 .collect();
             let refs: Vec<&[f32]> = scaled.iter().map(|v| v.as_slice()).collect();
-            let want = fast.forward(&refs, [goal[2 * k], goal[2 * k + 1]]);
+            let want = fast.forward(&refs, &goal[c * k..c * (k + 1)]);
             for j in 0..2 {
                 assert!(
                     (got[2 * k + j] - want[j] as f64).abs() < 1e-5,

@@ -10,7 +10,7 @@ use lflh_learn::Device;
 use lflh_learn::decoder::{Obstacle, Shape};
 use lflh_learn::halluc::sample::ObstacleSet;
 use lflh_learn::planner::data::{
-    DatasetConfig, GoalMode, PlannerDataset, PointSource, Source, goal_at,
+    DatasetConfig, GoalMode, PlannerDataset, Point, PointSource, Source, goal_at,
 };
 use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
 use lflh_learn::planner::net::{Arch, Encoder, Method, PlannerNet, scans_tensor};
@@ -67,7 +67,9 @@ fn rendered_scans_match_the_disc_geometry() {
         .iter()
         .position(|it| it.source == Source::Hallucinated(0))
         .unwrap();
-    let (scans, goal, cmd) = data.render_one(i, 0, false);
+    let Point {
+        scans, goal, cmd, ..
+    } = data.render_one(i, 0, false);
     assert_eq!(scans.len(), 5 * 720);
     let s = rec.samples();
     for h in 0..5 {
@@ -110,7 +112,7 @@ fn rendered_scans_match_the_disc_geometry() {
     };
     let (cdata, _) =
         PlannerDataset::new(rec.clone(), sets_at(&[200]), chord, spec.clone()).unwrap();
-    let (_, cgoal, _) = cdata.render_one(0, 0, false);
+    let cgoal = cdata.render_one(0, 0, false).goal;
     let s = rec.samples();
     let (a, b, pose) = (s[192].pose, s[312].pose, s[200].pose);
     let (dx, dy) = (b.x - a.x, b.y - a.y);
@@ -130,11 +132,17 @@ fn rendered_scans_match_the_disc_geometry() {
     assert!((g.norm() - 1.0).abs() < 1e-9);
     assert_eq!(cmd, [s[200].cmd.v as f32, s[200].cmd.omega as f32]);
 
+    assert_eq!(
+        data.render_one(i, 0, false).velocity,
+        [s[200].vel.v as f32, s[200].vel.omega as f32],
+        "the measured velocity at the window's t = 0"
+    );
+
     // Augmented renders: noise, extras and mirrors, reproducible per (seed, epoch, item).
     let a = data.render_one(i, 3, true);
     assert_eq!(a, data.render_one(i, 3, true));
     assert_ne!(a, data.render_one(i, 4, true));
-    assert!(a.0.iter().all(|r| *r >= 0.0 && r.is_finite()));
+    assert!(a.scans.iter().all(|r| *r >= 0.0 && r.is_finite()));
 }
 
 #[test]
@@ -174,7 +182,13 @@ fn the_plain_network_equals_burns() {
         pool: 8,
         ..Arch::default()
     };
+    // The velocity beside the goal (4 non-scan inputs) in every network kind.
+    let vel = |a: Arch| Arch { context: 4, ..a };
     for (method, arch) in [
+        (Method::DynaLflh, vel(pooled)),
+        (Method::DynaLflh, vel(plain)),
+        (Method::Lflh, vel(plain)),
+        (Method::DynaLflh, vel(patches)),
         (Method::DynaLflh, patches),
         (
             Method::Bc,
@@ -212,10 +226,14 @@ fn the_plain_network_equals_burns() {
         let scans: Vec<f32> = (0..2 * l * 720)
             .map(|_| rng.random_range(0.0..5.0f32))
             .collect();
-        let goal = [0.6f32, -0.8, -1.0, 0.0];
+        let c = arch.context;
+        let goal: Vec<f32> = [0.6f32, -0.8, 0.7, 0.3, -1.0, 0.0, 0.2, -1.1]
+            .chunks(4)
+            .flat_map(|r| r[..c].to_vec())
+            .collect();
         let x = scans_tensor(&scans, 2, l, 720, 5.0, &device);
         let g = burn::tensor::Tensor::<2>::from_data(
-            burn::tensor::TensorData::new(goal.to_vec(), [2, 2]),
+            burn::tensor::TensorData::new(goal.clone(), [2, c]),
             &device,
         );
         let y: Vec<f32> = net.forward(x, g).to_data().try_to_vec().unwrap();
@@ -242,12 +260,14 @@ fn the_plain_network_equals_burns() {
                 })
                 .collect();
             let refs: Vec<&[f32]> = scaled.iter().map(|v| v.as_slice()).collect();
-            let f = fast.forward(&refs, [goal[2 * b], goal[2 * b + 1]]);
+            let gb = &goal[c * b..c * (b + 1)];
+            assert_eq!(fast.context(), c);
+            let f = fast.forward(&refs, gb);
             if method == Method::DynaLflh && arch.encoder == Encoder::Method {
                 // The deployed path: input projections cached per scan.
                 let proj: Vec<Vec<f32>> = refs.iter().map(|r| fast.project(r).unwrap()).collect();
                 let pr: Vec<&[f32]> = proj.iter().map(|v| v.as_slice()).collect();
-                let fp = fast.forward_projected(&pr, [goal[2 * b], goal[2 * b + 1]]);
+                let fp = fast.forward_projected(&pr, gb);
                 assert!((fp[0] - f[0]).abs() < 1e-6 && (fp[1] - f[1]).abs() < 1e-6);
             }
             for k in 0..2 {
@@ -346,6 +366,7 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
         scan_rate_hz: 10.0,
         clip: 5.0,
         beams: 720,
+        velocity_input: false,
     };
     let mk = || {
         LearnedPlanner::new(
@@ -407,7 +428,7 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
         goal: Vec2::new(10.0, 0.0),
     };
     let cmd = p.plan(&obs);
-    let raw = p.network_command(Vec2::new(1.0, 0.0));
+    let raw = p.network_command(Vec2::new(1.0, 0.0), Twist::ZERO);
     if p.is_safe(raw) {
         assert_eq!(cmd, raw);
     } else {
@@ -504,11 +525,11 @@ fn set_goals_labels_and_the_label_horizon_reach_the_data_point() {
             let w: f64 = s[from..from + n].iter().map(|p| p.cmd.omega).sum::<f64>() / n as f64;
             [v as f32, w as f32]
         };
-        let (_, goal, cmd) = data.render_one(at(0), 0, false);
+        let Point { goal, cmd, .. } = data.render_one(at(0), 0, false);
         assert_eq!(goal, [0.6, -0.8], "the set's own goal");
         let want = mean(200);
         assert!((cmd[0] - want[0]).abs() < 1e-5 && (cmd[1] - want[1]).abs() < 1e-5);
-        let (_, _, cmd) = data.render_one(at(1), 0, false);
+        let cmd = data.render_one(at(1), 0, false).cmd;
         let want = mean(700);
         assert!(
             (cmd[0] - want[0]).abs() < 1e-5 && (cmd[1] - want[1]).abs() < 1e-5,
@@ -519,4 +540,39 @@ fn set_goals_labels_and_the_label_horizon_reach_the_data_point() {
     let mut bad = sets_at(&[200]);
     bad[0].label = Some(s.len());
     assert!(PlannerDataset::new(rec, bad, DatasetConfig::default(), LidarSpec::default()).is_err());
+}
+
+#[test]
+fn the_velocity_input_is_the_measured_one_and_mirrors_with_the_scan() {
+    let rec = recording(30.0);
+    let cfg = DatasetConfig {
+        noise_std: 0.0,
+        extra_obstacles: 0,
+        velocity_input: true,
+        ..DatasetConfig::default()
+    };
+    assert_eq!(cfg.context(), 4);
+    let mirrored = DatasetConfig {
+        mirror_prob: 1.0,
+        ..cfg.clone()
+    };
+    let spec = LidarSpec::default();
+    let (plain, _) = PlannerDataset::new(rec.clone(), sets_at(&[300]), cfg, spec.clone()).unwrap();
+    let (mirror, _) = PlannerDataset::new(rec.clone(), sets_at(&[300]), mirrored, spec).unwrap();
+    let s = rec.samples();
+    let a = plain.render_one(0, 0, false);
+    let b = mirror.render_one(0, 0, true);
+    // Independent truth: the recording's own sample, and its mirror image.
+    assert_eq!(a.velocity, [s[300].vel.v as f32, s[300].vel.omega as f32]);
+    assert_eq!(b.velocity, [a.velocity[0], -a.velocity[1]]);
+    assert_eq!(b.goal, [a.goal[0], -a.goal[1]]);
+    assert_eq!(b.cmd, [a.cmd[0], -a.cmd[1]]);
+    // The batch carries goal then velocity, four per point.
+    let batch = plain.render(&[0, 0], 0, false);
+    assert_eq!(batch.goal.len(), 8);
+    assert_eq!(&batch.goal[..4], a.context(4).as_slice());
+    assert_eq!(
+        &batch.goal[..4],
+        &[a.goal[0], a.goal[1], a.velocity[0], a.velocity[1]]
+    );
 }

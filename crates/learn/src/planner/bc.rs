@@ -15,7 +15,7 @@
 //! covers the states the student reaches by its own mistakes, which the expert's own driving
 //! never visits.
 
-use crate::planner::data::{DatasetConfig, PointSource};
+use crate::planner::data::{DatasetConfig, Point, PointSource};
 use lflh_core::rng::rng_for;
 use lflh_core::{Lidar, LidarSpec, Pose2, RobotState, Scan, Scene, Twist, Vec2};
 use lflh_planners::expert::{ExpertConfig, PrivilegedExpert};
@@ -49,6 +49,9 @@ pub struct DemoPoint {
     pub goal: Vec2,
     /// The expert's command.
     pub cmd: Twist,
+    /// The robot's measured velocity at the last scan (NaN in files written before it was
+    /// kept).
+    pub vel: Twist,
 }
 
 /// What the collection did.
@@ -77,7 +80,7 @@ pub const FIELD_SEED_OFFSET: u64 = 1 << 40;
 
 struct Recorder {
     field: u64,
-    scans: Vec<(f64, Pose2)>,
+    scans: Vec<(f64, Pose2, Twist)>,
     points: Vec<DemoPoint>,
     path: Vec<Vec2>,
     goal: Vec2,
@@ -136,7 +139,7 @@ impl EpisodeObserver for Recorder {
     fn on_scan(&mut self, scan: &Scan, robot: &RobotState) {
         let k = (scan.stamp * 10.0).round();
         if (scan.stamp * 10.0 - k).abs() < 1e-6 {
-            self.scans.push((scan.stamp, robot.pose));
+            self.scans.push((scan.stamp, robot.pose, robot.twist));
         }
     }
 
@@ -166,6 +169,7 @@ impl EpisodeObserver for Recorder {
             poses: std::array::from_fn(|i| h[i].1),
             goal: g.normalized().unwrap_or(Vec2::new(1.0, 0.0)),
             cmd,
+            vel: last.2,
         });
     }
 }
@@ -256,6 +260,14 @@ pub fn collect(
 
 /// The CSV header of demonstration files.
 pub fn demo_header() -> String {
+    let mut h = demo_header_v1();
+    h.push_str(",vel_v,vel_omega");
+    h
+}
+
+/// The header of demonstration files written before the robot's velocity was kept (still
+/// read; their points have no velocity).
+pub fn demo_header_v1() -> String {
     let mut h = String::from("field");
     for k in 0..MAX_HISTORY {
         let _ = write!(h, ",t{k},x{k},y{k},yaw{k}");
@@ -276,8 +288,8 @@ pub fn demo_csv(points: &[DemoPoint]) -> String {
         }
         let _ = writeln!(
             s,
-            ",{:.6},{:.6},{:.6},{:.6}",
-            p.goal.x, p.goal.y, p.cmd.v, p.cmd.omega
+            ",{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+            p.goal.x, p.goal.y, p.cmd.v, p.cmd.omega, p.vel.v, p.vel.omega
         );
     }
     s
@@ -286,16 +298,17 @@ pub fn demo_csv(points: &[DemoPoint]) -> String {
 /// Reads a demonstration file; errors name the file and line.
 pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String> {
     let mut lines = text.lines().enumerate();
-    match lines.next() {
-        Some((_, h)) if h.trim() == demo_header() => {}
+    let with_vel = match lines.next() {
+        Some((_, h)) if h.trim() == demo_header() => true,
+        Some((_, h)) if h.trim() == demo_header_v1() => false,
         _ => {
             return Err(format!(
                 "{}: not a demonstration file (bad header)",
                 path.display()
             ));
         }
-    }
-    let n = 1 + 4 * MAX_HISTORY + 4;
+    };
+    let n = 1 + 4 * MAX_HISTORY + if with_vel { 6 } else { 4 };
     let mut out = Vec::new();
     for (i, line) in lines {
         if line.trim().is_empty() {
@@ -320,6 +333,17 @@ pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String>
             cmd: Twist {
                 v: v[4 * MAX_HISTORY + 2],
                 omega: v[4 * MAX_HISTORY + 3],
+            },
+            vel: if with_vel {
+                Twist {
+                    v: v[4 * MAX_HISTORY + 4],
+                    omega: v[4 * MAX_HISTORY + 5],
+                }
+            } else {
+                Twist {
+                    v: f64::NAN,
+                    omega: f64::NAN,
+                }
             },
         });
     }
@@ -353,6 +377,12 @@ impl DemoDataset {
         }
         if points.is_empty() {
             return Err("no demonstration points".into());
+        }
+        if cfg.velocity_input && points.iter().any(|p| !p.vel.is_finite()) {
+            return Err(
+                "dataset.velocity_input needs the robot's velocity, which this demonstration file does not hold (written before it was kept: collect it again with `planner expert-data`)"
+                    .into(),
+            );
         }
         let fields = demo_fields(fields);
         let mut seeds: Vec<u64> = points.iter().map(|p| p.field).collect();
@@ -407,7 +437,7 @@ impl PointSource for DemoDataset {
         (t, v)
     }
 
-    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> (Vec<f32>, [f32; 2], [f32; 2]) {
+    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point {
         let cfg = &self.cfg;
         let p = &self.points[i];
         let world = &self.worlds[&p.field];
@@ -443,13 +473,20 @@ impl PointSource for DemoDataset {
         }
         let mut goal = [p.goal.x as f32, p.goal.y as f32];
         let mut c = [p.cmd.v as f32, p.cmd.omega as f32];
+        let mut velocity = [p.vel.v as f32, p.vel.omega as f32];
         if augment && rng.random_bool(cfg.mirror_prob) {
             for h in 0..l {
                 scans[h * beams..(h + 1) * beams].reverse();
             }
             goal[1] = -goal[1];
             c[1] = -c[1];
+            velocity[1] = -velocity[1];
         }
-        (scans, goal, c)
+        Point {
+            scans,
+            goal,
+            velocity,
+            cmd: c,
+        }
     }
 }

@@ -49,6 +49,13 @@ pub struct DatasetConfig {
     /// obstacles are placed to explain comes later in the window. Hallucinated data only
     /// (a demonstration holds one command).
     pub label_horizon: f64,
+    /// The robot's own measured velocity (v, ω) at the last scan joins the goal as the
+    /// network's input (not the paper's). In an open-space recording the command at t = 0 is
+    /// almost exactly the robot's current velocity, which the scans of moving obstacles do
+    /// not show; with it as an input, what is left to learn is how the command changes,
+    /// which is what the obstacles are placed to explain (pair it with `label_horizon`).
+    /// A deployed planner reads it from odometry.
+    pub velocity_input: bool,
     /// Ranges are clipped here (m).
     pub clip: f64,
     /// Noise added after the clip (m).
@@ -83,6 +90,7 @@ impl Default for DatasetConfig {
             goal_mode: GoalMode::Along,
             goal_noise_deg: 0.0,
             label_horizon: 0.0,
+            velocity_input: false,
             clip: 5.0,
             noise_std: 0.03,
             extra_obstacles: 5,
@@ -132,6 +140,12 @@ impl DatasetConfig {
         Ok(())
     }
 
+    /// Width of the network's non-scan input: the goal (2), and the velocity (2 more) with
+    /// `velocity_input`.
+    pub fn context(&self) -> usize {
+        if self.velocity_input { 4 } else { 2 }
+    }
+
     /// Samples between two history scans of a 50 Hz recording.
     pub fn scan_stride(&self) -> usize {
         (50.0 / self.scan_rate_hz).round().max(1.0) as usize
@@ -167,6 +181,30 @@ pub struct Item {
     pub source: Source,
 }
 
+/// One rendered data point.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Point {
+    /// L × beams scans (m, clipped), oldest first.
+    pub scans: Vec<f32>,
+    /// Local goal unit vector in the robot frame at the last scan.
+    pub goal: [f32; 2],
+    /// The robot's measured velocity (v, ω) at the last scan.
+    pub velocity: [f32; 2],
+    /// The label (v, ω).
+    pub cmd: [f32; 2],
+}
+
+impl Point {
+    /// The network's non-scan input: the goal, then the velocity when `context` is 4.
+    pub fn context(&self, context: usize) -> Vec<f32> {
+        let mut c = self.goal.to_vec();
+        if context == 4 {
+            c.extend_from_slice(&self.velocity);
+        }
+        c
+    }
+}
+
 /// A rendered batch, row-major.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Batch {
@@ -174,7 +212,8 @@ pub struct Batch {
     pub len: usize,
     /// Scans [B, L, beams], oldest first.
     pub scans: Vec<f32>,
-    /// Local goal unit vectors [B, 2].
+    /// The network's non-scan input [B, context]: the local goal unit vector, then the
+    /// robot's velocity with [`DatasetConfig::velocity_input`].
     pub goal: Vec<f32>,
     /// Recorded commands (v, ω) [B, 2].
     pub cmd: Vec<f32>,
@@ -194,26 +233,30 @@ pub trait PointSource: Sync {
     fn beams(&self) -> usize;
     /// Training and validation indices, with no overlap in time or world.
     fn split(&self) -> (Vec<usize>, Vec<usize>);
-    /// One data point: (L × beams scans, goal, command).
-    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> (Vec<f32>, [f32; 2], [f32; 2]);
+    /// One data point.
+    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point;
     /// Renders the items `idx` in parallel into one batch.
     fn render(&self, idx: &[usize], epoch: u64, augment: bool) -> Batch {
         let l = self.config().history;
+        let ctx = self.config().context();
         let beams = self.beams();
-        let rows: Vec<(Vec<f32>, [f32; 2], [f32; 2])> = idx
+        let rows: Vec<Point> = idx
             .par_iter()
             .map(|&i| self.render_one(i, epoch, augment))
             .collect();
         let mut b = Batch {
             len: rows.len(),
             scans: Vec::with_capacity(rows.len() * l * beams),
-            goal: Vec::with_capacity(rows.len() * 2),
+            goal: Vec::with_capacity(rows.len() * ctx),
             cmd: Vec::with_capacity(rows.len() * 2),
         };
-        for (s, g, c) in rows {
-            b.scans.extend_from_slice(&s);
-            b.goal.extend_from_slice(&g);
-            b.cmd.extend_from_slice(&c);
+        for p in rows {
+            b.scans.extend_from_slice(&p.scans);
+            b.goal.extend_from_slice(&p.goal);
+            if ctx == 4 {
+                b.goal.extend_from_slice(&p.velocity);
+            }
+            b.cmd.extend_from_slice(&p.cmd);
         }
         b
     }
@@ -366,7 +409,7 @@ impl PointSource for PlannerDataset {
 
     /// `epoch` enters the seed: each epoch draws new extra obstacles, noise and mirrors;
     /// `augment = false` renders without them (for validation).
-    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> (Vec<f32>, [f32; 2], [f32; 2]) {
+    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point {
         let cfg = &self.cfg;
         let it = &self.items[i];
         let samples = self.rec.samples();
@@ -453,14 +496,23 @@ impl PointSource for PlannerDataset {
         };
         let mut goal = [g.x as f32, g.y as f32];
         let mut c = [cmd.v as f32, cmd.omega as f32];
+        // The state the scans are seen from: the measured velocity at the last scan.
+        let vel = samples[it.end].vel;
+        let mut velocity = [vel.v as f32, vel.omega as f32];
         if augment && rng.random_bool(cfg.mirror_prob) {
             for h in 0..cfg.history {
                 scans[h * beams..(h + 1) * beams].reverse();
             }
             goal[1] = -goal[1];
             c[1] = -c[1];
+            velocity[1] = -velocity[1];
         }
-        (scans, goal, c)
+        Point {
+            scans,
+            goal,
+            velocity,
+            cmd: c,
+        }
     }
 }
 

@@ -72,6 +72,8 @@ pub struct NetSpec {
     pub clip: f64,
     /// Beams the network was trained on.
     pub beams: usize,
+    /// The robot's velocity (odometry) is an input beside the goal.
+    pub velocity_input: bool,
 }
 
 /// Counts of what the safety layer did.
@@ -99,8 +101,9 @@ pub struct LearnedPlanner {
     /// What the safety layer did in this episode.
     pub counts: SafetyCounts,
     /// When set, every control step keeps the network's input here (scaled scans [L × beams],
-    /// oldest first, and the goal): for checking deployment against training.
-    pub last_input: Option<(Vec<f32>, [f32; 2])>,
+    /// oldest first, and the non-scan input: the goal, then the velocity where the network
+    /// takes it): for checking deployment against training.
+    pub last_input: Option<(Vec<f32>, Vec<f32>)>,
     record: bool,
 }
 
@@ -144,9 +147,9 @@ impl LearnedPlanner {
         self.record = on;
     }
 
-    /// The network's input for a goal: the L scaled scans (the first repeated while the
-    /// history is short), oldest first, and the goal.
-    pub fn network_input(&self, goal: Vec2) -> Option<(Vec<f32>, [f32; 2])> {
+    /// The network's input for a goal and the robot's velocity: the L scaled scans (the
+    /// first repeated while the history is short), oldest first, and the non-scan input.
+    pub fn network_input(&self, goal: Vec2, velocity: Twist) -> Option<(Vec<f32>, Vec<f32>)> {
         let first = &self.history.front()?.1;
         let pad = self.spec.history.saturating_sub(self.history.len());
         let mut x = Vec::with_capacity(self.spec.history * first.len());
@@ -156,11 +159,21 @@ impl LearnedPlanner {
         for h in &self.history {
             x.extend_from_slice(&h.1);
         }
-        Some((x, [goal.x as f32, goal.y as f32]))
+        Some((x, self.context(goal, velocity)))
     }
 
-    /// The network's command for the current history and a goal unit vector.
-    pub fn network_command(&self, goal: Vec2) -> Twist {
+    /// The network's non-scan input: the goal, then the velocity if it takes it.
+    fn context(&self, goal: Vec2, velocity: Twist) -> Vec<f32> {
+        let mut c = vec![goal.x as f32, goal.y as f32];
+        if self.spec.velocity_input {
+            c.extend_from_slice(&[velocity.v as f32, velocity.omega as f32]);
+        }
+        c
+    }
+
+    /// The network's command for the current history, a goal unit vector and the robot's
+    /// measured velocity (used only by a network trained with it).
+    pub fn network_command(&self, goal: Vec2, velocity: Twist) -> Twist {
         let l = self.spec.history;
         let oldest = self.history.front().map(|h| &h.1);
         let Some(oldest) = oldest else {
@@ -168,7 +181,7 @@ impl LearnedPlanner {
         };
         // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
         let pad = l.saturating_sub(self.history.len());
-        let g = [goal.x as f32, goal.y as f32];
+        let g = self.context(goal, velocity);
         let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
             let mut proj: Vec<&[f32]> = Vec::with_capacity(l);
             for _ in 0..pad {
@@ -177,7 +190,7 @@ impl LearnedPlanner {
             for h in &self.history {
                 proj.push(h.2.as_deref().expect("every entry is projected"));
             }
-            self.net.forward_projected(&proj, g)
+            self.net.forward_projected(&proj, &g)
         } else {
             let mut scans: Vec<&[f32]> = Vec::with_capacity(l);
             for _ in 0..pad {
@@ -186,7 +199,7 @@ impl LearnedPlanner {
             for h in &self.history {
                 scans.push(&h.1);
             }
-            self.net.forward(&scans, g)
+            self.net.forward(&scans, &g)
         };
         Twist {
             v: (y[0] as f64).clamp(-self.cfg.v_max, self.cfg.v_max),
@@ -311,9 +324,9 @@ impl LocalPlanner for LearnedPlanner {
         let g = pose.inverse_transform_point(target);
         let goal = g.normalized().unwrap_or(Vec2::new(1.0, 0.0));
         if self.record {
-            self.last_input = self.network_input(goal);
+            self.last_input = self.network_input(goal, obs.odom.twist);
         }
-        let cmd = self.network_command(goal);
+        let cmd = self.network_command(goal, obs.odom.twist);
         if !self.cfg.recovery || self.is_safe(cmd) {
             return cmd;
         }

@@ -108,6 +108,9 @@ pub struct PlannerNet {
     /// Bins of the categorical head ([0, 0]: the (v, ω) regression).
     #[module(skip)]
     bins: [usize; 2],
+    /// Width of the non-scan input ([`Arch::context`]).
+    #[module(skip)]
+    context: usize,
 }
 
 impl PlannerNet {
@@ -131,7 +134,7 @@ impl PlannerNet {
         // Touch every parameter while the generator is ours.
         let _ = net.forward(
             Tensor::<3>::zeros([1, arch.history.max(1), beams], device),
-            Tensor::<2>::zeros([1, 2], device),
+            Tensor::<2>::zeros([1, arch.context], device),
         );
         net
     }
@@ -148,6 +151,8 @@ impl PlannerNet {
         let pool = arch.pool.max(1);
         let cells = beams.div_ceil(pool);
         let goal_at_input = arch.goal_at_input;
+        // The goal (and, with the velocity input, the robot's velocity) beside the scans.
+        let ctx = arch.context;
         let bins = arch.bins;
         let outputs = head_outputs(bins);
         if arch.encoder == Encoder::Patches {
@@ -157,17 +162,18 @@ impl PlannerNet {
                 patches: Some(Patches {
                     p1: LinearConfig::new(arch.history * 2 * pool, PATCH_FEATURES).init(device),
                     p2: LinearConfig::new(PATCH_FEATURES, PATCH_FEATURES).init(device),
-                    h1: LinearConfig::new(cells * PATCH_FEATURES + 2, HIDDEN).init(device),
+                    h1: LinearConfig::new(cells * PATCH_FEATURES + ctx, HIDDEN).init(device),
                     h2: LinearConfig::new(HIDDEN, HIDDEN).init(device),
-                    out: LinearConfig::new(HIDDEN + 2, outputs).init(device),
+                    out: LinearConfig::new(HIDDEN + ctx, outputs).init(device),
                 }),
                 goal_in: false,
                 pool,
                 bins,
+                context: ctx,
             };
         }
         if method.is_rnn() {
-            let inputs = cells + if goal_at_input { 2 } else { 0 };
+            let inputs = cells + if goal_at_input { ctx } else { 0 };
             PlannerNet {
                 rnn: Some(Rnn {
                     in1: LinearConfig::new(inputs, HIDDEN).init(device),
@@ -178,19 +184,20 @@ impl PlannerNet {
                     rec2: LinearConfig::new(HIDDEN, HIDDEN)
                         .with_bias(false)
                         .init(device),
-                    out: LinearConfig::new(HIDDEN + 2, outputs).init(device),
+                    out: LinearConfig::new(HIDDEN + ctx, outputs).init(device),
                 }),
                 mlp: None,
                 patches: None,
                 goal_in: goal_at_input,
                 pool,
                 bins,
+                context: ctx,
             }
         } else {
             PlannerNet {
                 rnn: None,
                 mlp: Some(Mlp {
-                    l1: LinearConfig::new(cells + 2, HIDDEN).init(device),
+                    l1: LinearConfig::new(cells + ctx, HIDDEN).init(device),
                     l2: LinearConfig::new(HIDDEN, HIDDEN).init(device),
                     out: LinearConfig::new(HIDDEN, outputs).init(device),
                 }),
@@ -198,6 +205,7 @@ impl PlannerNet {
                 goal_in: false,
                 pool,
                 bins,
+                context: ctx,
             }
         }
     }
@@ -207,8 +215,9 @@ impl PlannerNet {
         self.bins
     }
 
-    /// (v, ω) [B, 2] from scans [B, L, beams] (already scaled to 0 … 1) and goals [B, 2];
-    /// with the categorical head, its logits [B, K_v·K_ω] (v-major) instead.
+    /// (v, ω) [B, 2] from scans [B, L, beams] (already scaled to 0 … 1) and goals [B, 2]
+    /// (goals and velocities [B, 4] with [`Arch::context`] 4); with the categorical head,
+    /// its logits [B, K_v·K_ω] (v-major) instead.
     pub fn forward(&self, scans: Tensor<3>, goal: Tensor<2>) -> Tensor<2> {
         if let Some(m) = &self.patches {
             let [b, l, n] = scans.dims();
@@ -297,6 +306,7 @@ impl PlannerNet {
             (None, Some(m)) => FastNet::Mlp {
                 pool: self.pool,
                 bins: self.bins,
+                context: self.context,
                 l1: dense(&m.l1),
                 l2: dense(&m.l2),
                 out: dense(&m.out),
@@ -386,7 +396,7 @@ pub enum FastNet {
         pool: usize,
         /// Bins of the categorical head ([0, 0]: regression).
         bins: [usize; 2],
-        /// Whether the goal is part of layer 1's input (its last two columns).
+        /// Whether the goal is part of layer 1's input (its last columns).
         goal_in: bool,
         /// Input projection of layer 1.
         in1: Dense,
@@ -422,6 +432,8 @@ pub enum FastNet {
         pool: usize,
         /// Bins of the categorical head ([0, 0]: regression).
         bins: [usize; 2],
+        /// Width of the non-scan input (2, or 4 with the velocity).
+        context: usize,
         /// First layer on [scan, goal].
         l1: Dense,
         /// Second layer.
@@ -433,7 +445,7 @@ pub enum FastNet {
 
 impl FastNet {
     /// The patch encoder's (v, ω) or logits' command for L scaled scans.
-    fn patches_forward(&self, scans: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
+    fn patches_forward(&self, scans: &[&[f32]], goal: &[f32]) -> [f32; 2] {
         let FastNet::Patches {
             pool,
             bins,
@@ -451,7 +463,7 @@ impl FastNet {
         let cells = n / s;
         let mut x = vec![0f32; scans.len() * 2 * s];
         let mut a = vec![0f32; PATCH_FEATURES];
-        let mut f = vec![0f32; cells * PATCH_FEATURES + 2];
+        let mut f = vec![0f32; cells * PATCH_FEATURES + goal.len()];
         for c in 0..cells {
             // The patch's inputs scan by scan: beams c·s … c·s + 2s, the clip beyond the end.
             for (t, scan) in scans.iter().enumerate() {
@@ -466,16 +478,14 @@ impl FastNet {
             p2.apply(&a, fc);
             relu_in_place(fc);
         }
-        f[cells * PATCH_FEATURES] = goal[0];
-        f[cells * PATCH_FEATURES + 1] = goal[1];
+        f[cells * PATCH_FEATURES..].copy_from_slice(goal);
         let mut z1 = vec![0f32; HIDDEN];
         h1.apply(&f, &mut z1);
         relu_in_place(&mut z1);
-        let mut z2 = vec![0f32; HIDDEN + 2];
+        let mut z2 = vec![0f32; HIDDEN + goal.len()];
         h2.apply(&z1, &mut z2[..HIDDEN]);
         relu_in_place(&mut z2[..HIDDEN]);
-        z2[HIDDEN] = goal[0];
-        z2[HIDDEN + 1] = goal[1];
+        z2[HIDDEN..].copy_from_slice(goal);
         let mut y = vec![0f32; out.outputs];
         out.apply(&z2, &mut y);
         head_command(*bins, &y)
@@ -509,6 +519,9 @@ pub struct Arch {
     pub encoder: Encoder,
     /// Scans per data point (the patch encoder's input size depends on it).
     pub history: usize,
+    /// Width of the non-scan input: 2 (the goal) or 4 (goal and the robot's velocity,
+    /// [`crate::planner::data::DatasetConfig::velocity_input`]).
+    pub context: usize,
 }
 
 impl Default for Arch {
@@ -519,6 +532,7 @@ impl Default for Arch {
             bins: [0, 0],
             encoder: Encoder::Method,
             history: 5,
+            context: 2,
         }
     }
 }
@@ -631,7 +645,7 @@ impl FastNet {
                 let scan = pooled.as_ref();
                 let mut a = in1.b.clone();
                 if *goal_in {
-                    // The scan part only; the goal's two columns are added per step.
+                    // The scan part only; the goal's columns are added per step.
                     for (o, ao) in a.iter_mut().enumerate() {
                         let row = &in1.w[o * in1.inputs..o * in1.inputs + scan.len()];
                         *ao += dot(row, scan);
@@ -646,7 +660,8 @@ impl FastNet {
     }
 
     /// The RNN's output from the input projections of its L scans ([`FastNet::project`]).
-    pub fn forward_projected(&self, proj: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
+    /// `goal` is the non-scan input: the goal, then the velocity where the net takes it.
+    pub fn forward_projected(&self, proj: &[&[f32]], goal: &[f32]) -> [f32; 2] {
         let FastNet::Rnn {
             goal_in,
             in1,
@@ -666,10 +681,10 @@ impl FastNet {
         for p in proj {
             a.copy_from_slice(p);
             if *goal_in {
-                let n = in1.inputs - 2;
+                let n = in1.inputs - goal.len();
                 for (o, ao) in a.iter_mut().enumerate() {
                     let row = &in1.w[o * in1.inputs + n..(o + 1) * in1.inputs];
-                    *ao += row[0] * goal[0] + row[1] * goal[1];
+                    *ao += dot(row, goal);
                 }
             }
             rec1.accumulate(&h1, &mut a);
@@ -683,7 +698,7 @@ impl FastNet {
             }
         }
         leaky(&mut h2);
-        h2.extend_from_slice(&goal);
+        h2.extend_from_slice(goal);
         let mut y = vec![0f32; out.outputs];
         out.apply(&h2, &mut y);
         head_command(*bins, &y)
@@ -698,8 +713,18 @@ impl FastNet {
         }
     }
 
-    /// (v, ω) for one data point: `scans` are L scaled scans, oldest first.
-    pub fn forward(&self, scans: &[&[f32]], goal: [f32; 2]) -> [f32; 2] {
+    /// Width of the non-scan input the network takes: 2 (the goal) or 4 (goal, then the
+    /// robot's velocity).
+    pub fn context(&self) -> usize {
+        match self {
+            FastNet::Rnn { out, .. } | FastNet::Patches { out, .. } => out.inputs - HIDDEN,
+            FastNet::Mlp { context, .. } => *context,
+        }
+    }
+
+    /// (v, ω) for one data point: `scans` are L scaled scans, oldest first; `goal` is the
+    /// non-scan input ([`FastNet::context`] values: the goal, then the velocity).
+    pub fn forward(&self, scans: &[&[f32]], goal: &[f32]) -> [f32; 2] {
         match self {
             FastNet::Rnn { .. } => {
                 let proj: Vec<Vec<f32>> = scans
@@ -716,9 +741,10 @@ impl FastNet {
                 out,
                 pool,
                 bins,
+                ..
             } => {
                 let mut x = pool_scan(scans.last().expect("one scan"), *pool).into_owned();
-                x.extend_from_slice(&goal);
+                x.extend_from_slice(goal);
                 let mut a = vec![0f32; HIDDEN];
                 l1.apply(&x, &mut a);
                 leaky(&mut a);

@@ -1,7 +1,8 @@
 //! ONNX export of a planner network, written directly as protobuf (opset 13).
 //!
 //! The graph takes raw ranges and does the input clipping and scaling itself:
-//! inputs `scans` [N, L, beams] (metres) and `goal` [N, 2] (unit vector, robot frame);
+//! inputs `scans` [N, L, beams] (metres) and `goal` [N, 2] (unit vector, robot frame; [N, 4]
+//! for a network trained with the robot's velocity: the goal, then (v, ω) from odometry);
 //! output `cmd` [N, 2] = (v, ω). The RNN is unrolled over its L scans. Only standard
 //! operators are used (Slice, Reshape, Min, Mul, Gemm, Add, Relu, LeakyRelu, Concat), so any
 //! ONNX runtime runs it (the patch encoder adds Pad and Transpose). Networks with the categorical head are not exported yet (their
@@ -334,7 +335,7 @@ pub fn export(
         graph.msg(5, t);
     }
     graph.msg(11, value_info("scans", &[None, Some(history), Some(beams)]));
-    graph.msg(11, value_info("goal", &[None, Some(2)]));
+    graph.msg(11, value_info("goal", &[None, Some(net.context())]));
     graph.msg(12, value_info("cmd", &[None, Some(2)]));
     let mut opset = Pb::default();
     opset.str(1, "");

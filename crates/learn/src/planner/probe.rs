@@ -70,5 +70,8 @@ pub fn answer(
         );
     }
     let refs: Vec<&[f32]> = scans.iter().map(|s| s.as_slice()).collect();
-    net.forward(&refs, [1.0, 0.0])
+    // Goal straight ahead; a network that takes its velocity is told it drives straight
+    // at the probe's speed.
+    let ctx = [1.0, 0.0, robot_speed as f32, 0.0];
+    net.forward(&refs, &ctx[..net.context()])
 }

@@ -106,6 +106,7 @@ impl PlannerTrainConfig {
             bins: self.bins,
             encoder: self.encoder,
             history: self.dataset.history,
+            context: self.dataset.context(),
         }
     }
 }
@@ -189,6 +190,7 @@ impl PlannerTrainer {
             scan_rate_hz: d.scan_rate_hz,
             clip: d.clip,
             beams: self.beams,
+            velocity_input: d.velocity_input,
         }
     }
 
@@ -223,7 +225,8 @@ impl PlannerTrainer {
             data.config().clip as f32,
             &self.device,
         );
-        let g = Tensor::<2>::from_data(TensorData::new(b.goal, [b.len, 2]), &self.device);
+        let ctx = data.config().context();
+        let g = Tensor::<2>::from_data(TensorData::new(b.goal, [b.len, ctx]), &self.device);
         let p = self.net.forward(x, g);
         let bins = self.net.bins();
         if crate::planner::net::is_categorical(bins) {
