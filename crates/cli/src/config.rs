@@ -169,28 +169,15 @@ impl Config {
         if !(lo.is_finite() && hi.is_finite() && hi >= lo) {
             bail!("dynabarn.phase_offset must be [low, high] with low <= high (got [{lo}, {hi}])");
         }
-        let d = &self.planners.dwa;
-        if d.vx_samples == 0 || d.vtheta_samples == 0 {
-            bail!("planners.dwa.vx_samples and vtheta_samples must be at least 1");
-        }
-        let m = &self.planners.mppi;
-        if m.samples == 0 || !(m.horizon > 0.0 && m.rate_hz > 0.0) {
-            bail!("planners.mppi.samples, horizon and rate_hz must be positive");
-        }
-        if m.savgol_window != 0
-            && (m.savgol_window.is_multiple_of(2) || m.savgol_window <= m.savgol_order)
-        {
-            bail!(
-                "planners.mppi.savgol_window must be 0 (off) or odd and larger than savgol_order"
-            );
-        }
-        for (name, c) in [
-            ("planners.dwa.costmap", &d.costmap),
-            ("planners.mppi.costmap", &m.costmap),
+        // Each library config checks itself; a run never starts on a value that cannot work.
+        for check in [
+            self.planners.dwa.validate(),
+            self.planners.mppi.validate(),
+            self.planners.expert.validate(),
+            self.planners.learned.validate(),
+            self.global_planner.validate(),
         ] {
-            if !(c.size > 0.0 && c.resolution > 0.0 && c.size / c.resolution <= 4000.0) {
-                bail!("{name}: size and resolution must be positive, at most 4000 cells per side");
-            }
+            check.map_err(anyhow::Error::msg)?;
         }
         let s = &self.arena.roomba;
         if !(s.speed_min >= 0.0 && s.speed_max >= s.speed_min) {
@@ -277,6 +264,38 @@ mod tests {
             (
                 "[planner_train.dataset]\nscan_rate_hz = 0.0\n",
                 "scan_rate_hz",
+            ),
+            // Values that crashed, hung or exhausted memory in a run before they were checked.
+            (
+                "[planners.learned]\nv_max = -1.0\n",
+                "planners.learned.v_max",
+            ),
+            (
+                "[planners.mppi]\nv_min = 1.0\nv_max = -1.0\n",
+                "planners.mppi.v_min",
+            ),
+            ("[planners.expert]\ndt = 0.0\n", "planners.expert.dt"),
+            (
+                "[planners.dwa]\nsim_granularity = 0.0\n",
+                "planners.dwa.sim_granularity",
+            ),
+            (
+                "[planners.dwa]\nsim_granularity = 0.00001\nangular_sim_granularity = 0.00001\n",
+                "planners.dwa.sim_granularity",
+            ),
+            (
+                "[planners.learned]\nrollout_dt = 0.0\n",
+                "planners.learned.rollout_dt",
+            ),
+            ("[sim.lidar]\nbeams = 100000000\n", "lidar.beams"),
+            (
+                "[global_planner]\nresolution = 1e-6\n",
+                "global_planner.resolution",
+            ),
+            ("[planners.mppi]\nsamples = 0\n", "planners.mppi.samples"),
+            (
+                "[planners.dwa.costmap]\nresolution = 0.0001\n",
+                "planners.dwa.costmap.resolution",
             ),
         ] {
             let e = format!("{:#}", Config::parse(text).unwrap_err());

@@ -57,6 +57,10 @@ impl Default for LidarSpec {
     }
 }
 
+/// Most beams a scan may have (a real 2D LiDAR has a few thousand; the limit bounds the work
+/// and memory of every scan).
+pub const MAX_BEAMS: usize = 100_000;
+
 impl LidarSpec {
     /// Angular step between consecutive beams.
     pub fn angle_increment(&self) -> f64 {
@@ -74,9 +78,9 @@ impl LidarSpec {
 
     /// Checks that the spec describes a real scanner; the message names the bad field.
     pub fn validate(&self) -> Result<(), String> {
-        if self.beams < 2 {
+        if !(2..=MAX_BEAMS).contains(&self.beams) {
             return Err(format!(
-                "lidar.beams must be at least 2 (got {})",
+                "lidar.beams must be 2 … {MAX_BEAMS} (got {})",
                 self.beams
             ));
         }

@@ -49,6 +49,64 @@ pub struct CostmapConfig {
     pub raytrace_range: f64,
 }
 
+impl CostmapConfig {
+    /// Checks the values (`name` is the config section, for the message); the window is at
+    /// most 4,000 cells per side.
+    pub fn validate(&self, name: &str) -> Result<(), String> {
+        use crate::check_range as r;
+        r(&format!("{name}.size"), self.size, 1e-3, 1e3)?;
+        r(&format!("{name}.resolution"), self.resolution, 1e-3, 10.0)?;
+        if self.size / self.resolution > 4000.0 {
+            return Err(format!(
+                "{name}: size / resolution must be at most 4000 cells per side (got {:.0})",
+                self.size / self.resolution
+            ));
+        }
+        r(
+            &format!("{name}.footprint_half_x"),
+            self.footprint_half_x,
+            0.0,
+            10.0,
+        )?;
+        r(
+            &format!("{name}.footprint_half_y"),
+            self.footprint_half_y,
+            0.0,
+            10.0,
+        )?;
+        r(
+            &format!("{name}.footprint_padding"),
+            self.footprint_padding,
+            0.0,
+            10.0,
+        )?;
+        r(
+            &format!("{name}.inflation_radius"),
+            self.inflation_radius,
+            0.0,
+            100.0,
+        )?;
+        r(
+            &format!("{name}.cost_scaling_factor"),
+            self.cost_scaling_factor,
+            0.0,
+            1e6,
+        )?;
+        r(
+            &format!("{name}.obstacle_range"),
+            self.obstacle_range,
+            0.0,
+            1e3,
+        )?;
+        r(
+            &format!("{name}.raytrace_range"),
+            self.raytrace_range,
+            0.0,
+            1e3,
+        )
+    }
+}
+
 impl Default for CostmapConfig {
     fn default() -> Self {
         CostmapConfig {

@@ -78,6 +78,80 @@ pub struct DwaConfig {
     pub costmap: CostmapConfig,
 }
 
+impl DwaConfig {
+    /// Checks the values (`planners.dwa` in messages): signs, non-zero steps, and at most
+    /// 10,000 rollout steps per sample and 1,000 samples per axis, so that a control cycle's
+    /// work is bounded.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::{check_count as n, check_range as r};
+        r("planners.dwa.max_vel_x", self.max_vel_x, 1e-6, 100.0)?;
+        r("planners.dwa.min_vel_x", self.min_vel_x, 0.0, 100.0)?;
+        if self.min_vel_x > self.max_vel_x {
+            return Err(format!(
+                "planners.dwa.min_vel_x ({}) must not exceed max_vel_x ({})",
+                self.min_vel_x, self.max_vel_x
+            ));
+        }
+        r(
+            "planners.dwa.max_vel_theta",
+            self.max_vel_theta,
+            1e-6,
+            100.0,
+        )?;
+        r(
+            "planners.dwa.min_in_place_vel_theta",
+            self.min_in_place_vel_theta,
+            0.0,
+            self.max_vel_theta,
+        )?;
+        r("planners.dwa.acc_lim_x", self.acc_lim_x, 1e-6, 1e6)?;
+        r("planners.dwa.acc_lim_theta", self.acc_lim_theta, 1e-6, 1e6)?;
+        n("planners.dwa.vx_samples", self.vx_samples, 1, 1000)?;
+        n("planners.dwa.vtheta_samples", self.vtheta_samples, 1, 1000)?;
+        r("planners.dwa.sim_time", self.sim_time, 1e-3, 60.0)?;
+        r(
+            "planners.dwa.sim_granularity",
+            self.sim_granularity,
+            1e-4,
+            10.0,
+        )?;
+        r(
+            "planners.dwa.angular_sim_granularity",
+            self.angular_sim_granularity,
+            1e-4,
+            10.0,
+        )?;
+        // The longest rollout: full speed (or full turn) over sim_time at the granularity.
+        let steps = (self.sim_time * self.max_vel_x / self.sim_granularity)
+            .max(self.sim_time * self.max_vel_theta / self.angular_sim_granularity);
+        if steps > 10_000.0 {
+            return Err(format!(
+                "planners.dwa: sim_time / sim_granularity gives {steps:.0} rollout steps per sample (at most 10000)"
+            ));
+        }
+        r(
+            "planners.dwa.controller_frequency",
+            self.controller_frequency,
+            1e-3,
+            1e3,
+        )?;
+        for (k, v) in [
+            ("pdist_scale", self.pdist_scale),
+            ("gdist_scale", self.gdist_scale),
+            ("occdist_scale", self.occdist_scale),
+            ("heading_lookahead", self.heading_lookahead),
+            ("oscillation_reset_dist", self.oscillation_reset_dist),
+            ("escape_reset_dist", self.escape_reset_dist),
+            ("escape_reset_theta", self.escape_reset_theta),
+            ("prune_distance", self.prune_distance),
+        ] {
+            r(&format!("planners.dwa.{k}"), v, 0.0, 1e6)?;
+        }
+        r("planners.dwa.escape_vel", self.escape_vel, -100.0, 0.0)?;
+        self.costmap.validate("planners.dwa.costmap")
+    }
+}
+
 impl Default for DwaConfig {
     fn default() -> Self {
         DwaConfig {

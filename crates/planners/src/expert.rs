@@ -102,6 +102,40 @@ pub struct ExpertConfig {
     pub proximity_weight: f64,
 }
 
+impl ExpertConfig {
+    /// Checks the values (`planners.expert` in messages): positive steps and limits, at most
+    /// 10,000 rollout steps and 1,000 samples per axis.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::{check_count as n, check_range as r};
+        r("planners.expert.horizon", self.horizon, 1e-3, 60.0)?;
+        r("planners.expert.dt", self.dt, 1e-4, self.horizon)?;
+        if self.horizon / self.dt > 10_000.0 {
+            return Err(format!(
+                "planners.expert: horizon / dt gives {:.0} rollout steps (at most 10000)",
+                self.horizon / self.dt
+            ));
+        }
+        n("planners.expert.v_samples", self.v_samples, 1, 1000)?;
+        n("planners.expert.omega_samples", self.omega_samples, 1, 1000)?;
+        r("planners.expert.v_max", self.v_max, 1e-6, 100.0)?;
+        r("planners.expert.omega_max", self.omega_max, 1e-6, 100.0)?;
+        r(
+            "planners.expert.robot_radius",
+            self.robot_radius,
+            0.0,
+            100.0,
+        )?;
+        r("planners.expert.margin", self.margin, 0.0, 100.0)?;
+        r("planners.expert.lookahead", self.lookahead, 1e-6, 1e3)?;
+        r(
+            "planners.expert.proximity_weight",
+            self.proximity_weight,
+            0.0,
+            1e9,
+        )
+    }
+}
+
 impl Default for ExpertConfig {
     fn default() -> Self {
         ExpertConfig {

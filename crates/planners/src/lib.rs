@@ -112,3 +112,100 @@ where
         (self.make)()
     }
 }
+
+/// `Err` naming `name` unless `v` is a finite number in `[lo, hi]` (the configuration checks
+/// of every planner use it, so that their messages read alike).
+pub fn check_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
+    if v.is_finite() && v >= lo && v <= hi {
+        Ok(())
+    } else {
+        Err(format!("{name} must be in [{lo}, {hi}] (got {v})"))
+    }
+}
+
+/// `Err` naming `name` unless `n` is in `lo ..= hi`.
+pub fn check_count(name: &str, n: usize, lo: usize, hi: usize) -> Result<(), String> {
+    if (lo..=hi).contains(&n) {
+        Ok(())
+    } else {
+        Err(format!("{name} must be in {lo} … {hi} (got {n})"))
+    }
+}
+
+#[cfg(test)]
+mod config_tests {
+    use crate::costmap::CostmapConfig;
+    use crate::dwa::DwaConfig;
+    use crate::expert::ExpertConfig;
+    use crate::global::GlobalPlannerConfig;
+    use crate::mppi::MppiConfig;
+
+    fn refused(r: Result<(), String>, key: &str) {
+        let e = r.expect_err(key);
+        assert!(e.contains(key), "{key}: {e}");
+    }
+
+    #[test]
+    fn defaults_pass_and_values_that_cannot_work_are_refused_by_name() {
+        DwaConfig::default().validate().unwrap();
+        MppiConfig::default().validate().unwrap();
+        ExpertConfig::default().validate().unwrap();
+        GlobalPlannerConfig::default().validate().unwrap();
+        CostmapConfig::default().validate("c").unwrap();
+        let dwa = DwaConfig::default;
+        let d = |f: fn(&mut DwaConfig)| {
+            let mut c = dwa();
+            f(&mut c);
+            c.validate()
+        };
+        refused(d(|c| c.sim_granularity = 0.0), "sim_granularity");
+        refused(d(|c| c.vx_samples = 0), "vx_samples");
+        refused(d(|c| c.min_vel_x = 2.0), "min_vel_x");
+        refused(
+            d(|c| {
+                c.sim_granularity = 1e-4;
+                c.sim_time = 50.0;
+            }),
+            "rollout steps",
+        );
+        let m = |f: fn(&mut MppiConfig)| {
+            let mut c = MppiConfig::default();
+            f(&mut c);
+            c.validate()
+        };
+        refused(
+            m(|c| {
+                c.v_min = 1.0;
+                c.v_max = -1.0;
+            }),
+            "v_min",
+        );
+        refused(m(|c| c.horizon = 1e4), "horizon");
+        refused(m(|c| c.savgol_window = 4), "savgol_window");
+        refused(m(|c| c.samples = 0), "samples");
+        let e = |f: fn(&mut ExpertConfig)| {
+            let mut c = ExpertConfig::default();
+            f(&mut c);
+            c.validate()
+        };
+        refused(e(|c| c.dt = 0.0), "planners.expert.dt");
+        refused(e(|c| c.v_max = f64::NAN), "v_max");
+        refused(
+            GlobalPlannerConfig {
+                resolution: 1e-6,
+                ..GlobalPlannerConfig::default()
+            }
+            .validate(),
+            "resolution",
+        );
+        refused(
+            CostmapConfig {
+                size: 1e3,
+                resolution: 0.01,
+                ..CostmapConfig::default()
+            }
+            .validate("planners.dwa.costmap"),
+            "4000 cells",
+        );
+    }
+}

@@ -95,6 +95,72 @@ pub struct MppiConfig {
     pub costmap: CostmapConfig,
 }
 
+impl MppiConfig {
+    /// Checks the values (`planners.mppi` in messages): v_min ≤ v_max, positive limits,
+    /// temperatures and steps, a Savitzky–Golay window that fits its order, and at most
+    /// 100,000 samples and 10,000 horizon steps.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::{check_count as n, check_range as r};
+        n("planners.mppi.samples", self.samples, 1, 100_000)?;
+        r("planners.mppi.horizon", self.horizon, 1e-3, 60.0)?;
+        r("planners.mppi.rate_hz", self.rate_hz, 1e-3, 1e3)?;
+        if self.horizon * self.rate_hz > 10_000.0 {
+            return Err(format!(
+                "planners.mppi: horizon × rate_hz gives {:.0} steps (at most 10000)",
+                self.horizon * self.rate_hz
+            ));
+        }
+        r("planners.mppi.v_max", self.v_max, -100.0, 100.0)?;
+        r("planners.mppi.v_min", self.v_min, -100.0, 100.0)?;
+        if self.v_min > self.v_max {
+            return Err(format!(
+                "planners.mppi.v_min ({}) must not exceed v_max ({})",
+                self.v_min, self.v_max
+            ));
+        }
+        r("planners.mppi.omega_max", self.omega_max, 1e-6, 100.0)?;
+        r(
+            "planners.mppi.exploration_variance",
+            self.exploration_variance,
+            1e-9,
+            1e12,
+        )?;
+        for (k, c) in [
+            ("log_normal", &self.log_normal),
+            ("gaussian", &self.gaussian),
+        ] {
+            for (i, s) in c.std.iter().enumerate() {
+                r(&format!("planners.mppi.{k}.std[{i}]"), *s, 0.0, 100.0)?;
+            }
+            r(&format!("planners.mppi.{k}.lambda"), c.lambda, 1e-9, 1e9)?;
+        }
+        for (i, w) in self.weights.iter().enumerate() {
+            r(&format!("planners.mppi.weights[{i}]"), *w, 0.0, 1e9)?;
+        }
+        r(
+            "planners.mppi.collision_cost",
+            self.collision_cost,
+            0.0,
+            1e15,
+        )?;
+        r(
+            "planners.mppi.collision_offset",
+            self.collision_offset,
+            0.0,
+            10.0,
+        )?;
+        if self.savgol_window != 0
+            && (self.savgol_window.is_multiple_of(2) || self.savgol_window <= self.savgol_order)
+        {
+            return Err(
+                "planners.mppi.savgol_window must be 0 (off) or odd and larger than savgol_order"
+                    .into(),
+            );
+        }
+        self.costmap.validate("planners.mppi.costmap")
+    }
+}
+
 impl Default for MppiConfig {
     fn default() -> Self {
         MppiConfig {

@@ -61,6 +61,37 @@ impl Default for DeployConfig {
     }
 }
 
+impl DeployConfig {
+    /// Checks the values (`planners.learned` in messages): positive limits, a rollout of at
+    /// most 10,000 steps, a back-up speed ≤ 0.
+    pub fn validate(&self) -> Result<(), String> {
+        let r = |name: &str, v: f64, lo: f64, hi: f64| -> Result<(), String> {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!(
+                    "planners.learned.{name} must be in [{lo}, {hi}] (got {v})"
+                ))
+            }
+        };
+        r("goal_distance", self.goal_distance, 1e-3, 1e3)?;
+        r("rollout_time", self.rollout_time, 0.0, 60.0)?;
+        r("rollout_dt", self.rollout_dt, 1e-4, 60.0)?;
+        if self.rollout_time / self.rollout_dt > 10_000.0 {
+            return Err(format!(
+                "planners.learned: rollout_time / rollout_dt gives {:.0} steps (at most 10000)",
+                self.rollout_time / self.rollout_dt
+            ));
+        }
+        r("footprint_half[0]", self.footprint_half[0], 0.0, 10.0)?;
+        r("footprint_half[1]", self.footprint_half[1], 0.0, 10.0)?;
+        r("padding", self.padding, 0.0, 10.0)?;
+        r("backup_speed", self.backup_speed, -100.0, 0.0)?;
+        r("v_max", self.v_max, 0.0, 100.0)?;
+        r("omega_max", self.omega_max, 0.0, 100.0)
+    }
+}
+
 /// What the network needs from its training.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NetSpec {
