@@ -142,6 +142,34 @@ struct PartialHeader {
     planner: String,
 }
 
+/// Most world ids one `--world-ids` may name, most `--fields`, most trials per world, most
+/// worker threads: limits on the work one command may ask for.
+pub const MAX_WORLD_IDS: i64 = 100_000;
+/// Most random fields of `--suite field`.
+pub const MAX_FIELDS: usize = 100_000;
+/// Most trials per world.
+pub const MAX_TRIALS: usize = 10_000;
+/// Most worker threads of `--jobs`.
+pub const MAX_JOBS: usize = 1024;
+
+/// Refuses counts that cannot work or that ask for unbounded work, naming the flag.
+fn check_limits(args: &EvalArgs) -> Result<()> {
+    if args.suite == SuiteArg::Field && !(1..=MAX_FIELDS).contains(&args.fields) {
+        bail!("--fields must be 1 … {MAX_FIELDS} (got {})", args.fields);
+    }
+    if let Some(t) = args.trials
+        && !(1..=MAX_TRIALS).contains(&t)
+    {
+        bail!("--trials must be 1 … {MAX_TRIALS} (got {t})");
+    }
+    if let Some(j) = args.jobs
+        && !(1..=MAX_JOBS).contains(&j)
+    {
+        bail!("--jobs must be 1 … {MAX_JOBS} (got {j})");
+    }
+    Ok(())
+}
+
 fn parse_ids(list: &str) -> Result<BTreeSet<i64>> {
     let mut ids = BTreeSet::new();
     for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
@@ -156,6 +184,9 @@ fn parse_ids(list: &str) -> Result<BTreeSet<i64>> {
             );
             if b < a {
                 bail!("empty range `{part}` in --world-ids");
+            }
+            if b - a >= MAX_WORLD_IDS {
+                bail!("range `{part}` in --world-ids names more than {MAX_WORLD_IDS} worlds");
             }
             ids.extend(a..=b);
         } else {
@@ -217,6 +248,7 @@ pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
 /// Runs `dyna-lflh eval`.
 /// Returns the summary, or `None` when `--max-episodes` stopped the run before the end.
 pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
+    check_limits(args)?;
     let mut cfg = Config::from_arg(args.config.as_deref())?;
     if let Some(r) = args.recovery {
         cfg.planners.learned.recovery = r == OnOff::On;
@@ -535,6 +567,55 @@ mod tests {
         );
         assert!(parse_ids("5-2").is_err());
         assert!(parse_ids("x").is_err());
+        // A range that would allocate without bound is refused before it is expanded.
+        let e = format!("{:#}", parse_ids("0-100000000000").unwrap_err());
+        assert!(e.contains("100000"), "{e}");
+    }
+
+    #[test]
+    fn counts_that_cannot_work_or_are_unbounded_are_refused_by_flag() {
+        let base = EvalArgs::for_suite(SuiteArg::Field, None, None);
+        check_limits(&base).unwrap();
+        for (args, flag) in [
+            (
+                EvalArgs {
+                    fields: 0,
+                    ..base.clone()
+                },
+                "--fields",
+            ),
+            (
+                EvalArgs {
+                    fields: 100_000_000,
+                    ..base.clone()
+                },
+                "--fields",
+            ),
+            (
+                EvalArgs {
+                    jobs: Some(0),
+                    ..base.clone()
+                },
+                "--jobs",
+            ),
+            (
+                EvalArgs {
+                    jobs: Some(10_000),
+                    ..base.clone()
+                },
+                "--jobs",
+            ),
+            (
+                EvalArgs {
+                    trials: Some(0),
+                    ..base.clone()
+                },
+                "--trials",
+            ),
+        ] {
+            let e = check_limits(&args).unwrap_err().to_string();
+            assert!(e.contains(flag), "{e}");
+        }
     }
 }
 
