@@ -163,8 +163,9 @@ fn generate(a: &GenerateArgs) -> Result<()> {
     if let Some(v) = a.max_speed {
         gen_cfg.v_max = v;
     }
-    if !(a.minutes > 0.0 && a.minutes.is_finite()) {
-        bail!("--minutes must be a positive number (got {})", a.minutes);
+    // A day of driving is 4.3 M samples (≈ 0.5 GB in memory); more is a typo, not a plan.
+    if !(a.minutes > 0.0 && a.minutes <= 1440.0) {
+        bail!("--minutes must be in (0, 1440] (got {})", a.minutes);
     }
     gen_cfg
         .validate(&cfg.sim.robot)

@@ -397,8 +397,9 @@ fn train(a: &TrainArgs) -> Result<()> {
 
 fn expert_data(a: &ExpertDataArgs) -> Result<()> {
     let cfg = Config::from_arg(a.config.as_deref())?;
-    if !(a.hours > 0.0 && a.hours.is_finite()) {
-        bail!("--hours must be a positive number (got {})", a.hours);
+    // 100 simulated hours are 3.4 M demonstration points (≈ 1.3 GB of CSV).
+    if !(a.hours > 0.0 && a.hours <= 100.0) {
+        bail!("--hours must be in (0, 100] (got {})", a.hours);
     }
     let bar = if a.quiet {
         ProgressBar::hidden()

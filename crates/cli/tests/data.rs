@@ -71,6 +71,10 @@ fn generate_is_deterministic_and_stats_compare_with_lflh() {
     let o = run(&["data", "generate", "--max-speed", "3.0", "--out", s(&c)]);
     assert!(!o.status.success());
     assert!(text(&o.stderr).contains("v_max 3 m/s exceeds the robot's hardware limit"));
+    // Durations that would exhaust memory are refused before any work.
+    let o = run(&["data", "generate", "--minutes", "1e9", "--out", s(&c)]);
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("--minutes must be in (0, 1440]"));
 }
 
 #[test]
