@@ -471,22 +471,15 @@ impl PointSource for DemoDataset {
                 *r = v as f32;
             }
         }
-        let mut goal = [p.goal.x as f32, p.goal.y as f32];
-        let mut c = [p.cmd.v as f32, p.cmd.omega as f32];
-        let mut velocity = [p.vel.v as f32, p.vel.omega as f32];
-        if augment && rng.random_bool(cfg.mirror_prob) {
-            for h in 0..l {
-                scans[h * beams..(h + 1) * beams].reverse();
-            }
-            goal[1] = -goal[1];
-            c[1] = -c[1];
-            velocity[1] = -velocity[1];
-        }
-        Point {
+        let mut point = Point {
             scans,
-            goal,
-            velocity,
-            cmd: c,
+            goal: [p.goal.x as f32, p.goal.y as f32],
+            velocity: [p.vel.v as f32, p.vel.omega as f32],
+            cmd: [p.cmd.v as f32, p.cmd.omega as f32],
+        };
+        if augment && rng.random_bool(cfg.mirror_prob) {
+            point.mirror(beams);
         }
+        point
     }
 }

@@ -195,6 +195,17 @@ pub struct Point {
 }
 
 impl Point {
+    /// The point seen in a mirror across the robot's x axis: each scan's beam order reversed,
+    /// and the goal's y, the label's ω and the velocity's ω negated.
+    pub fn mirror(&mut self, beams: usize) {
+        for scan in self.scans.chunks_exact_mut(beams) {
+            scan.reverse();
+        }
+        self.goal[1] = -self.goal[1];
+        self.cmd[1] = -self.cmd[1];
+        self.velocity[1] = -self.velocity[1];
+    }
+
     /// The network's non-scan input: the goal, then the velocity when `context` is 4.
     pub fn context(&self, context: usize) -> Vec<f32> {
         let mut c = self.goal.to_vec();
@@ -494,25 +505,18 @@ impl PointSource for PlannerDataset {
         } else {
             samples[from].cmd
         };
-        let mut goal = [g.x as f32, g.y as f32];
-        let mut c = [cmd.v as f32, cmd.omega as f32];
         // The state the scans are seen from: the measured velocity at the last scan.
         let vel = samples[it.end].vel;
-        let mut velocity = [vel.v as f32, vel.omega as f32];
-        if augment && rng.random_bool(cfg.mirror_prob) {
-            for h in 0..cfg.history {
-                scans[h * beams..(h + 1) * beams].reverse();
-            }
-            goal[1] = -goal[1];
-            c[1] = -c[1];
-            velocity[1] = -velocity[1];
-        }
-        Point {
+        let mut p = Point {
             scans,
-            goal,
-            velocity,
-            cmd: c,
+            goal: [g.x as f32, g.y as f32],
+            velocity: [vel.v as f32, vel.omega as f32],
+            cmd: [cmd.v as f32, cmd.omega as f32],
+        };
+        if augment && rng.random_bool(cfg.mirror_prob) {
+            p.mirror(beams);
         }
+        p
     }
 }
 
