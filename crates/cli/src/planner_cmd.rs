@@ -487,12 +487,22 @@ fn export(a: &ExportArgs) -> Result<()> {
     Ok(())
 }
 
-/// The checkpoint a training directory deploys: best/, else checkpoint/, else DIR itself.
+/// The checkpoint a training directory deploys: its `best/`, or DIR itself when DIR is a
+/// checkpoint. A training directory with `checkpoint/` but no `best/` is refused: deploying the
+/// latest epoch in its place would silently give another network's outcomes.
 fn checkpoint_dir(dir: &Path) -> Result<PathBuf> {
-    for c in [dir.join("best"), dir.join("checkpoint"), dir.to_path_buf()] {
-        if c.join("state.json").exists() {
-            return Ok(c);
-        }
+    if dir.join("best").join("state.json").exists() {
+        return Ok(dir.join("best"));
+    }
+    if dir.join("checkpoint").join("state.json").exists() {
+        bail!(
+            "{}: a training directory without best/ (training stopped before it chose one); pass {} to deploy the latest epoch instead, or finish training with --resume",
+            dir.display(),
+            dir.join("checkpoint").display()
+        );
+    }
+    if dir.join("state.json").exists() {
+        return Ok(dir.to_path_buf());
     }
     bail!(
         "{}: not a trained planner (no checkpoint/state.json; train one with `dyna-lflh planner train`)",
@@ -511,19 +521,7 @@ fn history_csv(t: &PlannerTrainer) -> String {
 /// A factory for a trained planner: `method:DIR` where DIR is a training directory (its
 /// `best/` checkpoint is used) or a checkpoint directory.
 pub fn learned_factory(method: &str, dir: &Path, cfg: &DeployConfig) -> Result<LearnedFactory> {
-    let ckpt = if dir.join("best").join("state.json").exists() {
-        dir.join("best")
-    } else if dir.join("checkpoint").join("state.json").exists() {
-        dir.join("checkpoint")
-    } else {
-        dir.to_path_buf()
-    };
-    if !ckpt.join("state.json").exists() {
-        bail!(
-            "{}: not a trained planner (no checkpoint/state.json; train one with `dyna-lflh planner train`)",
-            dir.display()
-        );
-    }
+    let ckpt = checkpoint_dir(dir)?;
     let t = PlannerTrainer::load(&ckpt, Device::default())?;
     let want = match method {
         "lflh" => Method::Lflh,

@@ -51,6 +51,28 @@ fn hallucinate_train_a_planner_and_evaluate_it() {
     assert!(std::fs::metadata(&onnx).unwrap().len() > 500_000);
     assert!(onnx.with_extension("safetensors").exists());
 
+    // A training directory that never chose its best/ is refused, naming the way out; its
+    // checkpoint/ deploys when asked for by name.
+    let partial = d.path().join("partial");
+    std::fs::create_dir_all(partial.join("checkpoint")).unwrap();
+    for e in std::fs::read_dir(out.join("checkpoint")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), partial.join("checkpoint").join(e.file_name())).unwrap();
+    }
+    let o = run(&["planner", "probe", "--model", s(&partial)]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o.stderr).contains("without best/"),
+        "{}",
+        text(&o.stderr)
+    );
+    ok(&run(&[
+        "planner",
+        "probe",
+        "--model",
+        s(&partial.join("checkpoint")),
+    ]));
+
     let ev = d.path().join("ev");
     let planner = format!("dyna-lflh:{}", s(&out));
     let o = run(&[
