@@ -155,8 +155,6 @@ impl Config {
             ("sim.robot.width", r.width),
             ("dynabarn.goal_radius", self.dynabarn.goal_radius),
             ("dynabarn.time_limit", self.dynabarn.time_limit),
-            ("global_planner.resolution", self.global_planner.resolution),
-            ("global_planner.spacing", self.global_planner.spacing),
             ("arena.goal_radius", self.arena.goal_radius),
             ("arena.time_limit", self.arena.time_limit),
             ("arena.roomba.radius", self.arena.roomba.radius),

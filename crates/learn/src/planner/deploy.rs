@@ -65,14 +65,9 @@ impl DeployConfig {
     /// Checks the values (`planners.learned` in messages): positive limits, a rollout of at
     /// most 10,000 steps, a back-up speed ≤ 0.
     pub fn validate(&self) -> Result<(), String> {
-        let r = |name: &str, v: f64, lo: f64, hi: f64| -> Result<(), String> {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(format!(
-                    "planners.learned.{name} must be in [{lo}, {hi}] (got {v})"
-                ))
-            }
+        // The planners' shared check, so that the messages read alike.
+        let r = |name: &str, v: f64, lo: f64, hi: f64| {
+            lflh_planners::check_range(&format!("planners.learned.{name}"), v, lo, hi)
         };
         r("goal_distance", self.goal_distance, 1e-3, 1e3)?;
         r("rollout_time", self.rollout_time, 0.0, 60.0)?;
