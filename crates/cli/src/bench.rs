@@ -496,6 +496,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
             clip: 5.0,
             beams: 720,
             velocity_input: false,
+            risk: None,
         };
         let mut p = LearnedPlanner::new(
             "bench",

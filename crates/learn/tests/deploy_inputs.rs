@@ -86,6 +86,7 @@ fn deployment_feeds_the_network_what_training_fed_it() {
         clip: 5.0,
         beams: 720,
         velocity_input: true,
+        risk: None,
     };
     let mut learned = LearnedPlanner::new("l", Arc::new(net), spec, DeployConfig::default());
     learned.record_inputs(true);

@@ -367,6 +367,7 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
         clip: 5.0,
         beams: 720,
         velocity_input: false,
+        risk: None,
     };
     let mk = || {
         LearnedPlanner::new(

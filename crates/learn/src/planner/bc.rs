@@ -378,6 +378,12 @@ impl DemoDataset {
         if points.is_empty() {
             return Err("no demonstration points".into());
         }
+        if cfg.risk() {
+            return Err(
+                "dataset.risk_bins is for hallucinated data; behaviour cloning learns the expert's command"
+                    .into(),
+            );
+        }
         if cfg.velocity_input && points.iter().any(|p| !p.vel.is_finite()) {
             return Err(
                 "dataset.velocity_input needs the robot's velocity, which this demonstration file does not hold (written before it was kept: collect it again with `planner expert-data`)"
@@ -476,9 +482,10 @@ impl PointSource for DemoDataset {
             goal: [p.goal.x as f32, p.goal.y as f32],
             velocity: [p.vel.v as f32, p.vel.omega as f32],
             cmd: [p.cmd.v as f32, p.cmd.omega as f32],
+            risk: Vec::new(),
         };
         if augment && rng.random_bool(cfg.mirror_prob) {
-            point.mirror(beams);
+            point.mirror(beams, 0);
         }
         point
     }

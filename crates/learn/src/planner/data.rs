@@ -77,6 +77,20 @@ pub struct DatasetConfig {
     pub mirror_prob: f64,
     /// Fraction of the recording (its end) held out for validation.
     pub validation_fraction: f64,
+    /// A risk head instead of the command (not the paper's; [0, 0]: off). The network
+    /// predicts, for each of K_v × K_ω constant commands (the categorical head's grid, see
+    /// [`crate::planner::net::bin_centre`]), whether driving it from the last scan's pose for
+    /// `risk_horizon` seconds hits one of the data point's obstacles, and the deployed planner
+    /// picks the command with the best trade of goal progress against predicted risk. The
+    /// labels come from the obstacles' own motion, which the scans only show; with it the
+    /// random extra obstacles also join the open-space points, and may cross the robot's path
+    /// after the last scan (set `extra_horizon` to 0).
+    pub risk_bins: [usize; 2],
+    /// How far ahead the risk labels look (s).
+    pub risk_horizon: f64,
+    /// Radius of the robot's disc in the risk labels (m; the footprint's circumscribed
+    /// 0.267 m plus a margin).
+    pub risk_radius: f64,
     /// Seed of the renders.
     pub seed: u64,
 }
@@ -101,6 +115,9 @@ impl Default for DatasetConfig {
             open_space_speed: 0.9,
             mirror_prob: 0.5,
             validation_fraction: 0.1,
+            risk_bins: [0, 0],
+            risk_horizon: 1.5,
+            risk_radius: 0.3,
             seed: 0,
         }
     }
@@ -131,6 +148,19 @@ impl DatasetConfig {
         if self.extra_speed[0] > self.extra_speed[1] || self.extra_speed[0] < 0.0 {
             return Err("dataset.extra_speed must be [low, high] with 0 ≤ low ≤ high".into());
         }
+        let [nv, nw] = self.risk_bins;
+        if !(self.risk_bins == [0, 0] || ((2..=64).contains(&nv) && (2..=64).contains(&nw))) {
+            return Err(format!(
+                "dataset.risk_bins must be [0, 0] (off) or two counts in 2 … 64 (got [{nv}, {nw}])"
+            ));
+        }
+        let horizon_ok = self.risk_horizon > 0.0 && self.risk_horizon <= 10.0;
+        if !(horizon_ok && self.risk_radius > 0.0 && self.risk_radius <= 5.0) {
+            return Err(format!(
+                "dataset.risk_horizon must be in (0, 10] s and risk_radius in (0, 5] m (got {}, {})",
+                self.risk_horizon, self.risk_radius
+            ));
+        }
         if !(0.0..=2.1).contains(&self.label_horizon) {
             return Err(format!(
                 "dataset.label_horizon must be in [0, 2.1] s, the plan window (got {})",
@@ -144,6 +174,11 @@ impl DatasetConfig {
     /// `velocity_input`.
     pub fn context(&self) -> usize {
         if self.velocity_input { 4 } else { 2 }
+    }
+
+    /// Whether the network is a risk head ([`DatasetConfig::risk_bins`]).
+    pub fn risk(&self) -> bool {
+        crate::planner::net::is_categorical(self.risk_bins)
     }
 
     /// Samples between two history scans of a 50 Hz recording.
@@ -192,14 +227,23 @@ pub struct Point {
     pub velocity: [f32; 2],
     /// The label (v, ω).
     pub cmd: [f32; 2],
+    /// Risk labels, K_v × K_ω, v-major (1: the constant command hits an obstacle within the
+    /// horizon); empty without [`DatasetConfig::risk_bins`].
+    pub risk: Vec<f32>,
 }
 
 impl Point {
     /// The point seen in a mirror across the robot's x axis: each scan's beam order reversed,
-    /// and the goal's y, the label's ω and the velocity's ω negated.
-    pub fn mirror(&mut self, beams: usize) {
+    /// the goal's y, the label's ω and the velocity's ω negated, and the risk labels' ω order
+    /// reversed (the grid's ω range is symmetric, so bin j mirrors to bin K_ω − 1 − j).
+    pub fn mirror(&mut self, beams: usize, risk_omega_bins: usize) {
         for scan in self.scans.chunks_exact_mut(beams) {
             scan.reverse();
+        }
+        if !self.risk.is_empty() {
+            for row in self.risk.chunks_exact_mut(risk_omega_bins) {
+                row.reverse();
+            }
         }
         self.goal[1] = -self.goal[1];
         self.cmd[1] = -self.cmd[1];
@@ -228,6 +272,8 @@ pub struct Batch {
     pub goal: Vec<f32>,
     /// Recorded commands (v, ω) [B, 2].
     pub cmd: Vec<f32>,
+    /// Risk labels [B, K_v·K_ω] (empty without a risk head).
+    pub risk: Vec<f32>,
 }
 
 /// Anything the planner trainer can draw rendered data points from.
@@ -260,8 +306,10 @@ pub trait PointSource: Sync {
             scans: Vec::with_capacity(rows.len() * l * beams),
             goal: Vec::with_capacity(rows.len() * ctx),
             cmd: Vec::with_capacity(rows.len() * 2),
+            risk: Vec::new(),
         };
         for p in rows {
+            b.risk.extend_from_slice(&p.risk);
             b.scans.extend_from_slice(&p.scans);
             b.goal.extend_from_slice(&p.goal);
             if ctx == 4 {
@@ -432,7 +480,8 @@ impl PointSource for PlannerDataset {
             Source::Hallucinated(s) => self.sets[s].obstacles.clone(),
             Source::OpenSpace => Vec::new(),
         };
-        if augment && matches!(it.source, Source::Hallucinated(_)) {
+        // A risk head learns from every obstacle near the robot, so open space gets them too.
+        if augment && (cfg.risk() || matches!(it.source, Source::Hallucinated(_))) {
             let k = rng.random_range(0..=cfg.extra_obstacles);
             for _ in 0..k {
                 if let Some(o) = self.extra_obstacle(it.end, &origin, &mut rng) {
@@ -507,14 +556,20 @@ impl PointSource for PlannerDataset {
         };
         // The state the scans are seen from: the measured velocity at the last scan.
         let vel = samples[it.end].vel;
+        let risk = if cfg.risk() {
+            risk_labels(&obstacles, cfg.risk_bins, cfg.risk_horizon, cfg.risk_radius)
+        } else {
+            Vec::new()
+        };
         let mut p = Point {
             scans,
             goal: [g.x as f32, g.y as f32],
             velocity: [vel.v as f32, vel.omega as f32],
             cmd: [cmd.v as f32, cmd.omega as f32],
+            risk,
         };
         if augment && rng.random_bool(cfg.mirror_prob) {
-            p.mirror(beams);
+            p.mirror(beams, cfg.risk_bins[1]);
         }
         p
     }
@@ -557,6 +612,57 @@ impl PlannerDataset {
         }
         None
     }
+}
+
+/// Step of the risk labels' collision check (s).
+pub const RISK_DT: f64 = 0.05;
+
+/// The position after `t` seconds of the constant command (v, ω) from the origin facing +x
+/// (the exact arc of a unicycle).
+pub fn arc_position(v: f64, omega: f64, t: f64) -> Vec2 {
+    if omega.abs() < 1e-9 {
+        Vec2::new(v * t, 0.0)
+    } else {
+        let r = v / omega;
+        Vec2::new(r * (omega * t).sin(), r * (1.0 - (omega * t).cos()))
+    }
+}
+
+/// The risk labels of `obstacles` (body frame at the data point's end, moving as p0 + v·τ):
+/// for each command of the K_v × K_ω grid (v-major), 1 if a disc of `radius` driven at that
+/// constant command from the origin comes within an obstacle's radius of its centre at some
+/// instant of (0, `horizon`] (checked every [`RISK_DT`]), else 0. An ellipse counts as the
+/// circle of its larger semi-axis (conservative).
+pub fn risk_labels(
+    obstacles: &[Obstacle],
+    bins: [usize; 2],
+    horizon: f64,
+    radius: f64,
+) -> Vec<f32> {
+    use crate::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
+    let [nv, nw] = bins;
+    let steps = (horizon / RISK_DT).round().max(1.0) as usize;
+    let mut out = vec![0f32; nv * nw];
+    for i in 0..nv {
+        let v = bin_centre(BIN_V, nv, i) as f64;
+        for j in 0..nw {
+            let w = bin_centre(BIN_OMEGA, nw, j) as f64;
+            let hit = (1..=steps).any(|k| {
+                let t = k as f64 * RISK_DT;
+                let p = arc_position(v, w, t);
+                obstacles.iter().any(|o| {
+                    let r = match o.shape {
+                        Shape::Circle(r) => r,
+                        Shape::Ellipse([a, b]) => a.max(b),
+                    };
+                    let c = Vec2::new(o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t);
+                    (p - c).norm() < r + radius
+                })
+            });
+            out[i * nw + j] = if hit { 1.0 } else { 0.0 };
+        }
+    }
+    out
 }
 
 /// True when the `span` samples before `end` exist and contain no gap.

@@ -43,6 +43,10 @@ pub struct DeployConfig {
     pub v_max: f64,
     /// Yaw-rate limit (rad/s).
     pub omega_max: f64,
+    /// A risk-head network's trade (m of goal progress per unit of predicted collision
+    /// probability): the command chosen minimises `risk_weight`·p − progress, the progress
+    /// being how far the command's arc over the risk horizon goes towards the local goal.
+    pub risk_weight: f64,
 }
 
 impl Default for DeployConfig {
@@ -57,6 +61,7 @@ impl Default for DeployConfig {
             backup_speed: -0.2,
             v_max: 1.0,
             omega_max: 1.57,
+            risk_weight: 4.0,
         }
     }
 }
@@ -83,7 +88,8 @@ impl DeployConfig {
         r("padding", self.padding, 0.0, 10.0)?;
         r("backup_speed", self.backup_speed, -100.0, 0.0)?;
         r("v_max", self.v_max, 0.0, 100.0)?;
-        r("omega_max", self.omega_max, 0.0, 100.0)
+        r("omega_max", self.omega_max, 0.0, 100.0)?;
+        r("risk_weight", self.risk_weight, 0.0, 1e6)
     }
 }
 
@@ -100,6 +106,40 @@ pub struct NetSpec {
     pub beams: usize,
     /// The robot's velocity (odometry) is an input beside the goal.
     pub velocity_input: bool,
+    /// The network is a risk head ([`crate::planner::data::DatasetConfig::risk_bins`]).
+    pub risk: Option<RiskSpec>,
+}
+
+/// What a risk head predicts: collision of each command of its grid within the horizon.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RiskSpec {
+    /// K_v × K_ω.
+    pub bins: [usize; 2],
+    /// Look-ahead of the labels (s).
+    pub horizon: f64,
+}
+
+/// The command a risk head chooses: over the grid's commands (v-major, as the logits), the
+/// one minimising `weight`·σ(logit) − progress, the progress being the dot product of the
+/// command's arc end after `horizon` seconds with the goal unit vector `goal`. Ties go to
+/// the first in grid order.
+pub fn risk_command(spec: &RiskSpec, logits: &[f32], goal: Vec2, weight: f64) -> Twist {
+    use crate::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
+    let [nv, nw] = spec.bins;
+    let mut best = (f64::INFINITY, Twist::ZERO);
+    for i in 0..nv {
+        let v = bin_centre(BIN_V, nv, i) as f64;
+        for j in 0..nw {
+            let omega = bin_centre(BIN_OMEGA, nw, j) as f64;
+            let p = 1.0 / (1.0 + (-(logits[i * nw + j] as f64)).exp());
+            let end = crate::planner::data::arc_position(v, omega, spec.horizon);
+            let cost = weight * p - end.dot(goal);
+            if cost < best.0 {
+                best = (cost, Twist { v, omega });
+            }
+        }
+    }
+    best.1
 }
 
 /// Counts of what the safety layer did.
@@ -208,6 +248,26 @@ impl LearnedPlanner {
         // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
         let pad = l.saturating_sub(self.history.len());
         let g = self.context(goal, velocity);
+        if let Some(risk) = &self.spec.risk {
+            let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
+                let mut proj: Vec<&[f32]> = vec![first; pad];
+                proj.extend(
+                    self.history
+                        .iter()
+                        .map(|h| h.2.as_deref().expect("projected")),
+                );
+                self.net.outputs_projected(&proj, &g)
+            } else {
+                let mut scans: Vec<&[f32]> = vec![oldest; pad];
+                scans.extend(self.history.iter().map(|h| h.1.as_slice()));
+                self.net.outputs(&scans, &g)
+            };
+            let c = risk_command(risk, &y, goal, self.cfg.risk_weight);
+            return Twist {
+                v: c.v.clamp(-self.cfg.v_max, self.cfg.v_max),
+                omega: c.omega.clamp(-self.cfg.omega_max, self.cfg.omega_max),
+            };
+        }
         let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
             let mut proj: Vec<&[f32]> = Vec::with_capacity(l);
             for _ in 0..pad {

@@ -444,11 +444,11 @@ pub enum FastNet {
 }
 
 impl FastNet {
-    /// The patch encoder's (v, ω) or logits' command for L scaled scans.
-    fn patches_forward(&self, scans: &[&[f32]], goal: &[f32]) -> [f32; 2] {
+    /// The patch encoder's last-layer outputs for L scaled scans.
+    fn patches_outputs(&self, scans: &[&[f32]], goal: &[f32]) -> Vec<f32> {
         let FastNet::Patches {
             pool,
-            bins,
+            bins: _,
             p1,
             p2,
             h1,
@@ -488,7 +488,7 @@ impl FastNet {
         z2[HIDDEN..].copy_from_slice(goal);
         let mut y = vec![0f32; out.outputs];
         out.apply(&z2, &mut y);
-        head_command(*bins, &y)
+        y
     }
 }
 
@@ -659,14 +659,20 @@ impl FastNet {
         }
     }
 
-    /// The RNN's output from the input projections of its L scans ([`FastNet::project`]).
+    /// The RNN's command from the input projections of its L scans ([`FastNet::project`]).
     /// `goal` is the non-scan input: the goal, then the velocity where the net takes it.
     pub fn forward_projected(&self, proj: &[&[f32]], goal: &[f32]) -> [f32; 2] {
+        head_command(self.bins(), &self.outputs_projected(proj, goal))
+    }
+
+    /// The RNN's last-layer outputs (what [`FastNet::forward_projected`] decodes) from the
+    /// input projections of its L scans.
+    pub fn outputs_projected(&self, proj: &[&[f32]], goal: &[f32]) -> Vec<f32> {
         let FastNet::Rnn {
             goal_in,
             in1,
             pool: _,
-            bins,
+            bins: _,
             rec1,
             in2,
             rec2,
@@ -701,7 +707,7 @@ impl FastNet {
         h2.extend_from_slice(goal);
         let mut y = vec![0f32; out.outputs];
         out.apply(&h2, &mut y);
-        head_command(*bins, &y)
+        y
     }
 
     /// The categorical head's bins ([0, 0] for the regression).
@@ -725,6 +731,12 @@ impl FastNet {
     /// (v, ω) for one data point: `scans` are L scaled scans, oldest first; `goal` is the
     /// non-scan input ([`FastNet::context`] values: the goal, then the velocity).
     pub fn forward(&self, scans: &[&[f32]], goal: &[f32]) -> [f32; 2] {
+        head_command(self.bins(), &self.outputs(scans, goal))
+    }
+
+    /// The last layer's outputs for one data point (what [`FastNet::forward`] decodes: the
+    /// (v, ω) regression, the categorical head's logits, or the risk head's logits).
+    pub fn outputs(&self, scans: &[&[f32]], goal: &[f32]) -> Vec<f32> {
         match self {
             FastNet::Rnn { .. } => {
                 let proj: Vec<Vec<f32>> = scans
@@ -732,15 +744,15 @@ impl FastNet {
                     .map(|x| self.project(x).expect("an RNN"))
                     .collect();
                 let refs: Vec<&[f32]> = proj.iter().map(|p| p.as_slice()).collect();
-                self.forward_projected(&refs, goal)
+                self.outputs_projected(&refs, goal)
             }
-            FastNet::Patches { .. } => self.patches_forward(scans, goal),
+            FastNet::Patches { .. } => self.patches_outputs(scans, goal),
             FastNet::Mlp {
                 l1,
                 l2,
                 out,
                 pool,
-                bins,
+                bins: _,
                 ..
             } => {
                 let mut x = pool_scan(scans.last().expect("one scan"), *pool).into_owned();
@@ -753,7 +765,7 @@ impl FastNet {
                 leaky(&mut b);
                 let mut y = vec![0f32; out.outputs];
                 out.apply(&b, &mut y);
-                head_command(*bins, &y)
+                y
             }
         }
     }

@@ -80,6 +80,12 @@ impl PlannerTrainConfig {
                 "planner_train.bins must be [0, 0] (regression) or two counts in 2 … 64 (got [{nv}, {nw}])"
             ));
         }
+        if self.dataset.risk() && self.bins != [0, 0] {
+            return Err(
+                "planner_train.bins and dataset.risk_bins are two different heads: set one of them"
+                    .into(),
+            );
+        }
         if self.pool == 0 {
             return Err("planner_train.pool must be at least 1".into());
         }
@@ -103,7 +109,12 @@ impl PlannerTrainConfig {
         crate::planner::net::Arch {
             goal_at_input: self.goal_at_input,
             pool: self.pool.max(1),
-            bins: self.bins,
+            // The risk head has one output per command of its grid, as the categorical head.
+            bins: if self.dataset.risk() {
+                self.dataset.risk_bins
+            } else {
+                self.bins
+            },
             encoder: self.encoder,
             history: self.dataset.history,
             context: self.dataset.context(),
@@ -191,6 +202,10 @@ impl PlannerTrainer {
             clip: d.clip,
             beams: self.beams,
             velocity_input: d.velocity_input,
+            risk: d.risk().then_some(crate::planner::deploy::RiskSpec {
+                bins: d.risk_bins,
+                horizon: d.risk_horizon,
+            }),
         }
     }
 
@@ -229,6 +244,13 @@ impl PlannerTrainer {
         let g = Tensor::<2>::from_data(TensorData::new(b.goal, [b.len, ctx]), &self.device);
         let p = self.net.forward(x, g);
         let bins = self.net.bins();
+        if data.config().risk() {
+            // Binary cross-entropy of the risk logits, log(1 + e^y) − t·y, summed over the grid.
+            let k = bins[0] * bins[1];
+            let t = Tensor::<2>::from_data(TensorData::new(b.risk, [b.len, k]), &self.device);
+            let sp = burn::tensor::activation::softplus(p.clone(), 1.0);
+            return ((sp - p * t).sum_dim(1).mean().reshape([1]), b.len);
+        }
         if crate::planner::net::is_categorical(bins) {
             // Cross-entropy of the two-hot targets.
             let k = bins[0] * bins[1];
