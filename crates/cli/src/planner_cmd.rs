@@ -49,6 +49,9 @@ pub struct ProbeArgs {
     /// Speed of the robot while the history was taken (m/s).
     #[arg(long, default_value_t = 0.8)]
     pub speed: f64,
+    /// Config file (`[planners.learned] risk_weight` for a risk head) or a preset name.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
 }
 
 /// Arguments of `planner expert-data`.
@@ -175,6 +178,17 @@ fn probe(a: &ProbeArgs) -> Result<()> {
     let net = t.net.fast();
     let d = &t.cfg.dataset;
     let lidar = lflh_core::LidarSpec::default();
+    let risk = t.net_spec().risk;
+    let weight = Config::from_arg(a.config.as_deref())?
+        .planners
+        .learned
+        .risk_weight;
+    if let Some(r) = &risk {
+        println!(
+            "a risk head over {} × {} commands, {:.1} s ahead; risk weight {weight}",
+            r.bins[0], r.bins[1], r.horizon
+        );
+    }
     println!(
         "{} ({:?}, L = {}), robot driving at {:.2} m/s, goal straight ahead:",
         dir.display(),
@@ -184,7 +198,16 @@ fn probe(a: &ProbeArgs) -> Result<()> {
     );
     println!("{:<40} {:>7} {:>9}", "situation", "v (m/s)", "ω (rad/s)");
     for p in probes() {
-        let y = answer(&net, &p, d.history, d.scan_rate_hz, d.clip, a.speed, &lidar);
+        let y = answer(
+            &net,
+            &p,
+            d.history,
+            d.scan_rate_hz,
+            d.clip,
+            a.speed,
+            &lidar,
+            risk.as_ref().map(|r| (r, weight)),
+        );
         println!("{:<40} {:>7.3} {:>9.3}", p.name, y[0], y[1]);
     }
     Ok(())
@@ -200,6 +223,17 @@ fn train(a: &TrainArgs) -> Result<()> {
     };
     if cfg.method == Method::Lflh {
         cfg.dataset.history = 1;
+    }
+    if cfg.method == Method::Bc && cfg.dataset.risk() {
+        // Behaviour cloning learns the expert's command; the risk head (on by default) is
+        // for learning from hallucinated obstacles.
+        if !a.quiet {
+            eprintln!(
+                "note: behaviour cloning learns the expert's command; dataset.risk_bins {:?} is not used",
+                cfg.dataset.risk_bins
+            );
+        }
+        cfg.dataset.risk_bins = [0, 0];
     }
     if let Some(l) = a.history {
         if cfg.method == Method::Lflh && l != 1 {
@@ -468,20 +502,35 @@ fn export(a: &ExportArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| a.model.join("planner.onnx"));
     let d = &t.cfg.dataset;
-    let bytes = lflh_learn::planner::onnx::export(&t.net.fast(), d.history, t.beams, d.clip as f32)
-        .with_context(|| format!("cannot export {}", a.model.display()))?;
+    let bytes = if d.risk() {
+        lflh_learn::planner::onnx::export_risk(&t.net.fast(), d.history, t.beams, d.clip as f32)
+    } else {
+        lflh_learn::planner::onnx::export(&t.net.fast(), d.history, t.beams, d.clip as f32)
+            .with_context(|| format!("cannot export {}", a.model.display()))?
+    };
     write_atomic(&out, &bytes)?;
     let weights = std::fs::read(ckpt.join("model.safetensors"))
         .with_context(|| format!("cannot read {}", ckpt.join("model.safetensors").display()))?;
     let wout = out.with_extension("safetensors");
     write_atomic(&wout, &weights)?;
+    let output = if d.risk() {
+        format!(
+            "risk_logits [N, {}] over the {} × {} command grid (choose with the planner's risk_command)",
+            d.risk_bins[0] * d.risk_bins[1],
+            d.risk_bins[0],
+            d.risk_bins[1]
+        )
+    } else {
+        "cmd [N, 2]".to_string()
+    };
     println!(
-        "wrote {} ({:?}, L = {}, inputs scans [N, {}, {}] in metres and goal [N, 2]; output cmd [N, 2]) and {}",
+        "wrote {} ({:?}, L = {}, inputs scans [N, {}, {}] in metres and goal [N, {}]; output {output}) and {}",
         out.display(),
         t.cfg.method,
         d.history,
         d.history,
         t.beams,
+        d.context(),
         wout.display()
     );
     Ok(())

@@ -3,7 +3,7 @@
 
 use lflh_learn::Device;
 use lflh_learn::planner::net::{Arch, Method, PlannerNet};
-use lflh_learn::planner::onnx::export;
+use lflh_learn::planner::onnx::{export, export_risk};
 use rand::RngExt;
 use std::path::PathBuf;
 use std::process::Command;
@@ -24,7 +24,7 @@ model, inputs = sys.argv[1], json.load(open(sys.argv[2]))
 s = ort.InferenceSession(model, providers=["CPUExecutionProvider"])
 scans = np.array(inputs["scans"], dtype=np.float32).reshape(inputs["shape"])
 goal = np.array(inputs["goal"], dtype=np.float32).reshape(inputs["shape"][0], -1)
-(out,) = s.run(["cmd"], {"scans": scans, "goal": goal})
+(out,) = s.run(None, {"scans": scans, "goal": goal})
 print(json.dumps(out.astype(float).ravel().tolist()))
 "#;
 
@@ -46,6 +46,23 @@ fn onnx_export_matches_the_rust_network() {
         ..Arch::default()
     };
     for (method, l, arch) in [
+        // Risk heads (their logits are the output).
+        (
+            Method::DynaLflh,
+            5usize,
+            Arch {
+                bins: [5, 9],
+                ..patches
+            },
+        ),
+        (
+            Method::DynaLflh,
+            5usize,
+            Arch {
+                bins: [5, 9],
+                ..pooled
+            },
+        ),
         (Method::DynaLflh, 5usize, patches),
         (
             Method::DynaLflh,
@@ -85,10 +102,16 @@ fn onnx_export_matches_the_rust_network() {
         ),
     ] {
         let fast = PlannerNet::seeded_with(method, 720, arch, 17, &device).fast();
-        let bytes = export(&fast, l, 720, 5.0).unwrap();
+        let risk = arch.bins != [0, 0];
+        let bytes = if risk {
+            export_risk(&fast, l, 720, 5.0)
+        } else {
+            export(&fast, l, 720, 5.0).unwrap()
+        };
+        let k_out = if risk { arch.bins[0] * arch.bins[1] } else { 2 };
         let model = dir.path().join(format!(
-            "{method:?}-{l}-{}-{}-{}.onnx",
-            arch.pool, arch.goal_at_input, arch.context
+            "{method:?}-{l}-{}-{}-{}-{}.onnx",
+            arch.pool, arch.goal_at_input, arch.context, arch.bins[0]
         ));
         std::fs::write(&model, &bytes).unwrap();
         let mut rng = lflh_core::rng::rng_for(5, &[l as u64]);
@@ -128,7 +151,7 @@ fn onnx_export_matches_the_rust_network() {
             String::from_utf8_lossy(&o.stderr)
         );
         let got: Vec<f64> = serde_json::from_slice(&o.stdout).unwrap();
-        assert_eq!(got.len(), 2 * b);
+        assert_eq!(got.len(), k_out * b);
         for k in 0..b {
             let scaled: Vec<Vec<f32>> = (0..l)
                 .map(|t| {
@@ -139,12 +162,17 @@ fn onnx_export_matches_the_rust_network() {
                 })
                 .collect();
             let refs: Vec<&[f32]> = scaled.iter().map(|v| v.as_slice()).collect();
-            let want = fast.forward(&refs, &goal[c * k..c * (k + 1)]);
-            for j in 0..2 {
+            let g = &goal[c * k..c * (k + 1)];
+            let want = if risk {
+                fast.outputs(&refs, g)
+            } else {
+                fast.forward(&refs, g).to_vec()
+            };
+            for j in 0..k_out {
                 assert!(
-                    (got[2 * k + j] - want[j] as f64).abs() < 1e-5,
-                    "{method:?} L={l}: onnxruntime {:?} vs Rust {want:?}",
-                    &got[2 * k..2 * k + 2]
+                    (got[k_out * k + j] - want[j] as f64).abs() < 1e-5,
+                    "{method:?} L={l} risk {risk}: onnxruntime {:?} vs Rust {want:?}",
+                    &got[k_out * k..k_out * (k + 1)]
                 );
             }
         }

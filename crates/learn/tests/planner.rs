@@ -290,30 +290,42 @@ fn training_lowers_the_validation_loss_and_resumes_exactly() {
     for (k, s) in sets.iter_mut().enumerate() {
         s.obstacles[0].p0[1] = if k % 2 == 0 { 0.9 } else { -0.9 };
     }
-    let cfg = PlannerTrainConfig {
+    // The default (risk head, patch encoder) and the paper's (v, ω) regression on the RNN.
+    let default = PlannerTrainConfig {
         epochs: 3,
         batch_size: 64,
         ..Default::default()
     };
-    let (data, _) =
-        PlannerDataset::new(rec, sets, cfg.dataset.clone(), LidarSpec::default()).unwrap();
-    let (train, val) = data.split();
-    assert!(!val.is_empty() && train.len() > 5 * val.len());
-    let device = Device::default().autodiff();
-    let mut t = PlannerTrainer::new(cfg.clone(), 720, device.clone());
-    let before = t.validation(&data, &val);
-    t.epoch(&data, &train, &val, &mut |_, _| {});
-    let dir = tempfile::tempdir().unwrap();
-    t.save(&dir.path().join("ck")).unwrap();
-    let mut r = PlannerTrainer::load(&dir.path().join("ck"), device).unwrap();
-    let a = t.epoch(&data, &train, &val, &mut |_, _| {});
-    let b = r.epoch(&data, &train, &val, &mut |_, _| {});
-    assert_eq!(a, b, "a resumed run continues exactly");
-    assert!(
-        a.validation < 0.5 * before,
-        "validation loss {before} → {}",
-        a.validation
-    );
+    let mut paper = default.clone();
+    paper.dataset.risk_bins = [0, 0];
+    paper.encoder = Encoder::Method;
+    for (name, cfg, gain) in [("default", default, 0.9), ("paper", paper, 0.5)] {
+        let (data, _) = PlannerDataset::new(
+            rec.clone(),
+            sets.clone(),
+            cfg.dataset.clone(),
+            LidarSpec::default(),
+        )
+        .unwrap();
+        let (train, val) = data.split();
+        assert!(!val.is_empty() && train.len() > 5 * val.len());
+        let device = Device::default().autodiff();
+        let mut t = PlannerTrainer::new(cfg.clone(), 720, device.clone());
+        let before = t.validation(&data, &val);
+        t.epoch(&data, &train, &val, &mut |_, _| {});
+        let dir = tempfile::tempdir().unwrap();
+        t.save(&dir.path().join("ck")).unwrap();
+        let mut r = PlannerTrainer::load(&dir.path().join("ck"), device).unwrap();
+        assert_eq!(r.cfg, cfg, "{name}");
+        let a = t.epoch(&data, &train, &val, &mut |_, _| {});
+        let b = r.epoch(&data, &train, &val, &mut |_, _| {});
+        assert_eq!(a, b, "{name}: a resumed run continues exactly");
+        assert!(
+            a.validation < gain * before,
+            "{name}: validation loss {before} → {}",
+            a.validation
+        );
+    }
 }
 
 #[test]

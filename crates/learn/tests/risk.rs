@@ -242,7 +242,8 @@ fn a_risk_head_learns_its_labels() {
     let mut t = PlannerTrainer::new(cfg.clone(), 720, device);
     assert_eq!(t.net_spec().risk.map(|r| r.bins), Some(BINS));
     let mut last = f64::INFINITY;
-    // Measured: 0.94, 0.93, 0.80, 0.76 of the base rate's loss after 3, 6, 9, 12 epochs.
+    // Measured: about 0.92, 0.77, 0.69, 0.67 of the base rate's loss after 3, 6, 9, 12 epochs
+    // with the default patch encoder (0.94, 0.93, 0.80, 0.76 with the paper's RNN).
     for _ in 0..12 {
         last = t.epoch(&data, &train, &val, &mut |_, _| {}).validation;
     }

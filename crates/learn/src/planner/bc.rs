@@ -360,14 +360,16 @@ pub struct DemoDataset {
 
 impl DemoDataset {
     /// Builds the data set; `fields` and `global` must be those the demonstrations were
-    /// collected with.
+    /// collected with. Behaviour cloning learns the expert's command, so the risk head's
+    /// setting ([`DatasetConfig::risk_bins`]) is set off here.
     pub fn new(
         points: Vec<DemoPoint>,
         fields: &RandomFieldConfig,
         global: &GlobalPlannerConfig,
-        cfg: DatasetConfig,
+        mut cfg: DatasetConfig,
         lidar: LidarSpec,
     ) -> Result<Self, String> {
+        cfg.risk_bins = [0, 0];
         cfg.validate()?;
         if cfg.history > MAX_HISTORY {
             return Err(format!(
@@ -377,12 +379,6 @@ impl DemoDataset {
         }
         if points.is_empty() {
             return Err("no demonstration points".into());
-        }
-        if cfg.risk() {
-            return Err(
-                "dataset.risk_bins is for hallucinated data; behaviour cloning learns the expert's command"
-                    .into(),
-            );
         }
         if cfg.velocity_input && points.iter().any(|p| !p.vel.is_finite()) {
             return Err(

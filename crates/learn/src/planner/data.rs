@@ -4,12 +4,15 @@
 //! A data point ends at the t = 0 sample of a plan window. It holds L scans at 10 Hz ending
 //! there, each rendered by the simulator's ray caster (720 beams, ±135°) from the robot's
 //! recorded pose at that instant against the hallucinated obstacles at the same instant
-//! (centre p0 + v·τ, τ ≤ 0 for the history) and up to five random moving obstacles that never
-//! come near the robot's recorded trajectory; the local goal (unit vector towards the point
+//! (centre p0 + v·τ, τ ≤ 0 for the history) and up to five random moving obstacles that keep
+//! clear of the robot's recorded trajectory (over the history by default; the paper's also
+//! for 2 s after it); the local goal (unit vector towards the point
 //! 2.5 m further along the recorded trajectory, in the robot frame at the last scan, or the
 //! set's own goal where its proposal chose one, see `Proposal::Detour`); and the recorded
-//! command there. Windows driven faster than 0.9 m/s also appear once with no
-//! obstacles at all (open space). Ranges are clipped at 5 m, then get Gaussian noise
+//! command there, or, for the risk head (the default, not the paper's;
+//! [`DatasetConfig::risk_bins`]), whether each command of a grid driven from there would hit
+//! one of the obstacles within 1.5 s. Windows driven faster than 0.9 m/s also appear once
+//! with no hallucinated obstacles (open space; the risk head's get the random ones). Ranges are clipped at 5 m, then get Gaussian noise
 //! (σ = 0.03 m); half the points are mirrored (beam order reversed, goal y and ω negated).
 //!
 //! The loader keeps only obstacle parameters: memory does not grow with the number of scans,
@@ -109,13 +112,16 @@ impl Default for DatasetConfig {
             noise_std: 0.03,
             extra_obstacles: 5,
             extra_radius: 0.5,
-            extra_speed: [0.5, 2.0],
-            extra_clearance: 0.5,
-            extra_horizon: 2.0,
+            // With the risk head the extra obstacles are where most of its labels come from:
+            // still ones too, and free to cross the robot's path after the last scan (the
+            // paper's: 0.5 … 2 m/s, 0.5 m clear for 2 s after).
+            extra_speed: [0.0, 2.0],
+            extra_clearance: 0.1,
+            extra_horizon: 0.0,
             open_space_speed: 0.9,
             mirror_prob: 0.5,
             validation_fraction: 0.1,
-            risk_bins: [0, 0],
+            risk_bins: [5, 9],
             risk_horizon: 1.5,
             risk_radius: 0.3,
             seed: 0,

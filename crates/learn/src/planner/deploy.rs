@@ -61,7 +61,7 @@ impl Default for DeployConfig {
             backup_speed: -0.2,
             v_max: 1.0,
             omega_max: 1.57,
-            risk_weight: 4.0,
+            risk_weight: 12.0,
         }
     }
 }

@@ -176,6 +176,20 @@ pub fn export(
     if is_categorical(bins) {
         return Err(ExportError::Categorical(bins[0], bins[1]));
     }
+    Ok(graph(net, history, beams, clip, "cmd"))
+}
+
+/// The ONNX model bytes of a risk head ([`crate::planner::data::DatasetConfig::risk_bins`]):
+/// the same inputs, output `risk_logits` [N, K_v·K_ω] (v-major; σ of a logit is the predicted
+/// probability that the grid's constant command collides within the horizon). The command
+/// is chosen from them outside the graph, by
+/// [`crate::planner::deploy::risk_command`].
+pub fn export_risk(net: &FastNet, history: usize, beams: usize, clip: f32) -> Vec<u8> {
+    graph(net, history, beams, clip, "risk_logits")
+}
+
+fn graph(net: &FastNet, history: usize, beams: usize, clip: f32, output: &str) -> Vec<u8> {
+    let outputs = crate::planner::net::head_outputs(net.bins());
     let mut g = Graph {
         nodes: Vec::new(),
         inits: Vec::new(),
@@ -321,7 +335,7 @@ pub fn export(
     // Name the output.
     let mut id = Pb::default();
     id.str(1, &out);
-    id.str(2, "cmd");
+    id.str(2, output);
     id.str(3, "output");
     id.str(4, "Identity");
     g.nodes.push(id);
@@ -336,7 +350,7 @@ pub fn export(
     }
     graph.msg(11, value_info("scans", &[None, Some(history), Some(beams)]));
     graph.msg(11, value_info("goal", &[None, Some(net.context())]));
-    graph.msg(12, value_info("cmd", &[None, Some(2)]));
+    graph.msg(12, value_info(output, &[None, Some(outputs)]));
     let mut opset = Pb::default();
     opset.str(1, "");
     opset.int(2, 13);
@@ -346,7 +360,7 @@ pub fn export(
     model.str(3, env!("CARGO_PKG_VERSION"));
     model.msg(7, graph);
     model.msg(8, opset);
-    Ok(model.0)
+    model.0
 }
 
 /// A Gemm on initializers already added under `name`.

@@ -38,7 +38,10 @@ pub fn probes() -> Vec<Probe> {
 }
 
 /// The network's (v, ω) for `probe`: L scans at `rate_hz` ending at t = 0, rendered with the
-/// simulator's ray caster, clipped and scaled as in training, goal straight ahead.
+/// simulator's ray caster, clipped and scaled as in training, goal straight ahead. A risk
+/// head (`risk`: what it predicts and the deployed risk weight) answers with the command the
+/// deployed planner would choose.
+#[allow(clippy::too_many_arguments)]
 pub fn answer(
     net: &FastNet,
     probe: &Probe,
@@ -47,6 +50,7 @@ pub fn answer(
     clip: f64,
     robot_speed: f64,
     lidar: &LidarSpec,
+    risk: Option<(&crate::planner::deploy::RiskSpec, f64)>,
 ) -> [f32; 2] {
     let lidar = Lidar::new(LidarSpec {
         noise_std: 0.0,
@@ -73,5 +77,14 @@ pub fn answer(
     // Goal straight ahead; a network that takes its velocity is told it drives straight
     // at the probe's speed.
     let ctx = [1.0, 0.0, robot_speed as f32, 0.0];
-    net.forward(&refs, &ctx[..net.context()])
+    let ctx = &ctx[..net.context()];
+    match risk {
+        Some((spec, weight)) => {
+            let logits = net.outputs(&refs, ctx);
+            let c =
+                crate::planner::deploy::risk_command(spec, &logits, Vec2::new(1.0, 0.0), weight);
+            [c.v as f32, c.omega as f32]
+        }
+        None => net.forward(&refs, ctx),
+    }
 }

@@ -62,7 +62,7 @@ impl Default for PlannerTrainConfig {
             goal_at_input: false,
             pool: 8,
             bins: [0, 0],
-            encoder: crate::planner::net::Encoder::Method,
+            encoder: crate::planner::net::Encoder::Patches,
             loss_weights: [1.0, 1.0],
             select_on: SelectOn::Dynagen,
             select_trials: 4,
@@ -80,7 +80,7 @@ impl PlannerTrainConfig {
                 "planner_train.bins must be [0, 0] (regression) or two counts in 2 … 64 (got [{nv}, {nw}])"
             ));
         }
-        if self.dataset.risk() && self.bins != [0, 0] {
+        if self.risk_head() && self.bins != [0, 0] {
             return Err(
                 "planner_train.bins and dataset.risk_bins are two different heads: set one of them"
                     .into(),
@@ -104,13 +104,20 @@ impl PlannerTrainConfig {
         self.dataset.validate()
     }
 
+    /// Whether the network is a risk head: set by [`DatasetConfig::risk_bins`], for the
+    /// methods that learn from hallucinated obstacles (behaviour cloning learns the
+    /// expert's command).
+    pub fn risk_head(&self) -> bool {
+        self.method != Method::Bc && self.dataset.risk()
+    }
+
     /// The network's shape options.
     pub fn arch(&self) -> crate::planner::net::Arch {
         crate::planner::net::Arch {
             goal_at_input: self.goal_at_input,
             pool: self.pool.max(1),
             // The risk head has one output per command of its grid, as the categorical head.
-            bins: if self.dataset.risk() {
+            bins: if self.risk_head() {
                 self.dataset.risk_bins
             } else {
                 self.bins
@@ -142,6 +149,7 @@ fn fill_legacy(c: &mut serde_json::Value) {
         d.entry("goal_mode").or_insert(json!("along"));
         d.entry("goal_noise_deg").or_insert(json!(0.0));
         d.entry("label_horizon").or_insert(json!(0.0));
+        d.entry("risk_bins").or_insert(json!([0, 0]));
     }
 }
 
@@ -202,10 +210,13 @@ impl PlannerTrainer {
             clip: d.clip,
             beams: self.beams,
             velocity_input: d.velocity_input,
-            risk: d.risk().then_some(crate::planner::deploy::RiskSpec {
-                bins: d.risk_bins,
-                horizon: d.risk_horizon,
-            }),
+            risk: self
+                .cfg
+                .risk_head()
+                .then_some(crate::planner::deploy::RiskSpec {
+                    bins: d.risk_bins,
+                    horizon: d.risk_horizon,
+                }),
         }
     }
 
@@ -244,9 +255,15 @@ impl PlannerTrainer {
         let g = Tensor::<2>::from_data(TensorData::new(b.goal, [b.len, ctx]), &self.device);
         let p = self.net.forward(x, g);
         let bins = self.net.bins();
-        if data.config().risk() {
+        if self.cfg.risk_head() {
             // Binary cross-entropy of the risk logits, log(1 + e^y) − t·y, summed over the grid.
             let k = bins[0] * bins[1];
+            assert_eq!(
+                b.risk.len(),
+                b.len * k,
+                "a risk head needs a data source with risk labels (dataset.risk_bins {:?})",
+                data.config().risk_bins
+            );
             let t = Tensor::<2>::from_data(TensorData::new(b.risk, [b.len, k]), &self.device);
             let sp = burn::tensor::activation::softplus(p.clone(), 1.0);
             return ((sp - p * t).sum_dim(1).mean().reshape([1]), b.len);
