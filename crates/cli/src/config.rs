@@ -301,9 +301,15 @@ mod tests {
         }
         // The options themselves parse.
         let c = Config::parse(
-            "[planner_train]\nbins = [6, 13]\nencoder = \"patches\"\n[sample]\nproposal = \"detour\"\n[sample.broad]\nblock_mirror = true\nobstacles = 2\n",
+            "[planner_train]\nbins = [6, 13]\nencoder = \"patches\"\n[planner_train.dataset]\nrisk_bins = [0, 0]\n[sample]\nproposal = \"detour\"\n[sample.broad]\nblock_mirror = true\nobstacles = 2\n",
         )
         .unwrap();
         assert_eq!(c.planner_train.bins, [6, 13]);
+        // The categorical head and the risk head (the default) are one or the other.
+        let e = format!(
+            "{:#}",
+            Config::parse("[planner_train]\nbins = [6, 13]\n").unwrap_err()
+        );
+        assert!(e.contains("risk_bins"), "{e}");
     }
 }
