@@ -256,3 +256,46 @@ fn a_risk_head_learns_its_labels() {
     clash.bins = [3, 3];
     assert!(clash.validate().unwrap_err().contains("risk_bins"));
 }
+
+#[test]
+fn risk_and_extra_obstacle_settings_are_checked() {
+    let ok = DatasetConfig {
+        extra_radius_min: 0.15,
+        extra_radius: 0.6,
+        ..DatasetConfig::default()
+    };
+    assert!(ok.validate().is_ok());
+    for (bad, key) in [
+        (
+            DatasetConfig {
+                extra_radius_min: 0.7,
+                ..ok.clone()
+            },
+            "extra_radius_min",
+        ),
+        (
+            DatasetConfig {
+                extra_radius_min: 0.0,
+                ..ok.clone()
+            },
+            "extra_radius_min",
+        ),
+        (
+            DatasetConfig {
+                risk_bins: [1, 9],
+                ..ok.clone()
+            },
+            "risk_bins",
+        ),
+        (
+            DatasetConfig {
+                risk_horizon: 0.0,
+                ..ok.clone()
+            },
+            "risk_horizon",
+        ),
+    ] {
+        let e = bad.validate().unwrap_err();
+        assert!(e.contains(key), "{e}");
+    }
+}

@@ -65,8 +65,11 @@ pub struct DatasetConfig {
     pub noise_std: f64,
     /// Random moving obstacles added per data point: 0 … this many.
     pub extra_obstacles: usize,
-    /// Their radius (m).
+    /// Their radius (m): the largest, when `extra_radius_min` is smaller.
     pub extra_radius: f64,
+    /// The smallest radius (m): each extra obstacle's radius is drawn uniformly in
+    /// [`extra_radius_min`, `extra_radius`] (equal: all the same, the paper's).
+    pub extra_radius_min: f64,
     /// Their speed range (m/s).
     pub extra_speed: [f64; 2],
     /// Their surface stays at least this far from the robot at every instant of the data
@@ -112,6 +115,7 @@ impl Default for DatasetConfig {
             noise_std: 0.03,
             extra_obstacles: 5,
             extra_radius: 0.5,
+            extra_radius_min: 0.5,
             // With the risk head the extra obstacles are where most of its labels come from:
             // still ones too, and free to cross the robot's path after the last scan (the
             // paper's: 0.5 … 2 m/s, 0.5 m clear for 2 s after).
@@ -149,6 +153,15 @@ impl DatasetConfig {
             return Err(format!(
                 "dataset.noise_std must be ≥ 0 and validation_fraction in (0, 1) (got {}, {})",
                 self.noise_std, self.validation_fraction
+            ));
+        }
+        if !(self.extra_radius_min > 0.0
+            && self.extra_radius_min <= self.extra_radius
+            && self.extra_radius <= 10.0)
+        {
+            return Err(format!(
+                "dataset.extra_radius_min and extra_radius must be 0 < min ≤ max ≤ 10 m (got {}, {})",
+                self.extra_radius_min, self.extra_radius
             ));
         }
         if self.extra_speed[0] > self.extra_speed[1] || self.extra_speed[0] < 0.0 {
@@ -601,16 +614,22 @@ impl PlannerDataset {
             let th = rng.random_range(-2.356..2.356f64);
             let speed = rng.random_range(cfg.extra_speed[0]..=cfg.extra_speed[1]);
             let dir = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+            // One radius unless a range is asked for (so the paper's draws stay as they were).
+            let radius = if cfg.extra_radius_min < cfg.extra_radius {
+                rng.random_range(cfg.extra_radius_min..=cfg.extra_radius)
+            } else {
+                cfg.extra_radius
+            };
             let o = Obstacle {
                 p0: [r * th.cos(), r * th.sin()],
                 v: [speed * dir.cos(), speed * dir.sin()],
-                shape: Shape::Circle(cfg.extra_radius),
+                shape: Shape::Circle(radius),
             };
             let clear = (first..=last).step_by(5).all(|k| {
                 let tau = samples[k].t - t_end;
                 let p = origin.inverse_transform_point(samples[k].pose.position());
                 let c = Vec2::new(o.p0[0] + o.v[0] * tau, o.p0[1] + o.v[1] * tau);
-                (p - c).norm() - cfg.extra_radius > cfg.extra_clearance
+                (p - c).norm() - radius > cfg.extra_clearance
             });
             if clear {
                 return Some(o);
