@@ -2,9 +2,9 @@
 //! geometry of a disc, the goal against the recorded path, the plain-Rust network against
 //! burn's, checkpoints, and the safety check against obvious scenes.
 
-use lflh_core::explore::{ExploreConfig, explore};
-use lflh_core::recording::Recording;
-use lflh_core::robot::RobotConfig;
+mod common;
+
+use common::recording;
 use lflh_core::{LidarSpec, Pose2, Scan, Twist, Vec2};
 use lflh_learn::Device;
 use lflh_learn::decoder::{Obstacle, Shape};
@@ -17,17 +17,6 @@ use lflh_learn::planner::net::{Arch, Encoder, Method, PlannerNet, scans_tensor};
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
 use lflh_planners::LocalPlanner;
 use std::sync::Arc;
-
-fn recording(seconds: f64) -> Recording {
-    explore(
-        &ExploreConfig::default(),
-        &RobotConfig::default(),
-        seconds,
-        9,
-        &mut |_| {},
-    )
-    .unwrap()
-}
 
 fn sets_at(windows: &[usize]) -> Vec<ObstacleSet> {
     windows

@@ -2,8 +2,9 @@
 //! the simulator's robot, their mirror image against the labels of the mirrored obstacles,
 //! the deployed choice against obvious scenes, and a short training run.
 
-use lflh_core::explore::{ExploreConfig, explore};
-use lflh_core::recording::Recording;
+mod common;
+
+use common::recording;
 use lflh_core::rng::rng_for;
 use lflh_core::robot::{RobotConfig, RobotState};
 use lflh_core::{LidarSpec, Pose2, Twist, Vec2};
@@ -17,17 +18,6 @@ use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
 use rand::RngExt;
 
 const BINS: [usize; 2] = [5, 9];
-
-fn recording(seconds: f64) -> Recording {
-    explore(
-        &ExploreConfig::default(),
-        &RobotConfig::default(),
-        seconds,
-        9,
-        &mut |_| {},
-    )
-    .unwrap()
-}
 
 fn random_obstacles(seed: u64, n: usize) -> Vec<Obstacle> {
     let mut rng = rng_for(seed, &[]);
