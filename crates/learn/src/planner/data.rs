@@ -645,12 +645,8 @@ pub const RISK_DT: f64 = 0.05;
 /// The position after `t` seconds of the constant command (v, ω) from the origin facing +x
 /// (the exact arc of a unicycle).
 pub fn arc_position(v: f64, omega: f64, t: f64) -> Vec2 {
-    if omega.abs() < 1e-9 {
-        Vec2::new(v * t, 0.0)
-    } else {
-        let r = v / omega;
-        Vec2::new(r * (omega * t).sin(), r * (1.0 - (omega * t).cos()))
-    }
+    lflh_core::geom::integrate_unicycle(&Pose2::default(), lflh_core::Twist::new(v, omega), t)
+        .position()
 }
 
 /// The risk labels of `obstacles` (body frame at the data point's end, moving as p0 + v·τ):

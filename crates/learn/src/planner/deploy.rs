@@ -248,48 +248,29 @@ impl LearnedPlanner {
         // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
         let pad = l.saturating_sub(self.history.len());
         let g = self.context(goal, velocity);
-        if let Some(risk) = &self.spec.risk {
-            let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
-                let mut proj: Vec<&[f32]> = vec![first; pad];
-                proj.extend(
-                    self.history
-                        .iter()
-                        .map(|h| h.2.as_deref().expect("projected")),
-                );
-                self.net.outputs_projected(&proj, &g)
-            } else {
-                let mut scans: Vec<&[f32]> = vec![oldest; pad];
-                scans.extend(self.history.iter().map(|h| h.1.as_slice()));
-                self.net.outputs(&scans, &g)
-            };
-            let c = risk_command(risk, &y, goal, self.cfg.risk_weight);
-            return Twist {
-                v: c.v.clamp(-self.cfg.v_max, self.cfg.v_max),
-                omega: c.omega.clamp(-self.cfg.omega_max, self.cfg.omega_max),
-            };
-        }
         let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
-            let mut proj: Vec<&[f32]> = Vec::with_capacity(l);
-            for _ in 0..pad {
-                proj.push(first);
-            }
-            for h in &self.history {
-                proj.push(h.2.as_deref().expect("every entry is projected"));
-            }
-            self.net.forward_projected(&proj, &g)
+            let mut proj: Vec<&[f32]> = vec![first; pad];
+            proj.extend(
+                self.history
+                    .iter()
+                    .map(|h| h.2.as_deref().expect("every entry is projected")),
+            );
+            self.net.outputs_projected(&proj, &g)
         } else {
-            let mut scans: Vec<&[f32]> = Vec::with_capacity(l);
-            for _ in 0..pad {
-                scans.push(oldest);
+            let mut scans: Vec<&[f32]> = vec![oldest; pad];
+            scans.extend(self.history.iter().map(|h| h.1.as_slice()));
+            self.net.outputs(&scans, &g)
+        };
+        let c = match &self.spec.risk {
+            Some(risk) => risk_command(risk, &y, goal, self.cfg.risk_weight),
+            None => {
+                let [v, omega] = self.net.command(&y);
+                Twist::new(v as f64, omega as f64)
             }
-            for h in &self.history {
-                scans.push(&h.1);
-            }
-            self.net.forward(&scans, &g)
         };
         Twist {
-            v: (y[0] as f64).clamp(-self.cfg.v_max, self.cfg.v_max),
-            omega: (y[1] as f64).clamp(-self.cfg.omega_max, self.cfg.omega_max),
+            v: c.v.clamp(-self.cfg.v_max, self.cfg.v_max),
+            omega: c.omega.clamp(-self.cfg.omega_max, self.cfg.omega_max),
         }
     }
 

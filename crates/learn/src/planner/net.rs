@@ -710,6 +710,12 @@ impl FastNet {
         y
     }
 
+    /// The command of last-layer outputs ([`FastNet::outputs`]): (v, ω) as they are, or the
+    /// categorical head's decoded bins.
+    pub fn command(&self, y: &[f32]) -> [f32; 2] {
+        head_command(self.bins(), y)
+    }
+
     /// The categorical head's bins ([0, 0] for the regression).
     pub fn bins(&self) -> [usize; 2] {
         match self {
