@@ -12,7 +12,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Column names of `episodes.csv`.
-pub const EPISODE_COLUMNS: &str = "suite,world,world_index,tier,trial,obstacles,outcome,time_s,path_length_m,min_clearance_m,invalid_commands,phase_offset_s";
+pub const EPISODE_COLUMNS: &str = "suite,world,world_index,tier,trial,obstacles,outcome,time_s,path_length_m,min_clearance_m,invalid_commands,phase_offset_s,contact";
 
 /// `episodes.csv` text.
 pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
@@ -22,7 +22,7 @@ pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{:.2},{:.4},{:.4},{},{:.4}",
+            "{},{},{},{},{},{},{},{:.2},{:.4},{:.4},{},{:.4},{}",
             r.suite,
             r.world,
             r.world_index,
@@ -34,7 +34,8 @@ pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
             r.path_length_m,
             r.min_clearance_m,
             r.invalid_commands,
-            r.phase_offset_s
+            r.phase_offset_s,
+            r.contact.map_or("", |c| c.name())
         );
     }
     s
@@ -69,6 +70,14 @@ pub fn summary_table(s: &Summary) -> String {
         let _ = writeln!(out, "{}", rate_line(name.name(), r));
     }
     let _ = writeln!(out, "{}", rate_line("overall", &s.overall));
+    if s.overall.collisions > 0 {
+        let _ = writeln!(
+            out,
+            "collisions: {} with an obstacle, {} with a wall",
+            s.overall.collisions - s.overall.wall_collisions,
+            s.overall.wall_collisions
+        );
+    }
     if s.overall.episodes_with_invalid_commands > 0 {
         let _ = writeln!(
             out,

@@ -322,6 +322,9 @@ impl EpisodeObserver for McapRecorder {
         meta.insert("world".into(), row.world.clone());
         meta.insert("trial".into(), row.trial.to_string());
         meta.insert("outcome".into(), result.outcome.name().into());
+        if let Some(c) = result.contact {
+            meta.insert("contact".into(), c.name().into());
+        }
         meta.insert("time_s".into(), format!("{:.2}", result.time));
         meta.insert("path_length_m".into(), format!("{:.3}", result.path_length));
         meta.insert(

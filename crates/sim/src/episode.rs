@@ -89,6 +89,26 @@ impl Outcome {
     }
 }
 
+/// What a collision touched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Contact {
+    /// A wall (box or wall segment of the world).
+    Wall,
+    /// One of the disc obstacles (moving or still).
+    Obstacle,
+}
+
+impl Contact {
+    /// Lower-case name (as in `episodes.csv`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Contact::Wall => "wall",
+            Contact::Obstacle => "obstacle",
+        }
+    }
+}
+
 /// What happened in one episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeResult {
@@ -102,6 +122,9 @@ pub struct EpisodeResult {
     pub min_clearance: f64,
     /// Commands that were NaN or infinite (each replaced by a stop).
     pub invalid_commands: u32,
+    /// What a collision touched (none for other outcomes).
+    #[serde(default)]
+    pub contact: Option<Contact>,
     /// Planner calls made.
     pub planner_calls: u32,
     /// Wall-clock seconds spent inside the planner (not deterministic; not in artefacts
@@ -150,6 +173,7 @@ pub fn run_episode(
         path_length: 0.0,
         min_clearance: f64::INFINITY,
         invalid_commands: 0,
+        contact: None,
         planner_calls: 0,
         planner_seconds: 0.0,
     };
@@ -158,6 +182,7 @@ pub fn run_episode(
     res.min_clearance = c0;
     if c0 <= 0.0 {
         res.outcome = Outcome::Collision;
+        res.contact = Some(world.contact(&cfg.robot.footprint(robot.pose)));
         return Ok(res);
     }
     for n in 0..max_steps {
@@ -207,6 +232,7 @@ pub fn run_episode(
         res.min_clearance = res.min_clearance.min(c);
         if c <= 0.0 {
             res.outcome = Outcome::Collision;
+            res.contact = Some(world.contact(&cfg.robot.footprint(robot.pose)));
             return Ok(res);
         }
         if robot.pose.position().dist(world.task.goal) <= world.task.goal_radius {

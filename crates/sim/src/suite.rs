@@ -7,7 +7,7 @@
 
 use crate::arena::ArenaConfig;
 use crate::dynabarn::{DynaBarnTask, KeyframeLibrary, WorldFile, load_world, world_files};
-use crate::episode::{EpisodeObserver, EpisodeResult, Outcome, SimConfig, run_episode};
+use crate::episode::{Contact, EpisodeObserver, EpisodeResult, Outcome, SimConfig, run_episode};
 use crate::error::LoadError;
 use crate::random_field::RandomFieldConfig;
 use crate::world::{Tier, World};
@@ -95,6 +95,10 @@ pub struct EpisodeRow {
     pub invalid_commands: u32,
     /// Obstacle clock offset T₀ of the trial (s; 0 where not applicable).
     pub phase_offset_s: f64,
+    /// What a collision touched (none for other outcomes; rows written before this field
+    /// existed read as none).
+    #[serde(default)]
+    pub contact: Option<Contact>,
 }
 
 impl Suite {
@@ -314,6 +318,7 @@ impl Suite {
             min_clearance_m: r.min_clearance,
             invalid_commands: r.invalid_commands,
             phase_offset_s: t0,
+            contact: r.contact,
         };
         if let Some(o) = observer.as_mut() {
             o.finish(&row, &r)?;
@@ -390,6 +395,9 @@ pub struct Rates {
     pub successes: usize,
     /// Collisions.
     pub collisions: usize,
+    /// Those of the collisions that touched a wall (the rest touched an obstacle).
+    #[serde(default)]
+    pub wall_collisions: usize,
     /// Timeouts.
     pub timeouts: usize,
     /// successes / episodes.
@@ -443,6 +451,10 @@ impl Rates {
             episodes: n,
             successes: s,
             collisions: c,
+            wall_collisions: rows
+                .iter()
+                .filter(|r| r.contact == Some(Contact::Wall))
+                .count(),
             timeouts: t,
             success_rate: rate(s),
             collision_rate: rate(c),

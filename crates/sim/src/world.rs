@@ -1,5 +1,6 @@
 //! A world ready to simulate: static walls, moving obstacles, and the navigation task.
 
+use crate::episode::Contact;
 use lflh_core::field::ObstacleField;
 use lflh_core::{Aabb, Circle, OrientedRect, Pose2, Scene, Segment, Vec2};
 use lflh_planners::global::{GlobalPlannerConfig, StaticMap, plan};
@@ -102,6 +103,32 @@ impl World {
             }
         }
         c
+    }
+
+    /// What the footprint is closest to (what it touches, in a collision): a wall, or one of
+    /// the disc obstacles. A tie goes to the obstacle.
+    pub fn contact(&self, footprint: &OrientedRect) -> Contact {
+        let obstacle = self
+            .field
+            .circles()
+            .iter()
+            .map(|o| footprint.clearance_to_circle(o))
+            .fold(f64::INFINITY, f64::min);
+        let wall = self
+            .walls
+            .iter()
+            .map(|w| footprint.clearance_to_aabb(w))
+            .chain(
+                self.wall_segments
+                    .iter()
+                    .map(|s| footprint.clearance_to_segment(s)),
+            )
+            .fold(f64::INFINITY, f64::min);
+        if wall < obstacle {
+            Contact::Wall
+        } else {
+            Contact::Obstacle
+        }
     }
 }
 

@@ -9,7 +9,7 @@ use lflh_sim::arena::ArenaConfig;
 use lflh_sim::data::shared_path;
 use lflh_sim::dynabarn::DynaBarnTask;
 use lflh_sim::world::straight_path;
-use lflh_sim::{Outcome, SimConfig, Suite, Task, World, run_episode};
+use lflh_sim::{Contact, Outcome, SimConfig, Suite, Task, World, run_episode};
 
 fn open_world(obstacles: Vec<ScriptedDisc>, walls: Vec<Aabb>) -> World {
     let start = Pose2::new(0.0, 0.0, 0.0);
@@ -49,6 +49,7 @@ fn straight_reaches_the_goal_in_open_space() {
     assert!((r.time - 9.03).abs() < 0.02, "{}", r.time);
     assert!((r.path_length - 9.0).abs() < 0.011, "{}", r.path_length);
     assert_eq!(r.invalid_commands, 0);
+    assert_eq!(r.contact, None);
     assert_eq!(r.planner_calls, (r.time * 20.0).ceil() as u32);
 }
 
@@ -57,9 +58,17 @@ fn contact_with_a_wall_is_detected_at_the_right_time() {
     // A wall whose face is at x = 5: the footprint's front (0.254 m ahead) touches it when the
     // base reaches 4.746 m.
     let wall = Aabb::new(Vec2::new(5.0, -2.0), Vec2::new(5.5, 2.0));
+    // A still disc beside the path, nearer the robot's start than the wall but never touched.
+    let beside = ScriptedDisc {
+        radius: 0.3,
+        motion: Motion::ConstantVelocity {
+            p0: Vec2::new(2.0, 1.0),
+            v: Vec2::new(0.0, 0.0),
+        },
+    };
     let mut p = StraightPlanner::default();
     let r = run_episode(
-        open_world(vec![], vec![wall]),
+        open_world(vec![beside], vec![wall]),
         &mut p,
         &SimConfig::default(),
         &mut rng(),
@@ -75,6 +84,7 @@ fn contact_with_a_wall_is_detected_at_the_right_time() {
         r.time
     );
     assert!(r.min_clearance <= 0.0);
+    assert_eq!(r.contact, Some(Contact::Wall));
 }
 
 #[test]
@@ -87,9 +97,11 @@ fn moving_disc_collision() {
             v: Vec2::new(0.0, 1.0),
         },
     };
+    // A wall across the path far beyond the disc.
+    let far = Aabb::new(Vec2::new(8.0, -2.0), Vec2::new(8.5, 2.0));
     let mut p = StraightPlanner::default();
     let r = run_episode(
-        open_world(vec![disc], vec![]),
+        open_world(vec![disc], vec![far]),
         &mut p,
         &SimConfig::default(),
         &mut rng(),
@@ -98,6 +110,7 @@ fn moving_disc_collision() {
     .unwrap();
     assert_eq!(r.outcome, Outcome::Collision);
     assert!(r.time > 1.5 && r.time < 3.5, "{}", r.time);
+    assert_eq!(r.contact, Some(Contact::Obstacle));
 }
 
 struct NanPlanner;

@@ -23,7 +23,7 @@ use crate::halluc::sample::ObstacleSet;
 use lflh_core::plan::WINDOW_BEFORE;
 use lflh_core::recording::Recording;
 use lflh_core::rng::rng_for;
-use lflh_core::{Circle, Lidar, LidarSpec, Pose2, Scene, Vec2};
+use lflh_core::{Circle, Lidar, LidarSpec, Pose2, Scene, Segment, Vec2};
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
@@ -77,6 +77,16 @@ pub struct DatasetConfig {
     pub extra_clearance: f64,
     /// How far past the data point the extra obstacles must keep clear (s).
     pub extra_horizon: f64,
+    /// Random straight walls added per data point: 0 … this many (not the paper's; 0 = none,
+    /// the paper's). Each is a still, zero-thickness segment of a length drawn from
+    /// `wall_length`, its centre 0.5 … 5 m away in any direction at any angle, kept at least
+    /// `risk_radius` from the robot's recorded positions over the history (the robot did not
+    /// drive through it). A recording in open space has no walls, so without them every
+    /// wall the deployed planner sees is unlike anything it learnt from. Walls are seen in
+    /// the scans and, with the risk head, count in its labels like the obstacles.
+    pub extra_walls: usize,
+    /// Their length range (m).
+    pub wall_length: [f64; 2],
     /// Windows whose mean speed exceeds this also appear with no obstacles (m/s).
     pub open_space_speed: f64,
     /// Probability of mirroring a data point.
@@ -97,6 +107,15 @@ pub struct DatasetConfig {
     /// Radius of the robot's disc in the risk labels (m; the footprint's circumscribed
     /// 0.267 m plus a margin).
     pub risk_radius: f64,
+    /// Fraction of the hallucinated obstacle sets whose obstacles are replaced by random
+    /// ones (not the paper's; 0 = none, the default; 1 = no learned hallucination in the
+    /// planner's data at all). Each replaced obstacle keeps its radius and is drawn as the
+    /// extra obstacles are (0.5 … 4 m away within ±135°, `extra_speed`, any heading, clear
+    /// of the recorded robot by `extra_clearance` over the history and `extra_horizon`).
+    /// Which sets are replaced, and by what, is fixed per set (seeded by the set, not the
+    /// epoch), as a samples file of random sets would be. The ablation of the learned
+    /// hallucination.
+    pub random_scenes: f64,
     /// Seed of the renders.
     pub seed: u64,
 }
@@ -122,12 +141,15 @@ impl Default for DatasetConfig {
             extra_speed: [0.0, 2.0],
             extra_clearance: 0.1,
             extra_horizon: 0.0,
+            extra_walls: 0,
+            wall_length: [1.0, 10.0],
             open_space_speed: 0.9,
             mirror_prob: 0.5,
             validation_fraction: 0.1,
             risk_bins: [5, 9],
             risk_horizon: 1.5,
             risk_radius: 0.3,
+            random_scenes: 0.0,
             seed: 0,
         }
     }
@@ -164,6 +186,13 @@ impl DatasetConfig {
                 self.extra_radius_min, self.extra_radius
             ));
         }
+        let [lo, hi] = self.wall_length;
+        if !(lo > 0.0 && lo <= hi && hi <= 100.0) || self.extra_walls > 64 {
+            return Err(format!(
+                "dataset.wall_length must be [low, high] with 0 < low ≤ high ≤ 100 m and extra_walls ≤ 64 (got [{lo}, {hi}], {})",
+                self.extra_walls
+            ));
+        }
         if self.extra_speed[0] > self.extra_speed[1] || self.extra_speed[0] < 0.0 {
             return Err("dataset.extra_speed must be [low, high] with 0 ≤ low ≤ high".into());
         }
@@ -178,6 +207,12 @@ impl DatasetConfig {
             return Err(format!(
                 "dataset.risk_horizon must be in (0, 10] s and risk_radius in (0, 5] m (got {}, {})",
                 self.risk_horizon, self.risk_radius
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.random_scenes) {
+            return Err(format!(
+                "dataset.random_scenes must be a fraction in [0, 1] (got {})",
+                self.random_scenes
             ));
         }
         if !(0.0..=2.1).contains(&self.label_horizon) {
@@ -491,23 +526,9 @@ impl PointSource for PlannerDataset {
         let cfg = &self.cfg;
         let it = &self.items[i];
         let samples = self.rec.samples();
-        let mut rng = rng_for(cfg.seed, &[11, epoch, i as u64]);
         let origin = samples[it.end].pose;
         let stride = cfg.scan_stride();
-        // Obstacles in the body frame at the data point's end (the window's t = 0).
-        let mut obstacles: Vec<Obstacle> = match it.source {
-            Source::Hallucinated(s) => self.sets[s].obstacles.clone(),
-            Source::OpenSpace => Vec::new(),
-        };
-        // A risk head learns from every obstacle near the robot, so open space gets them too.
-        if augment && (cfg.risk() || matches!(it.source, Source::Hallucinated(_))) {
-            let k = rng.random_range(0..=cfg.extra_obstacles);
-            for _ in 0..k {
-                if let Some(o) = self.extra_obstacle(it.end, &origin, &mut rng) {
-                    obstacles.push(o);
-                }
-            }
-        }
+        let (obstacles, walls, mut rng) = self.draw_scene(i, epoch, augment);
         let beams = self.beams();
         let mut scans = vec![0f32; cfg.history * beams];
         let mut scene = Scene::default();
@@ -518,6 +539,7 @@ impl PointSource for PlannerDataset {
             let tau = samples[k].t - samples[it.end].t;
             let pose = origin.relative(&samples[k].pose);
             scene.clear();
+            scene.segments.extend_from_slice(&walls);
             for o in &obstacles {
                 let c = Vec2::new(o.p0[0] + o.v[0] * tau, o.p0[1] + o.v[1] * tau);
                 match o.shape {
@@ -576,7 +598,13 @@ impl PointSource for PlannerDataset {
         // The state the scans are seen from: the measured velocity at the last scan.
         let vel = samples[it.end].vel;
         let risk = if cfg.risk() {
-            risk_labels(&obstacles, cfg.risk_bins, cfg.risk_horizon, cfg.risk_radius)
+            risk_labels(
+                &obstacles,
+                &walls,
+                cfg.risk_bins,
+                cfg.risk_horizon,
+                cfg.risk_radius,
+            )
         } else {
             Vec::new()
         };
@@ -595,13 +623,90 @@ impl PointSource for PlannerDataset {
 }
 
 impl PlannerDataset {
+    /// The scene of data point `i` in epoch `epoch`, in the body frame at its end (the
+    /// window's t = 0): its obstacles (the set's, or random ones, plus the random extras)
+    /// moving as p0 + v·τ, and its still walls. What `render_one` renders and labels.
+    pub fn scene(&self, i: usize, epoch: u64, augment: bool) -> (Vec<Obstacle>, Vec<Segment>) {
+        let (o, w, _) = self.draw_scene(i, epoch, augment);
+        (o, w)
+    }
+
+    /// [`PlannerDataset::scene`], with the data point's generator after the scene's draws
+    /// (its noise and mirror come next).
+    fn draw_scene(
+        &self,
+        i: usize,
+        epoch: u64,
+        augment: bool,
+    ) -> (Vec<Obstacle>, Vec<Segment>, lflh_core::rng::Rng) {
+        let cfg = &self.cfg;
+        let it = &self.items[i];
+        let samples = self.rec.samples();
+        let mut rng = rng_for(cfg.seed, &[11, epoch, i as u64]);
+        let origin = samples[it.end].pose;
+        // Obstacles in the body frame at the data point's end (the window's t = 0).
+        let mut obstacles: Vec<Obstacle> = match it.source {
+            Source::Hallucinated(s) => self.scene_obstacles(s, it.end, &origin),
+            Source::OpenSpace => Vec::new(),
+        };
+        // A risk head learns from every obstacle near the robot, so open space gets them too.
+        if augment && (cfg.risk() || matches!(it.source, Source::Hallucinated(_))) {
+            let k = rng.random_range(0..=cfg.extra_obstacles);
+            for _ in 0..k {
+                if let Some(o) = self.extra_obstacle(it.end, &origin, None, &mut rng) {
+                    obstacles.push(o);
+                }
+            }
+        }
+        // Drawn after everything else, and only when asked for: without walls the draws
+        // (and so every earlier model's data) stay as they were.
+        let mut walls = Vec::new();
+        if augment && cfg.extra_walls > 0 {
+            let k = rng.random_range(0..=cfg.extra_walls);
+            for _ in 0..k {
+                if let Some(w) = self.extra_wall(it.end, &origin, &mut rng) {
+                    walls.push(w);
+                }
+            }
+        }
+        (obstacles, walls, rng)
+    }
+
+    /// The obstacles of hallucinated set `s` as the planner learns from them: the set's own,
+    /// or, for the sets that [`DatasetConfig::random_scenes`] picks, random ones of the same
+    /// radii (an obstacle for which 20 draws find no clear place keeps its hallucinated one).
+    pub fn scene_obstacles(&self, s: usize, end: usize, origin: &Pose2) -> Vec<Obstacle> {
+        let cfg = &self.cfg;
+        let own = &self.sets[s].obstacles;
+        if cfg.random_scenes <= 0.0 {
+            return own.clone();
+        }
+        // Seeded by the set alone: the same replacement in every epoch and for validation.
+        let mut rng = rng_for(cfg.seed, &[13, s as u64]);
+        if !rng.random_bool(cfg.random_scenes) {
+            return own.clone();
+        }
+        own.iter()
+            .map(|o| {
+                let radius = match o.shape {
+                    Shape::Circle(r) => r,
+                    Shape::Ellipse([a, b]) => a.max(b),
+                };
+                self.extra_obstacle(end, origin, Some(radius), &mut rng)
+                    .unwrap_or(*o)
+            })
+            .collect()
+    }
+
     /// A random moving circle, in the body frame at `end`, whose surface stays clear of the
     /// robot's recorded positions over the data point's history and `extra_horizon` after
-    /// it; `None` after 20 failed draws.
+    /// it; `None` after 20 failed draws. Its radius is `radius`, or drawn as the extra
+    /// obstacles' are.
     fn extra_obstacle(
         &self,
         end: usize,
         origin: &Pose2,
+        radius: Option<f64>,
         rng: &mut lflh_core::rng::Rng,
     ) -> Option<Obstacle> {
         let cfg = &self.cfg;
@@ -615,10 +720,12 @@ impl PlannerDataset {
             let speed = rng.random_range(cfg.extra_speed[0]..=cfg.extra_speed[1]);
             let dir = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
             // One radius unless a range is asked for (so the paper's draws stay as they were).
-            let radius = if cfg.extra_radius_min < cfg.extra_radius {
-                rng.random_range(cfg.extra_radius_min..=cfg.extra_radius)
-            } else {
-                cfg.extra_radius
+            let radius = match radius {
+                Some(r) => r,
+                None if cfg.extra_radius_min < cfg.extra_radius => {
+                    rng.random_range(cfg.extra_radius_min..=cfg.extra_radius)
+                }
+                None => cfg.extra_radius,
             };
             let o = Obstacle {
                 p0: [r * th.cos(), r * th.sin()],
@@ -637,6 +744,37 @@ impl PlannerDataset {
         }
         None
     }
+
+    /// A random still wall segment in the body frame at `end` (see
+    /// [`DatasetConfig::extra_walls`]), at least `risk_radius` from the robot's recorded
+    /// positions over the data point's history; `None` after 20 failed draws.
+    fn extra_wall(
+        &self,
+        end: usize,
+        origin: &Pose2,
+        rng: &mut lflh_core::rng::Rng,
+    ) -> Option<Segment> {
+        let cfg = &self.cfg;
+        let samples = self.rec.samples();
+        let first = end - cfg.scan_stride() * (cfg.history - 1);
+        for _ in 0..20 {
+            let d = rng.random_range(0.5..5.0);
+            let bearing = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+            let dir = rng.random_range(0.0..std::f64::consts::PI);
+            let len = rng.random_range(cfg.wall_length[0]..=cfg.wall_length[1]);
+            let c = Vec2::new(d * bearing.cos(), d * bearing.sin());
+            let half = Vec2::new(dir.cos(), dir.sin()) * (0.5 * len);
+            let w = Segment::new(c - half, c + half);
+            let clear = (first..=end).step_by(cfg.scan_stride()).all(|k| {
+                let p = origin.inverse_transform_point(samples[k].pose.position());
+                w.distance_to_point(p) > cfg.risk_radius
+            });
+            if clear {
+                return Some(w);
+            }
+        }
+        None
+    }
 }
 
 /// Step of the risk labels' collision check (s).
@@ -649,13 +787,15 @@ pub fn arc_position(v: f64, omega: f64, t: f64) -> Vec2 {
         .position()
 }
 
-/// The risk labels of `obstacles` (body frame at the data point's end, moving as p0 + v·τ):
-/// for each command of the K_v × K_ω grid (v-major), 1 if a disc of `radius` driven at that
-/// constant command from the origin comes within an obstacle's radius of its centre at some
-/// instant of (0, `horizon`] (checked every [`RISK_DT`]), else 0. An ellipse counts as the
-/// circle of its larger semi-axis (conservative).
+/// The risk labels of `obstacles` (body frame at the data point's end, moving as p0 + v·τ)
+/// and still `walls`: for each command of the K_v × K_ω grid (v-major), 1 if a disc of
+/// `radius` driven at that constant command from the origin comes within an obstacle's
+/// radius of its centre, or within `radius` of a wall, at some instant of (0, `horizon`]
+/// (checked every [`RISK_DT`]), else 0. An ellipse counts as the circle of its larger
+/// semi-axis (conservative).
 pub fn risk_labels(
     obstacles: &[Obstacle],
+    walls: &[Segment],
     bins: [usize; 2],
     horizon: f64,
     radius: f64,
@@ -678,7 +818,7 @@ pub fn risk_labels(
                     };
                     let c = Vec2::new(o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t);
                     (p - c).norm() < r + radius
-                })
+                }) || walls.iter().any(|w| w.distance_to_point(p) < radius)
             });
             out[i * nw + j] = if hit { 1.0 } else { 0.0 };
         }
