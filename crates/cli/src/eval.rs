@@ -272,8 +272,29 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             bail!("--world-ids {list} selects no world of the suite");
         }
     }
+    // The whole run's identity (before sharding): `merge` checks that its shards are all of
+    // one run, and all of it.
+    let mut run_fp = format!(
+        "{}|{}|{}|{}|{}",
+        suite.name,
+        factory.name(),
+        args.seed,
+        trials,
+        cfg.to_toml()
+    );
+    for s in &specs {
+        run_fp.push_str(&format!("|{}:{}", suite.world_name(s.world), s.trial));
+    }
+    let run_episodes = specs.len();
+    let mut shard = None;
     if let Some(sh) = &args.shard {
         let (i, n) = parse_shard(sh)?;
+        shard = Some(ShardRecord {
+            shard: i,
+            of: n,
+            run: format!("{:016x}", hash_str(&run_fp)),
+            run_episodes,
+        });
         specs = specs
             .into_iter()
             .enumerate()
@@ -323,6 +344,12 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             );
         }
         done_rows = read_partial(&partial_path, &header)?;
+    }
+    // Before the partial file exists: a recording directory that cannot be made must not
+    // leave a partial run behind that blocks the next attempt.
+    if let Some(dir) = &args.record {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create recording directory {}", dir.display()))?;
     }
     // Rewrite the partial file with the valid rows only (a torn last line is dropped).
     {
@@ -387,10 +414,6 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
     );
     let write_error: Mutex<Option<String>> = Mutex::new(None);
     let started = Instant::now();
-    if let Some(dir) = &args.record {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create recording directory {}", dir.display()))?;
-    }
     let observe = |spec: EpisodeSpec| -> Result<Option<Box<dyn EpisodeObserver + Send>>, String> {
         let Some(dir) = &args.record else {
             return Ok(None);
@@ -492,6 +515,14 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         &out.join("timing.json"),
         serde_json::to_string_pretty(&timing)?.as_bytes(),
     )?;
+    let shard_path = out.join("shard.json");
+    match &shard {
+        Some(r) => write_atomic(&shard_path, serde_json::to_string_pretty(r)?.as_bytes())?,
+        // A whole run in a directory that once held a shard.
+        None if shard_path.exists() => std::fs::remove_file(&shard_path)
+            .with_context(|| format!("cannot remove {}", shard_path.display()))?,
+        None => {}
+    }
     // The summary goes last: its presence marks the run complete.
     write_atomic(
         &out.join("summary.json"),
@@ -633,6 +664,19 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
     Ok((i, n))
 }
 
+/// `shard.json` of a run made with `--shard I/N`: which shard it is and of which run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct ShardRecord {
+    /// I.
+    shard: usize,
+    /// N.
+    of: usize,
+    /// Fingerprint of the whole (unsharded) run.
+    run: String,
+    /// Episodes of the whole run.
+    run_episodes: usize,
+}
+
 /// Arguments of `dyna-lflh merge`.
 #[derive(Debug, Clone, Args)]
 pub struct MergeArgs {
@@ -644,10 +688,79 @@ pub struct MergeArgs {
     pub out: PathBuf,
 }
 
+/// Checks that `dirs` (with their shard records) are every shard of one run, once, and that
+/// their `rows` episodes are all of it. Directories written before shard records existed
+/// cannot be checked: that is said, not passed over.
+fn check_shards(dirs: &[PathBuf], records: &[Option<ShardRecord>], rows: usize) -> Result<()> {
+    let known: Vec<(&PathBuf, &ShardRecord)> = dirs
+        .iter()
+        .zip(records)
+        .filter_map(|(d, r)| r.as_ref().map(|r| (d, r)))
+        .collect();
+    if known.is_empty() {
+        eprintln!(
+            "merge: warning: no shard.json in the inputs (runs made before shards were recorded, or not made with --shard); cannot check that every shard is there"
+        );
+        return Ok(());
+    }
+    if known.len() != dirs.len() {
+        let d = dirs
+            .iter()
+            .zip(records)
+            .find(|(_, r)| r.is_none())
+            .map(|(d, _)| d)
+            .expect("one has no record");
+        bail!(
+            "{}: no shard.json, unlike the other inputs: not a shard of this run",
+            d.display()
+        );
+    }
+    let (d0, r0) = known[0];
+    let mut seen = vec![false; r0.of];
+    for (d, r) in &known {
+        if r.run != r0.run || r.of != r0.of {
+            bail!(
+                "{}: shard {}/{} of another run than {} (shard {}/{})",
+                d.display(),
+                r.shard,
+                r.of,
+                d0.display(),
+                r0.shard,
+                r0.of
+            );
+        }
+        if r.shard >= r.of || std::mem::replace(&mut seen[r.shard], true) {
+            bail!("{}: shard {}/{} given twice", d.display(), r.shard, r.of);
+        }
+    }
+    let missing: Vec<String> = seen
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| !**s)
+        .map(|(i, _)| format!("{i}/{}", r0.of))
+        .collect();
+    if !missing.is_empty() {
+        bail!(
+            "shard(s) {} missing: {} of the run's {} episodes are here",
+            missing.join(", "),
+            rows,
+            r0.run_episodes
+        );
+    }
+    if rows != r0.run_episodes {
+        bail!(
+            "the shards hold {rows} episodes, the run has {}",
+            r0.run_episodes
+        );
+    }
+    Ok(())
+}
+
 /// Merges the shards of one evaluation into one result.
 pub fn merge(a: &MergeArgs) -> Result<Summary> {
     let mut rows: Vec<EpisodeRow> = Vec::new();
     let mut head: Option<(String, String, u64, usize)> = None;
+    let mut records: Vec<Option<ShardRecord>> = Vec::new();
     for d in &a.shards {
         let sp = d.join("summary.json");
         let text = std::fs::read_to_string(&sp)
@@ -671,6 +784,17 @@ pub fn merge(a: &MergeArgs) -> Result<Summary> {
             ),
             _ => {}
         }
+        let rp = d.join("shard.json");
+        records.push(if rp.exists() {
+            let t = std::fs::read_to_string(&rp)
+                .with_context(|| format!("cannot read {}", rp.display()))?;
+            Some(
+                serde_json::from_str::<ShardRecord>(&t)
+                    .with_context(|| format!("{}: bad shard record", rp.display()))?,
+            )
+        } else {
+            None
+        });
         let jp = d.join("episodes.jsonl");
         let text = std::fs::read_to_string(&jp)
             .with_context(|| format!("cannot read {}", jp.display()))?;
@@ -685,6 +809,7 @@ pub fn merge(a: &MergeArgs) -> Result<Summary> {
         }
     }
     let (suite, planner, seed, trials) = head.expect("at least one shard");
+    check_shards(&a.shards, &records, rows.len())?;
     rows.sort_by(|x, y| {
         (x.world_index, &x.world, x.trial).cmp(&(y.world_index, &y.world, y.trial))
     });

@@ -221,14 +221,40 @@ fn shards_merge_into_the_unsharded_result() {
         serde_json::from_str(&std::fs::read_to_string(merged.join("summary.json")).unwrap())
             .unwrap();
     assert_eq!(sa, sb);
-    // Overlapping shards are refused.
+    // A shard given twice is refused.
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
         .args(["merge", s0.to_str().unwrap(), s0.to_str().unwrap(), "--out"])
         .arg(d.path().join("bad"))
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("overlap"));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("given twice"));
+    // A missing shard is refused, naming it.
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+        .args(["merge", s0.to_str().unwrap(), s2.to_str().unwrap(), "--out"])
+        .arg(d.path().join("partial"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("1/3") && e.contains("missing"), "{e}");
+    assert!(!d.path().join("partial").join("summary.json").exists());
+    // So is a shard of a differently split run.
+    let other = d.path().join("other");
+    run(&["--shard", "1/2"], &other);
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+        .args([
+            "merge",
+            s0.to_str().unwrap(),
+            other.to_str().unwrap(),
+            s2.to_str().unwrap(),
+            "--out",
+        ])
+        .arg(d.path().join("mixed"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("another run"));
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
         .args(["eval", "--shard", "3/3", "--quiet"])
         .output()
@@ -282,4 +308,36 @@ fn demo_runs_end_to_end_and_caches_its_stages() {
         .filter(|l| l.starts_with('[') && l.ends_with(": cached"))
         .count();
     assert!(stages >= 10 && stages == cached, "{err}");
+}
+
+#[test]
+fn a_recording_directory_that_cannot_be_made_leaves_no_partial_run() {
+    let d = tempfile::tempdir().unwrap();
+    let blocker = d.path().join("file");
+    std::fs::write(&blocker, "not a directory").unwrap();
+    let out = d.path().join("run");
+    let eval = |extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_dyna-lflh"))
+            .args([
+                "eval",
+                "--planner",
+                "straight",
+                "--world-ids",
+                "0",
+                "--quiet",
+            ])
+            .arg("--out")
+            .arg(&out)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let bad = blocker.join("logs");
+    let o = eval(&["--record", bad.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("recording directory"));
+    assert!(!out.join("episodes.partial.jsonl").exists());
+    // The next run needs no --resume.
+    let o = eval(&[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
