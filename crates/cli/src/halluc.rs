@@ -10,7 +10,7 @@
 //!   cylinders) and the training curves.
 
 use crate::config::Config;
-use crate::output::write_atomic;
+use crate::output::{check_training_inputs, write_atomic};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -367,7 +367,17 @@ fn train(a: &TrainArgs) -> Result<()> {
     cfg.validate().map_err(anyhow::Error::msg)?;
     let data = prepared_windows(&a.recording, cfg.loc_var_floor)?;
     let ckpt = a.out.join("checkpoint");
-    let mut t = if a.resume && ckpt.join("state.json").exists() {
+    let resuming = a.resume && ckpt.join("state.json").exists();
+    if a.resume && !resuming {
+        eprintln!(
+            "--resume: no checkpoint in {}; starting a new run",
+            a.out.display()
+        );
+    }
+    if resuming || !ckpt.exists() {
+        check_training_inputs(&a.out, &[("recording", &a.recording)], resuming)?;
+    }
+    let mut t = if resuming {
         let t = Trainer::load(&ckpt, train_device())?;
         if t.cfg.kind != cfg.kind || t.cfg.obstacles != cfg.obstacles || t.cfg.seed != cfg.seed {
             bail!(
@@ -706,9 +716,19 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
                 }
                 s.obstacles.push(o);
             }
-            _ => {
+            last => {
                 if obstacle != 0 {
                     return Err(bad("a set must start with obstacle 0"));
+                }
+                // The sets' order is their data points' order, which seeds their renders: a
+                // shuffled or repeated file would silently be another data set.
+                if let Some(p) = last
+                    && (window, sample) <= (p.window, p.sample)
+                {
+                    return Err(bad(&format!(
+                        "sets must come in increasing (window, sample) order, as `hallucinate sample` writes them (this one follows window {} sample {}: a shuffled or repeated set)",
+                        p.window, p.sample
+                    )));
                 }
                 sets.push(ObstacleSet {
                     window,

@@ -106,3 +106,58 @@ mod tests {
         assert_eq!(names.len(), 1, "{names:?}");
     }
 }
+
+/// The input files a training run in `out` learns from, recorded in `out/inputs.json` when
+/// it starts and checked when it resumes: a resumed run must go on with the same bytes.
+/// `inputs` are (role, file) pairs. A fresh run (`resuming` false) records them; a resumed
+/// run whose record differs is refused, naming the file; a run started before inputs were
+/// recorded resumes with a printed warning.
+pub fn check_training_inputs(out: &Path, inputs: &[(&str, &Path)], resuming: bool) -> Result<()> {
+    let mut now = serde_json::Map::new();
+    for (role, p) in inputs {
+        let bytes = std::fs::read(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        let h = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+        });
+        now.insert(
+            role.to_string(),
+            serde_json::json!({ "file": p.display().to_string(), "fnv1a64": format!("{h:016x}") }),
+        );
+    }
+    let record = out.join("inputs.json");
+    if !resuming {
+        std::fs::create_dir_all(out)
+            .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", out.display()))?;
+        return write_atomic(
+            &record,
+            serde_json::to_string_pretty(&serde_json::Value::Object(now))?.as_bytes(),
+        );
+    }
+    let Ok(text) = std::fs::read_to_string(&record) else {
+        eprintln!(
+            "warning: {} has no inputs.json (made before inputs were recorded): cannot check that the resumed run learns from the same files",
+            out.display()
+        );
+        return Ok(());
+    };
+    let was: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}: not an inputs record: {e}", record.display()))?;
+    for (role, p) in inputs {
+        let then = &was[*role];
+        if then.is_null() {
+            anyhow::bail!(
+                "{}: this run was started without a {role}; train into another --out",
+                record.display()
+            );
+        }
+        if then["fnv1a64"] != now[*role]["fnv1a64"] {
+            anyhow::bail!(
+                "{}: not the {role} this run was started on ({} records {}, with other content); resume with that file or train into another --out",
+                p.display(),
+                record.display(),
+                then["file"].as_str().unwrap_or("?")
+            );
+        }
+    }
+    Ok(())
+}

@@ -120,9 +120,55 @@ fn train_resume_sample_and_plot() {
     let o = train(&[]);
     assert!(!o.status.success());
     assert!(text(&o.stderr).contains("--resume"), "{}", text(&o.stderr));
+    // A resume must go on with the same recording: another file with other content is
+    // refused, naming it.
+    let other = d.path().join("other.csv");
+    let mut bytes = std::fs::read(&rec).unwrap();
+    bytes.extend_from_slice(b"\n");
+    std::fs::write(&other, bytes).unwrap();
+    let o = run(&[
+        "hallucinate",
+        "train",
+        "--recording",
+        s(&other),
+        "--config",
+        s(&cfg),
+        "--out",
+        s(&out),
+        "--quiet",
+        "--resume",
+    ]);
+    assert!(!o.status.success());
+    let e = text(&o.stderr);
+    assert!(
+        e.contains("other.csv") && e.contains("not the recording"),
+        "{e}"
+    );
     let o = train(&["--resume"]);
     ok(&o);
     assert!(text(&o.stderr).contains("resuming"), "{}", text(&o.stderr));
+    // --resume where there is nothing to resume says so.
+    let fresh = d.path().join("fresh");
+    let o = run(&[
+        "hallucinate",
+        "train",
+        "--recording",
+        s(&rec),
+        "--config",
+        s(&cfg),
+        "--epochs",
+        "1",
+        "--out",
+        s(&fresh),
+        "--quiet",
+        "--resume",
+    ]);
+    ok(&o);
+    assert!(
+        text(&o.stderr).contains("no checkpoint"),
+        "{}",
+        text(&o.stderr)
+    );
     let hist = std::fs::read_to_string(out.join("history.csv")).unwrap();
     assert_eq!(
         hist.lines().count(),

@@ -129,4 +129,43 @@ fn hallucinate_train_a_planner_and_evaluate_it() {
     assert!(!o.status.success());
     let e = text(&o.stderr);
     assert!(e.contains("bad.csv line 2") && e.contains("finite"), "{e}");
+
+    // A shuffled or repeated set would be another data set: refused, naming the line.
+    for (rows, line) in [
+        (
+            "200,4.00,0,0,1.0,0.3,0,0,0.5,0.5\n100,2.00,0,0,1.0,0.3,0,0,0.5,0.5\n",
+            "line 3",
+        ),
+        (
+            "100,2.00,1,0,1.0,0.3,0,0,0.5,0.5\n100,2.00,0,0,1.0,0.3,0,0,0.5,0.5\n",
+            "line 3",
+        ),
+        (
+            "100,2.00,0,0,1.0,0.3,0,0,0.5,0.5\n200,4.00,0,0,1.0,0.3,0,0,0.5,0.5\n100,2.00,0,0,1.0,0.3,0,0,0.5,0.5\n",
+            "line 4",
+        ),
+    ] {
+        std::fs::write(
+            &bad,
+            format!("window,t,sample,obstacle,x0,y0,vx,vy,a,b\n{rows}"),
+        )
+        .unwrap();
+        let o = run(&[
+            "planner",
+            "train",
+            "--recording",
+            s(&rec),
+            "--samples",
+            s(&bad),
+            "--out",
+            s(&d.path().join("q")),
+            "--quiet",
+        ]);
+        assert!(!o.status.success());
+        let e = text(&o.stderr);
+        assert!(
+            e.contains(&format!("bad.csv {line}")) && e.contains("increasing (window, sample)"),
+            "{e}"
+        );
+    }
 }
