@@ -207,6 +207,9 @@ struct ObstacleJson {
     semi_axes: Option<[f64; 2]>,
 }
 
+/// Reference points of a decode problem in the JSON interface.
+const REFERENCE_POINTS: usize = 17;
+
 /// JSON numbers cannot be NaN; non-finite input arrives as `null` or strings, which serde
 /// rejects per problem, so one bad problem never stops the others.
 fn solve_problem(dec: &Decoder, v: &Value) -> Value {
@@ -214,6 +217,16 @@ fn solve_problem(dec: &Decoder, v: &Value) -> Value {
         Ok(p) => p,
         Err(e) => return json!({ "error": format!("malformed problem: {e}") }),
     };
+    // The interface is the paper's plan window: r₀ … r₁₆ (the library's decoder takes any
+    // length ≥ 4).
+    if p.reference.len() != REFERENCE_POINTS {
+        return json!({
+            "error": format!(
+                "reference must have {REFERENCE_POINTS} points (r0 … r16), got {}",
+                p.reference.len()
+            )
+        });
+    }
     let mut obs = Vec::with_capacity(p.obstacles.len());
     for (i, o) in p.obstacles.iter().enumerate() {
         let shape = match (o.radius, o.semi_axes) {
@@ -269,6 +282,10 @@ fn decode(a: &DecodeArgs) -> Result<()> {
         .with_context(|| format!("cannot read {}", a.input.display()))?;
     let input: DecodeInput = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a decoder problem file", a.input.display()))?;
+    input
+        .params
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{}: params: {e}", a.input.display()))?;
     let dec = Decoder::new(input.params);
     use rayon::prelude::*;
     let solutions: Vec<Value> = input

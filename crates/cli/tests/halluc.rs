@@ -69,6 +69,44 @@ fn decode_follows_the_json_interface() {
     assert!(sols[2]["error"].as_str().unwrap().contains("size"));
     assert!(sols[3]["error"].as_str().unwrap().contains("radius"));
 
+    // The interface's window is 17 points: 16 or 18 is an error of that problem.
+    let short = serde_json::json!({"problems": [
+        {"reference": &reference[..16]},
+        {"reference": reference.iter().chain(&reference[..1]).collect::<Vec<_>>()},
+    ]});
+    std::fs::write(&input, short.to_string()).unwrap();
+    ok(&run(&[
+        "hallucinate",
+        "decode",
+        "--input",
+        s(&input),
+        "--output",
+        s(&output),
+    ]));
+    let v: Value = serde_json::from_str(&std::fs::read_to_string(&output).unwrap()).unwrap();
+    for (k, n) in [(0, 16), (1, 18)] {
+        let e = v["solutions"][k]["error"].as_str().unwrap();
+        assert!(
+            e.contains("17 points") && e.contains(&format!("got {n}")),
+            "{e}"
+        );
+    }
+    // Constants that cannot give a solution are refused before any problem is solved.
+    for (params, key) in [
+        (serde_json::json!({"knot_dt": 0.0}), "knot_dt"),
+        (serde_json::json!({"lambda_coll": 1e300}), "lambda_coll"),
+        (serde_json::json!({"v_max": -1.0}), "v_max"),
+        (serde_json::json!({"a_max": -1.0}), "a_max"),
+        (serde_json::json!({"clearance": -1.0}), "clearance"),
+    ] {
+        let file = serde_json::json!({"params": params, "problems": [{"reference": reference}]});
+        std::fs::write(&input, file.to_string()).unwrap();
+        let o = run(&["hallucinate", "decode", "--input", s(&input)]);
+        assert!(!o.status.success(), "{params}");
+        let e = text(&o.stderr);
+        assert!(e.contains("p.json") && e.contains(key), "{e}");
+    }
+
     // A file that is not a problem set names itself.
     std::fs::write(&input, "{\"problems\": 3}").unwrap();
     let o = run(&["hallucinate", "decode", "--input", s(&input)]);

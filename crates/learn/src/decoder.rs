@@ -63,6 +63,48 @@ impl Default for DecoderParams {
     }
 }
 
+impl DecoderParams {
+    /// Checks the values that the types cannot: a positive knot spacing (at most 10 s),
+    /// positive speed and acceleration limits, a clearance ≥ 0, and weights ≥ 0 no larger
+    /// than 1e6 (beyond that the Newton system overflows and the solution is no number);
+    /// the smoothness weight must be positive (it keeps the system definite).
+    pub fn validate(&self) -> Result<(), String> {
+        let p = self;
+        if !(p.knot_dt > 0.0 && p.knot_dt <= 10.0) {
+            return Err(format!(
+                "decoder.knot_dt must be in (0, 10] s (got {:?})",
+                p.knot_dt
+            ));
+        }
+        if !(p.v_max > 0.0 && p.v_max.is_finite() && p.a_max > 0.0 && p.a_max.is_finite()) {
+            return Err(format!(
+                "decoder.v_max and a_max must be positive (got {:?}, {:?})",
+                p.v_max, p.a_max
+            ));
+        }
+        if !(p.clearance >= 0.0 && p.clearance <= 10.0) {
+            return Err(format!(
+                "decoder.clearance must be in [0, 10] m (got {:?})",
+                p.clearance
+            ));
+        }
+        let weights = [
+            ("lambda_smooth", p.lambda_smooth),
+            ("lambda_coll", p.lambda_coll),
+            ("lambda_feas", p.lambda_feas),
+        ];
+        for (name, w) in weights {
+            if !(0.0..=1e6).contains(&w) {
+                return Err(format!("decoder.{name} must be in [0, 1e6] (got {w:?})"));
+            }
+        }
+        if p.lambda_smooth <= 0.0 {
+            return Err("decoder.lambda_smooth must be positive".into());
+        }
+        Ok(())
+    }
+}
+
 /// An obstacle's shape.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Shape {

@@ -154,6 +154,9 @@ impl HallucConfig {
         if !(self.radius > 0.0 && self.learning_rate > 0.0 && self.vel_std > 0.0) {
             return Err("hallucinate.radius, learning_rate and vel_std must be positive".into());
         }
+        self.decoder
+            .validate()
+            .map_err(|e| format!("hallucinate.{e}"))?;
         Ok(())
     }
 
