@@ -174,6 +174,7 @@ impl Config {
             self.planners.expert.validate(),
             self.planners.learned.validate(),
             self.global_planner.validate(),
+            self.field.validate(),
         ] {
             check.map_err(anyhow::Error::msg)?;
         }

@@ -100,6 +100,15 @@ impl Grid {
     }
 }
 
+/// The most cells a global-path grid may have (a 250 m square at the default 5 cm).
+pub const MAX_GRID_CELLS: f64 = 25e6;
+
+/// Cells of the grid over `bounds` at `resolution` (as a float: it may be huge).
+pub fn grid_cells(bounds: Aabb, resolution: f64) -> f64 {
+    ((bounds.max.x - bounds.min.x) / resolution).ceil()
+        * ((bounds.max.y - bounds.min.y) / resolution).ceil()
+}
+
 /// Plans from `start` to `goal` inside `bounds`. Returns points every `cfg.spacing` metres
 /// from `start` to `goal` (exact end points), or `None` when the goal cannot be reached.
 pub fn plan(
@@ -110,6 +119,12 @@ pub fn plan(
     cfg: &GlobalPlannerConfig,
 ) -> Option<Vec<Vec2>> {
     let res = cfg.resolution;
+    // Callers check the size with a message first; this only keeps a bad one from
+    // allocating without bound.
+    let cells = grid_cells(bounds, res);
+    if !(cells.is_finite() && cells <= MAX_GRID_CELLS) {
+        return None;
+    }
     let w = ((bounds.max.x - bounds.min.x) / res).ceil() as i64;
     let h = ((bounds.max.y - bounds.min.y) / res).ceil() as i64;
     if w <= 0 || h <= 0 {

@@ -120,12 +120,16 @@ impl KeyframeLibrary {
                 f[i].trim()
                     .parse::<f64>()
                     .ok()
-                    .filter(|v| v.is_finite())
+                    .filter(|v| v.abs() <= crate::sdf::MAX_COORDINATE)
                     .ok_or_else(|| {
                         LoadError::at(
                             path,
                             ln,
-                            format!("{what} `{}` is not a finite number", f[i]),
+                            format!(
+                                "{what} `{}` is not a finite number within ±{}",
+                                f[i],
+                                crate::sdf::MAX_COORDINATE
+                            ),
                         )
                     })
             };

@@ -64,6 +64,61 @@ impl Default for RandomFieldConfig {
 }
 
 impl RandomFieldConfig {
+    /// Checks the values that the types cannot (and bounds the work: at most 1 km a side,
+    /// 1,000 obstacles and 100 Roombas or waypoints).
+    pub fn validate(&self) -> Result<(), String> {
+        let [w, h] = self.size;
+        if !(4.0..=1000.0).contains(&w) || !(4.0..=1000.0).contains(&h) {
+            return Err(format!(
+                "field.size must be 4 … 1000 m a side (got [{w:?}, {h:?}])"
+            ));
+        }
+        let [rlo, rhi] = self.radius;
+        if !(rlo > 0.0 && rlo <= rhi && rhi <= w.min(h) / 4.0) {
+            return Err(format!(
+                "field.radius must be [low, high] with 0 < low ≤ high ≤ a quarter of the field's side (got [{rlo:?}, {rhi:?}])"
+            ));
+        }
+        let [slo, shi] = self.speed;
+        if !(slo > 0.0 && slo <= shi && shi <= 20.0) {
+            return Err(format!(
+                "field.speed must be [low, high] with 0 < low ≤ high ≤ 20 m/s (got [{slo:?}, {shi:?}])"
+            ));
+        }
+        let p_ok = |p: f64| (0.0..=1.0).contains(&p);
+        if !(p_ok(self.p_static) && p_ok(self.p_bouncing) && self.p_static + self.p_bouncing <= 1.0)
+        {
+            return Err(format!(
+                "field.p_static and p_bouncing must be probabilities summing to at most 1 (got {:?}, {:?})",
+                self.p_static, self.p_bouncing
+            ));
+        }
+        for (name, [lo, hi], min, max) in [
+            ("obstacles", self.obstacles, 0, 1000),
+            ("waypoints", self.waypoints, 1, 100),
+            ("roombas", self.roombas, 0, 100),
+        ] {
+            if !(lo >= min && lo <= hi && hi <= max) {
+                return Err(format!(
+                    "field.{name} must be [low, high] with {min} ≤ low ≤ high ≤ {max} (got [{lo}, {hi}])"
+                ));
+            }
+        }
+        if !(self.clear_radius >= 0.0 && self.clear_radius <= w.min(h) / 2.0) {
+            return Err(format!(
+                "field.clear_radius must be in [0, half the field's side] (got {:?})",
+                self.clear_radius
+            ));
+        }
+        if !(self.goal_radius > 0.0 && self.time_limit > 0.0 && self.time_limit <= 3600.0) {
+            return Err(format!(
+                "field.goal_radius must be positive and time_limit in (0, 3600] s (got {:?}, {:?})",
+                self.goal_radius, self.time_limit
+            ));
+        }
+        Ok(())
+    }
+
     /// Draws one field from `seed`; the global path is planned around its static discs.
     pub fn generate(&self, seed: u64, global: &GlobalPlannerConfig) -> World {
         let mut rng = Rng::seed_from_u64(seed);
@@ -177,6 +232,61 @@ impl RandomFieldConfig {
 mod tests {
     use super::*;
     use lflh_core::RobotConfig;
+
+    #[test]
+    fn field_settings_that_cannot_work_are_refused() {
+        let ok = RandomFieldConfig::default();
+        assert!(ok.validate().is_ok());
+        let cases: [(RandomFieldConfig, &str); 6] = [
+            (
+                RandomFieldConfig {
+                    radius: [-1.0, 0.5],
+                    ..ok.clone()
+                },
+                "field.radius",
+            ),
+            (
+                RandomFieldConfig {
+                    speed: [0.0, 1.0],
+                    ..ok.clone()
+                },
+                "field.speed",
+            ),
+            (
+                RandomFieldConfig {
+                    size: [1e9, 10.0],
+                    ..ok.clone()
+                },
+                "field.size",
+            ),
+            (
+                RandomFieldConfig {
+                    obstacles: [5, 100_000],
+                    ..ok.clone()
+                },
+                "field.obstacles",
+            ),
+            (
+                RandomFieldConfig {
+                    p_static: 0.7,
+                    p_bouncing: 0.7,
+                    ..ok.clone()
+                },
+                "p_bouncing",
+            ),
+            (
+                RandomFieldConfig {
+                    time_limit: 0.0,
+                    ..ok.clone()
+                },
+                "time_limit",
+            ),
+        ];
+        for (bad, key) in cases {
+            let e = bad.validate().unwrap_err();
+            assert!(e.contains(key), "{e}");
+        }
+    }
 
     #[test]
     fn fields_are_reproducible_and_start_clear() {

@@ -200,6 +200,14 @@ pub fn parse(text: &str) -> Result<Element, SdfError> {
         if self_closing {
             stack.last_mut().expect("parent").children.push(el);
         } else {
+            // Gazebo worlds nest a dozen deep; a bound keeps the tree (and the recursion
+            // that searches and drops it) off the end of the stack.
+            if stack.len() > MAX_DEPTH {
+                return Err(err(
+                    tag_line,
+                    format!("elements nested deeper than {MAX_DEPTH} (not a world file?)"),
+                ));
+            }
             stack.push(el);
         }
     }
@@ -291,11 +299,19 @@ fn parse_tag(inner: &str) -> Result<(String, Vec<(String, String)>), String> {
     Ok((name.to_string(), attrs))
 }
 
-/// Parses whitespace-separated numbers (a `<pose>` or `<size>`), requiring exactly `n`.
+/// How deep elements may nest.
+pub const MAX_DEPTH: usize = 100;
+
+/// The largest magnitude of a number in a world file (m): a world this simulator can hold
+/// spans far less (see the global planner's cell limit).
+pub const MAX_COORDINATE: f64 = 1e4;
+
+/// Parses whitespace-separated numbers (a `<pose>` or `<size>`), requiring exactly `n`, each
+/// finite and within ±[`MAX_COORDINATE`].
 pub fn numbers(e: &Element, n: usize) -> Result<Vec<f64>, SdfError> {
     let vals: Result<Vec<f64>, _> = e.text.split_whitespace().map(str::parse::<f64>).collect();
     match vals {
-        Ok(v) if v.len() == n && v.iter().all(|x| x.is_finite()) => Ok(v),
+        Ok(v) if v.len() == n && v.iter().all(|x| x.abs() <= MAX_COORDINATE) => Ok(v),
         Ok(v) if v.len() != n => Err(SdfError {
             line: e.line,
             message: format!(
@@ -303,6 +319,13 @@ pub fn numbers(e: &Element, n: usize) -> Result<Vec<f64>, SdfError> {
                 e.name,
                 v.len(),
                 e.text
+            ),
+        }),
+        Ok(v) if v.iter().all(|x| x.is_finite()) => Err(SdfError {
+            line: e.line,
+            message: format!(
+                "<{}> holds a value beyond ±{MAX_COORDINATE} m: `{}`",
+                e.name, e.text
             ),
         }),
         _ => Err(SdfError {

@@ -3,7 +3,7 @@
 use crate::episode::Contact;
 use lflh_core::field::ObstacleField;
 use lflh_core::{Aabb, Circle, OrientedRect, Pose2, Scene, Segment, Vec2};
-use lflh_planners::global::{GlobalPlannerConfig, StaticMap, plan};
+use lflh_planners::global::{GlobalPlannerConfig, MAX_GRID_CELLS, StaticMap, grid_cells, plan};
 use serde::{Deserialize, Serialize};
 
 /// What the robot must do.
@@ -163,12 +163,22 @@ pub fn static_global_path(
         hi = Vec2::new(hi.x.max(p.x), hi.y.max(p.y));
     }
     let margin = Vec2::new(1.0, 1.0);
+    let bounds = Aabb::new(lo - margin, hi + margin);
+    let cells = grid_cells(bounds, cfg.resolution);
+    if !(cells.is_finite() && cells <= MAX_GRID_CELLS) {
+        return Err(format!(
+            "the static map spans {:.0} × {:.0} m: {cells:.3e} cells at global_planner.resolution {} m, over the limit of {MAX_GRID_CELLS:.0} (walls, start and goal too far apart)",
+            bounds.max.x - bounds.min.x,
+            bounds.max.y - bounds.min.y,
+            cfg.resolution
+        ));
+    }
     let map = StaticMap {
         boxes: walls.to_vec(),
         segments: segments.to_vec(),
         circles: static_discs.to_vec(),
     };
-    plan(&map, Aabb::new(lo - margin, hi + margin), start, goal, cfg).ok_or_else(|| {
+    plan(&map, bounds, start, goal, cfg).ok_or_else(|| {
         format!(
             "no global path from ({:.2}, {:.2}) to ({:.2}, {:.2}) on the static map",
             start.x, start.y, goal.x, goal.y

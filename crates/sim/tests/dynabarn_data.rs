@@ -166,3 +166,61 @@ fn trials_draw_offsets_in_range_and_start_clear() {
         assert!(world.clearance(&fp) > 0.2);
     }
 }
+
+#[test]
+fn hostile_worlds_and_keyframes_are_errors_not_crashes() {
+    let lib = library();
+    let text = world_0_text();
+    let wall = "<pose frame=>-10 0 .5 0 0 0</pose>";
+    assert!(text.contains(wall));
+    for (bad, key) in [
+        (
+            text.replace(wall, "<pose frame=>1e300 1e300 .5 0 0 0</pose>"),
+            "beyond",
+        ),
+        (
+            text.replace(wall, "<pose frame=>0 1e9 .5 0 0 0</pose>"),
+            "beyond",
+        ),
+        (
+            text.replace("<size>.5 20 1</size>", "<size>1e308 1e308 1</size>"),
+            "beyond",
+        ),
+        (
+            text.replacen("<radius>0.5000</radius>", "<radius>1e308</radius>", 1),
+            "beyond",
+        ),
+    ] {
+        let e = parse_world(Path::new("huge.world"), &bad, &lib).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.starts_with("huge.world:") && msg.contains(key), "{msg}");
+    }
+    // Within the file's bounds but too far apart for a global-path grid: the planner says so
+    // instead of allocating terabytes.
+    let far = text.replace(wall, "<pose frame=>0 5000 .5 0 0 0</pose>");
+    let w = parse_world(Path::new("far.world"), &far, &lib).unwrap();
+    let e = w
+        .global_path(&DynaBarnTask::default(), &Default::default())
+        .unwrap_err();
+    assert!(e.to_string().contains("cells"), "{e}");
+    // Deep nesting is refused before it can exhaust the stack.
+    let deep = format!(
+        "<sdf>{}{}</sdf>",
+        "<a>".repeat(200_000),
+        "</a>".repeat(200_000)
+    );
+    let e = parse_world(Path::new("deep.world"), &deep, &lib).unwrap_err();
+    assert!(e.to_string().contains("nested deeper"), "{e}");
+
+    // Keyframes far outside any world.
+    let kf = std::fs::read_to_string(shared_path("dynabarn/obstacle_keyframes.csv")).unwrap();
+    let mut lines: Vec<String> = kf.lines().map(str::to_string).collect();
+    let mut f: Vec<String> = lines[1].split(',').map(str::to_string).collect();
+    f[5] = "1e300".into();
+    lines[1] = f.join(",");
+    let p = std::env::temp_dir().join(format!("lflh-k-{}.csv", std::process::id()));
+    std::fs::write(&p, lines.join("\n")).unwrap();
+    let e = KeyframeLibrary::load(&p).unwrap_err().to_string();
+    let _ = std::fs::remove_file(&p);
+    assert!(e.contains("lflh-k-") && e.contains("x_m"), "{e}");
+}
