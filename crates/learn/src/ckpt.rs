@@ -34,3 +34,105 @@ pub fn write_dir(
     let _ = std::fs::remove_dir_all(&old);
     Ok(())
 }
+
+/// Rewrites a safetensors file in a canonical form: the header's keys (tensors and the
+/// `__metadata__` entries) sorted, compact JSON padded with spaces to a multiple of 8
+/// bytes, the tensor data unchanged, as a new file with the process's default mode. The
+/// writer keeps its metadata in a hash map (a different order on every run) and creates the
+/// file private to its owner; after this, two identical runs write identical bytes.
+pub fn canonical_safetensors(path: &Path) -> Result<(), String> {
+    use std::collections::BTreeMap;
+    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let bad = |m: &str| format!("{}: not a safetensors file ({m})", path.display());
+    let n = bytes
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
+        .ok_or_else(|| bad("shorter than its header length"))?;
+    let end = 8usize
+        .checked_add(n)
+        .filter(|&e| e <= bytes.len())
+        .ok_or_else(|| bad("header longer than the file"))?;
+    let header: BTreeMap<String, serde_json::Value> =
+        serde_json::from_slice(&bytes[8..end]).map_err(|e| bad(&e.to_string()))?;
+    let header: BTreeMap<String, serde_json::Value> = header
+        .into_iter()
+        .map(|(k, v)| {
+            let v = match v {
+                serde_json::Value::Object(m) if k == "__metadata__" => {
+                    let sorted: BTreeMap<String, serde_json::Value> = m.into_iter().collect();
+                    serde_json::to_value(sorted).expect("a map serialises")
+                }
+                v => v,
+            };
+            (k, v)
+        })
+        .collect();
+    let mut text = serde_json::to_string(&header).expect("a map serialises");
+    while text.len() % 8 != 0 {
+        text.push(' ');
+    }
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - end);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(text.as_bytes());
+    out.extend_from_slice(&bytes[end..]);
+    // A new file (not the writer's, with its mode) in the checkpoint's temporary directory.
+    std::fs::remove_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(header: &str, data: &[u8]) -> Vec<u8> {
+        let mut v = (header.len() as u64).to_le_bytes().to_vec();
+        v.extend_from_slice(header.as_bytes());
+        v.extend_from_slice(data);
+        v
+    }
+
+    #[test]
+    fn floats_in_checkpoint_json_read_back_bit_identical() {
+        // state.json and episodes.jsonl go through serde_json: its exact float parsing
+        // (`float_roundtrip`) makes a resumed run read back the very numbers it wrote.
+        let mut rng = lflh_core::rng::rng_for(3, &[]);
+        for _ in 0..20_000 {
+            let x = f64::from_bits(rand::RngExt::random::<u64>(&mut rng));
+            if !x.is_finite() {
+                continue;
+            }
+            let back: f64 = serde_json::from_str(&serde_json::to_string(&x).unwrap()).unwrap();
+            assert_eq!(back.to_bits(), x.to_bits(), "{x:e}");
+        }
+    }
+
+    #[test]
+    fn safetensors_headers_become_one_canonical_form() {
+        let d = std::env::temp_dir().join(format!("lflh-st-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let data = [1u8, 2, 3, 4, 5, 6, 7, 8];
+        let t = r#""w":{"dtype":"U8","shape":[8],"data_offsets":[0,8]}"#;
+        let a = format!(r#"{{"__metadata__":{{"format":"pt","producer":"x"}},{t}}}"#);
+        let b = format!(r#"{{{t},"__metadata__":{{"producer":"x","format":"pt"}}}}  "#);
+        let (pa, pb) = (d.join("a.safetensors"), d.join("b.safetensors"));
+        std::fs::write(&pa, file(&a, &data)).unwrap();
+        std::fs::write(&pb, file(&b, &data)).unwrap();
+        assert_ne!(std::fs::read(&pa).unwrap(), std::fs::read(&pb).unwrap());
+        canonical_safetensors(&pa).unwrap();
+        canonical_safetensors(&pb).unwrap();
+        let (ca, cb) = (std::fs::read(&pa).unwrap(), std::fs::read(&pb).unwrap());
+        assert_eq!(ca, cb);
+        // Still a safetensors file: the length prefix, a JSON header on an 8-byte boundary,
+        // the same tensor bytes after it.
+        let n = u64::from_le_bytes(ca[..8].try_into().unwrap()) as usize;
+        assert_eq!(n % 8, 0);
+        let h: serde_json::Value = serde_json::from_slice(&ca[8..8 + n]).unwrap();
+        assert_eq!(h["w"]["data_offsets"], serde_json::json!([0, 8]));
+        assert_eq!(h["__metadata__"]["producer"], "x");
+        assert_eq!(&ca[8 + n..], &data);
+        std::fs::write(d.join("bad.safetensors"), [0xff; 12]).unwrap();
+        let e = canonical_safetensors(&d.join("bad.safetensors")).unwrap_err();
+        assert!(e.contains("not a safetensors file"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

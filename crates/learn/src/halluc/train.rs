@@ -600,6 +600,7 @@ impl Trainer {
             self.model
                 .save_into(&mut store)
                 .map_err(|e| format!("{e:?}"))?;
+            crate::ckpt::canonical_safetensors(&tmp.join("model.safetensors"))?;
             self.optim
                 .save(tmp.join("optimizer.bpk"))
                 .map_err(|e| format!("{e:?}"))?;

@@ -352,6 +352,7 @@ impl PlannerTrainer {
             self.net.save_into(&mut s).map_err(|e| format!("{e:?}"))?;
             let mut s = SafetensorsStore::from_file(tmp.join("model.safetensors"));
             self.net.save_into(&mut s).map_err(|e| format!("{e:?}"))?;
+            crate::ckpt::canonical_safetensors(&tmp.join("model.safetensors"))?;
             self.optim
                 .save(tmp.join("optimizer.bpk"))
                 .map_err(|e| format!("{e:?}"))?;
