@@ -235,6 +235,11 @@ fn train(a: &TrainArgs) -> Result<()> {
         }
         cfg.dataset.risk_bins = [0, 0];
     }
+    if cfg.method == Method::Bc {
+        // Random scenes and walls are for hallucinated data; demonstrations have real ones.
+        cfg.dataset.random_scenes = 0.0;
+        cfg.dataset.extra_walls = 0;
+    }
     if let Some(l) = a.history {
         if cfg.method == Method::Lflh && l != 1 {
             bail!("--method lflh sees one scan; --history must be 1");

@@ -40,6 +40,8 @@ fn rendered_scans_match_the_disc_geometry() {
     let rec = recording(30.0);
     let cfg = DatasetConfig {
         noise_std: 0.0,
+        // The set's own obstacles, not random ones.
+        random_scenes: 0.0,
         ..DatasetConfig::default()
     };
     let spec = LidarSpec::default();
@@ -510,6 +512,8 @@ fn set_goals_labels_and_the_label_horizon_reach_the_data_point() {
         let cfg = DatasetConfig {
             noise_std: 0.0,
             label_horizon: horizon,
+            // The set's own obstacles, not random ones.
+            random_scenes: 0.0,
             ..DatasetConfig::default()
         };
         let (data, _) =
@@ -551,6 +555,8 @@ fn the_velocity_input_is_the_measured_one_and_mirrors_with_the_scan() {
         noise_std: 0.0,
         extra_obstacles: 0,
         velocity_input: true,
+        // The set's own obstacles, not random ones.
+        random_scenes: 0.0,
         ..DatasetConfig::default()
     };
     assert_eq!(cfg.context(), 4);

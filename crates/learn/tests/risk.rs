@@ -159,6 +159,8 @@ fn the_risk_labels_reach_the_data_point_and_mirror_with_it() {
         noise_std: 0.0,
         extra_obstacles: 0,
         risk_bins: BINS,
+        // The set's own obstacles, not random ones.
+        random_scenes: 0.0,
         ..DatasetConfig::default()
     };
     let mirrored = DatasetConfig {

@@ -360,8 +360,9 @@ pub struct DemoDataset {
 
 impl DemoDataset {
     /// Builds the data set; `fields` and `global` must be those the demonstrations were
-    /// collected with. Behaviour cloning learns the expert's command, so the risk head's
-    /// setting ([`DatasetConfig::risk_bins`]) is set off here.
+    /// collected with. Behaviour cloning learns the expert's command in real worlds, so the
+    /// risk head ([`DatasetConfig::risk_bins`]) and the hallucinated data's random scenes
+    /// and walls are set off here.
     pub fn new(
         points: Vec<DemoPoint>,
         fields: &RandomFieldConfig,
@@ -370,6 +371,8 @@ impl DemoDataset {
         lidar: LidarSpec,
     ) -> Result<Self, String> {
         cfg.risk_bins = [0, 0];
+        cfg.random_scenes = 0.0;
+        cfg.extra_walls = 0;
         cfg.validate()?;
         if cfg.history > MAX_HISTORY {
             return Err(format!(

@@ -78,7 +78,7 @@ pub struct DatasetConfig {
     /// How far past the data point the extra obstacles must keep clear (s).
     pub extra_horizon: f64,
     /// Random straight walls added per data point: 0 … this many (not the paper's; 0 = none,
-    /// the paper's). Each is a still, zero-thickness segment of a length drawn from
+    /// the paper's; default 4). Each is a still, zero-thickness segment of a length drawn from
     /// `wall_length`, its centre 0.5 … 5 m away in any direction at any angle, kept at least
     /// `risk_radius` from the robot's recorded positions over the history (the robot did not
     /// drive through it). A recording in open space has no walls, so without them every
@@ -108,8 +108,9 @@ pub struct DatasetConfig {
     /// 0.267 m plus a margin).
     pub risk_radius: f64,
     /// Fraction of the hallucinated obstacle sets whose obstacles are replaced by random
-    /// ones (not the paper's; 0 = none, the default; 1 = no learned hallucination in the
-    /// planner's data at all). Each replaced obstacle keeps its radius and is drawn as the
+    /// ones (not the paper's; 0 = none, the paper's; 1, the default = no learned
+    /// hallucination in the planner's data at all: for the risk head, random scenes were
+    /// better on the validation suites, see the README). Each replaced obstacle keeps its radius and is drawn as the
     /// extra obstacles are (0.5 … 4 m away within ±135°, `extra_speed`, any heading, clear
     /// of the recorded robot by `extra_clearance` over the history and `extra_horizon`).
     /// Which sets are replaced, and by what, is fixed per set (seeded by the set, not the
@@ -141,7 +142,7 @@ impl Default for DatasetConfig {
             extra_speed: [0.0, 2.0],
             extra_clearance: 0.1,
             extra_horizon: 0.0,
-            extra_walls: 0,
+            extra_walls: 4,
             wall_length: [1.0, 10.0],
             open_space_speed: 0.9,
             mirror_prob: 0.5,
@@ -149,7 +150,7 @@ impl Default for DatasetConfig {
             risk_bins: [5, 9],
             risk_horizon: 1.5,
             risk_radius: 0.3,
-            random_scenes: 0.0,
+            random_scenes: 1.0,
             seed: 0,
         }
     }

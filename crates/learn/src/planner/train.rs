@@ -150,6 +150,8 @@ fn fill_legacy(c: &mut serde_json::Value) {
         d.entry("goal_noise_deg").or_insert(json!(0.0));
         d.entry("label_horizon").or_insert(json!(0.0));
         d.entry("risk_bins").or_insert(json!([0, 0]));
+        d.entry("random_scenes").or_insert(json!(0.0));
+        d.entry("extra_walls").or_insert(json!(0));
         let r = d.get("extra_radius").cloned().unwrap_or(json!(0.5));
         d.entry("extra_radius_min").or_insert(r);
     }
