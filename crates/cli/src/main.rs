@@ -53,7 +53,7 @@ enum Command {
     Reproduce(reproduce::ReproduceArgs),
     /// Merge the shards of an evaluation run (`eval --shard I/N`) into one result.
     Merge(eval::MergeArgs),
-    /// The learned planner: train its network on hallucinated scans.
+    /// The learned planner: train its network on rendered scans (random scenes by default; hallucinated in the paper preset).
     Planner {
         #[command(subcommand)]
         action: planner_cmd::PlannerCommand,

@@ -332,3 +332,76 @@ fn canonical_csv_imports_unchanged() {
             .all(|s| (s.pose.x - s.t).abs() < 1e-12)
     );
 }
+
+/// An MCAP file written here with the `mcap` crate: `n` small messages in many chunks.
+fn small_mcap(path: &Path, compression: Option<mcap::Compression>, n: u64) {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .compression(compression)
+        .chunk_size(Some(2048))
+        .create(file)
+        .unwrap();
+    let sid = w
+        .add_schema("std_msgs/msg/String", "ros2msg", b"string data")
+        .unwrap();
+    let cid = w
+        .add_channel(sid, "/status", "cdr", &Default::default())
+        .unwrap();
+    for k in 0..n {
+        let h = mcap::records::MessageHeader {
+            channel_id: cid,
+            sequence: k as u32,
+            log_time: k * 10_000_000,
+            publish_time: k * 10_000_000,
+        };
+        let mut data = vec![0u8, 1, 0, 0, 8, 0, 0, 0];
+        data.extend_from_slice(format!("msg {k:03}").as_bytes());
+        w.write_to_known_channel(&h, &data).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn damaged_mcap_files_are_errors_never_crashes() {
+    let d = tempfile::tempdir().unwrap();
+    let cfg = ImportConfig::default();
+    for (name, compression) in [("plain", None), ("zstd", Some(mcap::Compression::Zstd))] {
+        let good = d.path().join(format!("{name}.mcap"));
+        small_mcap(&good, compression, 400);
+        let bytes = std::fs::read(&good).unwrap();
+        // The intact file reads (it has no odometry, which the import then says).
+        let _ = import(&good, &cfg, &mut |_| {});
+        // 0xff over 400 bytes at 40 places: every one an answer, none a panic or an abort.
+        let bad = d.path().join(format!("{name}-bad.mcap"));
+        let mut errors = 0;
+        for k in 0..40 {
+            let at = 8 + k * (bytes.len() - 16) / 40;
+            let mut b = bytes.clone();
+            let end = (at + 400).min(b.len());
+            b[at..end].fill(0xff);
+            std::fs::write(&bad, &b).unwrap();
+            if let Err(e) = import(&bad, &cfg, &mut |_| {}) {
+                assert!(e.to_string().contains("bad.mcap"), "{e}");
+                errors += 1;
+            }
+        }
+        assert!(
+            errors > 30,
+            "{name}: only {errors} of 40 damaged files refused"
+        );
+        // A chunk whose size field claims exabytes is refused before anything is allocated.
+        let mut b = bytes.clone();
+        let mut at = 8;
+        let chunk = loop {
+            let len = u64::from_le_bytes(b[at + 1..at + 9].try_into().unwrap()) as usize;
+            if b[at] == 0x06 {
+                break at;
+            }
+            at += 9 + len;
+        };
+        b[chunk + 9 + 16..chunk + 9 + 24].copy_from_slice(&(u64::MAX / 3).to_le_bytes());
+        std::fs::write(&bad, &b).unwrap();
+        let e = import(&bad, &cfg, &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("uncompressed size"), "{name}: {e}");
+    }
+}
