@@ -68,7 +68,7 @@ pub fn canonical_safetensors(path: &Path) -> Result<(), String> {
         })
         .collect();
     let mut text = serde_json::to_string(&header).expect("a map serialises");
-    while text.len() % 8 != 0 {
+    while !text.len().is_multiple_of(8) {
         text.push(' ');
     }
     let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - end);
