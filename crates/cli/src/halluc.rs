@@ -10,7 +10,7 @@
 //!   cylinders) and the training curves.
 
 use crate::config::Config;
-use crate::output::{check_training_inputs, write_atomic};
+use crate::output::{start_or_resume, write_atomic};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -384,16 +384,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     cfg.validate().map_err(anyhow::Error::msg)?;
     let data = prepared_windows(&a.recording, cfg.loc_var_floor)?;
     let ckpt = a.out.join("checkpoint");
-    let resuming = a.resume && ckpt.join("state.json").exists();
-    if a.resume && !resuming {
-        eprintln!(
-            "--resume: no checkpoint in {}; starting a new run",
-            a.out.display()
-        );
-    }
-    if resuming || !ckpt.exists() {
-        check_training_inputs(&a.out, &[("recording", &a.recording)], resuming)?;
-    }
+    let resuming = start_or_resume(&a.out, &ckpt, a.resume, &[("recording", &a.recording)])?;
     let mut t = if resuming {
         let t = Trainer::load(&ckpt, train_device())?;
         if t.cfg.kind != cfg.kind || t.cfg.obstacles != cfg.obstacles || t.cfg.seed != cfg.seed {

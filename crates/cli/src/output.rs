@@ -88,6 +88,29 @@ pub fn summary_table(s: &Summary) -> String {
     out
 }
 
+/// Whether a training run into `out` (checkpoint directory `ckpt`) resumes: `--resume` and a
+/// checkpoint there. Says so when `--resume` finds nothing to resume, and records or checks
+/// the run's input files ([`check_training_inputs`]) unless a fresh run would be refused for
+/// the checkpoint already there.
+pub fn start_or_resume(
+    out: &Path,
+    ckpt: &Path,
+    resume: bool,
+    inputs: &[(&str, &Path)],
+) -> Result<bool> {
+    let resuming = resume && ckpt.join("state.json").exists();
+    if resume && !resuming {
+        eprintln!(
+            "--resume: no checkpoint in {}; starting a new run",
+            out.display()
+        );
+    }
+    if resuming || !ckpt.exists() {
+        check_training_inputs(out, inputs, resuming)?;
+    }
+    Ok(resuming)
+}
+
 /// The input files a training run in `out` learns from, recorded in `out/inputs.json` when
 /// it starts and checked when it resumes: a resumed run must go on with the same bytes.
 /// `inputs` are (role, file) pairs. A fresh run (`resuming` false) records them; a resumed

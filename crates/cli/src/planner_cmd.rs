@@ -3,7 +3,7 @@
 
 use crate::config::Config;
 use crate::halluc::parse_sets_csv;
-use crate::output::{check_training_inputs, write_atomic};
+use crate::output::{start_or_resume, write_atomic};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -299,24 +299,15 @@ fn train(a: &TrainArgs) -> Result<()> {
         val_idx.len()
     );
     let ckpt = a.out.join("checkpoint");
-    let resuming = a.resume && ckpt.join("state.json").exists();
-    if a.resume && !resuming {
-        eprintln!(
-            "--resume: no checkpoint in {}; starting a new run",
-            a.out.display()
-        );
-    }
-    if resuming || !ckpt.exists() {
-        let inputs: Vec<(&str, &Path)> = if cfg.method == Method::Bc {
-            vec![("demonstrations", a.demos.as_path())]
-        } else {
-            vec![
-                ("recording", a.recording.as_path()),
-                ("samples", a.samples.as_path()),
-            ]
-        };
-        check_training_inputs(&a.out, &inputs, resuming)?;
-    }
+    let inputs: Vec<(&str, &Path)> = if cfg.method == Method::Bc {
+        vec![("demonstrations", a.demos.as_path())]
+    } else {
+        vec![
+            ("recording", a.recording.as_path()),
+            ("samples", a.samples.as_path()),
+        ]
+    };
+    let resuming = start_or_resume(&a.out, &ckpt, a.resume, &inputs)?;
     let device = Device::default().autodiff();
     let mut t = if resuming {
         let mut t = PlannerTrainer::load(&ckpt, device)?;
