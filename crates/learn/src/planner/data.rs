@@ -3,8 +3,10 @@
 //!
 //! A data point ends at the t = 0 sample of a plan window. It holds L scans at 10 Hz ending
 //! there, each rendered by the simulator's ray caster (720 beams, ±135°) from the robot's
-//! recorded pose at that instant against the hallucinated obstacles at the same instant
-//! (centre p0 + v·τ, τ ≤ 0 for the history) and up to five random moving obstacles that keep
+//! recorded pose at that instant against the set's obstacles at the same instant (centre
+//! p0 + v·τ, τ ≤ 0 for the history; by default random ones of the hallucinated obstacles'
+//! sizes, [`DatasetConfig::random_scenes`]), up to four random still walls by default
+//! ([`DatasetConfig::extra_walls`]), and up to five random moving obstacles that keep
 //! clear of the robot's recorded trajectory (over the history by default; the paper's also
 //! for 2 s after it); the local goal (unit vector towards the point
 //! 2.5 m further along the recorded trajectory, in the robot frame at the last scan, or the
@@ -110,12 +112,11 @@ pub struct DatasetConfig {
     /// Fraction of the hallucinated obstacle sets whose obstacles are replaced by random
     /// ones (not the paper's; 0 = none, the paper's; 1, the default = no learned
     /// hallucination in the planner's data at all: for the risk head, random scenes were
-    /// better on the validation suites, see the README). Each replaced obstacle keeps its radius and is drawn as the
-    /// extra obstacles are (0.5 … 4 m away within ±135°, `extra_speed`, any heading, clear
-    /// of the recorded robot by `extra_clearance` over the history and `extra_horizon`).
-    /// Which sets are replaced, and by what, is fixed per set (seeded by the set, not the
-    /// epoch), as a samples file of random sets would be. The ablation of the learned
-    /// hallucination.
+    /// better on the validation suites, see the README). Each replaced obstacle keeps its
+    /// radius and is drawn as the extra obstacles are (0.5 … 4 m away within ±135°,
+    /// `extra_speed`, any heading, clear of the recorded robot by `extra_clearance` over the
+    /// history and `extra_horizon`). Which sets are replaced, and by what, is fixed per set
+    /// (seeded by the set, not the epoch), as a samples file of random sets would be.
     pub random_scenes: f64,
     /// Seed of the renders.
     pub seed: u64,
