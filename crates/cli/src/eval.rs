@@ -274,17 +274,23 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
     }
     // The whole run's identity (before sharding): `merge` checks that its shards are all of
     // one run, and all of it.
-    let mut run_fp = format!(
-        "{}|{}|{}|{}|{}",
-        suite.name,
-        factory.name(),
-        args.seed,
-        trials,
-        cfg.to_toml()
-    );
-    for s in &specs {
-        run_fp.push_str(&format!("|{}:{}", suite.world_name(s.world), s.trial));
-    }
+    // Everything that determines the rows of `specs` goes into a fingerprint, so --resume
+    // can refuse to mix rows of different runs.
+    let config_toml = cfg.to_toml();
+    let fingerprint = |specs: &[EpisodeSpec]| {
+        let mut fp = format!(
+            "{}|{}|{}|{}|{}",
+            suite.name,
+            factory.name(),
+            args.seed,
+            trials,
+            config_toml
+        );
+        for s in specs {
+            fp.push_str(&format!("|{}:{}", suite.world_name(s.world), s.trial));
+        }
+        format!("{:016x}", hash_str(&fp))
+    };
     let run_episodes = specs.len();
     let mut shard = None;
     if let Some(sh) = &args.shard {
@@ -292,7 +298,7 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         shard = Some(ShardRecord {
             shard: i,
             of: n,
-            run: format!("{:016x}", hash_str(&run_fp)),
+            run: fingerprint(&specs),
             run_episodes,
         });
         specs = specs
@@ -316,21 +322,8 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create output directory {}", out.display()))?;
 
-    // Everything that determines the rows goes into the fingerprint, so --resume can refuse
-    // to mix rows of different runs.
-    let mut fp = format!(
-        "{}|{}|{}|{}|{}",
-        suite.name,
-        planner_name,
-        args.seed,
-        trials,
-        cfg.to_toml()
-    );
-    for s in &specs {
-        fp.push_str(&format!("|{}:{}", suite.world_name(s.world), s.trial));
-    }
     let header = PartialHeader {
-        fingerprint: format!("{:016x}", hash_str(&fp)),
+        fingerprint: fingerprint(&specs),
         suite: suite.name.clone(),
         planner: planner_name.clone(),
     };

@@ -120,9 +120,7 @@ pub fn check_training_inputs(out: &Path, inputs: &[(&str, &Path)], resuming: boo
     let mut now = serde_json::Map::new();
     for (role, p) in inputs {
         let bytes = std::fs::read(p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-        let h = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
-            (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3)
-        });
+        let h = lflh_core::rng::hash_bytes(&bytes);
         now.insert(
             role.to_string(),
             serde_json::json!({ "file": p.display().to_string(), "fnv1a64": format!("{h:016x}") }),

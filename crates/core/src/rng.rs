@@ -30,7 +30,12 @@ pub fn rng_for(base: u64, path: &[u64]) -> Rng {
 
 /// A stable 64-bit hash of a string (FNV-1a), for mixing names into seed paths.
 pub fn hash_str(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+    hash_bytes(s.as_bytes())
+}
+
+/// FNV-1a of bytes (a file's content, for telling files apart; not cryptographic).
+pub fn hash_bytes(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
         (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
     })
 }
