@@ -136,3 +136,63 @@ mod tests {
         let _ = std::fs::remove_dir_all(&d);
     }
 }
+
+/// Gives a module's parameters the ids 1, 2, 3, … in traversal order.
+///
+/// burn draws each parameter's id at random when the module is built, and both the burnpack
+/// weights and the optimiser state (keyed by id) store them, so two identical runs would write
+/// files that differ in those bytes. With ids fixed by position, the same seed and data give
+/// byte-identical checkpoints; a loaded checkpoint keeps the ids it was saved with, which are
+/// these.
+pub fn sequential_param_ids<M: burn::module::Module>(module: M) -> M {
+    use burn::module::{ModuleMapper, Param, ParamId};
+    use burn::tensor::{Bool, Int, Tensor};
+    struct Sequential(u64);
+    impl Sequential {
+        fn next(&mut self) -> ParamId {
+            self.0 += 1;
+            ParamId::from(self.0)
+        }
+    }
+    impl ModuleMapper for Sequential {
+        fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let (_, value, mapper) = p.consume();
+            Param::from_mapped_value(self.next(), value, mapper)
+        }
+        fn map_int<const D: usize>(&mut self, p: Param<Tensor<D, Int>>) -> Param<Tensor<D, Int>> {
+            let (_, value, mapper) = p.consume();
+            Param::from_mapped_value(self.next(), value, mapper)
+        }
+        fn map_bool<const D: usize>(
+            &mut self,
+            p: Param<Tensor<D, Bool>>,
+        ) -> Param<Tensor<D, Bool>> {
+            let (_, value, mapper) = p.consume();
+            Param::from_mapped_value(self.next(), value, mapper)
+        }
+    }
+    module.map(&mut Sequential(0))
+}
+
+/// Writes an optimiser's state to `path` as burnpack with its tensors in name order.
+///
+/// burn collects the per-parameter state from a hash map, so the order of the tensors in
+/// `ModuleOptimizer::save`'s file changes from run to run; reading it back does not depend on
+/// the order, so a sorted file loads the same and two identical runs write the same bytes.
+pub fn save_optimizer(optim: &burn::optim::ModuleOptimizer, path: &Path) -> Result<(), String> {
+    let bytes = optim.into_bytes().map_err(|e| format!("{e:?}"))?;
+    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| format!("{e:?}"))?;
+    let scalars = reader.scalars().clone();
+    let metadata = reader.metadata().clone();
+    let mut tensors = reader.into_tensors().map_err(|e| format!("{e:?}"))?;
+    tensors.sort_by(|a, b| a.name.cmp(&b.name));
+    let mut writer = burn_pack::Writer::new(tensors);
+    for (key, value) in &scalars {
+        writer = writer.with_scalar(key, *value);
+    }
+    for (key, value) in &metadata {
+        writer = writer.with_metadata(key, value);
+    }
+    let out = writer.into_bytes().map_err(|e| format!("{e:?}"))?;
+    std::fs::write(path, &out[..]).map_err(|e| e.to_string())
+}

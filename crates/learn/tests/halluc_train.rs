@@ -2,6 +2,8 @@
 //! sampling (the rejection test, counts, reproducibility), checkpoints, and a short training
 //! run that must explain most of what the decoder misses with no obstacles.
 
+mod common;
+
 use lflh_core::explore::{ExploreConfig, explore};
 use lflh_core::plan::reference_time;
 use lflh_core::plan::windows;
@@ -154,6 +156,12 @@ fn checkpoints_round_trip_and_resume_exactly() {
     assert_eq!(c.history[..2], a.history[..2]);
     assert_eq!(lc, la);
     assert_eq!(la, lb);
+    // Every file the same: the uninterrupted run, the resumed one, a second identical run.
+    for (run, name) in [(&a, "a"), (&b, "b"), (&c, "c")] {
+        run.save(&dir.path().join(name)).unwrap();
+    }
+    common::assert_same_files(&dir.path().join("a"), &dir.path().join("c"), "two runs");
+    common::assert_same_files(&dir.path().join("a"), &dir.path().join("b"), "resumed");
     // A damaged checkpoint is an error naming the file.
     std::fs::write(ck.join("model.bpk"), b"not a tensor file").unwrap();
     let err = Trainer::load(&ck, device)

@@ -306,6 +306,12 @@ fn training_lowers_the_validation_loss_and_resumes_exactly() {
         t.epoch(&data, &train, &val, &mut |_, _| {});
         let dir = tempfile::tempdir().unwrap();
         t.save(&dir.path().join("ck")).unwrap();
+        // A second run from the same seed and data writes the same bytes in every file
+        // (weights, optimiser state, safetensors copy, state).
+        let mut twin = PlannerTrainer::new(cfg.clone(), 720, device.clone());
+        twin.epoch(&data, &train, &val, &mut |_, _| {});
+        twin.save(&dir.path().join("twin")).unwrap();
+        common::assert_same_files(&dir.path().join("ck"), &dir.path().join("twin"), name);
         let mut r = PlannerTrainer::load(&dir.path().join("ck"), device).unwrap();
         assert_eq!(r.cfg, cfg, "{name}");
         let a = t.epoch(&data, &train, &val, &mut |_, _| {});

@@ -90,7 +90,7 @@ impl Encoder {
         // while the generator is ours.
         let x = Tensor::<3>::zeros([1, ENCODER_CHANNELS, WINDOW_LEN], device);
         let _ = enc.draw(x, Kind::Dynamic, &vec![0.0; obstacles * PARAMS]);
-        enc
+        crate::ckpt::sequential_param_ids(enc)
     }
 
     /// Number of obstacle heads.

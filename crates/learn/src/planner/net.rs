@@ -136,7 +136,7 @@ impl PlannerNet {
             Tensor::<3>::zeros([1, arch.history.max(1), beams], device),
             Tensor::<2>::zeros([1, arch.context], device),
         );
-        net
+        crate::ckpt::sequential_param_ids(net)
     }
 
     /// A network for `beams`-beam scans whose parameters are drawn later, on first use, from

@@ -355,9 +355,7 @@ impl PlannerTrainer {
             let mut s = SafetensorsStore::from_file(tmp.join("model.safetensors"));
             self.net.save_into(&mut s).map_err(|e| format!("{e:?}"))?;
             crate::ckpt::canonical_safetensors(&tmp.join("model.safetensors"))?;
-            self.optim
-                .save(tmp.join("optimizer.bpk"))
-                .map_err(|e| format!("{e:?}"))?;
+            crate::ckpt::save_optimizer(&self.optim, &tmp.join("optimizer.bpk"))?;
             std::fs::write(
                 tmp.join("state.json"),
                 serde_json::to_vec_pretty(&state).expect("json"),

@@ -5,6 +5,7 @@ use lflh_core::recording::Recording;
 use lflh_core::robot::RobotConfig;
 
 /// A seeded open-space recording of `seconds` (the exploration driver, seed 9).
+#[allow(dead_code)] // not every test file uses it
 pub fn recording(seconds: f64) -> Recording {
     explore(
         &ExploreConfig::default(),
@@ -14,4 +15,28 @@ pub fn recording(seconds: f64) -> Recording {
         &mut |_| {},
     )
     .unwrap()
+}
+
+/// Every file of checkpoint directory `a` is byte-identical to the one of that name in `b`.
+#[allow(dead_code)] // not every test file uses it
+pub fn assert_same_files(a: &std::path::Path, b: &std::path::Path, what: &str) {
+    let mut names: Vec<_> = std::fs::read_dir(a)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    names.sort();
+    assert!(names.len() >= 4, "{what}: {names:?}");
+    for n in names {
+        let (x, y) = (
+            std::fs::read(a.join(&n)).unwrap(),
+            std::fs::read(b.join(&n)).unwrap(),
+        );
+        let differ = x.iter().zip(&y).filter(|(p, q)| p != q).count();
+        assert!(
+            x.len() == y.len() && differ == 0,
+            "{what}: {n:?} differs between two identical runs ({} vs {} bytes, {differ} differ)",
+            x.len(),
+            y.len()
+        );
+    }
 }
