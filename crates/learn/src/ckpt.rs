@@ -80,63 +80,6 @@ pub fn canonical_safetensors(path: &Path) -> Result<(), String> {
     std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn file(header: &str, data: &[u8]) -> Vec<u8> {
-        let mut v = (header.len() as u64).to_le_bytes().to_vec();
-        v.extend_from_slice(header.as_bytes());
-        v.extend_from_slice(data);
-        v
-    }
-
-    #[test]
-    fn floats_in_checkpoint_json_read_back_bit_identical() {
-        // state.json and episodes.jsonl go through serde_json: its exact float parsing
-        // (`float_roundtrip`) makes a resumed run read back the very numbers it wrote.
-        let mut rng = lflh_core::rng::rng_for(3, &[]);
-        for _ in 0..20_000 {
-            let x = f64::from_bits(rand::RngExt::random::<u64>(&mut rng));
-            if !x.is_finite() {
-                continue;
-            }
-            let back: f64 = serde_json::from_str(&serde_json::to_string(&x).unwrap()).unwrap();
-            assert_eq!(back.to_bits(), x.to_bits(), "{x:e}");
-        }
-    }
-
-    #[test]
-    fn safetensors_headers_become_one_canonical_form() {
-        let d = std::env::temp_dir().join(format!("lflh-st-{}", std::process::id()));
-        std::fs::create_dir_all(&d).unwrap();
-        let data = [1u8, 2, 3, 4, 5, 6, 7, 8];
-        let t = r#""w":{"dtype":"U8","shape":[8],"data_offsets":[0,8]}"#;
-        let a = format!(r#"{{"__metadata__":{{"format":"pt","producer":"x"}},{t}}}"#);
-        let b = format!(r#"{{{t},"__metadata__":{{"producer":"x","format":"pt"}}}}  "#);
-        let (pa, pb) = (d.join("a.safetensors"), d.join("b.safetensors"));
-        std::fs::write(&pa, file(&a, &data)).unwrap();
-        std::fs::write(&pb, file(&b, &data)).unwrap();
-        assert_ne!(std::fs::read(&pa).unwrap(), std::fs::read(&pb).unwrap());
-        canonical_safetensors(&pa).unwrap();
-        canonical_safetensors(&pb).unwrap();
-        let (ca, cb) = (std::fs::read(&pa).unwrap(), std::fs::read(&pb).unwrap());
-        assert_eq!(ca, cb);
-        // Still a safetensors file: the length prefix, a JSON header on an 8-byte boundary,
-        // the same tensor bytes after it.
-        let n = u64::from_le_bytes(ca[..8].try_into().unwrap()) as usize;
-        assert_eq!(n % 8, 0);
-        let h: serde_json::Value = serde_json::from_slice(&ca[8..8 + n]).unwrap();
-        assert_eq!(h["w"]["data_offsets"], serde_json::json!([0, 8]));
-        assert_eq!(h["__metadata__"]["producer"], "x");
-        assert_eq!(&ca[8 + n..], &data);
-        std::fs::write(d.join("bad.safetensors"), [0xff; 12]).unwrap();
-        let e = canonical_safetensors(&d.join("bad.safetensors")).unwrap_err();
-        assert!(e.contains("not a safetensors file"), "{e}");
-        let _ = std::fs::remove_dir_all(&d);
-    }
-}
-
 /// Gives a module's parameters the ids 1, 2, 3, … in traversal order.
 ///
 /// burn draws each parameter's id at random when the module is built, and both the burnpack
@@ -195,4 +138,61 @@ pub fn save_optimizer(optim: &burn::optim::ModuleOptimizer, path: &Path) -> Resu
     }
     let out = writer.into_bytes().map_err(|e| format!("{e:?}"))?;
     std::fs::write(path, &out[..]).map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(header: &str, data: &[u8]) -> Vec<u8> {
+        let mut v = (header.len() as u64).to_le_bytes().to_vec();
+        v.extend_from_slice(header.as_bytes());
+        v.extend_from_slice(data);
+        v
+    }
+
+    #[test]
+    fn floats_in_checkpoint_json_read_back_bit_identical() {
+        // state.json and episodes.jsonl go through serde_json: its exact float parsing
+        // (`float_roundtrip`) makes a resumed run read back the very numbers it wrote.
+        let mut rng = lflh_core::rng::rng_for(3, &[]);
+        for _ in 0..20_000 {
+            let x = f64::from_bits(rand::RngExt::random::<u64>(&mut rng));
+            if !x.is_finite() {
+                continue;
+            }
+            let back: f64 = serde_json::from_str(&serde_json::to_string(&x).unwrap()).unwrap();
+            assert_eq!(back.to_bits(), x.to_bits(), "{x:e}");
+        }
+    }
+
+    #[test]
+    fn safetensors_headers_become_one_canonical_form() {
+        let d = std::env::temp_dir().join(format!("lflh-st-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let data = [1u8, 2, 3, 4, 5, 6, 7, 8];
+        let t = r#""w":{"dtype":"U8","shape":[8],"data_offsets":[0,8]}"#;
+        let a = format!(r#"{{"__metadata__":{{"format":"pt","producer":"x"}},{t}}}"#);
+        let b = format!(r#"{{{t},"__metadata__":{{"producer":"x","format":"pt"}}}}  "#);
+        let (pa, pb) = (d.join("a.safetensors"), d.join("b.safetensors"));
+        std::fs::write(&pa, file(&a, &data)).unwrap();
+        std::fs::write(&pb, file(&b, &data)).unwrap();
+        assert_ne!(std::fs::read(&pa).unwrap(), std::fs::read(&pb).unwrap());
+        canonical_safetensors(&pa).unwrap();
+        canonical_safetensors(&pb).unwrap();
+        let (ca, cb) = (std::fs::read(&pa).unwrap(), std::fs::read(&pb).unwrap());
+        assert_eq!(ca, cb);
+        // Still a safetensors file: the length prefix, a JSON header on an 8-byte boundary,
+        // the same tensor bytes after it.
+        let n = u64::from_le_bytes(ca[..8].try_into().unwrap()) as usize;
+        assert_eq!(n % 8, 0);
+        let h: serde_json::Value = serde_json::from_slice(&ca[8..8 + n]).unwrap();
+        assert_eq!(h["w"]["data_offsets"], serde_json::json!([0, 8]));
+        assert_eq!(h["__metadata__"]["producer"], "x");
+        assert_eq!(&ca[8 + n..], &data);
+        std::fs::write(d.join("bad.safetensors"), [0xff; 12]).unwrap();
+        let e = canonical_safetensors(&d.join("bad.safetensors")).unwrap_err();
+        assert!(e.contains("not a safetensors file"), "{e}");
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }

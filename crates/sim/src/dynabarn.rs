@@ -44,7 +44,11 @@ impl KeyframeLibrary {
     /// rows are consecutive with k = 0, 1, …, that times rise, and that the period equals the
     /// last keyframe time.
     pub fn load(path: &Path) -> Result<Self, LoadError> {
-        let text = read_text(path)?;
+        Self::parse(&read_text(path)?, path)
+    }
+
+    /// [`KeyframeLibrary::load`] on text already read; `path` names it in errors.
+    pub fn parse(text: &str, path: &Path) -> Result<Self, LoadError> {
         let mut lines = text.lines().enumerate();
         let expected = "plugin,difficulty,period_s,k,t_s,x_m,y_m";
         match lines.next() {
