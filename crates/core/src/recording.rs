@@ -78,6 +78,21 @@ pub enum RecordingError {
         /// The previous sample's time.
         prev: f64,
     },
+    /// A field is finite but beyond what a ground robot's log can hold (see
+    /// [`Recording::LIMITS`]); such values would overflow the statistics to infinity.
+    #[error("sample {index} (t = {t} s): {field} = {value} is beyond ±{limit}")]
+    OutOfRange {
+        /// Index of the sample.
+        index: usize,
+        /// Its time.
+        t: f64,
+        /// The field's CSV name.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+        /// The bound on its magnitude.
+        limit: f64,
+    },
 }
 
 /// A 50 Hz open-space recording: samples in time order, contiguous except at gaps.
@@ -87,15 +102,42 @@ pub struct Recording {
 }
 
 impl Recording {
+    /// Bounds on the magnitude of t, x, y, yaw, v, omega, cmd_v, cmd_omega (s, m, rad, m/s,
+    /// rad/s): a year of time, 10,000 km (UTM-sized coordinates pass), an unwrapped yaw of a
+    /// million radians, 100 m/s and 100 rad/s. Far beyond any ground robot, and far enough
+    /// below `f64::MAX` that no statistic of a recording can overflow.
+    pub const LIMITS: [f64; 8] = [3.2e7, 1e7, 1e7, 1e6, 100.0, 100.0, 100.0, 100.0];
+
     /// Checks the samples and makes a recording of them.
     ///
-    /// Every field must be finite, time must increase, and each step must be one 50 Hz step
+    /// Every field must be finite and within [`Recording::LIMITS`], time must increase, and each step must be one 50 Hz step
     /// (within [`GRID_TOLERANCE`]) or at least two (a gap; the samples after it continue on a
     /// grid of their own).
     pub fn new(samples: Vec<Sample>) -> Result<Recording, RecordingError> {
         for (index, s) in samples.iter().enumerate() {
             if !s.is_finite() {
                 return Err(RecordingError::NonFinite { index, t: s.t });
+            }
+            let fields = [
+                ("t", s.t),
+                ("x", s.pose.x),
+                ("y", s.pose.y),
+                ("yaw", s.pose.yaw),
+                ("v", s.vel.v),
+                ("omega", s.vel.omega),
+                ("cmd_v", s.cmd.v),
+                ("cmd_omega", s.cmd.omega),
+            ];
+            for ((field, value), limit) in fields.into_iter().zip(Self::LIMITS) {
+                if value.abs() > limit {
+                    return Err(RecordingError::OutOfRange {
+                        index,
+                        t: s.t,
+                        field,
+                        value,
+                        limit,
+                    });
+                }
             }
             if index == 0 {
                 continue;
@@ -288,6 +330,26 @@ mod tests {
         ));
         // A jump of two steps or more is a gap, which is allowed.
         assert!(Recording::new(vec![at(0.0, 0.0), at(0.04, 0.0)]).is_ok());
+        // Finite but absurd values, which would overflow the statistics to infinity.
+        assert!(matches!(
+            Recording::new(vec![at(0.0, 0.0), at(0.02, 1e300)]),
+            Err(RecordingError::OutOfRange {
+                index: 1,
+                field: "x",
+                ..
+            })
+        ));
+        let mut fast = at(0.02, 0.0);
+        fast.cmd.omega = -101.0;
+        assert!(matches!(
+            Recording::new(vec![at(0.0, 0.0), fast]),
+            Err(RecordingError::OutOfRange {
+                field: "cmd_omega",
+                ..
+            })
+        ));
+        // UTM-sized coordinates are fine.
+        assert!(Recording::new(vec![at(0.0, 5.0e6), at(0.02, 5.0e6)]).is_ok());
     }
 
     #[test]

@@ -62,7 +62,8 @@ pub fn parse_recording(text: &str, path: &Path) -> Result<Recording> {
         let (index, msg) = match &e {
             RecordingError::NonFinite { index, .. }
             | RecordingError::NonMonotonic { index, .. }
-            | RecordingError::OffGrid { index, .. } => (*index, e.to_string()),
+            | RecordingError::OffGrid { index, .. }
+            | RecordingError::OutOfRange { index, .. } => (*index, e.to_string()),
         };
         // Sample k is on line k + 2 (after the header); the message's own "sample k" prefix
         // is replaced by the line.

@@ -2,7 +2,7 @@
 //!
 //! Messages are read in file order by a linear scan with chunk CRCs checked, so a truncated or
 //! damaged file fails where the damage is rather than at a summary that may be missing. The
-//! summary, when the file has one, only serves the progress bar.
+//! summary is not read at all: the progress bar follows the bytes read.
 
 use crate::error::{Error, Result};
 use crate::import::Collector;
@@ -193,11 +193,10 @@ fn read_checked(
     col: &mut Collector<'_>,
     progress: &mut dyn FnMut(f64),
 ) -> Result<()> {
-    let span = mcap::Summary::read(map)
-        .ok()
-        .flatten()
-        .and_then(|s| s.stats)
-        .map(|s| (s.message_start_time, s.message_end_time));
+    // Progress is the fraction of the file read. (The summary's time span served before, but
+    // reading the summary follows the footer's offset to records that the walk in
+    // `check_records` never checked: a damaged one made the crate allocate 4 GiB, found by
+    // fuzzing.)
     // The crate's `MessageStream` unpacks chunks with no limit on the length a record inside
     // one may claim, and reserves that much before reading it (found by fuzzing: an abort on
     // a 1.7e18-byte allocation). Its sans-io reader takes a limit: no record can be longer
@@ -270,11 +269,8 @@ fn read_checked(
                         )?;
                         count += 1;
                         last_log = Some(header.log_time);
-                        if count.is_multiple_of(4096)
-                            && let Some((a, b)) = span
-                            && b > a
-                        {
-                            progress((header.log_time.saturating_sub(a)) as f64 / (b - a) as f64);
+                        if count.is_multiple_of(4096) {
+                            progress((map.len() - rest.len()) as f64 / map.len() as f64);
                         }
                     }
                     _ => {}
