@@ -1,11 +1,12 @@
 //! A recording in the canonical 50 Hz CSV layout.
 #![no_main]
 
+#[path = "../calls/io.rs"]
+#[allow(dead_code)] // each target calls one of the module's functions
+mod calls;
+
 use libfuzzer_sys::fuzz_target;
-use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(text) = std::str::from_utf8(data) {
-        let _ = lflh_io::csv::parse_recording(text, Path::new("fuzz.csv"));
-    }
+    let _ = calls::recording(data);
 });

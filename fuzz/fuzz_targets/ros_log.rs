@@ -1,10 +1,12 @@
 //! A ROS log as `data import` reads it: a ROS 1 bag or an MCAP file (told apart by their
 //! magic bytes), written to a file and imported with the default topics; and the same bytes
-//! as single odometry and twist messages in both encodings.
+//! as single odometry and twist messages in both encodings (`calls/io.rs`).
 #![no_main]
 
-use lflh_io::ImportConfig;
-use lflh_io::msgs::{Encoding, decode_odometry, decode_twist};
+#[path = "../calls/io.rs"]
+#[allow(dead_code)] // each target calls one of the module's functions
+mod calls;
+
 use libfuzzer_sys::fuzz_target;
 use std::path::PathBuf;
 use std::sync::LazyLock;
@@ -16,11 +18,5 @@ static FILE: LazyLock<PathBuf> = LazyLock::new(|| {
 });
 
 fuzz_target!(|data: &[u8]| {
-    for enc in [Encoding::Ros1, Encoding::Cdr] {
-        let _ = decode_odometry(enc, data);
-        let _ = decode_twist(enc, data, false);
-        let _ = decode_twist(enc, data, true);
-    }
-    std::fs::write(&*FILE, data).expect("write the input");
-    let _ = lflh_io::import(&FILE, &ImportConfig::default(), &mut |_| {});
+    let _ = calls::ros_log(data, &FILE);
 });

@@ -1,11 +1,12 @@
 //! Samples in the canonical layout at any rate (what import reads from a CSV log).
 #![no_main]
 
+#[path = "../calls/io.rs"]
+#[allow(dead_code)] // each target calls one of the module's functions
+mod calls;
+
 use libfuzzer_sys::fuzz_target;
-use std::path::Path;
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(text) = std::str::from_utf8(data) {
-        let _ = lflh_io::csv::parse_samples(text, Path::new("fuzz.csv"));
-    }
+    let _ = calls::samples(data);
 });

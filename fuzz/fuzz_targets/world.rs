@@ -1,11 +1,14 @@
 //! A Gazebo world file: parsed with the DynaBARN keyframes when the data are found
-//! (`DYNA_LFLH_SHARED` or `../shared`), else with the seed keyframes; a world that loads is also planned on
-//! (its static global path, bounded by the grid limit) and instantiated.
+//! (`DYNA_LFLH_SHARED` or `../shared`), else with the seed keyframes; a world that loads is
+//! also planned on (its static global path, bounded by the grid limit) and instantiated
+//! (`calls/sim.rs`).
 #![no_main]
 
-use lflh_core::rng::rng_for;
-use lflh_planners::global::GlobalPlannerConfig;
-use lflh_sim::dynabarn::{DynaBarnTask, KeyframeLibrary, parse_world};
+#[path = "../calls/sim.rs"]
+#[allow(dead_code)] // each target calls one of the module's functions
+mod calls;
+
+use lflh_sim::dynabarn::KeyframeLibrary;
 use libfuzzer_sys::fuzz_target;
 use std::path::{Path, PathBuf};
 use std::sync::LazyLock;
@@ -22,14 +25,5 @@ static LIBRARY: LazyLock<KeyframeLibrary> = LazyLock::new(|| {
 });
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else {
-        return;
-    };
-    let Ok(world) = parse_world(Path::new("fuzz.world"), text, &LIBRARY) else {
-        return;
-    };
-    let task = DynaBarnTask::default();
-    if let Ok(path) = world.global_path(&task, &GlobalPlannerConfig::default()) {
-        let _ = world.instantiate(&task, &path, &mut rng_for(0, &[]));
-    }
+    let _ = calls::world(data, &LIBRARY);
 });

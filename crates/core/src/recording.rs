@@ -110,9 +110,9 @@ impl Recording {
 
     /// Checks the samples and makes a recording of them.
     ///
-    /// Every field must be finite and within [`Recording::LIMITS`], time must increase, and each step must be one 50 Hz step
-    /// (within [`GRID_TOLERANCE`]) or at least two (a gap; the samples after it continue on a
-    /// grid of their own).
+    /// Every field must be finite and within [`Recording::LIMITS`], time must increase, and
+    /// each step must be one 50 Hz step (within [`GRID_TOLERANCE`]) or at least two (a gap;
+    /// the samples after it continue on a grid of their own).
     pub fn new(samples: Vec<Sample>) -> Result<Recording, RecordingError> {
         for (index, s) in samples.iter().enumerate() {
             if !s.is_finite() {

@@ -193,10 +193,6 @@ fn read_checked(
     col: &mut Collector<'_>,
     progress: &mut dyn FnMut(f64),
 ) -> Result<()> {
-    // Progress is the fraction of the file read. (The summary's time span served before, but
-    // reading the summary follows the footer's offset to records that the walk in
-    // `check_records` never checked: a damaged one made the crate allocate 4 GiB, found by
-    // fuzzing.)
     // The crate's `MessageStream` unpacks chunks with no limit on the length a record inside
     // one may claim, and reserves that much before reading it (found by fuzzing: an abort on
     // a 1.7e18-byte allocation). Its sans-io reader takes a limit: no record can be longer
@@ -244,7 +240,10 @@ fn read_checked(
                 rest = &rest[n..];
             }
             LinearReadEvent::Record { opcode, data } => {
-                // Records inside chunks were not seen by `check_records`.
+                // Records inside chunks were not seen by `check_records` (top-level ones
+                // were, and are checked again here at no real cost). The summary is not read
+                // at all: its records, reached through the footer's offset, made the crate
+                // allocate 4 GiB (found by fuzzing).
                 check_fields(opcode, data)
                     .map_err(|m| stopped(format!("the file is damaged ({m})"), count, last_log))?;
                 match mcap::parse_record(opcode, data).map_err(|e| fail(e, count, last_log))? {
@@ -269,6 +268,7 @@ fn read_checked(
                         )?;
                         count += 1;
                         last_log = Some(header.log_time);
+                        // Progress is the fraction of the file read.
                         if count.is_multiple_of(4096) {
                             progress((map.len() - rest.len()) as f64 / map.len() as f64);
                         }

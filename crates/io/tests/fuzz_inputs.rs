@@ -1,34 +1,24 @@
 //! Every kept fuzz input of the recording, samples and ROS-log readers (`fuzz/corpus`, and the
-//! crashes the fuzzers found, `fuzz/regressions`) through the same calls as the fuzz targets,
-//! on the normal toolchain: each must give a result or an error, never a panic.
+//! crashes the fuzzers found, `fuzz/regressions`) through the fuzz targets' own calls
+//! (`fuzz/calls/io.rs`), on the normal toolchain: each must give a result or an error, never a
+//! panic.
+
+#[path = "../../../fuzz/calls/io.rs"]
+mod calls;
+#[path = "../../../fuzz/calls/kept.rs"]
+mod kept;
 
 use lflh_io::ImportConfig;
-use lflh_io::msgs::{Encoding, decode_odometry, decode_twist};
-use std::path::{Path, PathBuf};
-
-fn inputs(target: &str) -> Vec<PathBuf> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz");
-    let mut files: Vec<PathBuf> = ["corpus", "regressions"]
-        .iter()
-        .filter_map(|d| std::fs::read_dir(root.join(d).join(target)).ok())
-        .flatten()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.file_name().is_some_and(|n| n != ".keep"))
-        .collect();
-    files.sort();
-    files
-}
+use std::path::Path;
 
 #[test]
 fn kept_csv_inputs_never_panic() {
     let (mut recordings, mut samples) = (0, 0);
-    for f in inputs("recording") {
-        let text = String::from_utf8_lossy(&std::fs::read(&f).unwrap()).into_owned();
-        recordings += lflh_io::csv::parse_recording(&text, &f).is_ok() as usize;
+    for f in kept::inputs("recording") {
+        recordings += calls::recording(&std::fs::read(&f).unwrap()) as usize;
     }
-    for f in inputs("samples") {
-        let text = String::from_utf8_lossy(&std::fs::read(&f).unwrap()).into_owned();
-        samples += lflh_io::csv::parse_samples(&text, &f).is_ok() as usize;
+    for f in kept::inputs("samples") {
+        samples += calls::samples(&std::fs::read(&f).unwrap()) as usize;
     }
     // The seeds themselves are valid files.
     assert!(recordings >= 1 && samples >= 1, "{recordings} {samples}");
@@ -39,15 +29,8 @@ fn kept_ros_log_inputs_never_panic() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("log");
     let mut imported = 0;
-    for f in inputs("ros_log") {
-        let data = std::fs::read(&f).unwrap();
-        for enc in [Encoding::Ros1, Encoding::Cdr] {
-            let _ = decode_odometry(enc, &data);
-            let _ = decode_twist(enc, &data, false);
-            let _ = decode_twist(enc, &data, true);
-        }
-        std::fs::write(&file, &data).unwrap();
-        if let Ok(imp) = lflh_io::import(&file, &ImportConfig::default(), &mut |_| {}) {
+    for f in kept::inputs("ros_log") {
+        if let Ok(imp) = calls::ros_log(&std::fs::read(&f).unwrap(), &file) {
             assert!(imp.recording.len() > 10, "{}", f.display());
             imported += 1;
         }
