@@ -209,9 +209,32 @@ pub struct Scorer<'a> {
     /// Integral image of the non-free cells ((n+1)², row-major): a square around a cell that
     /// holds none of them cannot put a non-free cell under the footprint outline.
     pub occupied_sum: &'a [u32],
+    /// Cells from a footprint's centre cell to beyond its outline.
+    reach: usize,
+    /// Padded half extents of the footprint (m).
+    half: (f64, f64),
 }
 
-impl Scorer<'_> {
+impl<'a> Scorer<'a> {
+    /// A scorer over the given maps.
+    pub fn new(
+        cfg: &'a DwaConfig,
+        costmap: &'a Costmap,
+        path_map: &'a MapGrid,
+        goal_map: &'a MapGrid,
+        occupied_sum: &'a [u32],
+    ) -> Self {
+        Scorer {
+            cfg,
+            costmap,
+            path_map,
+            goal_map,
+            occupied_sum,
+            reach: (cfg.costmap.circumscribed_radius() / costmap.resolution()).ceil() as usize + 1,
+            half: cfg.costmap.padded_half_extents(),
+        }
+    }
+
     /// Cost of the padded footprint at `pose`: the largest cell cost under its outline, or
     /// −1 when the outline touches a lethal or unknown cell.
     /// `heading` is the unit vector (cos θ, sin θ) of the pose's yaw, `cell` the cell of `p`.
@@ -219,9 +242,7 @@ impl Scorer<'_> {
         let n = self.costmap.size_cells();
         // Exact shortcut: when the square of cells that can contain the outline lies inside
         // the map and holds no non-free cell, every outline cell costs 0.
-        let reach = (self.cfg.costmap.circumscribed_radius() / self.costmap.resolution()).ceil()
-            as usize
-            + 1;
+        let reach = self.reach;
         if cell.0 >= reach && cell.1 >= reach && cell.0 + reach < n && cell.1 + reach < n {
             let (x0, y0, x1, y1) = (
                 cell.0 - reach,
@@ -236,7 +257,7 @@ impl Scorer<'_> {
                 return 0.0;
             }
         }
-        let (hx, hy) = self.cfg.costmap.padded_half_extents();
+        let (hx, hy) = self.half;
         let (fwd, left) = (heading * hx, heading.perp() * hy);
         let c = [
             p + fwd + left,
@@ -536,13 +557,13 @@ impl DwaPlanner {
     pub fn compute(&mut self, pose: Pose2, vel: Twist, path: &[Vec2], goal: Vec2) -> Twist {
         self.update_maps(&pose, path, goal);
         let cfg = &self.cfg;
-        let scorer = Scorer {
+        let scorer = Scorer::new(
             cfg,
-            costmap: &self.costmap,
-            path_map: &self.path_map,
-            goal_map: &self.goal_map,
-            occupied_sum: &self.occupied_sum,
-        };
+            &self.costmap,
+            &self.path_map,
+            &self.goal_map,
+            &self.occupied_sum,
+        );
         let (min_vx, max_vx, min_vth, max_vth) =
             dynamic_window(cfg, vel, Some(pose.position().dist(goal)));
         let dvx = if cfg.vx_samples > 1 {
@@ -748,13 +769,13 @@ mod tests {
     #[test]
     fn rollout_scores_like_trajectory_planner() {
         let p = open_planner();
-        let scorer = Scorer {
-            cfg: &p.cfg,
-            costmap: &p.costmap,
-            path_map: &p.path_map,
-            goal_map: &p.goal_map,
-            occupied_sum: &p.occupied_sum,
-        };
+        let scorer = Scorer::new(
+            &p.cfg,
+            &p.costmap,
+            &p.path_map,
+            &p.goal_map,
+            &p.occupied_sum,
+        );
         for &(vx, vth) in &[(1.0, 0.0), (0.1, 1.0), (0.6, -0.7), (0.0, 0.5)] {
             let s = scorer.rollout(Pose2::default(), Twist::ZERO, vx, vth, f64::INFINITY);
             let (end, steps) = resimulate(&p.cfg, Twist::ZERO, vx, vth);
@@ -796,13 +817,13 @@ mod tests {
         p.costmap.refresh();
         let path: Vec<Vec2> = (0..=200).map(|i| Vec2::new(i as f64 * 0.05, 0.0)).collect();
         p.update_maps(&Pose2::default(), &path, Vec2::new(10.0, 0.0));
-        let scorer = Scorer {
-            cfg: &p.cfg,
-            costmap: &p.costmap,
-            path_map: &p.path_map,
-            goal_map: &p.goal_map,
-            occupied_sum: &p.occupied_sum,
-        };
+        let scorer = Scorer::new(
+            &p.cfg,
+            &p.costmap,
+            &p.path_map,
+            &p.goal_map,
+            &p.occupied_sum,
+        );
         let s = scorer.rollout(
             Pose2::default(),
             Twist::new(1.0, 0.0),

@@ -11,11 +11,13 @@
 //! - [`straight`]: the `straight` reference planner (steers at the local goal, avoids nothing);
 //! - [`dwa`]: DWA as ROS `TrajectoryPlannerROS` with `dwa: true`;
 //! - [`expert`]: the privileged expert of the behaviour-cloning baseline (sees the future);
-//! - [`mppi`]: Log-MPPI and plain MPPI; [`savgol`]: the Savitzky–Golay filter it smooths with.
+//! - [`mppi`]: Log-MPPI and plain MPPI; [`savgol`]: the Savitzky–Golay filter it smooths with;
+//!   [`fastmath`]: the branch-free f32 random numbers and functions its rollouts vectorise with.
 
 pub mod costmap;
 pub mod dwa;
 pub mod expert;
+pub mod fastmath;
 pub mod global;
 pub mod mapgrid;
 pub mod mppi;

@@ -9,14 +9,21 @@
 use crate::costmap::{Costmap, INSCRIBED, LETHAL, NO_INFORMATION};
 use lflh_core::Vec2;
 
+/// Distance value of a border cell of the padded grid (never read, never entered).
+const BORDER: u32 = u32::MAX;
+
 /// One distance map.
+///
+/// Stored on a grid padded by one border cell on every side (so the search needs no bounds
+/// tests and no division to find a cell's neighbours), as whole cell counts.
 #[derive(Debug, Clone, Default)]
 pub struct MapGrid {
     n: usize,
-    dist: Vec<f64>,
-    marked: Vec<bool>,
-    /// FIFO of cell indices: every cell is pushed at most once, so a vector and a read
-    /// position replace a ring buffer.
+    dist: Vec<u32>,
+    /// Cells the search may enter (padded like `dist`).
+    passable: Vec<bool>,
+    /// FIFO of padded cell indices: every cell is pushed at most once, so a vector and a
+    /// read position replace a ring buffer.
     queue: Vec<u32>,
 }
 
@@ -34,7 +41,7 @@ impl MapGrid {
     /// Distance (cells) of cell (cx, cy).
     #[inline]
     pub fn get(&self, cx: usize, cy: usize) -> f64 {
-        self.dist[cy * self.n + cx]
+        self.dist[(cy + 1) * (self.n + 2) + cx + 1] as f64
     }
 
     /// Recomputes the map from `seeds` (cells with distance 0). `within_robot` marks cells
@@ -42,48 +49,51 @@ impl MapGrid {
     pub fn compute(&mut self, costmap: &Costmap, seeds: &[(usize, usize)], within_robot: &[bool]) {
         self.n = costmap.size_cells();
         let n = self.n;
-        let unreachable = self.unreachable();
-        let blocked = self.blocked();
+        let w = n + 2;
+        let unreachable = (n * n + 1) as u32;
+        let blocked = (n * n) as u32;
         self.dist.clear();
-        self.dist.resize(n * n, unreachable);
-        self.marked.clear();
-        self.marked.resize(n * n, false);
+        self.dist.resize(w * w, BORDER);
+        self.passable.clear();
+        self.passable.resize(w * w, false);
+        let costs = costmap.costs();
+        for y in 0..n {
+            let base = (y + 1) * w + 1;
+            let row = &costs[y * n..(y + 1) * n];
+            let under = &within_robot[y * n..(y + 1) * n];
+            self.dist[base..base + n].fill(unreachable);
+            for (x, (&c, &r)) in row.iter().zip(under).enumerate() {
+                self.passable[base + x] =
+                    r || !(c == LETHAL || c == INSCRIBED || c == NO_INFORMATION);
+            }
+        }
         self.queue.clear();
         for &(x, y) in seeds {
-            let i = y * n + x;
-            if !self.marked[i] {
-                self.dist[i] = 0.0;
-                self.marked[i] = true;
+            let i = (y + 1) * w + x + 1;
+            if self.dist[i] != 0 {
+                self.dist[i] = 0;
                 self.queue.push(i as u32);
             }
         }
-        let costs = costmap.costs();
-        let (dist, marked, queue) = (&mut self.dist[..], &mut self.marked[..], &mut self.queue);
+        let (dist, passable, queue) = (&mut self.dist[..], &self.passable[..], &mut self.queue);
         let mut head = 0;
         while head < queue.len() {
             let i = queue[head] as usize;
             head += 1;
-            let (x, y) = (i % n, i / n);
-            // Breadth-first order: the first visit of a cell is its shortest distance.
-            let d = dist[i] + 1.0;
-            let neighbours = [
-                (x > 0).then(|| i - 1),
-                (x + 1 < n).then(|| i + 1),
-                (y > 0).then(|| i - n),
-                (y + 1 < n).then(|| i + n),
-            ];
-            for j in neighbours.into_iter().flatten() {
-                if marked[j] {
+            // Breadth-first order: the first visit of a cell is its shortest distance. A
+            // blocked neighbour gets the blocked value when the search touches it (cells it
+            // never touches stay unreachable, as in ROS).
+            let d = dist[i] + 1;
+            for j in [i - 1, i + 1, i - w, i + w] {
+                if dist[j] != unreachable {
                     continue;
                 }
-                let c = costs[j];
-                if !within_robot[j] && (c == LETHAL || c == INSCRIBED || c == NO_INFORMATION) {
+                if passable[j] {
+                    dist[j] = d;
+                    queue.push(j as u32);
+                } else {
                     dist[j] = blocked;
-                    continue;
                 }
-                dist[j] = d;
-                marked[j] = true;
-                queue.push(j as u32);
             }
         }
     }

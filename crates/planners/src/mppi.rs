@@ -20,17 +20,20 @@
 //! with zeros as the original's zero policy does. The rollout clamps controls to the
 //! experiment's limits (1.0 m/s, 1.57 rad/s) rather than the original's 0.6 × (2.0, 1.5).
 //!
-//! Rollouts run in parallel over samples; every buffer is allocated once, so the inner loop
-//! allocates nothing. Each sample's noise comes from its own generator seeded by (seed,
-//! cycle, sample), so results do not depend on the thread count.
+//! Rollouts run in parallel over blocks of eight samples, in f32 lanes relative to the
+//! robot's pose (the kernel vectorises; on x86-64 with AVX2 it is compiled for it, with
+//! bit-identical results), with the costs summed in f64. The noise is counter-based: the
+//! normals of sample k at step t are a fixed function of (seed, cycle, k, t) (Box–Muller on
+//! two rounds of a 32-bit mixer, [`crate::fastmath`]), so results depend neither on the
+//! thread count nor on the order of work. Every buffer is allocated once: a control cycle
+//! allocates nothing.
 
 use crate::costmap::{Costmap, CostmapConfig};
+use crate::fastmath;
 use crate::savgol::SavGol;
 use crate::{LocalPlanner, Observation};
-use lflh_core::rng::{Rng, derive_seed};
+use lflh_core::rng::derive_seed;
 use lflh_core::{Pose2, Twist, Vec2};
-use rand::SeedableRng;
-use rand_distr::{Distribution, StandardNormal};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -213,6 +216,217 @@ pub fn importance_weights(costs: &[f64], lambda: f64, out: &mut Vec<f64>) {
     }
 }
 
+/// Samples per lane block of the rollout kernel (one AVX-512 register of f32, two of AVX2).
+const LANES: usize = 16;
+/// Lane blocks per partial sum of the weighted average (64 samples).
+const GROUP: usize = 4;
+
+/// Everything one cycle's rollouts read, in f32 and relative to the robot's pose (so that
+/// positions stay small and f32 keeps them to micrometres).
+struct Kernel<'a> {
+    steps: usize,
+    dt: f32,
+    dt64: f64,
+    std: [f32; 2],
+    ln_mu: f32,
+    ln_s: f32,
+    r: [f32; 2],
+    /// ½(1 − 1/ν).
+    half_explore: f32,
+    w: [f32; 2],
+    coll: f32,
+    v_lim: [f32; 2],
+    w_max: f32,
+    /// Goal minus pose (m).
+    goal: [f32; 2],
+    /// The pose's heading.
+    heading: [f32; 2],
+    /// The pose in cell coordinates of the costmap.
+    cell0: [f32; 2],
+    inv_res: f32,
+    /// Probe offset in cells.
+    off_cells: f32,
+    n: usize,
+    /// The costmap's cells with one extra free cell at the end, where probes outside the map
+    /// look (so the lookup needs no branch).
+    grid: &'a [u8],
+    /// Per step: nominal (v, ω) and ½(R₀u₀² + R₁u₁²).
+    nominal: &'a [[f32; 3]],
+    seed: u64,
+    avx2: bool,
+    avx512: bool,
+}
+
+impl Kernel<'_> {
+    /// Rolls out lane block `b` (samples b·LANES …): writes its perturbations (layout
+    /// `[t][channel][lane]`) and costs.
+    fn run(&self, b: usize, log: bool, du: &mut [f32], cost: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx512 {
+            // SAFETY: `avx512` is set only when the CPU reports AVX-512F (`MppiPlanner::new`).
+            unsafe { self.run_avx512(b, log, du, cost) };
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only when the CPU reports AVX2 (`MppiPlanner::new`).
+            unsafe { self.run_avx2(b, log, du, cost) };
+            return;
+        }
+        self.run_portable(b, log, du, cost);
+    }
+
+    /// The same code compiled with AVX2 enabled: identical results (no FMA contraction, no
+    /// libm), twice the lanes per instruction.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn run_avx2(&self, b: usize, log: bool, du: &mut [f32], cost: &mut [f64]) {
+        if log {
+            self.lanes::<true>(b, du, cost)
+        } else {
+            self.lanes::<false>(b, du, cost)
+        }
+    }
+
+    /// The same code compiled with AVX-512F enabled.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn run_avx512(&self, b: usize, log: bool, du: &mut [f32], cost: &mut [f64]) {
+        if log {
+            self.lanes::<true>(b, du, cost)
+        } else {
+            self.lanes::<false>(b, du, cost)
+        }
+    }
+
+    fn run_portable(&self, b: usize, log: bool, du: &mut [f32], cost: &mut [f64]) {
+        if log {
+            self.lanes::<true>(b, du, cost)
+        } else {
+            self.lanes::<false>(b, du, cost)
+        }
+    }
+
+    #[inline(always)]
+    fn lanes<const LOG: bool>(&self, b: usize, du: &mut [f32], cost: &mut [f64]) {
+        const L: usize = LANES;
+        let mut ka = [0u32; L];
+        let mut kb = [0u32; L];
+        // Sample 0 is the noise-free nominal sequence.
+        let mut on = [1.0f32; L];
+        for j in 0..L {
+            let k = (b * L + j) as u64;
+            (ka[j], kb[j]) = fastmath::stream_key(self.seed, k);
+            if k == 0 {
+                on[j] = 0.0;
+            }
+        }
+        let (mut x, mut y) = ([0.0f32; L], [0.0f32; L]);
+        let (mut c, mut s) = ([self.heading[0]; L], [self.heading[1]; L]);
+        let mut total = [0.0f64; L];
+        let n = self.n;
+        let nf = n as f32;
+        let outside = (n * n) as u32;
+        let (vmin, vmax, wmax) = (self.v_lim[0], self.v_lim[1], self.w_max);
+        let (r0, r1) = (self.r[0], self.r[1]);
+        for (t, nom) in self.nominal.iter().enumerate().take(self.steps) {
+            let [u0, u1, ctrl_u] = *nom;
+            let ctr = 4 * t as u32;
+            let mut e0 = [0.0f32; L];
+            let mut e1 = [0.0f32; L];
+            for j in 0..L {
+                let word = |i: u32| fastmath::counter_word(ka[j], kb[j], ctr + i);
+                let (z0, z1) = fastmath::normal_pair(word(0), word(1));
+                let (g0, g1) = if LOG {
+                    let (l0, l1) = fastmath::normal_pair(word(2), word(3));
+                    (
+                        fastmath::exp(self.ln_mu + self.ln_s * l0),
+                        fastmath::exp(self.ln_mu + self.ln_s * l1),
+                    )
+                } else {
+                    (1.0, 1.0)
+                };
+                e0[j] = self.std[0] * g0 * z0 * on[j];
+                e1[j] = self.std[1] * g1 * z1 * on[j];
+            }
+            let d = &mut du[2 * t * L..2 * (t + 1) * L];
+            d[..L].copy_from_slice(&e0);
+            d[L..].copy_from_slice(&e1);
+            let mut q = [0.0f32; L];
+            let (mut px, mut py) = ([0.0f32; L], [0.0f32; L]);
+            for j in 0..L {
+                let v = clampf(u0 + e0[j], vmin, vmax);
+                let om = clampf(u1 + e1[j], -wmax, wmax);
+                // Euler step of the unicycle; the heading's cosine and sine are rotated by a
+                // series expansion (|ω·dt| ≤ 0.03 rad: error below 1e-9).
+                x[j] += v * c[j] * self.dt;
+                y[j] += v * s[j] * self.dt;
+                let a = om * self.dt;
+                let a2 = a * a;
+                let ca = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0));
+                let sa = a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0)));
+                (c[j], s[j]) = (c[j] * ca - s[j] * sa, s[j] * ca + c[j] * sa);
+                let (dx, dy) = (x[j] - self.goal[0], y[j] - self.goal[1]);
+                q[j] = self.w[0] * dx * dx
+                    + self.w[1] * dy * dy
+                    + self.half_explore * (r0 * e0[j] * e0[j] + r1 * e1[j] * e1[j])
+                    + (r0 * e0[j] * u0 + r1 * e1[j] * u1)
+                    + ctrl_u;
+                px[j] = self.cell0[0] + x[j] * self.inv_res;
+                py[j] = self.cell0[1] + y[j] * self.inv_res;
+            }
+            // The four probe points at ±offset along the body axes, in cells, as cell
+            // indices; a probe outside the map reads the extra free cell. One simple loop per
+            // probe, so that each vectorises.
+            let mut probe = [[outside; L]; 4];
+            for (i, p) in probe.iter_mut().enumerate() {
+                let (sx, sy, swap) = [
+                    (1.0, 1.0, false),
+                    (-1.0, -1.0, false),
+                    (-1.0, 1.0, true),
+                    (1.0, -1.0, true),
+                ][i];
+                for j in 0..L {
+                    let (oc, os) = (self.off_cells * c[j], self.off_cells * s[j]);
+                    let (ox, oy) = if swap { (os, oc) } else { (oc, os) };
+                    let fx = px[j] + sx * ox;
+                    let fy = py[j] + sy * oy;
+                    let inside = fx >= 0.0 && fy >= 0.0 && fx < nf && fy < nf;
+                    let (fx, fy) = if inside { (fx, fy) } else { (0.0, 0.0) };
+                    // SAFETY: fx, fy are finite and in [0, n) here (NaN fails `inside`), so
+                    // the truncation is defined; the checked `as` would be scalarised for its
+                    // saturation and NaN handling.
+                    let (cx, cy) =
+                        unsafe { (fx.to_int_unchecked::<i32>(), fy.to_int_unchecked::<i32>()) };
+                    let idx = cy as u32 * n as u32 + cx as u32;
+                    p[j] = if inside { idx } else { outside };
+                }
+            }
+            // The lookups are scalar loads (no byte gather); everything around them stays in
+            // lanes. `min(last)` lets the compiler drop the bounds checks.
+            let last = self.grid.len() - 1;
+            let mut occ = [0u8; L];
+            for j in 0..L {
+                let g = |p: &[u32; L]| self.grid[(p[j] as usize).min(last)];
+                occ[j] = g(&probe[0]) | g(&probe[1]) | g(&probe[2]) | g(&probe[3]);
+            }
+            for j in 0..L {
+                let qj = if occ[j] != 0 { q[j] + self.coll } else { q[j] };
+                total[j] += clampf(qj, -1e8, 1e10) as f64 * self.dt64;
+            }
+        }
+        cost.copy_from_slice(&total);
+    }
+}
+
+/// `x` clamped to `[lo, hi]` by two selects (min/max instructions; no NaN fix-ups, which
+/// `f32::clamp`'s semantics need and which stop vectorisation).
+#[inline(always)]
+fn clampf(x: f32, lo: f32, hi: f32) -> f32 {
+    let x = if x < lo { lo } else { x };
+    if x > hi { hi } else { x }
+}
+
 /// The MPPI local planner.
 pub struct MppiPlanner {
     cfg: MppiConfig,
@@ -223,8 +437,9 @@ pub struct MppiPlanner {
     dt: f64,
     /// Nominal control sequence, (v, ω) per step.
     u: Vec<[f64; 2]>,
-    /// Perturbations, sample-major: K × T × 2.
+    /// Perturbations in lane blocks: `[block][t][channel][lane]`.
     du: Vec<f32>,
+    /// Costs, padded to whole lane blocks.
     costs: Vec<f64>,
     weights: Vec<f64>,
     savgol: Option<SavGol>,
@@ -232,6 +447,16 @@ pub struct MppiPlanner {
     last_time: Option<f64>,
     scratch: Vec<f64>,
     scratch2: Vec<f64>,
+    /// The kernel's per-step nominal controls.
+    nominal32: Vec<[f32; 3]>,
+    /// The costmap's cells plus one free cell (see `Kernel::grid`).
+    grid: Vec<u8>,
+    /// Partial sums of the weighted average, one per group of samples.
+    partials: Vec<f64>,
+    /// The sequence before a shift.
+    u_old: Vec<[f64; 2]>,
+    avx2: bool,
+    avx512: bool,
 }
 
 impl MppiPlanner {
@@ -241,6 +466,14 @@ impl MppiPlanner {
         let kind = if log { cfg.noise } else { NoiseKind::Gaussian };
         let savgol = (cfg.savgol_window > cfg.savgol_order && cfg.savgol_window % 2 == 1)
             .then(|| SavGol::new(cfg.savgol_window, cfg.savgol_order));
+        let blocks = cfg.samples.div_ceil(LANES);
+        let groups = blocks.div_ceil(GROUP);
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(target_arch = "x86_64")]
+        let avx512 = std::arch::is_x86_feature_detected!("avx512f");
+        #[cfg(not(target_arch = "x86_64"))]
+        let (avx2, avx512) = (false, false);
         MppiPlanner {
             costmap: Costmap::new(cfg.costmap.clone()),
             kind,
@@ -248,14 +481,20 @@ impl MppiPlanner {
             steps,
             dt: 1.0 / cfg.rate_hz,
             u: vec![[0.0; 2]; steps],
-            du: vec![0.0; cfg.samples * steps * 2],
-            costs: vec![0.0; cfg.samples],
-            weights: Vec::with_capacity(cfg.samples),
+            du: vec![0.0; blocks * LANES * steps * 2],
+            costs: vec![0.0; blocks * LANES],
+            weights: Vec::with_capacity(blocks * LANES),
             savgol,
             cycle: 0,
             last_time: None,
             scratch: vec![0.0; steps],
             scratch2: vec![0.0; steps],
+            nominal32: vec![[0.0; 3]; steps],
+            grid: Vec::new(),
+            partials: vec![0.0; groups * steps * 2],
+            u_old: vec![[0.0; 2]; steps],
+            avx2,
+            avx512,
             cfg,
         }
     }
@@ -289,7 +528,8 @@ impl MppiPlanner {
             return;
         }
         let t = self.steps;
-        let old = self.u.clone();
+        self.u_old.copy_from_slice(&self.u);
+        let old = &self.u_old;
         let at = |f: f64, c: usize| -> f64 {
             let i = f.floor() as usize;
             let a = f - i as f64;
@@ -302,125 +542,111 @@ impl MppiPlanner {
         }
     }
 
+    /// The perturbation of sample `k` at step `t` in the last cycle (channel 0: v, 1: ω).
+    pub fn perturbation(&self, k: usize, t: usize, channel: usize) -> f32 {
+        let (b, j) = (k / LANES, k % LANES);
+        self.du[((b * self.steps + t) * 2 + channel) * LANES + j]
+    }
+
+    /// The rollout costs of the last cycle, one per sample.
+    pub fn costs(&self) -> &[f64] {
+        &self.costs[..self.cfg.samples]
+    }
+
     /// One optimisation from `pose` towards `goal` on the current costmap; returns the
     /// command (the first control of the updated sequence).
     pub fn optimise(&mut self, pose: Pose2, goal: Vec2) -> Twist {
-        let cfg = &self.cfg;
         let noise = self.noise().clone();
-        let (steps, dt, kind) = (self.steps, self.dt, self.kind);
+        let (steps, kind) = (self.steps, self.kind);
+        let k_samples = self.cfg.samples;
         let (ln_mu, ln_s) = log_normal_params(noise.std);
         let r = [noise.lambda / noise.std[0], noise.lambda / noise.std[1]];
-        let inv_nu = 1.0 / cfg.exploration_variance;
-        let seed = derive_seed(cfg.seed, &[self.cycle]);
-        let u = &self.u;
+        for (n32, u) in self.nominal32.iter_mut().zip(&self.u) {
+            *n32 = [
+                u[0] as f32,
+                u[1] as f32,
+                (0.5 * (r[0] * u[0] * u[0] + r[1] * u[1] * u[1])) as f32,
+            ];
+        }
         let map = &self.costmap;
         let n = map.size_cells();
+        self.grid.clear();
+        self.grid.extend_from_slice(map.costs());
+        self.grid.push(0);
         let res = map.resolution();
         let origin = map.origin();
-        let grid = map.costs();
-        // Cost > 0 at a probe point is a collision; outside the window counts as free.
-        let hit = |x: f64, y: f64| -> bool {
-            let fx = (x - origin.x) / res;
-            let fy = (y - origin.y) / res;
-            if fx < 0.0 || fy < 0.0 {
-                return false;
-            }
-            let (cx, cy) = (fx as usize, fy as usize);
-            cx < n && cy < n && grid[cy * n + cx] > 0
+        let cfg = &self.cfg;
+        let kernel = Kernel {
+            steps,
+            dt: self.dt as f32,
+            dt64: self.dt,
+            std: [noise.std[0] as f32, noise.std[1] as f32],
+            ln_mu: ln_mu as f32,
+            ln_s: ln_s as f32,
+            r: [r[0] as f32, r[1] as f32],
+            half_explore: (0.5 * (1.0 - 1.0 / cfg.exploration_variance)) as f32,
+            w: [cfg.weights[0] as f32, cfg.weights[1] as f32],
+            coll: cfg.collision_cost as f32,
+            v_lim: [cfg.v_min as f32, cfg.v_max as f32],
+            w_max: cfg.omega_max as f32,
+            goal: [(goal.x - pose.x) as f32, (goal.y - pose.y) as f32],
+            heading: [pose.yaw.cos() as f32, pose.yaw.sin() as f32],
+            cell0: [
+                ((pose.x - origin.x) / res) as f32,
+                ((pose.y - origin.y) / res) as f32,
+            ],
+            inv_res: (1.0 / res) as f32,
+            off_cells: (cfg.collision_offset / res) as f32,
+            n,
+            grid: &self.grid,
+            nominal: &self.nominal32,
+            seed: derive_seed(cfg.seed, &[self.cycle]),
+            avx2: self.avx2,
+            avx512: self.avx512,
         };
-        let off = cfg.collision_offset;
-        let (w, coll) = (cfg.weights, cfg.collision_cost);
-        let (vmin, vmax, wmax) = (cfg.v_min, cfg.v_max, cfg.omega_max);
+        let log = kind == NoiseKind::LogNormal;
+        let block_len = steps * 2 * LANES;
         self.du
-            .par_chunks_mut(steps * 2)
-            .zip(self.costs.par_iter_mut())
+            .par_chunks_mut(block_len)
+            .zip(self.costs.par_chunks_mut(LANES))
             .enumerate()
-            .for_each(|(k, (du, cost))| {
-                let mut rng = Rng::seed_from_u64(derive_seed(seed, &[k as u64]));
-                let (mut x, mut y) = (pose.x, pose.y);
-                let (mut c, mut s) = (pose.yaw.cos(), pose.yaw.sin());
-                let mut total = 0.0;
-                for t in 0..steps {
-                    let (e0, e1) = if k == 0 {
-                        (0.0, 0.0)
-                    } else {
-                        let z0: f64 = StandardNormal.sample(&mut rng);
-                        let z1: f64 = StandardNormal.sample(&mut rng);
-                        match kind {
-                            NoiseKind::Gaussian => (noise.std[0] * z0, noise.std[1] * z1),
-                            NoiseKind::LogNormal => {
-                                let l0: f64 = StandardNormal.sample(&mut rng);
-                                let l1: f64 = StandardNormal.sample(&mut rng);
-                                (
-                                    noise.std[0] * (ln_mu + ln_s * l0).exp() * z0,
-                                    noise.std[1] * (ln_mu + ln_s * l1).exp() * z1,
-                                )
-                            }
-                        }
-                    };
-                    du[2 * t] = e0 as f32;
-                    du[2 * t + 1] = e1 as f32;
-                    let (e0, e1) = (du[2 * t] as f64, du[2 * t + 1] as f64);
-                    let [u0, u1] = u[t];
-                    let v = (u0 + e0).clamp(vmin, vmax);
-                    let om = (u1 + e1).clamp(-wmax, wmax);
-                    // Euler step of the unicycle; the heading's cosine and sine are rotated
-                    // by a series expansion (|ω·dt| ≤ 0.03 rad: error below 1e-12).
-                    x += v * c * dt;
-                    y += v * s * dt;
-                    let a = om * dt;
-                    let a2 = a * a;
-                    let (ca, sa) = (
-                        1.0 - a2 * (0.5 - a2 / 24.0),
-                        a * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0)),
-                    );
-                    (c, s) = (c * ca - s * sa, s * ca + c * sa);
-                    let (dx, dy) = (x - goal.x, y - goal.y);
-                    let mut q = w[0] * dx * dx + w[1] * dy * dy;
-                    if hit(x + off * c, y + off * s)
-                        || hit(x - off * c, y - off * s)
-                        || hit(x - off * s, y + off * c)
-                        || hit(x + off * s, y - off * c)
-                    {
-                        q += coll;
-                    }
-                    q += 0.5 * (1.0 - inv_nu) * (r[0] * e0 * e0 + r[1] * e1 * e1)
-                        + (r[0] * e0 * u0 + r[1] * e1 * u1)
-                        + 0.5 * (r[0] * u0 * u0 + r[1] * u1 * u1);
-                    total += q.clamp(-1e8, 1e10) * dt;
-                }
-                *cost = total;
-            });
-        importance_weights(&self.costs, noise.lambda, &mut self.weights);
-        // Weighted average of the perturbations: partial sums over fixed blocks of samples,
-        // added in block order, so the result does not depend on how work was split.
-        const BLOCK: usize = 64;
+            .for_each(|(b, (du, cost))| kernel.run(b, log, du, cost));
+        importance_weights(&self.costs[..k_samples], noise.lambda, &mut self.weights);
+        // Padding lanes of the last block carry no weight.
+        self.weights.resize(self.costs.len(), 0.0);
+        // Weighted average of the perturbations: partial sums over fixed groups of samples,
+        // added in group order, so the result does not depend on how work was split.
         let weights = &self.weights;
-        let partials: Vec<Vec<f64>> = self
-            .du
-            .par_chunks(BLOCK * steps * 2)
-            .zip(weights.par_chunks(BLOCK))
-            .map(|(du, w)| {
-                let mut acc = vec![0.0f64; steps * 2];
-                for (d, &wk) in du.chunks(steps * 2).zip(w) {
-                    if wk > 0.0 {
-                        for (a, x) in acc.iter_mut().zip(d) {
-                            *a += wk * *x as f64;
+        self.partials
+            .par_chunks_mut(steps * 2)
+            .zip(self.du.par_chunks(GROUP * block_len))
+            .zip(weights.par_chunks(GROUP * LANES))
+            .for_each(|((acc, du), w)| {
+                acc.fill(0.0);
+                for (db, wb) in du.chunks(block_len).zip(w.chunks(LANES)) {
+                    if wb.iter().all(|&x| x == 0.0) {
+                        continue;
+                    }
+                    for (a, d) in acc.iter_mut().zip(db.chunks(LANES)) {
+                        let mut sum = 0.0;
+                        for (&wk, &x) in wb.iter().zip(d) {
+                            sum += wk * x as f64;
                         }
+                        *a += sum;
                     }
                 }
-                acc
-            })
-            .collect();
-        let mut delta = vec![0.0f64; steps * 2];
-        for p in &partials {
-            for (d, x) in delta.iter_mut().zip(p) {
-                *d += x;
+            });
+        self.scratch.fill(0.0);
+        self.scratch2.fill(0.0);
+        for p in self.partials.chunks(steps * 2) {
+            for t in 0..steps {
+                self.scratch[t] += p[2 * t];
+                self.scratch2[t] += p[2 * t + 1];
             }
         }
         for t in 0..steps {
-            self.u[t][0] += delta[2 * t];
-            self.u[t][1] += delta[2 * t + 1];
+            self.u[t][0] += self.scratch[t];
+            self.u[t][1] += self.scratch2[t];
         }
         if let Some(sg) = &self.savgol {
             for ch in 0..2 {
@@ -491,6 +717,190 @@ mod tests {
         // Huge costs (collisions) must not overflow.
         importance_weights(&[1e9, 1e9 + 1.0], 0.1, &mut w);
         assert!(w.iter().all(|x| x.is_finite()));
+    }
+
+    /// A planner at `pose` whose costmap holds a wall of lethal cells across the way ahead,
+    /// with a nominal sequence that drives into it, after one cycle.
+    /// `isa`: 0 the portable build of the kernel, 1 AVX2 at most, 2 the best the CPU has.
+    fn cycle_into_a_wall(log: bool, isa: u8) -> (MppiPlanner, Pose2, Vec2) {
+        let pose = Pose2::new(1.3, -0.7, 0.4);
+        let goal = Vec2::new(5.0, 1.0);
+        // Wide noise, so that the rollouts fan out and some pass the wall.
+        let cfg = MppiConfig {
+            log_normal: NoiseConfig {
+                std: [0.3, 0.8],
+                lambda: 0.169,
+            },
+            gaussian: NoiseConfig {
+                std: [0.6, 1.0],
+                lambda: 0.572,
+            },
+            ..Default::default()
+        };
+        let mut p = MppiPlanner::new(cfg, log);
+        p.avx2 = p.avx2 && isa >= 1;
+        p.avx512 = p.avx512 && isa >= 2;
+        p.costmap.centre_on(pose.position());
+        let n = p.costmap.size_cells();
+        for cy in n / 2 + 4..n / 2 + 16 {
+            p.costmap.set_obstacle(n / 2 + 30, cy);
+        }
+        p.costmap.refresh();
+        p.u.fill([0.7, 0.15]);
+        p.optimise(pose, goal);
+        (p, pose, goal)
+    }
+
+    /// Independent truth: the original scalar f64 rollout (the previous implementation's
+    /// arithmetic) from the kernel's own perturbations.
+    fn reference_costs(p: &MppiPlanner, u: &[[f64; 2]], pose: Pose2, goal: Vec2) -> Vec<f64> {
+        let cfg = &p.cfg;
+        let noise = p.noise();
+        let r = [noise.lambda / noise.std[0], noise.lambda / noise.std[1]];
+        let map = &p.costmap;
+        let (n, res, origin, grid) = (
+            map.size_cells(),
+            map.resolution(),
+            map.origin(),
+            map.costs(),
+        );
+        let hit = |x: f64, y: f64| -> bool {
+            let fx = (x - origin.x) / res;
+            let fy = (y - origin.y) / res;
+            if fx < 0.0 || fy < 0.0 {
+                return false;
+            }
+            let (cx, cy) = (fx as usize, fy as usize);
+            cx < n && cy < n && grid[cy * n + cx] > 0
+        };
+        let off = cfg.collision_offset;
+        (0..cfg.samples)
+            .map(|k| {
+                let (mut x, mut y, mut th) = (pose.x, pose.y, pose.yaw);
+                let mut total = 0.0;
+                for (t, &[u0, u1]) in u.iter().enumerate() {
+                    let e0 = p.perturbation(k, t, 0) as f64;
+                    let e1 = p.perturbation(k, t, 1) as f64;
+                    let v = (u0 + e0).clamp(cfg.v_min, cfg.v_max);
+                    let om = (u1 + e1).clamp(-cfg.omega_max, cfg.omega_max);
+                    x += v * th.cos() * p.dt;
+                    y += v * th.sin() * p.dt;
+                    th += om * p.dt;
+                    let (c, s) = (th.cos(), th.sin());
+                    let (dx, dy) = (x - goal.x, y - goal.y);
+                    let mut q = cfg.weights[0] * dx * dx + cfg.weights[1] * dy * dy;
+                    if hit(x + off * c, y + off * s)
+                        || hit(x - off * c, y - off * s)
+                        || hit(x - off * s, y + off * c)
+                        || hit(x + off * s, y - off * c)
+                    {
+                        q += cfg.collision_cost;
+                    }
+                    q += 0.5
+                        * (1.0 - 1.0 / cfg.exploration_variance)
+                        * (r[0] * e0 * e0 + r[1] * e1 * e1)
+                        + (r[0] * e0 * u0 + r[1] * e1 * u1)
+                        + 0.5 * (r[0] * u0 * u0 + r[1] * u1 * u1);
+                    total += q.clamp(-1e8, 1e10) * p.dt;
+                }
+                total
+            })
+            .collect()
+    }
+
+    #[test]
+    fn rollout_costs_match_a_scalar_f64_rollout_of_the_same_noise() {
+        for log in [true, false] {
+            let (p, pose, goal) = cycle_into_a_wall(log, 2);
+            let u = vec![[0.7, 0.15]; p.steps];
+            let want = reference_costs(&p, &u, pose, goal);
+            let got = p.costs();
+            let collided = want.iter().filter(|&&c| c > 1e5).count();
+            // The wall must be in play, or the test proves nothing about the probes.
+            assert!(
+                collided > 100 && collided < p.cfg.samples - 100,
+                "log {log}: {collided} collisions"
+            );
+            // f32 rollouts drift by micrometres: a probe that lands within that of a cell
+            // edge may flip, so allow a handful of samples to differ by one collision step.
+            let mut off = 0;
+            for (k, (&g, &w)) in got.iter().zip(&want).enumerate() {
+                let tol = 1e-4 * w.abs().max(1.0);
+                if (g - w).abs() > tol {
+                    off += 1;
+                    assert!(
+                        ((g - w).abs() / (p.cfg.collision_cost * p.dt)).fract() < 1e-3
+                            || ((g - w).abs() / (p.cfg.collision_cost * p.dt)).fract() > 0.999,
+                        "log {log}: sample {k}: cost {g} vs {w}"
+                    );
+                }
+            }
+            assert!(
+                off <= p.cfg.samples / 200,
+                "log {log}: {off} samples differ"
+            );
+            // Sample 0 is the nominal sequence itself.
+            assert!((0..p.steps).all(|t| p.perturbation(0, t, 0) == 0.0));
+        }
+    }
+
+    #[test]
+    fn the_avx2_and_avx512_builds_of_the_kernel_give_identical_results() {
+        for log in [true, false] {
+            let (a, _, _) = cycle_into_a_wall(log, 0);
+            for isa in [1, 2] {
+                let (b, _, _) = cycle_into_a_wall(log, isa);
+                assert_eq!(a.costs(), b.costs());
+                assert_eq!(a.du, b.du);
+                assert_eq!(a.u, b.u);
+            }
+        }
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_thread_count() {
+        let run = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| cycle_into_a_wall(true, 2).0.u)
+        };
+        assert_eq!(run(1), run(3));
+    }
+
+    #[test]
+    fn perturbations_have_the_configured_distribution() {
+        for log in [true, false] {
+            let mut p = MppiPlanner::new(MppiConfig::default(), log);
+            p.optimise(Pose2::default(), Vec2::new(3.0, 0.0));
+            let noise = p.noise().clone();
+            let (mu, s) = log_normal_params(noise.std);
+            for ch in 0..2 {
+                let xs: Vec<f64> = (1..p.cfg.samples)
+                    .flat_map(|k| (0..p.steps).map(move |t| (k, t)))
+                    .map(|(k, t)| p.perturbation(k, t, ch) as f64)
+                    .collect();
+                let m = xs.len() as f64;
+                let mean = xs.iter().sum::<f64>() / m;
+                let var = xs.iter().map(|x| x * x).sum::<f64>() / m;
+                // E[(σ·LN·Z)²] = σ²·exp(2μ + 2s²) for the mixture, σ² for the Gaussian.
+                let want = noise.std[ch].powi(2)
+                    * if log {
+                        (2.0 * mu + 2.0 * s * s).exp()
+                    } else {
+                        1.0
+                    };
+                assert!(
+                    mean.abs() < 3e-3 * want.sqrt(),
+                    "log {log} ch {ch}: mean {mean}"
+                );
+                assert!(
+                    (var / want - 1.0).abs() < 5e-3,
+                    "log {log} ch {ch}: variance {var} vs {want}"
+                );
+            }
+        }
     }
 
     #[test]
