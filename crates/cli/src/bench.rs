@@ -20,7 +20,7 @@ use std::time::Instant;
 /// What to measure.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum BenchWhat {
-    /// Everything below.
+    /// Everything below except `instructions`.
     All,
     /// LiDAR scans per second against 10, 20 and 50 discs.
     Lidar,
@@ -33,6 +33,26 @@ pub enum BenchWhat {
     /// Hallucination training throughput (windows per second).
     Halluc,
     /// Learned planner: network + safety check per control step; data loader throughput.
+    Learned,
+    /// Instructions per call of each hot kernel (counted under valgrind, so independent of
+    /// the machine's load) beside its wall time. Needs `valgrind` on the PATH.
+    Instructions,
+}
+
+/// A hot kernel with a fixed, seeded workload: one call is what `bench instructions` counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Kernel {
+    /// One 720-beam scan against 20 discs.
+    Lidar,
+    /// One DWA control cycle (costmap update, maps, rollouts) at the start of world 45.
+    Dwa,
+    /// One Log-MPPI control cycle (2496 × 300 rollouts) at the start of world 45.
+    LogMppi,
+    /// One MPPI control cycle (Gaussian noise).
+    Mppi,
+    /// One decoder solve + implicit backward (one obstacle touching the plan).
+    Decoder,
+    /// One learned-planner control step (Dyna-LfLH, L = 5: network + safety check).
     Learned,
 }
 
@@ -48,6 +68,13 @@ pub struct BenchArgs {
     /// Also write the figures as JSON here.
     #[arg(long, value_name = "FILE")]
     pub json: Option<std::path::PathBuf>,
+    /// Run only this kernel, `--calls` times, and print nothing (what `bench instructions`
+    /// runs under valgrind).
+    #[arg(long, value_enum, hide = true)]
+    pub kernel: Option<Kernel>,
+    /// Calls of `--kernel`.
+    #[arg(long, default_value_t = 1, hide = true)]
+    pub calls: usize,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -190,8 +217,245 @@ impl LocalPlanner for Still {
     }
 }
 
+/// The start of world 45 as a planner sees it: a scan of the first instant, odometry at
+/// rest, the global path and the goal.
+struct Situation {
+    scan: lflh_core::Scan,
+    pose: Pose2,
+    path: Vec<Vec2>,
+    goal: Vec2,
+}
+
+impl Situation {
+    fn world_45() -> Result<Self> {
+        let (wf, global) = world_45()?;
+        let mut rng = rng_for(1, &[]);
+        let (world, _) = wf.instantiate(&DynaBarnTask::default(), &global, &mut rng);
+        let lidar = Lidar::new(LidarSpec::default());
+        let mut scene = Scene::default();
+        world.fill_scene(&mut scene);
+        let mut scan = lflh_core::Scan::empty(lidar.spec());
+        lidar.cast(
+            &lidar.spec().sensor_pose(&world.task.start),
+            &scene,
+            &mut scan.ranges,
+        );
+        Ok(Situation {
+            scan,
+            pose: world.task.start,
+            path: global,
+            goal: world.task.goal,
+        })
+    }
+
+    fn observation(&self) -> Observation<'_> {
+        Observation {
+            time: 0.0,
+            scan: &self.scan,
+            odom: lflh_planners::Odometry {
+                pose: self.pose,
+                twist: Twist::ZERO,
+            },
+            global_path: &self.path,
+            goal: self.goal,
+        }
+    }
+}
+
+/// A kernel's workload, set up; each call of the closure is one call of the kernel.
+fn kernel_workload(k: Kernel) -> Result<Box<dyn FnMut()>> {
+    use lflh_planners::dwa::{DwaConfig, DwaPlanner};
+    use lflh_planners::mppi::{MppiConfig, MppiPlanner};
+    Ok(match k {
+        Kernel::Lidar => {
+            let lidar = Lidar::new(LidarSpec {
+                noise_std: 0.0,
+                ..LidarSpec::default()
+            });
+            let sc = scenes(20, 64);
+            let mut out = vec![0f32; lidar.spec().beams];
+            let mut i = 0;
+            Box::new(move || {
+                let (pose, scene) = &sc[i % sc.len()];
+                lidar.cast(pose, scene, &mut out);
+                std::hint::black_box(&out);
+                i += 1;
+            })
+        }
+        Kernel::Dwa | Kernel::LogMppi | Kernel::Mppi => {
+            let sit = Situation::world_45()?;
+            let mut p: Box<dyn LocalPlanner> = match k {
+                Kernel::Dwa => Box::new(DwaPlanner::new(DwaConfig::default())),
+                _ => Box::new(MppiPlanner::new(
+                    MppiConfig::default(),
+                    k == Kernel::LogMppi,
+                )),
+            };
+            Box::new(move || {
+                std::hint::black_box(p.plan(&sit.observation()));
+            })
+        }
+        Kernel::Decoder => {
+            use lflh_learn::decoder::Decoder;
+            let data = bench_windows()?;
+            let dec = Decoder::new(Default::default());
+            let mut rng = rng_for(7, &[1]);
+            let problems: Vec<_> = data
+                .iter()
+                .step_by(4)
+                .take(64)
+                .map(|p| {
+                    let obs = touching_obstacles(p, 1, &mut rng);
+                    let up: Vec<[f64; 2]> = (0..p.refs.len())
+                        .map(|_| [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)])
+                        .collect();
+                    (p.refs.to_vec(), obs, up)
+                })
+                .collect();
+            let mut i = 0;
+            Box::new(move || {
+                let (r, o, up) = &problems[i % problems.len()];
+                if let Ok(sol) = dec.solve(r, o) {
+                    std::hint::black_box(dec.backward(o, &sol, up).ok());
+                }
+                i += 1;
+            })
+        }
+        Kernel::Learned => {
+            use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
+            use lflh_learn::planner::net::{Method, PlannerNet};
+            let sit = Situation::world_45()?;
+            let net =
+                PlannerNet::seeded(Method::DynaLflh, 720, 0, &lflh_learn::Device::default()).fast();
+            let spec = NetSpec {
+                history: 5,
+                scan_rate_hz: 10.0,
+                clip: 5.0,
+                beams: 720,
+                velocity_input: false,
+                risk: None,
+            };
+            let mut p = LearnedPlanner::new(
+                "bench",
+                std::sync::Arc::new(net),
+                spec,
+                DeployConfig::default(),
+            );
+            for _ in 0..8 {
+                p.on_scan(&sit.scan);
+            }
+            Box::new(move || {
+                std::hint::black_box(p.plan(&sit.observation()));
+            })
+        }
+    })
+}
+
+/// Instructions executed by `bench --kernel k --calls n` under valgrind (one thread).
+fn count_instructions(exe: &std::path::Path, k: Kernel, n: usize) -> Result<u64> {
+    let name = k
+        .to_possible_value()
+        .map(|v| v.get_name().to_string())
+        .unwrap_or_default();
+    let out = std::process::Command::new("valgrind")
+        .args([
+            "--tool=cachegrind",
+            "--cache-sim=no",
+            "--cachegrind-out-file=/dev/null",
+        ])
+        .arg(exe)
+        .args(["bench", "--kernel", &name, "--calls", &n.to_string()])
+        .env("RAYON_NUM_THREADS", "1")
+        .output()
+        .context("cannot run valgrind (instruction counts need it on the PATH)")?;
+    let err = String::from_utf8_lossy(&out.stderr);
+    anyhow::ensure!(
+        out.status.success(),
+        "valgrind on kernel {name} failed: {}",
+        err.lines().rev().take(5).collect::<Vec<_>>().join(" | ")
+    );
+    let line = err
+        .lines()
+        .find(|l| l.contains("I refs:") || l.contains("I   refs:"))
+        .with_context(|| format!("no instruction count in valgrind's output for {name}"))?;
+    let digits: String = line
+        .rsplit(':')
+        .next()
+        .unwrap_or("")
+        .chars()
+        .filter(|c| c.is_ascii_digit())
+        .collect();
+    digits
+        .parse()
+        .with_context(|| format!("cannot read valgrind's count {line:?}"))
+}
+
+/// `bench instructions`: per kernel, instructions per call from two counted runs (their
+/// difference removes the start-up and set-up), and the wall time per call on one core.
+fn instructions(
+    figures: &mut serde_json::Map<String, serde_json::Value>,
+    reps: usize,
+) -> Result<()> {
+    let exe = std::env::current_exe().context("cannot find this program's own path")?;
+    println!(
+        "Hot kernels, one thread: instructions per call (valgrind; the same on a busy machine) and wall time per call:"
+    );
+    println!(
+        "{:<10} {:>16} {:>14} {:>10}",
+        "kernel", "instructions", "wall µs", "calls"
+    );
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    for k in Kernel::value_variants() {
+        // Enough calls that the counted difference dwarfs any set-up noise, few enough that
+        // valgrind (≈ 50× slower) stays quick.
+        let calls = match k {
+            Kernel::LogMppi | Kernel::Mppi => 3,
+            Kernel::Dwa => 20,
+            Kernel::Decoder | Kernel::Learned => 200,
+            Kernel::Lidar => 500,
+        };
+        let a = count_instructions(&exe, *k, 1)?;
+        let b = count_instructions(&exe, *k, 1 + calls)?;
+        let per_call = b.saturating_sub(a) as f64 / calls as f64;
+        let wall = pool.install(|| -> Result<f64> {
+            let mut f = kernel_workload(*k)?;
+            f();
+            let mut times = Vec::new();
+            for _ in 0..reps {
+                let start = Instant::now();
+                for _ in 0..calls {
+                    f();
+                }
+                times.push(start.elapsed().as_secs_f64() / calls as f64);
+            }
+            Ok(median(times))
+        })?;
+        let name = k
+            .to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default();
+        println!(
+            "{name:<10} {per_call:>16.0} {:>14.1} {calls:>10}",
+            wall * 1e6
+        );
+        figures.insert(format!("instructions_per_call_{name}"), per_call.into());
+        figures.insert(format!("wall_us_per_call_{name}"), (wall * 1e6).into());
+    }
+    println!(
+        "(Under valgrind the vectorised kernels run their AVX2 build: valgrind hides AVX-512.)"
+    );
+    Ok(())
+}
+
 /// Runs `dyna-lflh bench`.
 pub fn run(args: &BenchArgs) -> Result<()> {
+    if let Some(k) = args.kernel {
+        let mut f = kernel_workload(k)?;
+        for _ in 0..args.calls {
+            f();
+        }
+        return Ok(());
+    }
     let reps = args.reps.max(1);
     let mut figures = serde_json::Map::new();
     if matches!(args.what, BenchWhat::All | BenchWhat::Lidar) {
@@ -304,6 +568,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if matches!(args.what, BenchWhat::All | BenchWhat::Learned) {
         learned(&mut figures, reps)?;
+    }
+    if args.what == BenchWhat::Instructions {
+        instructions(&mut figures, reps)?;
     }
     if let Some(p) = &args.json {
         crate::output::write_atomic(p, serde_json::to_string_pretty(&figures)?.as_bytes())?;

@@ -206,13 +206,17 @@ pub struct Scorer<'a> {
     pub path_map: &'a MapGrid,
     /// Goal distance map.
     pub goal_map: &'a MapGrid,
-    /// Integral image of the non-free cells ((n+1)², row-major): a square around a cell that
-    /// holds none of them cannot put a non-free cell under the footprint outline.
-    pub occupied_sum: &'a [u32],
-    /// Cells from a footprint's centre cell to beyond its outline.
-    reach: usize,
+    /// Per cell (row-major): the square of cells that can hold the footprint outline of a
+    /// pose in this cell lies inside the map and holds no non-free cell, so every outline
+    /// cell costs 0 ([`DwaPlanner`] computes it from an integral image each cycle).
+    pub clear: &'a [bool],
     /// Padded half extents of the footprint (m).
     half: (f64, f64),
+}
+
+/// Cells from a footprint's centre cell to beyond its outline.
+fn footprint_reach(cfg: &DwaConfig, costmap: &Costmap) -> usize {
+    (cfg.costmap.circumscribed_radius() / costmap.resolution()).ceil() as usize + 1
 }
 
 impl<'a> Scorer<'a> {
@@ -222,15 +226,14 @@ impl<'a> Scorer<'a> {
         costmap: &'a Costmap,
         path_map: &'a MapGrid,
         goal_map: &'a MapGrid,
-        occupied_sum: &'a [u32],
+        clear: &'a [bool],
     ) -> Self {
         Scorer {
             cfg,
             costmap,
             path_map,
             goal_map,
-            occupied_sum,
-            reach: (cfg.costmap.circumscribed_radius() / costmap.resolution()).ceil() as usize + 1,
+            clear,
             half: cfg.costmap.padded_half_extents(),
         }
     }
@@ -239,23 +242,9 @@ impl<'a> Scorer<'a> {
     /// −1 when the outline touches a lethal or unknown cell.
     /// `heading` is the unit vector (cos θ, sin θ) of the pose's yaw, `cell` the cell of `p`.
     pub fn footprint_cost(&self, p: Vec2, heading: Vec2, cell: (usize, usize)) -> f64 {
-        let n = self.costmap.size_cells();
-        // Exact shortcut: when the square of cells that can contain the outline lies inside
-        // the map and holds no non-free cell, every outline cell costs 0.
-        let reach = self.reach;
-        if cell.0 >= reach && cell.1 >= reach && cell.0 + reach < n && cell.1 + reach < n {
-            let (x0, y0, x1, y1) = (
-                cell.0 - reach,
-                cell.1 - reach,
-                cell.0 + reach + 1,
-                cell.1 + reach + 1,
-            );
-            let w = n + 1;
-            let s = &self.occupied_sum;
-            let count = s[y1 * w + x1] + s[y0 * w + x0] - s[y0 * w + x1] - s[y1 * w + x0];
-            if count == 0 {
-                return 0.0;
-            }
+        // Exact shortcut: nothing non-free near enough to touch the outline.
+        if self.clear[cell.1 * self.costmap.size_cells() + cell.0] {
+            return 0.0;
         }
         let (hx, hy) = self.half;
         let (fwd, left) = (heading * hx, heading.perp() * hy);
@@ -334,6 +323,8 @@ impl<'a> Scorer<'a> {
         let (mut path_dist, mut goal_dist, mut occ) = (0.0, 0.0, 0.0f64);
         let impossible = self.path_map.blocked();
         let mut end = pose;
+        // (Δθ, cos Δθ, sin Δθ) of the last step.
+        let mut rot = (f64::NAN, 1.0, 0.0);
         for _ in 0..steps {
             let here = Pose2::new(x, y, th);
             let Some(cell) = self.costmap.world_to_map(Vec2::new(x, y)) else {
@@ -382,11 +373,16 @@ impl<'a> Scorer<'a> {
             let a = vth * dt;
             th += a;
             if a.abs() < 0.1 {
-                let a2 = a * a;
-                let (ca, sa) = (
-                    1.0 - a2 * (0.5 - a2 / 24.0),
-                    a * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0)),
-                );
+                // Once the turn rate has ramped to its sample, the step rotation repeats.
+                if a != rot.0 {
+                    let a2 = a * a;
+                    rot = (
+                        a,
+                        1.0 - a2 * (0.5 - a2 / 24.0),
+                        a * (1.0 - a2 * (1.0 / 6.0 - a2 / 120.0)),
+                    );
+                }
+                let (ca, sa) = (rot.1, rot.2);
                 (c, s) = (c * ca - s * sa, s * ca + c * sa);
             } else {
                 (s, c) = th.sin_cos();
@@ -449,6 +445,7 @@ pub struct DwaPlanner {
     goal_map: MapGrid,
     within_robot: Vec<bool>,
     occupied_sum: Vec<u32>,
+    clear: Vec<bool>,
     rotating_left: bool,
     rotating_right: bool,
     stuck_left: bool,
@@ -470,6 +467,7 @@ impl DwaPlanner {
             goal_map: MapGrid::default(),
             within_robot: Vec::new(),
             occupied_sum: Vec::new(),
+            clear: Vec::new(),
             rotating_left: false,
             rotating_right: false,
             stuck_left: false,
@@ -491,8 +489,8 @@ impl DwaPlanner {
         &self.last_samples
     }
 
-    /// Integral image of the non-free cells, for [`Scorer::footprint_cost`]'s shortcut.
-    fn compute_occupied_sum(&mut self) {
+    /// [`Scorer::clear`] from an integral image of the non-free cells.
+    fn compute_clear(&mut self) {
         let n = self.costmap.size_cells();
         let costs = self.costmap.costs();
         let w = n + 1;
@@ -504,6 +502,16 @@ impl DwaPlanner {
             for x in 0..n {
                 row += (costs[y * n + x] != 0) as u32;
                 s[(y + 1) * w + x + 1] = s[y * w + x + 1] + row;
+            }
+        }
+        let reach = footprint_reach(&self.cfg, &self.costmap);
+        self.clear.clear();
+        self.clear.resize(n * n, false);
+        for cy in reach..n.saturating_sub(reach) {
+            for cx in reach..n.saturating_sub(reach) {
+                let (x0, y0, x1, y1) = (cx - reach, cy - reach, cx + reach + 1, cy + reach + 1);
+                let count = s[y1 * w + x1] + s[y0 * w + x0] - s[y0 * w + x1] - s[y1 * w + x0];
+                self.clear[cy * n + cx] = count == 0;
             }
         }
     }
@@ -550,7 +558,7 @@ impl DwaPlanner {
         let goal_seed: Vec<(usize, usize)> = cells.last().copied().into_iter().collect();
         self.goal_map
             .compute(&self.costmap, &goal_seed, &self.within_robot);
-        self.compute_occupied_sum();
+        self.compute_clear();
     }
 
     /// One control cycle from pose and velocity (after the costmap has been updated).
@@ -562,7 +570,7 @@ impl DwaPlanner {
             &self.costmap,
             &self.path_map,
             &self.goal_map,
-            &self.occupied_sum,
+            &self.clear,
         );
         let (min_vx, max_vx, min_vth, max_vth) =
             dynamic_window(cfg, vel, Some(pose.position().dist(goal)));
@@ -769,13 +777,7 @@ mod tests {
     #[test]
     fn rollout_scores_like_trajectory_planner() {
         let p = open_planner();
-        let scorer = Scorer::new(
-            &p.cfg,
-            &p.costmap,
-            &p.path_map,
-            &p.goal_map,
-            &p.occupied_sum,
-        );
+        let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.clear);
         for &(vx, vth) in &[(1.0, 0.0), (0.1, 1.0), (0.6, -0.7), (0.0, 0.5)] {
             let s = scorer.rollout(Pose2::default(), Twist::ZERO, vx, vth, f64::INFINITY);
             let (end, steps) = resimulate(&p.cfg, Twist::ZERO, vx, vth);
@@ -817,13 +819,7 @@ mod tests {
         p.costmap.refresh();
         let path: Vec<Vec2> = (0..=200).map(|i| Vec2::new(i as f64 * 0.05, 0.0)).collect();
         p.update_maps(&Pose2::default(), &path, Vec2::new(10.0, 0.0));
-        let scorer = Scorer::new(
-            &p.cfg,
-            &p.costmap,
-            &p.path_map,
-            &p.goal_map,
-            &p.occupied_sum,
-        );
+        let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.clear);
         let s = scorer.rollout(
             Pose2::default(),
             Twist::new(1.0, 0.0),
