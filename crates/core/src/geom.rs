@@ -349,6 +349,20 @@ impl Segment {
         };
         (self.a + d * t).dist(p)
     }
+
+    /// Squared distance from `p` to the closest point of the segment (no square root, for
+    /// comparisons against a squared radius in hot loops).
+    #[inline]
+    pub fn distance_sq_to_point(&self, p: Vec2) -> f64 {
+        let d = self.b - self.a;
+        let l2 = d.norm_sq();
+        let t = if l2 > 0.0 {
+            ((p - self.a).dot(d) / l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (self.a + d * t - p).norm_sq()
+    }
 }
 
 /// A circle (a disc obstacle).
@@ -504,6 +518,33 @@ pub fn convex_overlap(a: &[Vec2], b: &[Vec2]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn segment_distances_match_a_dense_sampling_of_the_segment() {
+        let segs = [
+            Segment::new(Vec2::new(0.0, 0.0), Vec2::new(2.0, 1.0)),
+            Segment::new(Vec2::new(-1.0, 3.0), Vec2::new(-1.0, 3.0)),
+            Segment::new(Vec2::new(5.0, -2.0), Vec2::new(1.0, -2.5)),
+        ];
+        for s in segs {
+            for &p in &[
+                Vec2::new(0.3, 2.0),
+                Vec2::new(3.0, 3.0),
+                Vec2::new(-2.0, -1.0),
+                Vec2::new(1.0, 0.5),
+                Vec2::new(4.0, -2.2),
+            ] {
+                // Brute force: the nearest of 100,001 points along the segment.
+                let brute = (0..=100_000)
+                    .map(|k| (s.a + (s.b - s.a) * (k as f64 / 100_000.0)).dist(p))
+                    .fold(f64::INFINITY, f64::min);
+                let d = s.distance_to_point(p);
+                assert!((d - brute).abs() < 1e-4, "{s:?} {p:?}: {d} vs {brute}");
+                let d2 = s.distance_sq_to_point(p);
+                assert!((d2 - d * d).abs() < 1e-12 * (1.0 + d2), "{d2} vs {}", d * d);
+            }
+        }
+    }
 
     #[test]
     fn wrap_angle_range() {

@@ -819,8 +819,11 @@ pub fn risk_labels(
                         Shape::Ellipse([a, b]) => a.max(b),
                     };
                     let c = Vec2::new(o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t);
-                    (p - c).norm() < r + radius
-                }) || walls.iter().any(|w| w.distance_to_point(p) < radius)
+                    // Squared distances: the square roots were most of the labelling's cost.
+                    (p - c).norm_sq() < (r + radius) * (r + radius)
+                }) || walls
+                    .iter()
+                    .any(|w| w.distance_sq_to_point(p) < radius * radius)
             });
             out[i * nw + j] = if hit { 1.0 } else { 0.0 };
         }
