@@ -322,25 +322,9 @@ fn kernel_workload(k: Kernel) -> Result<Box<dyn FnMut()>> {
             })
         }
         Kernel::Learned => {
-            use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
-            use lflh_learn::planner::net::{Method, PlannerNet};
+            use lflh_learn::planner::net::Method;
             let sit = Situation::world_45()?;
-            let net =
-                PlannerNet::seeded(Method::DynaLflh, 720, 0, &lflh_learn::Device::default()).fast();
-            let spec = NetSpec {
-                history: 5,
-                scan_rate_hz: 10.0,
-                clip: 5.0,
-                beams: 720,
-                velocity_input: false,
-                risk: None,
-            };
-            let mut p = LearnedPlanner::new(
-                "bench",
-                std::sync::Arc::new(net),
-                spec,
-                DeployConfig::default(),
-            );
+            let mut p = untrained_planner(Method::DynaLflh, 5);
             for _ in 0..8 {
                 p.on_scan(&sit.scan);
             }
@@ -349,6 +333,31 @@ fn kernel_workload(k: Kernel) -> Result<Box<dyn FnMut()>> {
             })
         }
     })
+}
+
+/// A deployed learned planner with seeded, untrained weights (its speed does not depend on
+/// them) and history `l`.
+fn untrained_planner(
+    method: lflh_learn::planner::net::Method,
+    l: usize,
+) -> lflh_learn::planner::deploy::LearnedPlanner {
+    use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
+    use lflh_learn::planner::net::PlannerNet;
+    let net = PlannerNet::seeded(method, 720, 0, &lflh_learn::Device::default()).fast();
+    let spec = NetSpec {
+        history: l,
+        scan_rate_hz: 10.0,
+        clip: 5.0,
+        beams: 720,
+        velocity_input: false,
+        risk: None,
+    };
+    LearnedPlanner::new(
+        "bench",
+        std::sync::Arc::new(net),
+        spec,
+        DeployConfig::default(),
+    )
 }
 
 /// Instructions executed by `bench --kernel k --calls n` under valgrind (one thread).
@@ -374,20 +383,23 @@ fn count_instructions(exe: &std::path::Path, k: Kernel, n: usize) -> Result<u64>
         "valgrind on kernel {name} failed: {}",
         err.lines().rev().take(5).collect::<Vec<_>>().join(" | ")
     );
-    let line = err
-        .lines()
-        .find(|l| l.contains("I refs:") || l.contains("I   refs:"))
-        .with_context(|| format!("no instruction count in valgrind's output for {name}"))?;
+    instruction_count(&err)
+        .with_context(|| format!("no instruction count in valgrind's output for {name}"))
+}
+
+/// The total of cachegrind's summary line `==PID== I   refs:      1,234,567`.
+fn instruction_count(stderr: &str) -> Option<u64> {
+    let line = stderr.lines().find(|l| {
+        l.split_once("I")
+            .is_some_and(|(_, rest)| rest.trim_start().starts_with("refs:"))
+    })?;
     let digits: String = line
         .rsplit(':')
-        .next()
-        .unwrap_or("")
+        .next()?
         .chars()
         .filter(|c| c.is_ascii_digit())
         .collect();
-    digits
-        .parse()
-        .with_context(|| format!("cannot read valgrind's count {line:?}"))
+    digits.parse().ok()
 }
 
 /// `bench instructions`: per kernel, instructions per call from two counted runs (their
@@ -727,8 +739,7 @@ fn halluc(figures: &mut serde_json::Map<String, serde_json::Value>) -> Result<()
 
 fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize) -> Result<()> {
     use lflh_learn::planner::data::{DatasetConfig, PlannerDataset, PointSource};
-    use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
-    use lflh_learn::planner::net::{Method, PlannerNet};
+    use lflh_learn::planner::net::Method;
     use lflh_planners::{Observation, Odometry};
     println!("Learned planner, one control step (network + safety check), one core:");
     let (wf, global) = world_45()?;
@@ -756,21 +767,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
         (Method::DynaLflh, 10),
         (Method::Lflh, 1),
     ] {
-        let net = PlannerNet::seeded(method, 720, 0, &lflh_learn::Device::default()).fast();
-        let spec = NetSpec {
-            history: l,
-            scan_rate_hz: 10.0,
-            clip: 5.0,
-            beams: 720,
-            velocity_input: false,
-            risk: None,
-        };
-        let mut p = LearnedPlanner::new(
-            "bench",
-            std::sync::Arc::new(net),
-            spec,
-            DeployConfig::default(),
-        );
+        let mut p = untrained_planner(method, l);
         for s in &scans {
             p.on_scan(s);
         }
@@ -850,4 +847,17 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
     figures.insert("loader_points_per_s_one_core".into(), one.into());
     figures.insert("loader_points_per_s_all_threads".into(), all.into());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn reads_cachegrinds_instruction_total() {
+        let out = "==11024== Cachegrind, a cache and branch-prediction profiler\n\
+                   --11024-- warning: specified LL cache: line_size 64\n\
+                   ==11024== \n\
+                   ==11024== I   refs:      381,327,800\n";
+        assert_eq!(super::instruction_count(out), Some(381_327_800));
+        assert_eq!(super::instruction_count("==1== no summary\n"), None);
+    }
 }

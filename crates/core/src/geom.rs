@@ -337,9 +337,9 @@ impl Segment {
         Segment { a, b }
     }
 
-    /// Distance from `p` to the closest point of the segment.
+    /// The point of the segment closest to `p`.
     #[inline]
-    pub fn distance_to_point(&self, p: Vec2) -> f64 {
+    pub fn closest_point(&self, p: Vec2) -> Vec2 {
         let d = self.b - self.a;
         let l2 = d.norm_sq();
         let t = if l2 > 0.0 {
@@ -347,21 +347,20 @@ impl Segment {
         } else {
             0.0
         };
-        (self.a + d * t).dist(p)
+        self.a + d * t
+    }
+
+    /// Distance from `p` to the closest point of the segment.
+    #[inline]
+    pub fn distance_to_point(&self, p: Vec2) -> f64 {
+        self.closest_point(p).dist(p)
     }
 
     /// Squared distance from `p` to the closest point of the segment (no square root, for
     /// comparisons against a squared radius in hot loops).
     #[inline]
     pub fn distance_sq_to_point(&self, p: Vec2) -> f64 {
-        let d = self.b - self.a;
-        let l2 = d.norm_sq();
-        let t = if l2 > 0.0 {
-            ((p - self.a).dot(d) / l2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        (self.a + d * t - p).norm_sq()
+        (self.closest_point(p) - p).norm_sq()
     }
 }
 

@@ -357,10 +357,13 @@ impl Dense {
     #[inline]
     fn accumulate(&self, x: &[f32], y: &mut [f32]) {
         debug_assert_eq!(x.len(), self.inputs);
-        for (o, yo) in y.iter_mut().enumerate() {
-            let row = &self.w[o * self.inputs..(o + 1) * self.inputs];
-            *yo += dot(row, x);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU reports AVX2.
+            unsafe { matvec_avx2(&self.w, x, y) };
+            return;
         }
+        matvec(&self.w, x, y);
     }
 
     /// y = W x + b.
@@ -370,8 +373,24 @@ impl Dense {
     }
 }
 
+/// y += W x for row-major W (one row per output), eight independent sums per row.
+#[inline(always)]
+fn matvec(w: &[f32], x: &[f32], y: &mut [f32]) {
+    for (yo, row) in y.iter_mut().zip(w.chunks_exact(x.len())) {
+        *yo += dot(row, x);
+    }
+}
+
+/// [`matvec`] compiled for AVX2: the same eight sums in one register instead of two, so the
+/// same result bit for bit (no fused multiply–add), at twice the lanes per instruction.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
+    matvec(w, x, y)
+}
+
 /// A dot product written so that the compiler vectorises it (eight independent sums).
-#[inline]
+#[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; 8];
     let n = a.len() / 8 * 8;
@@ -788,4 +807,40 @@ pub fn scans_tensor(
 ) -> Tensor<3> {
     let v: Vec<f32> = scans.iter().map(|r| r / clip).collect();
     Tensor::from_data(TensorData::new(v, [b, l, beams]), device)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_avx2_matvec_gives_the_portable_result_bit_for_bit() {
+        let (rows, cols) = (37, 2883);
+        let mut state = 1u32;
+        let mut r = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as f32 / 16_777_216.0 - 0.5
+        };
+        let w: Vec<f32> = (0..rows * cols).map(|_| r()).collect();
+        let x: Vec<f32> = (0..cols).map(|_| r()).collect();
+        let mut a = vec![0.1f32; rows];
+        let mut b = a.clone();
+        super::matvec(&w, &x, &mut a);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU reports AVX2.
+            unsafe { super::matvec_avx2(&w, &x, &mut b) };
+        } else {
+            super::matvec(&w, &x, &mut b);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        super::matvec(&w, &x, &mut b);
+        assert_eq!(a, b);
+        // Independent truth: the sums in f64.
+        for (o, &got) in a.iter().enumerate() {
+            let want: f64 = 0.1
+                + (0..cols)
+                    .map(|i| w[o * cols + i] as f64 * x[i] as f64)
+                    .sum::<f64>();
+            assert!((got as f64 - want).abs() < 1e-3, "row {o}: {got} vs {want}");
+        }
+    }
 }
