@@ -20,9 +20,9 @@
 //! with zeros as the original's zero policy does. The rollout clamps controls to the
 //! experiment's limits (1.0 m/s, 1.57 rad/s) rather than the original's 0.6 × (2.0, 1.5).
 //!
-//! Rollouts run in parallel over blocks of eight samples, in f32 lanes relative to the
-//! robot's pose (the kernel vectorises; on x86-64 with AVX2 it is compiled for it, with
-//! bit-identical results), with the costs summed in f64. The noise is counter-based: the
+//! Rollouts run in parallel over blocks of sixteen samples, in f32 lanes relative to the
+//! robot's pose (the kernel vectorises; on x86-64 it is also compiled for AVX2 and AVX-512,
+//! picked at run time, with bit-identical results), with the costs summed in f64. The noise is counter-based: the
 //! normals of sample k at step t are a fixed function of (seed, cycle, k, t) (Box–Muller on
 //! two rounds of a 32-bit mixer, [`crate::fastmath`]), so results depend neither on the
 //! thread count nor on the order of work. Every buffer is allocated once: a control cycle
@@ -224,7 +224,6 @@ const GROUP: usize = 4;
 /// Everything one cycle's rollouts read, in f32 and relative to the robot's pose (so that
 /// positions stay small and f32 keeps them to micrometres).
 struct Kernel<'a> {
-    steps: usize,
     dt: f32,
     dt64: f64,
     std: [f32; 2],
@@ -250,7 +249,7 @@ struct Kernel<'a> {
     /// The costmap's cells with one extra free cell at the end, where probes outside the map
     /// look (so the lookup needs no branch).
     grid: &'a [u8],
-    /// Per step: nominal (v, ω) and ½(R₀u₀² + R₁u₁²).
+    /// Per step of the horizon: nominal (v, ω) and ½(R₀u₀² + R₁u₁²).
     nominal: &'a [[f32; 3]],
     seed: u64,
     avx2: bool,
@@ -273,33 +272,28 @@ impl Kernel<'_> {
             unsafe { self.run_avx2(b, log, du, cost) };
             return;
         }
-        self.run_portable(b, log, du, cost);
+        self.run_any(b, log, du, cost);
     }
 
-    /// The same code compiled with AVX2 enabled: identical results (no FMA contraction, no
-    /// libm), twice the lanes per instruction.
+    /// [`Kernel::run_any`] compiled with AVX2 enabled: identical results (no FMA contraction,
+    /// no libm), twice the lanes per instruction.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn run_avx2(&self, b: usize, log: bool, du: &mut [f32], cost: &mut [f64]) {
-        if log {
-            self.lanes::<true>(b, du, cost)
-        } else {
-            self.lanes::<false>(b, du, cost)
-        }
+        self.run_any(b, log, du, cost)
     }
 
-    /// The same code compiled with AVX-512F enabled.
+    /// [`Kernel::run_any`] compiled with AVX-512F enabled.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f")]
     fn run_avx512(&self, b: usize, log: bool, du: &mut [f32], cost: &mut [f64]) {
-        if log {
-            self.lanes::<true>(b, du, cost)
-        } else {
-            self.lanes::<false>(b, du, cost)
-        }
+        self.run_any(b, log, du, cost)
     }
 
-    fn run_portable(&self, b: usize, log: bool, du: &mut [f32], cost: &mut [f64]) {
+    /// The kernel for either noise; inlined into each build above, so each compiles it for
+    /// its own instruction set.
+    #[inline(always)]
+    fn run_any(&self, b: usize, log: bool, du: &mut [f32], cost: &mut [f64]) {
         if log {
             self.lanes::<true>(b, du, cost)
         } else {
@@ -326,10 +320,11 @@ impl Kernel<'_> {
         let mut total = [0.0f64; L];
         let n = self.n;
         let nf = n as f32;
-        let outside = (n * n) as u32;
+        // The extra free cell at the end of `grid`.
+        let outside = (self.grid.len() - 1) as u32;
         let (vmin, vmax, wmax) = (self.v_lim[0], self.v_lim[1], self.w_max);
         let (r0, r1) = (self.r[0], self.r[1]);
-        for (t, nom) in self.nominal.iter().enumerate().take(self.steps) {
+        for (t, nom) in self.nominal.iter().enumerate() {
             let [u0, u1, ctrl_u] = *nom;
             let ctr = 4 * t as u32;
             let mut e0 = [0.0f32; L];
@@ -403,11 +398,10 @@ impl Kernel<'_> {
                 }
             }
             // The lookups are scalar loads (no byte gather); everything around them stays in
-            // lanes. `min(last)` lets the compiler drop the bounds checks.
-            let last = self.grid.len() - 1;
+            // lanes. `min(outside)` lets the compiler drop the bounds checks.
             let mut occ = [0u8; L];
             for j in 0..L {
-                let g = |p: &[u32; L]| self.grid[(p[j] as usize).min(last)];
+                let g = |p: &[u32; L]| self.grid[(p[j] as usize).min(outside as usize)];
                 occ[j] = g(&probe[0]) | g(&probe[1]) | g(&probe[2]) | g(&probe[3]);
             }
             for j in 0..L {
@@ -577,7 +571,6 @@ impl MppiPlanner {
         let origin = map.origin();
         let cfg = &self.cfg;
         let kernel = Kernel {
-            steps,
             dt: self.dt as f32,
             dt64: self.dt,
             std: [noise.std[0] as f32, noise.std[1] as f32],

@@ -54,23 +54,19 @@ fn each_planner_reaches_the_goal_in_open_space() {
     }
 }
 
-#[test]
-fn each_planner_passes_a_static_obstacle_without_contact() {
-    // A disc of radius 0.5 m squarely on the straight path.
+/// One episode past a disc of radius 0.5 m squarely on the straight path.
+fn past_a_disc(p: &mut dyn LocalPlanner) -> lflh_sim::EpisodeResult {
     let disc = ScriptedDisc {
         radius: 0.5,
         motion: Motion::Static(Vec2::new(5.0, 0.0)),
     };
-    let mut dwa = DwaPlanner::new(DwaConfig::default());
     let mut rng = lflh_core::rng::rng_for(2, &[]);
-    let r = run_episode(
-        world(vec![disc.clone()]),
-        &mut dwa,
-        &SimConfig::default(),
-        &mut rng,
-        None,
-    )
-    .unwrap();
+    run_episode(world(vec![disc]), p, &SimConfig::default(), &mut rng, None).unwrap()
+}
+
+#[test]
+fn each_planner_passes_a_static_obstacle_without_contact() {
+    let r = past_a_disc(&mut DwaPlanner::new(DwaConfig::default()));
     assert_eq!(r.outcome, Outcome::Success, "dwa: {r:?}");
     assert!(r.min_clearance > 0.0, "dwa: {r:?}");
 }
@@ -82,30 +78,14 @@ fn mppi_passes_a_static_obstacle_in_some_of_its_seeds() {
     // footprint corner: on this disc about half the noise seeds pass and half touch it,
     // before and after the vectorised kernel (3–5 of 8 in each variant). A planner that
     // ignored the costmap would pass in none: the disc sits on the straight path.
-    let disc = ScriptedDisc {
-        radius: 0.5,
-        motion: Motion::Static(Vec2::new(5.0, 0.0)),
-    };
     for log in [true, false] {
         let passed: Vec<u64> = (0..8)
             .filter(|&seed| {
-                let mut p = MppiPlanner::new(
-                    MppiConfig {
-                        seed,
-                        ..Default::default()
-                    },
-                    log,
-                );
-                let mut rng = lflh_core::rng::rng_for(2, &[]);
-                let r = run_episode(
-                    world(vec![disc.clone()]),
-                    &mut p,
-                    &SimConfig::default(),
-                    &mut rng,
-                    None,
-                )
-                .unwrap();
-                r.outcome == Outcome::Success
+                let cfg = MppiConfig {
+                    seed,
+                    ..Default::default()
+                };
+                past_a_disc(&mut MppiPlanner::new(cfg, log)).outcome == Outcome::Success
             })
             .collect();
         assert!(passed.len() >= 2, "log {log}: passed with seeds {passed:?}");
