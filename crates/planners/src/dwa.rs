@@ -21,7 +21,7 @@
 //! resolution (`meter_scoring`), while the occupancy term is the raw 0–252 cell cost.
 
 use crate::costmap::{Costmap, CostmapConfig, LETHAL, NO_INFORMATION};
-use crate::mapgrid::{MapGrid, path_cells};
+use crate::mapgrid::{MapGrid, Passable, path_cells};
 use crate::{LocalPlanner, Observation};
 use lflh_core::{Pose2, Twist, Vec2, wrap_angle};
 use serde::{Deserialize, Serialize};
@@ -444,6 +444,8 @@ pub struct DwaPlanner {
     path_map: MapGrid,
     goal_map: MapGrid,
     within_robot: Vec<bool>,
+    /// The cells the distance maps may enter, shared by both.
+    passable: Passable,
     occupied_sum: Vec<u32>,
     clear: Vec<bool>,
     rotating_left: bool,
@@ -466,6 +468,7 @@ impl DwaPlanner {
             path_map: MapGrid::default(),
             goal_map: MapGrid::default(),
             within_robot: Vec::new(),
+            passable: Passable::default(),
             occupied_sum: Vec::new(),
             clear: Vec::new(),
             rotating_left: false,
@@ -553,11 +556,10 @@ impl DwaPlanner {
             pruned.push(goal);
         }
         let cells = path_cells(&self.costmap, &pruned);
-        self.path_map
-            .compute(&self.costmap, &cells, &self.within_robot);
+        self.passable.update(&self.costmap, &self.within_robot);
+        self.path_map.compute_from(&self.passable, &cells);
         let goal_seed: Vec<(usize, usize)> = cells.last().copied().into_iter().collect();
-        self.goal_map
-            .compute(&self.costmap, &goal_seed, &self.within_robot);
+        self.goal_map.compute_from(&self.passable, &goal_seed);
         self.compute_clear();
     }
 

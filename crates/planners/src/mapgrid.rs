@@ -12,6 +12,35 @@ use lflh_core::Vec2;
 /// Distance value of a border cell of the padded grid (never read, never entered).
 const BORDER: u32 = u32::MAX;
 
+/// Which cells a distance search may enter: not lethal, inscribed or unknown, or under the
+/// robot. Padded like [`MapGrid`]'s grid; one mask serves every map of a control cycle.
+#[derive(Debug, Clone, Default)]
+pub struct Passable {
+    n: usize,
+    cells: Vec<bool>,
+}
+
+impl Passable {
+    /// Recomputes the mask from the costmap; `within_robot` marks cells under the footprint,
+    /// which are never blocked.
+    pub fn update(&mut self, costmap: &Costmap, within_robot: &[bool]) {
+        self.n = costmap.size_cells();
+        let n = self.n;
+        let w = n + 2;
+        self.cells.clear();
+        self.cells.resize(w * w, false);
+        let costs = costmap.costs();
+        for y in 0..n {
+            let base = (y + 1) * w + 1;
+            let row = &costs[y * n..(y + 1) * n];
+            let under = &within_robot[y * n..(y + 1) * n];
+            for (x, (&c, &r)) in row.iter().zip(under).enumerate() {
+                self.cells[base + x] = r || !(c == LETHAL || c == INSCRIBED || c == NO_INFORMATION);
+            }
+        }
+    }
+}
+
 /// One distance map.
 ///
 /// Stored on a grid padded by one border cell on every side (so the search needs no bounds
@@ -20,8 +49,6 @@ const BORDER: u32 = u32::MAX;
 pub struct MapGrid {
     n: usize,
     dist: Vec<u32>,
-    /// Cells the search may enter (padded like `dist`).
-    passable: Vec<bool>,
     /// FIFO of padded cell indices: every cell is pushed at most once, so a vector and a
     /// read position replace a ring buffer.
     queue: Vec<u32>,
@@ -47,25 +74,23 @@ impl MapGrid {
     /// Recomputes the map from `seeds` (cells with distance 0). `within_robot` marks cells
     /// under the footprint, which are never blocked.
     pub fn compute(&mut self, costmap: &Costmap, seeds: &[(usize, usize)], within_robot: &[bool]) {
-        self.n = costmap.size_cells();
+        let mut passable = Passable::default();
+        passable.update(costmap, within_robot);
+        self.compute_from(&passable, seeds);
+    }
+
+    /// Recomputes the map from `seeds` (cells with distance 0) over a mask of enterable cells.
+    pub fn compute_from(&mut self, passable: &Passable, seeds: &[(usize, usize)]) {
+        self.n = passable.n;
         let n = self.n;
         let w = n + 2;
         let unreachable = (n * n + 1) as u32;
         let blocked = (n * n) as u32;
         self.dist.clear();
         self.dist.resize(w * w, BORDER);
-        self.passable.clear();
-        self.passable.resize(w * w, false);
-        let costs = costmap.costs();
         for y in 0..n {
             let base = (y + 1) * w + 1;
-            let row = &costs[y * n..(y + 1) * n];
-            let under = &within_robot[y * n..(y + 1) * n];
             self.dist[base..base + n].fill(unreachable);
-            for (x, (&c, &r)) in row.iter().zip(under).enumerate() {
-                self.passable[base + x] =
-                    r || !(c == LETHAL || c == INSCRIBED || c == NO_INFORMATION);
-            }
         }
         self.queue.clear();
         for &(x, y) in seeds {
@@ -75,7 +100,7 @@ impl MapGrid {
                 self.queue.push(i as u32);
             }
         }
-        let (dist, passable, queue) = (&mut self.dist[..], &self.passable[..], &mut self.queue);
+        let (dist, passable, queue) = (&mut self.dist[..], &passable.cells[..], &mut self.queue);
         let mut head = 0;
         while head < queue.len() {
             let i = queue[head] as usize;
