@@ -12,37 +12,12 @@ use crate::config::Config;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use lflh_core::explore::{ExploreConfig, explore};
+use lflh_core::explore::explore;
 use lflh_core::plan::window_indices;
 use lflh_core::recording::{Recording, RecordingStats};
-use lflh_core::robot::RobotConfig;
-use lflh_io::{ImportConfig, TimeSource};
-use serde::{Deserialize, Serialize};
+use lflh_io::TimeSource;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-
-/// The `[recording]` section of the configuration.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RecordingConfig {
-    /// `data generate`: the random command process and the physics step.
-    pub generate: ExploreConfig,
-    /// `data import`: topics, the gap limit and the clock.
-    pub import: ImportConfig,
-}
-
-impl RecordingConfig {
-    /// Checks the values (the generator's against the robot's limits).
-    pub fn validate(&self, robot: &RobotConfig) -> Result<()> {
-        self.generate
-            .validate(robot)
-            .map_err(|e| anyhow::anyhow!("recording.generate.{e}"))?;
-        self.import
-            .validate()
-            .map_err(|e| anyhow::anyhow!("recording.import.{e}"))?;
-        Ok(())
-    }
-}
 
 /// `dyna-lflh data …`.
 #[derive(Debug, Subcommand)]

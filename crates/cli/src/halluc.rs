@@ -16,16 +16,17 @@ use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use lflh_core::plan::windows;
 use lflh_learn::Device;
-use lflh_learn::decoder::{Decoder, DecoderParams, Obstacle, Shape};
+use lflh_learn::decode_file::solve_file;
+use lflh_learn::decoder::Decoder;
 use lflh_learn::halluc::broad::{Proposal, sample_proposed};
 use lflh_learn::halluc::data::Prepared;
 use lflh_learn::halluc::model::Kind;
 use lflh_learn::halluc::sample::{
     ObstacleSet, Quality, SampleCounts, model_draws, quality, sample,
 };
+use lflh_learn::halluc::sets::{parse_sets_csv, sets_csv};
 use lflh_learn::halluc::train::{HallucConfig, LossTerms, TrainError, Trainer};
-use serde::Deserialize;
-use serde_json::{Value, json};
+use serde_json::json;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -180,119 +181,10 @@ pub fn run(cmd: &HallucCommand) -> Result<()> {
 // ---------------------------------------------------------------------------------------
 // decode
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct DecodeInput {
-    #[serde(default)]
-    params: DecoderParams,
-    problems: Vec<Value>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ProblemJson {
-    reference: Vec<[f64; 2]>,
-    #[serde(default)]
-    obstacles: Vec<ObstacleJson>,
-    upstream: Option<Vec<[f64; 2]>>,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct ObstacleJson {
-    p0: [f64; 2],
-    #[serde(default)]
-    v: [f64; 2],
-    radius: Option<f64>,
-    semi_axes: Option<[f64; 2]>,
-}
-
-/// Reference points of a decode problem in the JSON interface.
-const REFERENCE_POINTS: usize = 17;
-
-/// JSON numbers cannot be NaN; non-finite input arrives as `null` or strings, which serde
-/// rejects per problem, so one bad problem never stops the others.
-fn solve_problem(dec: &Decoder, v: &Value) -> Value {
-    let p: ProblemJson = match serde_json::from_value(v.clone()) {
-        Ok(p) => p,
-        Err(e) => return json!({ "error": format!("malformed problem: {e}") }),
-    };
-    // The interface is the paper's plan window: r₀ … r₁₆ (the library's decoder takes any
-    // length ≥ 4).
-    if p.reference.len() != REFERENCE_POINTS {
-        return json!({
-            "error": format!(
-                "reference must have {REFERENCE_POINTS} points (r0 … r16), got {}",
-                p.reference.len()
-            )
-        });
-    }
-    let mut obs = Vec::with_capacity(p.obstacles.len());
-    for (i, o) in p.obstacles.iter().enumerate() {
-        let shape = match (o.radius, o.semi_axes) {
-            (Some(r), None) => Shape::Circle(r),
-            (None, Some(ab)) => Shape::Ellipse(ab),
-            _ => {
-                return json!({
-                    "error": format!("obstacle {i} needs exactly one of \"radius\" and \"semi_axes\"")
-                });
-            }
-        };
-        obs.push(Obstacle {
-            p0: o.p0,
-            v: o.v,
-            shape,
-        });
-    }
-    let sol = match dec.solve(&p.reference, &obs) {
-        Ok(s) => s,
-        Err(e) => return json!({ "error": e.to_string() }),
-    };
-    let active: Vec<Vec<u8>> = sol
-        .active
-        .iter()
-        .map(|r| r.iter().map(|&a| a as u8).collect())
-        .collect();
-    let mut out = json!({
-        "control_points": sol.control_points,
-        "objective": sol.objective,
-        "active": active,
-    });
-    if let Some(up) = &p.upstream {
-        match dec.backward(&obs, &sol, up) {
-            Ok(g) => {
-                let grads: Vec<Value> = g
-                    .iter()
-                    .zip(&obs)
-                    .map(|(g, o)| match o.shape {
-                        Shape::Circle(_) => json!({"p0": g.p0, "v": g.v, "radius": g.shape[0]}),
-                        Shape::Ellipse(_) => json!({"p0": g.p0, "v": g.v, "semi_axes": g.shape}),
-                    })
-                    .collect();
-                out["grad"] = Value::Array(grads);
-            }
-            Err(e) => return json!({ "error": e.to_string() }),
-        }
-    }
-    out
-}
-
 fn decode(a: &DecodeArgs) -> Result<()> {
     let text = std::fs::read_to_string(&a.input)
         .with_context(|| format!("cannot read {}", a.input.display()))?;
-    let input: DecodeInput = serde_json::from_str(&text)
-        .with_context(|| format!("{}: not a decoder problem file", a.input.display()))?;
-    input
-        .params
-        .validate()
-        .map_err(|e| anyhow::anyhow!("{}: params: {e}", a.input.display()))?;
-    let dec = Decoder::new(input.params);
-    use rayon::prelude::*;
-    let solutions: Vec<Value> = input
-        .problems
-        .par_iter()
-        .map(|p| solve_problem(&dec, p))
-        .collect();
+    let solutions = solve_file(&text).map_err(|e| anyhow::anyhow!("{}: {e}", a.input.display()))?;
     let out = serde_json::to_string_pretty(&json!({ "solutions": solutions }))?;
     if a.output.as_os_str() == "-" {
         println!("{out}");
@@ -604,151 +496,6 @@ pub fn load_model(dir: &Path, device: Device) -> Result<Trainer> {
         );
     }
     Ok(Trainer::load(&ckpt, device)?)
-}
-
-/// The header of the obstacle-set CSV.
-pub const SETS_HEADER: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b,goal_x,goal_y,label";
-
-/// The header of obstacle-set files written before sets carried a goal (still read).
-pub const SETS_HEADER_V1: &str = "window,t,sample,obstacle,x0,y0,vx,vy,a,b";
-
-/// Obstacle sets as CSV: one row per obstacle; `window` is the index of the window's t = 0
-/// sample in the recording and `t` its time; positions are in the body frame at t = 0 and
-/// the centre at time τ after it is (x0 + vx·τ, y0 + vy·τ); a, b are the semi-axes (both the
-/// radius for circles); goal_x, goal_y are the set's own local goal (a unit vector in the
-/// same frame, repeated on each of its rows), empty where the data set's goal mode decides;
-/// `label` the recording sample whose command labels the set, empty for the window's own.
-pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
-    let mut s = String::from(SETS_HEADER);
-    s.push('\n');
-    for set in sets {
-        for (i, o) in set.obstacles.iter().enumerate() {
-            let (a, b) = match o.shape {
-                Shape::Circle(r) => (r, r),
-                Shape::Ellipse([a, b]) => (a, b),
-            };
-            let goal = set
-                .goal
-                .map(|g| format!("{:.6},{:.6}", g[0], g[1]))
-                .unwrap_or_else(|| ",".into());
-            let label = set.label.map(|l| l.to_string()).unwrap_or_default();
-            let _ = writeln!(
-                s,
-                "{},{:.2},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{goal},{label}",
-                set.window,
-                times.get(set.window).copied().unwrap_or(f64::NAN),
-                set.sample,
-                i,
-                o.p0[0],
-                o.p0[1],
-                o.v[0],
-                o.v[1],
-                a,
-                b
-            );
-        }
-    }
-    s
-}
-
-/// Reads obstacle sets written by [`sets_csv`]; errors name the file and line.
-pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>> {
-    let mut lines = text.lines().enumerate();
-    let fields = match lines.next() {
-        Some((_, h)) if h.trim() == SETS_HEADER => 13,
-        Some((_, h)) if h.trim() == SETS_HEADER_V1 => 10,
-        _ => bail!(
-            "{}: not an obstacle-set file (the first line must be `{SETS_HEADER}`)",
-            path.display()
-        ),
-    };
-    let mut sets: Vec<ObstacleSet> = Vec::new();
-    for (n, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = line.split(',').collect();
-        let bad =
-            |what: &str| anyhow::anyhow!("{} line {}: {what}: `{line}`", path.display(), n + 1);
-        if f.len() != fields {
-            return Err(bad(&format!("expected {fields} fields")));
-        }
-        let int = |i: usize| {
-            f[i].trim()
-                .parse::<usize>()
-                .map_err(|_| bad("not an integer"))
-        };
-        let num = |i: usize| {
-            f[i].trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| bad("not a finite number"))
-        };
-        let (window, sample, obstacle) = (int(0)?, int(2)?, int(3)?);
-        let (a, b) = (num(8)?, num(9)?);
-        if !(a > 0.0 && b > 0.0) {
-            return Err(bad("sizes must be positive"));
-        }
-        let goal = if fields == 13 && !(f[10].trim().is_empty() && f[11].trim().is_empty()) {
-            let g = [num(10)?, num(11)?];
-            let n = g[0].hypot(g[1]);
-            if !(0.5..=1.5).contains(&n) {
-                return Err(bad("the goal must be a unit vector"));
-            }
-            Some([g[0] / n, g[1] / n])
-        } else {
-            None
-        };
-        let label = if fields == 13 && !f[12].trim().is_empty() {
-            Some(int(12)?)
-        } else {
-            None
-        };
-        let o = Obstacle {
-            p0: [num(4)?, num(5)?],
-            v: [num(6)?, num(7)?],
-            shape: if a == b {
-                Shape::Circle(a)
-            } else {
-                Shape::Ellipse([a, b])
-            },
-        };
-        match sets.last_mut() {
-            Some(s) if s.window == window && s.sample == sample => {
-                if s.goal != goal || s.label != label {
-                    return Err(bad("the rows of a set must share its goal and label"));
-                }
-                if obstacle != s.obstacles.len() {
-                    return Err(bad("obstacles of a set must be numbered 0, 1, … in order"));
-                }
-                s.obstacles.push(o);
-            }
-            last => {
-                if obstacle != 0 {
-                    return Err(bad("a set must start with obstacle 0"));
-                }
-                // The sets' order is their data points' order, which seeds their renders: a
-                // shuffled or repeated file would silently be another data set.
-                if let Some(p) = last
-                    && (window, sample) <= (p.window, p.sample)
-                {
-                    return Err(bad(&format!(
-                        "sets must come in increasing (window, sample) order, as `hallucinate sample` writes them (this one follows window {} sample {}: a shuffled or repeated set)",
-                        p.window, p.sample
-                    )));
-                }
-                sets.push(ObstacleSet {
-                    window,
-                    sample,
-                    obstacles: vec![o],
-                    goal,
-                    label,
-                });
-            }
-        }
-    }
-    Ok(sets)
 }
 
 fn sample_cmd(a: &SampleArgs) -> Result<()> {

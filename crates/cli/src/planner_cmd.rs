@@ -2,12 +2,12 @@
 //! from a recording and its hallucinated obstacle sets.
 
 use crate::config::Config;
-use crate::halluc::parse_sets_csv;
 use crate::output::{start_or_resume, write_atomic};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use lflh_learn::Device;
+use lflh_learn::halluc::sets::parse_sets_csv;
 use lflh_learn::planner::bc::{DemoDataset, Student, collect, demo_csv, parse_demo_csv};
 use lflh_learn::planner::data::{PlannerDataset, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory};
@@ -298,6 +298,16 @@ fn train(a: &TrainArgs) -> Result<()> {
         train_idx.len(),
         val_idx.len()
     );
+    // An empty side would train on nothing or select `best/` on a NaN loss.
+    if train_idx.is_empty() || val_idx.is_empty() {
+        bail!(
+            "{} data points split into {} training and {} validation ones: record longer, draw more sets, or change planner_train.dataset.validation_fraction ({})",
+            train_idx.len() + val_idx.len(),
+            train_idx.len(),
+            val_idx.len(),
+            cfg.dataset.validation_fraction
+        );
+    }
     let ckpt = a.out.join("checkpoint");
     let inputs: Vec<(&str, &Path)> = if cfg.method == Method::Bc {
         vec![("demonstrations", a.demos.as_path())]
@@ -327,7 +337,7 @@ fn train(a: &TrainArgs) -> Result<()> {
                 a.out.display()
             );
         }
-        PlannerTrainer::new(cfg.clone(), data.beams(), device)
+        PlannerTrainer::new(cfg.clone(), data.beams(), device)?
     };
     let per_epoch = train_idx.len() as u64;
     let bar = if a.quiet {

@@ -248,9 +248,16 @@ impl Solution {
 }
 
 impl Decoder {
-    /// A decoder with the given constants.
+    /// A decoder with the given constants. Panics with the validation message on constants
+    /// that [`DecoderParams::validate`] refuses; [`Decoder::try_new`] returns it instead.
     pub fn new(params: DecoderParams) -> Self {
-        Decoder { params }
+        Self::try_new(params).unwrap_or_else(|e| panic!("invalid decoder parameters: {e}"))
+    }
+
+    /// [`Decoder::new`], with invalid constants returned as their validation message.
+    pub fn try_new(params: DecoderParams) -> Result<Self, String> {
+        params.validate()?;
+        Ok(Decoder { params })
     }
 
     /// Its constants.

@@ -1,6 +1,7 @@
 //! `lflh-learn`: everything in dyna-lflh that has gradients.
 //!
-//! - [`decoder`]: the LfLH convex re-planner, solved exactly and differentiated implicitly;
+//! - [`decoder`]: the LfLH convex re-planner, solved exactly and differentiated implicitly
+//!   ([`decode_file`]: its JSON interface);
 //! - [`recon`]: the reconstruction loss of a re-plan against the recording, with its gradient;
 //! - [`halluc`]: the hallucination encoder, its training, and sampling;
 //! - [`planner`]: the learned planner: its data set, networks, training and deployment.
@@ -12,6 +13,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod ckpt;
+pub mod decode_file;
 pub mod decoder;
 pub mod halluc;
 pub mod planner;

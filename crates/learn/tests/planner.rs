@@ -301,14 +301,14 @@ fn training_lowers_the_validation_loss_and_resumes_exactly() {
         let (train, val) = data.split();
         assert!(!val.is_empty() && train.len() > 5 * val.len());
         let device = Device::default().autodiff();
-        let mut t = PlannerTrainer::new(cfg.clone(), 720, device.clone());
+        let mut t = PlannerTrainer::new(cfg.clone(), 720, device.clone()).unwrap();
         let before = t.validation(&data, &val);
         t.epoch(&data, &train, &val, &mut |_, _| {});
         let dir = tempfile::tempdir().unwrap();
         t.save(&dir.path().join("ck")).unwrap();
         // A second run from the same seed and data writes the same bytes in every file
         // (weights, optimiser state, safetensors copy, state).
-        let mut twin = PlannerTrainer::new(cfg.clone(), 720, device.clone());
+        let mut twin = PlannerTrainer::new(cfg.clone(), 720, device.clone()).unwrap();
         twin.epoch(&data, &train, &val, &mut |_, _| {});
         twin.save(&dir.path().join("twin")).unwrap();
         common::assert_same_files(&dir.path().join("ck"), &dir.path().join("twin"), name);
@@ -334,7 +334,7 @@ fn checkpoints_from_before_the_new_settings_load_as_the_paper_network() {
         pool: 1,
         ..Default::default()
     };
-    let t = PlannerTrainer::new(cfg, 720, Device::default());
+    let t = PlannerTrainer::new(cfg, 720, Device::default()).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let ck = dir.path().join("ck");
     t.save(&ck).unwrap();

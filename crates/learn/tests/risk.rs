@@ -269,7 +269,7 @@ fn a_risk_head_learns_its_labels() {
         })
         .sum();
     let device = Device::default().autodiff();
-    let mut t = PlannerTrainer::new(cfg.clone(), 720, device);
+    let mut t = PlannerTrainer::new(cfg.clone(), 720, device).unwrap();
     assert_eq!(t.net_spec().risk.map(|r| r.bins), Some(BINS));
     let mut last = f64::INFINITY;
     // Measured: about 0.92, 0.77, 0.69, 0.67 of the base rate's loss after 3, 6, 9, 12 epochs

@@ -187,8 +187,15 @@ pub struct Costmap {
 }
 
 impl Costmap {
-    /// An empty costmap.
+    /// An empty costmap. Panics with the validation message on a config that
+    /// [`CostmapConfig::validate`] refuses; [`Costmap::try_new`] returns it instead.
     pub fn new(cfg: CostmapConfig) -> Self {
+        Self::try_new(cfg).unwrap_or_else(|e| panic!("invalid costmap config: {e}"))
+    }
+
+    /// [`Costmap::new`], with an invalid config returned as its validation message.
+    pub fn try_new(cfg: CostmapConfig) -> Result<Self, String> {
+        cfg.validate("costmap")?;
         let n = (cfg.size / cfg.resolution).round().max(1.0) as usize;
         let r = (cfg.inflation_radius / cfg.resolution).ceil() as i32;
         let mut kernel = Vec::new();
@@ -200,7 +207,7 @@ impl Costmap {
                 }
             }
         }
-        Costmap {
+        Ok(Costmap {
             n,
             origin_cell: (0, 0),
             obstacles: vec![FREE; n * n],
@@ -209,7 +216,7 @@ impl Costmap {
             lethal_list: Vec::new(),
             initialised: false,
             cfg,
-        }
+        })
     }
 
     /// Parameters.

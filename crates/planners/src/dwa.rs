@@ -460,9 +460,16 @@ pub struct DwaPlanner {
 }
 
 impl DwaPlanner {
-    /// A planner with the given parameters.
+    /// A planner with the given parameters. Panics with the validation message on a config
+    /// that [`DwaConfig::validate`] refuses; [`DwaPlanner::try_new`] returns it instead.
     pub fn new(cfg: DwaConfig) -> Self {
-        DwaPlanner {
+        Self::try_new(cfg).unwrap_or_else(|e| panic!("invalid DWA config: {e}"))
+    }
+
+    /// [`DwaPlanner::new`], with an invalid config returned as its validation message.
+    pub fn try_new(cfg: DwaConfig) -> Result<Self, String> {
+        cfg.validate()?;
+        Ok(DwaPlanner {
             costmap: Costmap::new(cfg.costmap.clone()),
             cfg,
             path_map: MapGrid::default(),
@@ -479,7 +486,7 @@ impl DwaPlanner {
             escaping: false,
             escape_pose: Pose2::default(),
             last_samples: Vec::new(),
-        }
+        })
     }
 
     /// The costmap as of the last cycle.

@@ -160,9 +160,17 @@ pub struct PrivilegedExpert {
 }
 
 impl PrivilegedExpert {
-    /// An expert; without an oracle it cannot see and stands still.
+    /// An expert; without an oracle it cannot see and stands still. Panics with the
+    /// validation message on a config that [`ExpertConfig::validate`] refuses;
+    /// [`PrivilegedExpert::try_new`] returns it instead.
     pub fn new(cfg: ExpertConfig, oracle: Option<Oracle>) -> Self {
-        PrivilegedExpert { cfg, oracle }
+        Self::try_new(cfg, oracle).unwrap_or_else(|e| panic!("invalid expert config: {e}"))
+    }
+
+    /// [`PrivilegedExpert::new`], with an invalid config returned as its validation message.
+    pub fn try_new(cfg: ExpertConfig, oracle: Option<Oracle>) -> Result<Self, String> {
+        cfg.validate()?;
+        Ok(PrivilegedExpert { cfg, oracle })
     }
 }
 

@@ -455,7 +455,15 @@ pub struct MppiPlanner {
 
 impl MppiPlanner {
     /// Log-MPPI (`log-mppi`) with the configured noise, or plain MPPI (`mppi`, Gaussian).
+    /// Panics with the validation message on a config that [`MppiConfig::validate`] refuses;
+    /// [`MppiPlanner::try_new`] returns it instead.
     pub fn new(cfg: MppiConfig, log: bool) -> Self {
+        Self::try_new(cfg, log).unwrap_or_else(|e| panic!("invalid MPPI config: {e}"))
+    }
+
+    /// [`MppiPlanner::new`], with an invalid config returned as its validation message.
+    pub fn try_new(cfg: MppiConfig, log: bool) -> Result<Self, String> {
+        cfg.validate()?;
         let steps = (cfg.horizon * cfg.rate_hz).round().max(1.0) as usize;
         let kind = if log { cfg.noise } else { NoiseKind::Gaussian };
         let savgol = (cfg.savgol_window > cfg.savgol_order && cfg.savgol_window % 2 == 1)
@@ -468,7 +476,7 @@ impl MppiPlanner {
         let avx512 = std::arch::is_x86_feature_detected!("avx512f");
         #[cfg(not(target_arch = "x86_64"))]
         let (avx2, avx512) = (false, false);
-        MppiPlanner {
+        Ok(MppiPlanner {
             costmap: Costmap::new(cfg.costmap.clone()),
             kind,
             name: if log { "log-mppi" } else { "mppi" },
@@ -490,7 +498,7 @@ impl MppiPlanner {
             avx2,
             avx512,
             cfg,
-        }
+        })
     }
 
     /// The costmap as of the last cycle.

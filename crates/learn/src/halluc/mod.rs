@@ -5,5 +5,6 @@ pub mod broad;
 pub mod data;
 pub mod model;
 pub mod sample;
+pub mod sets;
 pub mod stats;
 pub mod train;

@@ -174,13 +174,26 @@ pub struct LearnedPlanner {
 }
 
 impl LearnedPlanner {
-    /// A planner around `net`.
+    /// A planner around `net`. Panics with the validation message on a config that
+    /// [`DeployConfig::validate`] refuses; [`LearnedPlanner::try_new`] returns it instead.
     pub fn new(
         name: impl Into<String>,
         net: Arc<FastNet>,
         spec: NetSpec,
         cfg: DeployConfig,
     ) -> Self {
+        Self::try_new(name, net, spec, cfg)
+            .unwrap_or_else(|e| panic!("invalid learned-planner config: {e}"))
+    }
+
+    /// [`LearnedPlanner::new`], with an invalid config returned as its validation message.
+    pub fn try_new(
+        name: impl Into<String>,
+        net: Arc<FastNet>,
+        spec: NetSpec,
+        cfg: DeployConfig,
+    ) -> Result<Self, String> {
+        cfg.validate()?;
         let [hx, hy] = [
             cfg.footprint_half[0] + cfg.padding,
             cfg.footprint_half[1] + cfg.padding,
@@ -193,7 +206,7 @@ impl LearnedPlanner {
             footprint.push(Vec2::new(hx - 2.0 * hx * f, hy));
             footprint.push(Vec2::new(-hx, hy - 2.0 * hy * f));
         }
-        LearnedPlanner {
+        Ok(LearnedPlanner {
             name: name.into(),
             net,
             spec,
@@ -205,7 +218,7 @@ impl LearnedPlanner {
             counts: SafetyCounts::default(),
             last_input: None,
             record: false,
-        }
+        })
     }
 
     /// Keep each control step's network input in [`LearnedPlanner::last_input`].

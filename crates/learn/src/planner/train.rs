@@ -188,6 +188,11 @@ pub struct CheckpointError {
     pub message: String,
 }
 
+/// Settings a planner network cannot be built from: the key and the problem.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
+pub struct InvalidConfig(pub String);
+
 /// A planner network with its optimiser and progress.
 pub struct PlannerTrainer {
     /// Settings.
@@ -224,10 +229,30 @@ impl PlannerTrainer {
         }
     }
 
-    /// A new run on `device` (an autodiff device for training).
-    pub fn new(cfg: PlannerTrainConfig, beams: usize, device: Device) -> Self {
+    /// A new run on `device` (an autodiff device for training), for scans of `beams` beams.
+    /// Refuses settings that [`PlannerTrainConfig::validate`] refuses and a beam count outside
+    /// the LiDAR's limits, before any weight is allocated.
+    pub fn new(
+        cfg: PlannerTrainConfig,
+        beams: usize,
+        device: Device,
+    ) -> Result<Self, InvalidConfig> {
+        cfg.validate().map_err(InvalidConfig)?;
+        if !(2..=lflh_core::lidar::MAX_BEAMS).contains(&beams) {
+            return Err(InvalidConfig(format!(
+                "a planner network needs 2 … {} beams per scan (got {beams})",
+                lflh_core::lidar::MAX_BEAMS
+            )));
+        }
+        // Training cuts each scan into whole sectors of `pool` beams.
+        if cfg.pool > 1 && beams % cfg.pool != 0 {
+            return Err(InvalidConfig(format!(
+                "planner_train.pool = {} must divide the scan's {beams} beams (set sim.lidar.beams to a multiple of it, or another pool)",
+                cfg.pool
+            )));
+        }
         let net = PlannerNet::seeded_with(cfg.method, beams, cfg.arch(), cfg.seed, &device);
-        PlannerTrainer {
+        Ok(PlannerTrainer {
             net,
             optim: AdamConfig::new().init(),
             device,
@@ -235,7 +260,7 @@ impl PlannerTrainer {
             history: Vec::new(),
             beams,
             cfg,
-        }
+        })
     }
 
     fn loss(
@@ -382,7 +407,7 @@ impl PlannerTrainer {
         let beams = v["beams"]
             .as_u64()
             .ok_or_else(|| err(&sp, "no beam count".into()))? as usize;
-        let mut t = PlannerTrainer::new(cfg, beams, device);
+        let mut t = PlannerTrainer::new(cfg, beams, device).map_err(|e| err(&sp, e.to_string()))?;
         t.epoch = v["epoch"]
             .as_u64()
             .ok_or_else(|| err(&sp, "no epoch".into()))? as usize;
