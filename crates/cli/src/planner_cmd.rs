@@ -21,7 +21,6 @@ use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer, SelectOn};
 pub const SELECT_SEED: u64 = 101;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 /// `dyna-lflh planner …`.
@@ -560,27 +559,8 @@ fn export(a: &ExportArgs) -> Result<()> {
     Ok(())
 }
 
-/// The checkpoint a training directory deploys: its `best/`, or DIR itself when DIR is a
-/// checkpoint. A training directory with `checkpoint/` but no `best/` is refused: deploying the
-/// latest epoch in its place would silently give another network's outcomes.
 fn checkpoint_dir(dir: &Path) -> Result<PathBuf> {
-    if dir.join("best").join("state.json").exists() {
-        return Ok(dir.join("best"));
-    }
-    if dir.join("checkpoint").join("state.json").exists() {
-        bail!(
-            "{}: a training directory without best/ (training stopped before it chose one); pass {} to deploy the latest epoch instead, or finish training with --resume",
-            dir.display(),
-            dir.join("checkpoint").display()
-        );
-    }
-    if dir.join("state.json").exists() {
-        return Ok(dir.to_path_buf());
-    }
-    bail!(
-        "{}: not a trained planner (no checkpoint/state.json; train one with `dyna-lflh planner train`)",
-        dir.display()
-    )
+    Ok(lflh_learn::planner::train::checkpoint_dir(dir)?)
 }
 
 fn history_csv(t: &PlannerTrainer) -> String {
@@ -594,30 +574,10 @@ fn history_csv(t: &PlannerTrainer) -> String {
 /// A factory for a trained planner: `method:DIR` where DIR is a training directory (its
 /// `best/` checkpoint is used) or a checkpoint directory.
 pub fn learned_factory(method: &str, dir: &Path, cfg: &DeployConfig) -> Result<LearnedFactory> {
-    let ckpt = checkpoint_dir(dir)?;
-    let t = PlannerTrainer::load(&ckpt, Device::default())?;
-    let want = match method {
+    let method = match method {
         "lflh" => Method::Lflh,
         "bc" => Method::Bc,
         _ => Method::DynaLflh,
     };
-    if want != t.cfg.method {
-        bail!(
-            "{}: the checkpoint is a {:?} network, not {method}",
-            dir.display(),
-            t.cfg.method
-        );
-    }
-    Ok(LearnedFactory {
-        name: format!(
-            "{method}:{}{}",
-            dir.file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-            if cfg.recovery { "" } else { ":no-recovery" }
-        ),
-        net: Arc::new(t.net.fast()),
-        spec: t.net_spec(),
-        cfg: cfg.clone(),
-    })
+    Ok(LearnedFactory::from_dir(method, dir, cfg)?)
 }

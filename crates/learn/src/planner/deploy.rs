@@ -434,6 +434,44 @@ pub struct LearnedFactory {
     pub cfg: DeployConfig,
 }
 
+impl LearnedFactory {
+    /// The factory of a trained planner: `dir` is a training directory (its `best/` is
+    /// deployed) or a checkpoint directory; `method` must be the checkpoint's.
+    pub fn from_dir(
+        method: crate::planner::net::Method,
+        dir: &std::path::Path,
+        cfg: &DeployConfig,
+    ) -> Result<Self, crate::planner::train::CheckpointError> {
+        use crate::planner::train::{CheckpointError, PlannerTrainer, checkpoint_dir};
+        let refuse = |message: String| CheckpointError {
+            path: dir.to_path_buf(),
+            message,
+        };
+        cfg.validate().map_err(refuse)?;
+        let ckpt = checkpoint_dir(dir)?;
+        let t = PlannerTrainer::load(&ckpt, crate::Device::default())?;
+        if method != t.cfg.method {
+            return Err(refuse(format!(
+                "the checkpoint is a {:?} network, not {method:?}",
+                t.cfg.method
+            )));
+        }
+        Ok(LearnedFactory {
+            name: format!(
+                "{}:{}{}",
+                method.spec_name(),
+                dir.file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                if cfg.recovery { "" } else { ":no-recovery" }
+            ),
+            net: Arc::new(t.net.fast()),
+            spec: t.net_spec(),
+            cfg: cfg.clone(),
+        })
+    }
+}
+
 impl PlannerFactory for LearnedFactory {
     fn name(&self) -> String {
         self.name.clone()

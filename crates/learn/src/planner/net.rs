@@ -46,6 +46,15 @@ impl Method {
     pub fn is_rnn(self) -> bool {
         !matches!(self, Method::Lflh)
     }
+
+    /// The planner-spec prefix of the method (`dyna-lflh:DIR`, `lflh:DIR`, `bc:DIR`).
+    pub fn spec_name(self) -> &'static str {
+        match self {
+            Method::DynaLflh => "dyna-lflh",
+            Method::Lflh => "lflh",
+            Method::Bc => "bc",
+        }
+    }
 }
 
 const HIDDEN: usize = 256;

@@ -424,3 +424,29 @@ impl PlannerTrainer {
         Ok(t)
     }
 }
+
+/// The checkpoint a training directory deploys: its `best/`, or `dir` itself when it is a
+/// checkpoint. A training directory with `checkpoint/` but no `best/` is refused: deploying the
+/// latest epoch in its place would silently give another network's outcomes.
+pub fn checkpoint_dir(dir: &Path) -> Result<PathBuf, CheckpointError> {
+    if dir.join("best").join("state.json").exists() {
+        return Ok(dir.join("best"));
+    }
+    let refuse = |message: String| CheckpointError {
+        path: dir.to_path_buf(),
+        message,
+    };
+    if dir.join("checkpoint").join("state.json").exists() {
+        return Err(refuse(format!(
+            "a training directory without best/ (training stopped before it chose one); pass {} to deploy the latest epoch instead, or finish training with --resume",
+            dir.join("checkpoint").display()
+        )));
+    }
+    if dir.join("state.json").exists() {
+        return Ok(dir.to_path_buf());
+    }
+    Err(refuse(
+        "not a trained planner (no checkpoint/state.json; train one with `dyna-lflh planner train`)"
+            .into(),
+    ))
+}
