@@ -447,3 +447,15 @@ fn an_obstacle_pushes_the_plan_away() {
     let free = dec.solve(&r, &[]).unwrap();
     assert!(free.control_points.iter().all(|c| c[1].abs() < 1e-12));
 }
+
+#[test]
+fn try_new_refuses_constants_that_cannot_solve() {
+    // knot_dt = 0 gave null gradients and "0 failed" before the constants were checked.
+    let bad = DecoderParams {
+        knot_dt: 0.0,
+        ..Default::default()
+    };
+    let e = Decoder::try_new(bad).err().expect("refused");
+    assert!(e.contains("knot_dt"), "{e}");
+    assert!(Decoder::try_new(DecoderParams::default()).is_ok());
+}

@@ -590,3 +590,38 @@ fn the_velocity_input_is_the_measured_one_and_mirrors_with_the_scan() {
         &[a.goal[0], a.goal[1], a.velocity[0], a.velocity[1]]
     );
 }
+
+#[test]
+fn a_trainer_is_never_built_from_settings_that_cannot_train() {
+    // Each of these trained to nonsense or crashed when only the CLI checked its config.
+    let bad = [
+        (
+            PlannerTrainConfig {
+                learning_rate: -1.0,
+                ..Default::default()
+            },
+            720,
+            "learning_rate",
+        ),
+        (
+            PlannerTrainConfig {
+                batch_size: 0,
+                ..Default::default()
+            },
+            720,
+            "batch_size",
+        ),
+        // The patch encoder cuts scans into sectors of `pool` (8) beams: 36 panicked in burn.
+        (PlannerTrainConfig::default(), 36, "pool"),
+        (PlannerTrainConfig::default(), 1, "beams"),
+        (PlannerTrainConfig::default(), 200_000_000, "beams"),
+    ];
+    for (cfg, beams, key) in bad {
+        let e = match PlannerTrainer::new(cfg, beams, Device::default()) {
+            Ok(_) => panic!("built with {key} wrong"),
+            Err(e) => e.to_string(),
+        };
+        assert!(e.contains(key), "{key}: {e}");
+    }
+    assert!(PlannerTrainer::new(PlannerTrainConfig::default(), 32, Device::default()).is_ok());
+}

@@ -861,4 +861,19 @@ mod tests {
             .unwrap();
         assert!(chosen.cost <= best + 1e-12 || chosen.vx == 0.0);
     }
+
+    #[test]
+    fn try_new_refuses_what_validate_refuses() {
+        // A zero granularity hung the rollout loop before it was checked.
+        let bad = DwaConfig {
+            sim_granularity: 0.0,
+            ..Default::default()
+        };
+        let e = DwaPlanner::try_new(bad).err().expect("refused");
+        assert!(e.contains("sim_granularity"), "{e}");
+        let mut c = DwaConfig::default();
+        c.costmap.resolution = 1e-4;
+        assert!(Costmap::try_new(c.costmap.clone()).is_err());
+        assert!(DwaPlanner::try_new(DwaConfig::default()).is_ok());
+    }
 }

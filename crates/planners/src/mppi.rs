@@ -921,4 +921,16 @@ mod tests {
         assert_eq!(p.u[2], [2.0, -2.0]);
         assert_eq!(p.u[3], [0.0, 0.0]);
     }
+
+    #[test]
+    fn try_new_refuses_what_validate_refuses() {
+        let bad = MppiConfig {
+            v_min: 1.0,
+            v_max: -1.0,
+            ..Default::default()
+        };
+        let e = MppiPlanner::try_new(bad, true).err().expect("refused");
+        assert!(e.contains("v_min"), "{e}");
+        assert!(MppiPlanner::try_new(MppiConfig::default(), false).is_ok());
+    }
 }
