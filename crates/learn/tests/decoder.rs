@@ -455,7 +455,7 @@ fn try_new_refuses_constants_that_cannot_solve() {
         knot_dt: 0.0,
         ..Default::default()
     };
-    let e = Decoder::try_new(bad).err().expect("refused");
+    let e = Decoder::try_new(bad).expect_err("refused");
     assert!(e.contains("knot_dt"), "{e}");
     assert!(Decoder::try_new(DecoderParams::default()).is_ok());
 }

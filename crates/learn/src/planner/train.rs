@@ -245,7 +245,7 @@ impl PlannerTrainer {
             )));
         }
         // Training cuts each scan into whole sectors of `pool` beams.
-        if cfg.pool > 1 && beams % cfg.pool != 0 {
+        if cfg.pool > 1 && !beams.is_multiple_of(cfg.pool) {
             return Err(InvalidConfig(format!(
                 "planner_train.pool = {} must divide the scan's {beams} beams (set sim.lidar.beams to a multiple of it, or another pool)",
                 cfg.pool
