@@ -452,8 +452,9 @@ impl LearnedFactory {
         let t = PlannerTrainer::load(&ckpt, crate::Device::default())?;
         if method != t.cfg.method {
             return Err(refuse(format!(
-                "the checkpoint is a {:?} network, not {method:?}",
-                t.cfg.method
+                "the checkpoint is a {} network, not {}",
+                t.cfg.method.spec_name(),
+                method.spec_name()
             )));
         }
         Ok(LearnedFactory {
