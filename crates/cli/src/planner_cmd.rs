@@ -13,7 +13,7 @@ use lflh_learn::planner::data::{PlannerDataset, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory};
 use lflh_learn::planner::net::Method;
 use lflh_learn::planner::select::Validator;
-use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer, SelectOn};
+use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer, SelectOn, checkpoint_dir};
 
 /// Run seed of the closed-loop checkpoint selection on the validation suite (the validation
 /// figures are reported with seed 100, other trials of the same worlds; the test reports use
@@ -557,10 +557,6 @@ fn export(a: &ExportArgs) -> Result<()> {
         wout.display()
     );
     Ok(())
-}
-
-fn checkpoint_dir(dir: &Path) -> Result<PathBuf> {
-    Ok(lflh_learn::planner::train::checkpoint_dir(dir)?)
 }
 
 fn history_csv(t: &PlannerTrainer) -> String {

@@ -114,11 +114,7 @@ pub fn solve_problem(dec: &Decoder, v: &Value) -> Value {
 pub fn solve_file(text: &str) -> Result<Vec<Value>, String> {
     let input: DecodeInput =
         serde_json::from_str(text).map_err(|e| format!("not a decoder problem file: {e}"))?;
-    input
-        .params
-        .validate()
-        .map_err(|e| format!("params: {e}"))?;
-    let dec = Decoder::new(input.params);
+    let dec = Decoder::try_new(input.params).map_err(|e| format!("params: {e}"))?;
     Ok(input
         .problems
         .par_iter()
