@@ -1,7 +1,6 @@
-//! A Gazebo world file: parsed with the DynaBARN keyframes when the data are found
-//! (`DYNA_LFLH_SHARED` or `../shared`), else with the seed keyframes; a world that loads is
-//! also planned on (its static global path, bounded by the grid limit) and instantiated
-//! (`calls/sim.rs`).
+//! A Gazebo world file: parsed with the DynaBARN keyframes the program ships
+//! (`lflh_sim::bundle`); a world that loads is also planned on (its static global path,
+//! bounded by the grid limit) and instantiated (`calls/sim.rs`).
 #![no_main]
 
 #[path = "../calls/sim.rs"]
@@ -10,19 +9,10 @@ mod calls;
 
 use lflh_sim::dynabarn::KeyframeLibrary;
 use libfuzzer_sys::fuzz_target;
-use std::path::{Path, PathBuf};
 use std::sync::LazyLock;
 
-static LIBRARY: LazyLock<KeyframeLibrary> = LazyLock::new(|| {
-    let shared = std::env::var_os("DYNA_LFLH_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared"));
-    let file = shared.join("dynabarn/obstacle_keyframes.csv");
-    // Without the data, the seed keyframes (which the seed world uses).
-    let text = std::fs::read_to_string(&file)
-        .unwrap_or_else(|_| include_str!("../corpus/keyframes/small.csv").to_string());
-    KeyframeLibrary::parse(&text, &file).expect("the keyframes load")
-});
+static LIBRARY: LazyLock<KeyframeLibrary> =
+    LazyLock::new(|| lflh_sim::bundle::keyframes().expect("the shipped keyframes load"));
 
 fuzz_target!(|data: &[u8]| {
     let _ = calls::world(data, &LIBRARY);

@@ -11,8 +11,7 @@ use lflh_core::rng::rng_for;
 use lflh_core::{Circle, Lidar, LidarSpec, Pose2, Scene, Twist, Vec2};
 use lflh_planners::straight::StraightPlanner;
 use lflh_planners::{LocalPlanner, Observation};
-use lflh_sim::data::shared_path;
-use lflh_sim::dynabarn::{DynaBarnTask, KeyframeLibrary, load_world};
+use lflh_sim::dynabarn::DynaBarnTask;
 use lflh_sim::{SimConfig, run_episode};
 use rand::RngExt;
 use std::time::Instant;
@@ -132,9 +131,7 @@ fn scans_per_second(lidar: &Lidar, scenes: &[(Pose2, Scene)], culled: bool, reps
 }
 
 fn world_45() -> Result<(lflh_sim::dynabarn::WorldFile, Vec<Vec2>)> {
-    let lib = KeyframeLibrary::load(&shared_path("dynabarn/obstacle_keyframes.csv"))?;
-    let path = shared_path("dynabarn/DynaBARN_worlds_60/world_45.world");
-    let wf = load_world(&path, &lib).with_context(|| "the benchmark needs DynaBARN world 45")?;
+    let wf = lflh_sim::bundle::world(lflh_sim::bundle::WorldSet::A, 45)?;
     let global = wf.global_path(&DynaBarnTask::default(), &Default::default())?;
     Ok((wf, global))
 }

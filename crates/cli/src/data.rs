@@ -4,7 +4,9 @@
 //!   (`lflh_core::explore` documents the process), recorded at 50 Hz;
 //! - `import`: a robot log (ROS 1 bag, ROS 2 MCAP, or CSV) resampled to 50 Hz, refusing gaps,
 //!   unordered stamps, NaN and missing topics unless told otherwise;
-//! - `stats`: a recording's figures next to the LfLH 1 m/s recording's.
+//! - `stats`: a recording's figures next to the LfLH 1 m/s recording's;
+//! - `bundle-dynabarn`: the DynaBARN tables the program ships (`lflh_sim::bundle`), written
+//!   from the Gazebo world files and the keyframe table.
 //!
 //! Every recording is the canonical CSV of `lflh_io::csv`, written atomically.
 
@@ -30,6 +32,22 @@ pub enum DataCommand {
     Import(ImportArgs),
     /// Print a recording's statistics beside the LfLH 1 m/s recording's.
     Stats(StatsArgs),
+    /// Write the DynaBARN tables the program ships (`data/dynabarn/worlds.csv` and
+    /// `keyframes.csv`) from a DynaBARN distribution: its Gazebo world files (sets A and B)
+    /// and its keyframe table.
+    BundleDynabarn(BundleArgs),
+}
+
+/// Arguments of `data bundle-dynabarn`.
+#[derive(Debug, Clone, Args)]
+pub struct BundleArgs {
+    /// The DynaBARN distribution: `obstacle_keyframes.csv`, `DynaBARN_worlds_60/` and
+    /// `all_cylinder_worlds/` [default: ../shared/dynabarn].
+    #[arg(long, value_name = "DIR")]
+    pub from: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "data/dynabarn")]
+    pub out: PathBuf,
 }
 
 /// Arguments of `data generate`.
@@ -113,7 +131,25 @@ pub fn run(cmd: &DataCommand) -> Result<()> {
             print!("{}", stats_table(&a.file, &rec));
             Ok(())
         }
+        DataCommand::BundleDynabarn(a) => bundle(a),
     }
+}
+
+fn bundle(a: &BundleArgs) -> Result<()> {
+    let from = a
+        .from
+        .clone()
+        .unwrap_or_else(|| lflh_sim::data::shared_path("dynabarn"));
+    let (worlds, keyframes) = lflh_sim::bundle::bundle_from(&from)?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("cannot create {}", a.out.display()))?;
+    for (name, text) in [("worlds.csv", &worlds), ("keyframes.csv", &keyframes)] {
+        let p = a.out.join(name);
+        lflh_io::atomic::write_atomic(&p, text.as_bytes())
+            .with_context(|| format!("cannot write {}", p.display()))?;
+        println!("wrote {} ({} bytes)", p.display(), text.len());
+    }
+    Ok(())
 }
 
 fn bar(quiet: bool, what: &str) -> ProgressBar {

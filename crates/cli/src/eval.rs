@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use lflh_core::rng::hash_str;
-use lflh_sim::data::shared_path;
+use lflh_sim::dynabarn::KeyframeLibrary;
 use lflh_sim::episode::EpisodeObserver;
 use lflh_sim::{EpisodeRow, EpisodeSpec, Outcome, Suite, Summary};
 use serde::{Deserialize, Serialize};
@@ -46,18 +46,39 @@ pub enum OnOff {
     Off,
 }
 
+/// A DynaBARN world set shipped with the program.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum WorldSetArg {
+    /// Set A, `DynaBARN_worlds_60`: the 60 worlds of the DynaBARN and Dyna-LfLH papers.
+    A,
+    /// Set B, `all_cylinder_worlds`: 60 denser worlds on the same obstacle plugins.
+    B,
+}
+
+impl From<WorldSetArg> for lflh_sim::bundle::WorldSet {
+    fn from(s: WorldSetArg) -> Self {
+        match s {
+            WorldSetArg::A => lflh_sim::bundle::WorldSet::A,
+            WorldSetArg::B => lflh_sim::bundle::WorldSet::B,
+        }
+    }
+}
+
 /// Arguments of `dyna-lflh eval`.
 #[derive(Debug, Clone, Args)]
 pub struct EvalArgs {
     /// Suite to evaluate on.
     #[arg(long, value_enum, default_value = "dynabarn")]
     pub suite: SuiteArg,
-    /// DynaBARN world file or directory of `.world` files
-    /// [default: ../shared/dynabarn/DynaBARN_worlds_60, set A, the paper's].
+    /// DynaBARN world set shipped with the program: `a` (the 60 worlds of the paper) or `b`
+    /// (`all_cylinder_worlds`, denser) [default: a].
+    #[arg(long, value_enum, value_name = "SET", conflicts_with = "worlds")]
+    pub set: Option<WorldSetArg>,
+    /// DynaBARN world file or directory of Gazebo `.world` files, instead of a shipped set.
     #[arg(long, value_name = "DIR_OR_FILE")]
     pub worlds: Option<PathBuf>,
-    /// Keyframe table of the obstacle plugins
-    /// [default: obstacle_keyframes.csv beside the worlds directory].
+    /// Keyframe table of the obstacle plugins, for --worlds
+    /// [default: obstacle_keyframes.csv beside the worlds directory, else the shipped table].
     #[arg(long, value_name = "FILE")]
     pub keyframes: Option<PathBuf>,
     /// Only these world indices, e.g. `0-19,45` (DynaBARN) or field numbers.
@@ -114,6 +135,7 @@ impl EvalArgs {
     pub fn for_suite(suite: SuiteArg, worlds: Option<PathBuf>, config: Option<PathBuf>) -> Self {
         EvalArgs {
             suite,
+            set: None,
             worlds,
             keyframes: None,
             world_ids: None,
@@ -199,39 +221,35 @@ fn parse_ids(list: &str) -> Result<BTreeSet<i64>> {
     Ok(ids)
 }
 
-/// The keyframe file to use for a worlds path: the one given, else `obstacle_keyframes.csv`
-/// in the directory that holds the worlds directory.
-fn default_keyframes(worlds: &Path) -> PathBuf {
+/// The keyframe file beside a worlds path: `obstacle_keyframes.csv` in the directory that
+/// holds the worlds directory (the layout of the DynaBARN distribution), if there is one.
+fn keyframes_beside(worlds: &Path) -> Option<PathBuf> {
     let base = if worlds.is_dir() {
         worlds.parent()
     } else {
         worlds.parent().and_then(Path::parent)
     };
-    match base.map(|b| b.join("obstacle_keyframes.csv")) {
-        Some(p) if p.is_file() => p,
-        _ => shared_path("dynabarn/obstacle_keyframes.csv"),
-    }
+    base.map(|b| b.join("obstacle_keyframes.csv"))
+        .filter(|p| p.is_file())
 }
 
 /// Builds the suite an `eval` invocation names.
 pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
     Ok(match args.suite {
-        SuiteArg::Dynabarn => {
-            let worlds = args
-                .worlds
-                .clone()
-                .unwrap_or_else(|| shared_path("dynabarn/DynaBARN_worlds_60"));
-            let keyframes = args
-                .keyframes
-                .clone()
-                .unwrap_or_else(|| default_keyframes(&worlds));
-            Suite::dynabarn(
-                &worlds,
-                &keyframes,
+        SuiteArg::Dynabarn => match &args.worlds {
+            None => Suite::dynabarn_bundled(
+                args.set.unwrap_or(WorldSetArg::A).into(),
                 cfg.dynabarn.clone(),
                 &cfg.global_planner,
-            )?
-        }
+            )?,
+            Some(worlds) => {
+                let lib = match args.keyframes.clone().or_else(|| keyframes_beside(worlds)) {
+                    Some(k) => KeyframeLibrary::load(&k)?,
+                    None => lflh_sim::bundle::keyframes()?,
+                };
+                Suite::dynabarn_lib(worlds, &lib, cfg.dynabarn.clone(), &cfg.global_planner)?
+            }
+        },
         SuiteArg::Arena => {
             Suite::arena(cfg.arena.clone(), &cfg.global_planner).map_err(anyhow::Error::msg)?
         }

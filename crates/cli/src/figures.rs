@@ -17,11 +17,29 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
+/// Makes the font the figures name (`sans-serif`: DejaVu Sans, compiled in) known to
+/// plotters' text renderer, once per process. The figures then need no system font and no
+/// fontconfig, and render the same on every machine.
+pub fn register_fonts() -> Result<()> {
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        [FontStyle::Normal, FontStyle::Bold]
+            .into_iter()
+            .zip([dejavu::sans::regular(), dejavu::sans::bold()])
+            .all(|(style, bytes)| {
+                plotters::style::register_font("sans-serif", style, bytes).is_ok()
+            })
+    });
+    anyhow::ensure!(ok, "the compiled-in DejaVu Sans font could not be read");
+    Ok(())
+}
+
 /// Renders `$draw(&root)` to `<stem>.png` and `<stem>.svg`, each written to a temporary name
 /// first and then renamed, so that no half-drawn figure is left behind. (A macro, as the
 /// drawing functions are generic over the backend.)
 macro_rules! render {
     ($stem:expr, $size:expr, $draw:expr) => {{
+        crate::figures::register_fonts()?;
         let stem: &Path = $stem;
         let png = stem.with_extension("png");
         let tmp = stem.with_extension("tmp.png");

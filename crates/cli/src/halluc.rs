@@ -57,8 +57,8 @@ pub struct StatsArgs {
     /// The recording the sets belong to.
     #[arg(long, value_name = "FILE", default_value = "runs/data/recording.csv")]
     pub recording: PathBuf,
-    /// Suites to compare with: `dynabarn` (set A), `dynabarn=DIR` (any worlds, e.g. set B),
-    /// `dynagen` (the validation suite), `arena`, `field`; repeat for several.
+    /// Suites to compare with: `dynabarn` (set A), `dynabarn-b` (set B), `dynabarn=DIR` (any
+    /// Gazebo worlds), `dynagen` (the validation suite), `arena`, `field`; repeat for several.
     #[arg(long = "suite", value_name = "SUITE")]
     pub suites: Vec<String>,
     /// Trials per suite world (phase offsets differ per trial).
@@ -656,15 +656,18 @@ fn stats_cmd(a: &StatsArgs) -> Result<()> {
             None => (name.as_str(), None),
         };
         let suite = match kind {
-            "dynabarn" => SuiteArg::Dynabarn,
+            "dynabarn" | "dynabarn-b" => SuiteArg::Dynabarn,
             "dynagen" => SuiteArg::Dynagen,
             "arena" => SuiteArg::Arena,
             "field" => SuiteArg::Field,
-            _ => bail!("--suite {name}: expected dynabarn, dynabarn=DIR, dynagen, arena or field"),
+            _ => bail!(
+                "--suite {name}: expected dynabarn (set A), dynabarn-b, dynabarn=DIR, dynagen, arena or field"
+            ),
         };
         let args = EvalArgs {
             trials: Some(a.trials),
             fields: 60,
+            set: (kind == "dynabarn-b").then_some(crate::eval::WorldSetArg::B),
             ..EvalArgs::for_suite(suite, worlds.clone(), a.config.clone())
         };
         let s = build_suite(&args, &cfg)?;

@@ -171,6 +171,7 @@ fn eval_args(
 ) -> EvalArgs {
     EvalArgs {
         suite,
+        set: None,
         worlds: None,
         keyframes: None,
         world_ids: if suite == SuiteArg::Dynabarn {
@@ -901,7 +902,7 @@ fn figure4(dir: &Path, rows: &[Row]) -> Result<()> {
             let mut chart = ChartBuilder::on(&root)
                 .caption(
                     "DynaBARN success rate (one seed: 95 % Wilson interval; several: ± 1 sd)",
-                    ("sans-serif", 20),
+                    ("sans-serif", 18),
                 )
                 .margin(15)
                 .x_label_area_size(10)
@@ -918,7 +919,7 @@ fn figure4(dir: &Path, rows: &[Row]) -> Result<()> {
             // Method names above their groups (inside the plot: no axis labels to misplace).
             chart
                 .draw_series(data.iter().enumerate().map(|(i, d)| {
-                    Text::new(d.0.clone(), (i as f64 + 0.08, 1.03), ("sans-serif", 13))
+                    Text::new(d.0.clone(), (i as f64 + 0.08, 1.03), ("sans-serif", 12))
                 }))
                 .map_err(|e| anyhow!("{e:?}"))?;
             for (gi, g) in groups.iter().enumerate() {
@@ -960,7 +961,8 @@ fn figure4(dir: &Path, rows: &[Row]) -> Result<()> {
             root.present().map_err(|e| anyhow!("{e:?}"))?;
         }};
     }
-    let size = ((170 * data.len() as u32).max(600), 480);
+    crate::figures::register_fonts()?;
+    let size = ((200 * data.len() as u32).max(640), 480);
     let tmp = dir.join("figure4.tmp.png");
     draw!(BitMapBackend::new(&tmp, size).into_drawing_area());
     std::fs::rename(&tmp, dir.join("figure4.png"))?;

@@ -1,6 +1,5 @@
 //! The `dyna-lflh` binary as a user runs it.
 
-use lflh_sim::data::shared_path as lflh_shared;
 use std::process::{Command, Output};
 
 fn bin() -> Command {
@@ -130,26 +129,28 @@ fn bad_inputs_give_clear_errors() {
     let e = stderr(&o);
     assert!(e.contains("bad.toml") && e.contains("beems"), "{e}");
 
-    let world = d.path().join("world_7.world");
-    let src =
-        std::fs::read_to_string(lflh_shared("dynabarn/DynaBARN_worlds_60/world_7.world")).unwrap();
-    std::fs::write(&world, &src[..src.len() / 2]).unwrap();
-    let keyframes = lflh_shared("dynabarn/obstacle_keyframes.csv");
-    let o = run(&[
-        "eval",
-        "--worlds",
-        world.to_str().unwrap(),
-        "--keyframes",
-        keyframes.to_str().unwrap(),
-        "--out",
-        d.path().join("y").to_str().unwrap(),
-    ]);
-    assert!(!o.status.success());
-    let e = stderr(&o);
-    assert!(
-        e.contains("world_7.world") && e.contains("truncated"),
-        "{e}"
-    );
+    // A truncated Gazebo file (needs one from the DynaBARN distribution).
+    if let Some(db) = lflh_sim::data::dynabarn_for_tests("bad_inputs (truncated world)") {
+        let world = d.path().join("world_7.world");
+        let src = std::fs::read_to_string(db.join("DynaBARN_worlds_60/world_7.world")).unwrap();
+        std::fs::write(&world, &src[..src.len() / 2]).unwrap();
+        let keyframes = db.join("obstacle_keyframes.csv");
+        let o = run(&[
+            "eval",
+            "--worlds",
+            world.to_str().unwrap(),
+            "--keyframes",
+            keyframes.to_str().unwrap(),
+            "--out",
+            d.path().join("y").to_str().unwrap(),
+        ]);
+        assert!(!o.status.success());
+        let e = stderr(&o);
+        assert!(
+            e.contains("world_7.world") && e.contains("truncated"),
+            "{e}"
+        );
+    }
 
     let o = run(&["eval", "--planner", "teleport"]);
     assert!(!o.status.success());

@@ -9,7 +9,6 @@ use lflh_planners::straight::{StraightConfig, StraightPlanner};
 use lflh_planners::{FnFactory, LocalPlanner};
 use lflh_ros::msgs::{self, describe};
 use lflh_ros::record::McapRecorder;
-use lflh_sim::data::shared_path;
 use lflh_sim::episode::SimConfig;
 use lflh_sim::suite::{EpisodeSpec, Suite};
 use roslibrust::RosMessageType;
@@ -287,9 +286,8 @@ fn episode_logs_read_back_with_the_mcap_python_package() {
     let Some(py) = python_with("mcap, mcap_ros1.decoder") else {
         return;
     };
-    let suite = Suite::dynabarn(
-        &shared_path("dynabarn/DynaBARN_worlds_60/world_3.world"),
-        &shared_path("dynabarn/obstacle_keyframes.csv"),
+    let suite = Suite::dynabarn_worlds(
+        vec![lflh_sim::bundle::world(lflh_sim::bundle::WorldSet::A, 3).unwrap()],
         Default::default(),
         &Default::default(),
     )

@@ -4,15 +4,13 @@ use lflh_planners::straight::{StraightConfig, StraightPlanner};
 use lflh_planners::{FnFactory, LocalPlanner};
 use lflh_ros::msgs;
 use lflh_ros::record::McapRecorder;
-use lflh_sim::data::shared_path;
 use lflh_sim::episode::SimConfig;
 use lflh_sim::suite::{EpisodeSpec, Suite};
 use std::collections::BTreeMap;
 
 fn suite() -> Suite {
-    Suite::dynabarn(
-        &shared_path("dynabarn/DynaBARN_worlds_60/world_10.world"),
-        &shared_path("dynabarn/obstacle_keyframes.csv"),
+    Suite::dynabarn_worlds(
+        vec![lflh_sim::bundle::world(lflh_sim::bundle::WorldSet::A, 10).unwrap()],
         Default::default(),
         &Default::default(),
     )

@@ -25,3 +25,24 @@ pub fn shared_path(rel: impl AsRef<Path>) -> PathBuf {
         None => Path::new("../shared").join(rel),
     }
 }
+
+/// The DynaBARN distribution (`shared/dynabarn`: the Gazebo world files, the keyframe table,
+/// the reference positions), for the tests that check the shipped tables and the Gazebo
+/// reader against it. Without it, prints a notice naming `test` and returns `None` (the test
+/// is skipped: a bare clone runs the suite on the shipped tables alone), unless
+/// `LFLH_REQUIRE_FIXTURE_TOOLS` is set (as CI sets it), which makes its absence a failure.
+pub fn dynabarn_for_tests(test: &str) -> Option<PathBuf> {
+    let dir = shared_dir()
+        .map(|s| s.join("dynabarn"))
+        .filter(|d| d.is_dir());
+    if dir.is_none() {
+        let msg = format!(
+            "{test}: the DynaBARN distribution (../shared/dynabarn or $DYNA_LFLH_SHARED/dynabarn) is not here"
+        );
+        if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
+            panic!("{msg} (LFLH_REQUIRE_FIXTURE_TOOLS is set)");
+        }
+        eprintln!("SKIPPED {msg}");
+    }
+    dir
+}

@@ -184,6 +184,11 @@ impl KeyframeLibrary {
         self.plugins.get(plugin)
     }
 
+    /// Every plugin with its trajectory, in no particular order.
+    pub fn plugins(&self) -> impl Iterator<Item = (&str, &PluginTrajectory)> {
+        self.plugins.iter().map(|(k, v)| (k.as_str(), v))
+    }
+
     /// Number of plugins.
     pub fn len(&self) -> usize {
         self.plugins.len()

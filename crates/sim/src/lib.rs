@@ -2,6 +2,7 @@
 //!
 //! - [`sdf`]: a lenient reader for Gazebo world files (which are not well-formed XML);
 //! - [`dynabarn`]: DynaBARN worlds, their keyframe trajectories, and the benchmark task;
+//! - [`bundle`]: both DynaBARN world sets and the keyframes, compiled into the program;
 //! - [`arena`]: the Roomba arena of the paper's physical test;
 //! - [`random_field`]: seeded random dynamic fields for training;
 //! - [`world`]: a world instance (walls, moving obstacles, task) and exact clearance;
@@ -11,6 +12,7 @@
 //! Planners plug in through `lflh_planners::LocalPlanner` and see only what a robot sees.
 
 pub mod arena;
+pub mod bundle;
 pub mod data;
 pub mod dynabarn;
 pub mod dynagen;

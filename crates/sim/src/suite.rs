@@ -110,12 +110,41 @@ impl Suite {
         task: DynaBarnTask,
         global: &GlobalPlannerConfig,
     ) -> Result<Suite, LoadError> {
-        let lib = KeyframeLibrary::load(keyframes)?;
+        Self::dynabarn_lib(worlds, &KeyframeLibrary::load(keyframes)?, task, global)
+    }
+
+    /// [`Suite::dynabarn`] with the keyframes already read.
+    pub fn dynabarn_lib(
+        worlds: &Path,
+        lib: &KeyframeLibrary,
+        task: DynaBarnTask,
+        global: &GlobalPlannerConfig,
+    ) -> Result<Suite, LoadError> {
         let files = world_files(worlds)?;
         let worlds = files
             .par_iter()
-            .map(|f| load_world(f, &lib))
+            .map(|f| load_world(f, lib))
             .collect::<Result<Vec<_>, _>>()?;
+        Self::dynabarn_worlds(worlds, task, global)
+    }
+
+    /// The DynaBARN suite on the world set shipped with the program
+    /// ([`crate::bundle`]): the same worlds, obstacles and episodes as its Gazebo files.
+    pub fn dynabarn_bundled(
+        set: crate::bundle::WorldSet,
+        task: DynaBarnTask,
+        global: &GlobalPlannerConfig,
+    ) -> Result<Suite, LoadError> {
+        let lib = crate::bundle::keyframes()?;
+        Self::dynabarn_worlds(crate::bundle::worlds(set, &lib)?, task, global)
+    }
+
+    /// The DynaBARN suite on worlds already read.
+    pub fn dynabarn_worlds(
+        worlds: Vec<WorldFile>,
+        task: DynaBarnTask,
+        global: &GlobalPlannerConfig,
+    ) -> Result<Suite, LoadError> {
         let paths = worlds
             .par_iter()
             .map(|w| w.global_path(&task, global))

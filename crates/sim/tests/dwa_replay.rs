@@ -10,8 +10,7 @@
 use lflh_core::{Scan, Twist};
 use lflh_planners::dwa::{DwaConfig, DwaPlanner};
 use lflh_planners::{LocalPlanner, Observation};
-use lflh_sim::data::shared_path;
-use lflh_sim::dynabarn::{DynaBarnTask, KeyframeLibrary, load_world};
+use lflh_sim::dynabarn::DynaBarnTask;
 use lflh_sim::{SimConfig, run_episode};
 use std::path::PathBuf;
 
@@ -42,11 +41,12 @@ const WORLDS: [usize; 12] = [0, 5, 10, 15, 20, 25, 30, 35, 40, 45, 50, 59];
 
 /// One line per control step: `world step v omega`, floats in Rust's exact shortest form.
 fn episodes() -> String {
-    let lib = KeyframeLibrary::load(&shared_path("dynabarn/obstacle_keyframes.csv")).unwrap();
+    let lib = lflh_sim::bundle::keyframes().unwrap();
+    let set = lflh_sim::bundle::worlds(lflh_sim::bundle::WorldSet::A, &lib).unwrap();
     let mut out = String::new();
     for w in WORLDS {
-        let path = shared_path(format!("dynabarn/DynaBARN_worlds_60/world_{w}.world"));
-        let wf = load_world(&path, &lib).unwrap();
+        let wf = &set[w];
+        assert_eq!(wf.index, Some(w));
         let task = DynaBarnTask::default();
         let global = wf.global_path(&task, &Default::default()).unwrap();
         let mut rng = lflh_core::rng::rng_for(w as u64, &[]);

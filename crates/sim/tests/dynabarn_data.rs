@@ -1,23 +1,29 @@
-//! DynaBARN against the reference data in `shared/dynabarn`.
+//! DynaBARN against the reference data in `shared/dynabarn` (the tests that read it are
+//! skipped without it; see `lflh_sim::data::dynabarn_for_tests`), and the Gazebo reader's
+//! errors.
 
 use lflh_core::Vec2;
-use lflh_sim::data::shared_path;
+use lflh_sim::data::dynabarn_for_tests;
 use lflh_sim::dynabarn::{
     DynaBarnTask, KeyframeLibrary, WorldObstacle, load_world, parse_world, world_files,
 };
 use std::collections::HashMap;
 use std::path::Path;
 
+/// The shipped keyframe table (byte-identical to the distribution's; `bundle.rs` checks).
 fn library() -> KeyframeLibrary {
-    KeyframeLibrary::load(&shared_path("dynabarn/obstacle_keyframes.csv")).expect("keyframes load")
+    lflh_sim::bundle::keyframes().expect("keyframes load")
 }
 
 /// Every row of `reference_positions.csv` (46,375 of them) within 1e-6 m.
 #[test]
 fn reference_positions_every_row() {
-    let lib = library();
+    let Some(db) = dynabarn_for_tests("reference_positions_every_row") else {
+        return;
+    };
+    let lib = KeyframeLibrary::load(&db.join("obstacle_keyframes.csv")).expect("keyframes load");
     assert_eq!(lib.len(), 600);
-    let text = std::fs::read_to_string(shared_path("dynabarn/reference_positions.csv")).unwrap();
+    let text = std::fs::read_to_string(db.join("reference_positions.csv")).unwrap();
     let mut rows = 0;
     let mut worst = 0.0f64;
     for (i, line) in text.lines().enumerate().skip(1) {
@@ -47,8 +53,11 @@ fn reference_positions_every_row() {
 /// All 120 world files load, with the obstacle lists of `world_obstacles.csv`.
 #[test]
 fn both_world_sets_match_the_obstacle_table() {
+    let Some(db) = dynabarn_for_tests("both_world_sets_match_the_obstacle_table") else {
+        return;
+    };
     let lib = library();
-    let table = std::fs::read_to_string(shared_path("dynabarn/world_obstacles.csv")).unwrap();
+    let table = std::fs::read_to_string(db.join("world_obstacles.csv")).unwrap();
     let mut expected: HashMap<(String, usize), Vec<String>> = HashMap::new();
     for line in table.lines().skip(1) {
         let f: Vec<&str> = line.split(',').collect();
@@ -58,7 +67,7 @@ fn both_world_sets_match_the_obstacle_table() {
             .push(f[3].to_string());
     }
     for set in ["DynaBARN_worlds_60", "all_cylinder_worlds"] {
-        let files = world_files(&shared_path(format!("dynabarn/{set}"))).unwrap();
+        let files = world_files(&db.join(set)).unwrap();
         assert_eq!(files.len(), 60);
         for (i, f) in files.iter().enumerate() {
             let w = load_world(f, &lib).unwrap_or_else(|e| panic!("{e}"));
@@ -94,14 +103,19 @@ fn both_world_sets_match_the_obstacle_table() {
     }
 }
 
-fn world_0_text() -> String {
-    std::fs::read_to_string(shared_path("dynabarn/DynaBARN_worlds_60/world_0.world")).unwrap()
+/// The Gazebo text of set A's world 0, the base of the reader's error tests.
+fn world_0_text(test: &str) -> Option<String> {
+    let db = dynabarn_for_tests(test)?;
+    Some(std::fs::read_to_string(db.join("DynaBARN_worlds_60/world_0.world")).unwrap())
 }
 
 #[test]
 fn unknown_plugin_is_an_error_naming_it() {
     let lib = library();
-    let text = world_0_text().replace("easylibobs_42.so", "nosuchlibobs_7.so");
+    let Some(text) = world_0_text("unknown_plugin_is_an_error_naming_it") else {
+        return;
+    };
+    let text = text.replace("easylibobs_42.so", "nosuchlibobs_7.so");
     let e = parse_world(Path::new("bad.world"), &text, &lib).unwrap_err();
     let msg = e.to_string();
     assert!(msg.starts_with("bad.world:"), "{msg}");
@@ -114,7 +128,9 @@ fn unknown_plugin_is_an_error_naming_it() {
 #[test]
 fn truncated_file_is_an_error() {
     let lib = library();
-    let text = world_0_text();
+    let Some(text) = world_0_text("truncated_file_is_an_error") else {
+        return;
+    };
     for cut in [text.len() / 3, text.len() / 2, text.len() - 20] {
         let e = parse_world(Path::new("cut.world"), &text[..cut], &lib).unwrap_err();
         assert!(e.to_string().contains("truncated"), "cut at {cut}: {e}");
@@ -124,7 +140,9 @@ fn truncated_file_is_an_error() {
 #[test]
 fn world_without_obstacles_is_an_error() {
     let lib = library();
-    let text = world_0_text();
+    let Some(text) = world_0_text("world_without_obstacles_is_an_error") else {
+        return;
+    };
     // Keep everything but the obstacle models (from the first model up to the walls).
     let a = text.find("<model name='easylibobs_131'>").unwrap();
     let b = text.find("<model name=\"back_wall\">").unwrap();
@@ -136,7 +154,10 @@ fn world_without_obstacles_is_an_error() {
 #[test]
 fn unsupported_include_is_an_error() {
     let lib = library();
-    let text = world_0_text().replace("model://sun", "model://warehouse");
+    let Some(text) = world_0_text("unsupported_include_is_an_error") else {
+        return;
+    };
+    let text = text.replace("model://sun", "model://warehouse");
     let e = parse_world(Path::new("inc.world"), &text, &lib).unwrap_err();
     assert!(e.to_string().contains("model://warehouse"), "{e}");
 }
@@ -144,11 +165,10 @@ fn unsupported_include_is_an_error() {
 #[test]
 fn trials_draw_offsets_in_range_and_start_clear() {
     let lib = library();
-    let w = load_world(
-        &shared_path("dynabarn/DynaBARN_worlds_60/world_45.world"),
-        &lib,
-    )
-    .unwrap();
+    let w = lflh_sim::bundle::worlds(lflh_sim::bundle::WorldSet::A, &lib)
+        .unwrap()
+        .swap_remove(45);
+    assert_eq!(w.index, Some(45));
     let task = DynaBarnTask::default();
     let path = w.global_path(&task, &Default::default()).unwrap();
     // The static map is empty between the walls: the global path is the straight line.
@@ -170,7 +190,9 @@ fn trials_draw_offsets_in_range_and_start_clear() {
 #[test]
 fn hostile_worlds_and_keyframes_are_errors_not_crashes() {
     let lib = library();
-    let text = world_0_text();
+    let Some(text) = world_0_text("hostile_worlds_and_keyframes_are_errors_not_crashes") else {
+        return;
+    };
     let wall = "<pose frame=>-10 0 .5 0 0 0</pose>";
     assert!(text.contains(wall));
     for (bad, key) in [
@@ -213,7 +235,7 @@ fn hostile_worlds_and_keyframes_are_errors_not_crashes() {
     assert!(e.to_string().contains("nested deeper"), "{e}");
 
     // Keyframes far outside any world.
-    let kf = std::fs::read_to_string(shared_path("dynabarn/obstacle_keyframes.csv")).unwrap();
+    let kf = lflh_sim::bundle::KEYFRAMES_CSV;
     let mut lines: Vec<String> = kf.lines().map(str::to_string).collect();
     let mut f: Vec<String> = lines[1].split(',').map(str::to_string).collect();
     f[5] = "1e300".into();

@@ -6,7 +6,6 @@ use lflh_core::{Aabb, Pose2, Scan, Twist, Vec2};
 use lflh_planners::straight::StraightPlanner;
 use lflh_planners::{FnFactory, LocalPlanner, Observation};
 use lflh_sim::arena::ArenaConfig;
-use lflh_sim::data::shared_path;
 use lflh_sim::dynabarn::DynaBarnTask;
 use lflh_sim::world::straight_path;
 use lflh_sim::{Contact, Outcome, SimConfig, Suite, Task, World, run_episode};
@@ -182,9 +181,8 @@ fn lidar_runs_at_50_hz_and_sees_obstacles() {
 
 #[test]
 fn episodes_are_determined_by_suite_world_trial_and_seed() {
-    let suite = Suite::dynabarn(
-        &shared_path("dynabarn/DynaBARN_worlds_60"),
-        &shared_path("dynabarn/obstacle_keyframes.csv"),
+    let suite = Suite::dynabarn_bundled(
+        lflh_sim::bundle::WorldSet::A,
         DynaBarnTask::default(),
         &Default::default(),
     )
