@@ -12,6 +12,7 @@ mod output;
 mod planner_cmd;
 mod planners;
 mod reproduce;
+#[cfg(feature = "ros")]
 mod ros;
 
 use anyhow::Result;
@@ -63,7 +64,9 @@ enum Command {
         #[command(subcommand)]
         action: halluc::HallucCommand,
     },
-    /// ROS 1: run a planner as a local-planner node, or the simulator over ROS.
+    /// ROS 1: run a planner as a local-planner node, or the simulator over ROS (in builds
+    /// with the `ros` feature: `cargo build --release --features ros`).
+    #[cfg(feature = "ros")]
     Ros {
         #[command(subcommand)]
         action: ros::RosCommand,
@@ -108,6 +111,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Merge(a) => eval::merge(&a).map(|_| ()),
         Command::Demo(a) => reproduce::demo(&a),
         Command::Reproduce(a) => reproduce::reproduce(&a),
+        #[cfg(feature = "ros")]
         Command::Ros { action } => ros::run(&action),
     }
 }

@@ -567,13 +567,10 @@ fn history_csv(t: &PlannerTrainer) -> String {
     s
 }
 
-/// A factory for a trained planner: `method:DIR` where DIR is a training directory (its
-/// `best/` checkpoint is used) or a checkpoint directory.
 pub fn learned_factory(method: &str, dir: &Path, cfg: &DeployConfig) -> Result<LearnedFactory> {
-    let method = match method {
-        "lflh" => Method::Lflh,
-        "bc" => Method::Bc,
-        _ => Method::DynaLflh,
+    let p = lflh_config::PlannersConfig {
+        learned: cfg.clone(),
+        ..Default::default()
     };
-    Ok(LearnedFactory::from_dir(method, dir, cfg)?)
+    Ok(lflh_config::planners::learned(method, dir, &p)?)
 }

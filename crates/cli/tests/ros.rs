@@ -3,6 +3,7 @@
 //!
 //! Skipped (loudly) where `roscore` is not installed, unless `LFLH_REQUIRE_FIXTURE_TOOLS` is
 //! set (as `.ci/run` does), which makes its absence a failure.
+#![cfg(feature = "ros")]
 
 mod common;
 use common::*;

@@ -7,6 +7,8 @@
 //! starts on a value that cannot work. A library user builds the same [`Config`] from text and
 //! hands its sections to the constructors (which check them again).
 
+pub mod planners;
+
 use lflh_core::explore::ExploreConfig;
 use lflh_core::robot::RobotConfig;
 use lflh_io::ImportConfig;

@@ -4,12 +4,16 @@
 //!   definitions);
 //! - [`convert`]: messages to and from the planners' types (scan resampling, REP 117);
 //! - [`node`]: the local-planner node (`dyna-lflh ros run`), its logic testable without ROS;
-//! - [`bridge`]: the simulator over ROS (`dyna-lflh ros sim`), lock-stepped or real time;
+//! - `bridge`: the simulator over ROS (`dyna-lflh ros sim`), lock-stepped or real time;
 //! - [`record`]: one MCAP log per episode that Foxglove opens without plug-ins.
 //!
 //! ROS 1 communication goes through `roslibrust`'s native ROS 1 backend (XML-RPC to the
 //! master, TCPROS between nodes); nothing of a ROS installation is needed to build or run.
+//! It comes with the `network` feature (the bridge and [`node::run_node`]), which links
+//! OpenSSL through the backend's HTTP client; without it the messages, conversions, the
+//! node's logic and the MCAP logs build with nothing outside Rust.
 
+#[cfg(feature = "network")]
 pub mod bridge;
 pub mod convert;
 pub mod msgs;

@@ -473,6 +473,7 @@ impl Default for NodeTopics {
 
 /// Runs the node on the master at `master_uri` until `shutdown` resolves or an internal error
 /// occurs; the robot is stopped either way. Returns the latency figures.
+#[cfg(feature = "network")]
 pub async fn run_node(
     master_uri: &str,
     node_name: &str,

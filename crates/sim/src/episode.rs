@@ -150,96 +150,213 @@ pub trait EpisodeObserver {
     }
 }
 
+/// One episode, stepped from outside: the loop of [`run_episode`] with the planner taken out,
+/// for drivers that are not a [`LocalPlanner`] (a Python policy, a ROS node). Physics,
+/// scans, noise and the end checks are exactly [`run_episode`]'s, which runs on it.
+pub struct Episode {
+    world: World,
+    cfg: SimConfig,
+    lidar: Lidar,
+    scene: Scene,
+    scan: Scan,
+    robot: RobotState,
+    cmd: Twist,
+    control_every: u64,
+    scan_every: u64,
+    max_steps: u64,
+    /// The next physics step to run.
+    n: u64,
+    /// Whether step `n`'s scan has been taken and its command given.
+    scanned: bool,
+    commanded: bool,
+    res: EpisodeResult,
+    done: bool,
+}
+
+impl Episode {
+    /// An episode in `world` (consumed: the obstacles move) under `cfg`. When the robot
+    /// starts in contact, the episode has already ended in a collision.
+    pub fn new(world: World, cfg: &SimConfig) -> Result<Self, String> {
+        let (control_every, scan_every) = cfg.step_ratios()?;
+        let robot = RobotState::at_rest(world.task.start);
+        let max_steps = (world.task.time_limit / cfg.dt).round() as u64;
+        let c0 = world.clearance(&cfg.robot.footprint(robot.pose));
+        let mut ep = Episode {
+            lidar: Lidar::new(cfg.lidar.clone()),
+            scene: Scene::default(),
+            scan: Scan::empty(&cfg.lidar),
+            robot,
+            cmd: Twist::ZERO,
+            control_every,
+            scan_every,
+            max_steps,
+            n: 0,
+            scanned: false,
+            commanded: false,
+            res: EpisodeResult {
+                outcome: Outcome::Timeout,
+                time: 0.0,
+                path_length: 0.0,
+                min_clearance: c0,
+                invalid_commands: 0,
+                contact: None,
+                planner_calls: 0,
+                planner_seconds: 0.0,
+            },
+            done: false,
+            cfg: cfg.clone(),
+            world,
+        };
+        if c0 <= 0.0 {
+            ep.res.outcome = Outcome::Collision;
+            ep.res.contact = Some(ep.world.contact(&ep.cfg.robot.footprint(ep.robot.pose)));
+            ep.done = true;
+        }
+        Ok(ep)
+    }
+
+    /// Runs the simulation up to the next step at which a command is due, taking every scan
+    /// that falls due on the way (with LiDAR noise from `rng`; each is handed to
+    /// `on_scan`, as a subscriber callback would get it, and to the observer). Returns
+    /// `true` when a command is due ([`Episode::observation`] is then what the robot sees,
+    /// and [`Episode::command`] gives the command), `false` when the episode has ended
+    /// ([`Episode::result`]).
+    pub fn advance(
+        &mut self,
+        rng: &mut Rng,
+        mut observer: Option<&mut dyn EpisodeObserver>,
+        on_scan: &mut dyn FnMut(&Scan),
+    ) -> bool {
+        let cfg = &self.cfg;
+        while !self.done {
+            if self.n >= self.max_steps {
+                self.res.outcome = Outcome::Timeout;
+                self.done = true;
+                break;
+            }
+            let t = self.n as f64 * cfg.dt;
+            if !self.scanned && self.n.is_multiple_of(self.scan_every) {
+                self.world.fill_scene(&mut self.scene);
+                let sensor = cfg.lidar.sensor_pose(&self.robot.pose);
+                self.lidar.cast(&sensor, &self.scene, &mut self.scan.ranges);
+                self.lidar.add_noise(&mut self.scan.ranges, rng);
+                self.scan.stamp = t;
+                if let Some(o) = observer.as_deref_mut() {
+                    o.on_scan(&self.scan, &self.robot);
+                }
+                on_scan(&self.scan);
+            }
+            self.scanned = true;
+            if !self.commanded && self.n.is_multiple_of(self.control_every) {
+                return true;
+            }
+            let before = self.robot.pose.position();
+            self.robot.step(&cfg.robot, self.cmd, cfg.dt);
+            self.world.field.step(cfg.dt);
+            self.res.path_length += self.robot.pose.position().dist(before);
+            self.n += 1;
+            (self.scanned, self.commanded) = (false, false);
+            self.res.time = self.n as f64 * cfg.dt;
+            if let Some(o) = observer.as_deref_mut() {
+                o.on_step(self.res.time, &self.robot, &self.world, self.cmd);
+            }
+            let c = self.world.clearance(&cfg.robot.footprint(self.robot.pose));
+            self.res.min_clearance = self.res.min_clearance.min(c);
+            if c <= 0.0 {
+                self.res.outcome = Outcome::Collision;
+                self.res.contact = Some(self.world.contact(&cfg.robot.footprint(self.robot.pose)));
+                self.done = true;
+            } else if self.robot.pose.position().dist(self.world.task.goal)
+                <= self.world.task.goal_radius
+            {
+                self.res.outcome = Outcome::Success;
+                self.done = true;
+            }
+        }
+        false
+    }
+
+    /// What the robot sees now: the latest scan, its odometry, the global path and goal.
+    pub fn observation(&self) -> Observation<'_> {
+        Observation {
+            time: self.n as f64 * self.cfg.dt,
+            scan: &self.scan,
+            odom: Odometry {
+                pose: self.robot.pose,
+                twist: self.robot.twist,
+            },
+            global_path: &self.world.task.global_path,
+            goal: self.world.task.goal,
+        }
+    }
+
+    /// The command for the step [`Episode::advance`] stopped at; it stays in force until
+    /// the next. A NaN or infinite command is replaced by a stop and counted.
+    pub fn command(&mut self, c: Twist) {
+        self.res.planner_calls += 1;
+        self.cmd = if c.is_finite() {
+            c
+        } else {
+            self.res.invalid_commands += 1;
+            Twist::ZERO
+        };
+        self.commanded = true;
+    }
+
+    /// Whether the episode has ended.
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// The figures so far (final once [`Episode::is_done`]).
+    pub fn result(&self) -> &EpisodeResult {
+        &self.res
+    }
+
+    /// The robot's state.
+    pub fn robot(&self) -> &RobotState {
+        &self.robot
+    }
+
+    /// The world as it is now (obstacles where they are).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// Simulated time (s).
+    pub fn time(&self) -> f64 {
+        self.n as f64 * self.cfg.dt
+    }
+
+    /// The command in force.
+    pub fn current_command(&self) -> Twist {
+        self.cmd
+    }
+}
+
 /// Runs one episode of `planner` in `world` (consumed: the obstacles move), drawing LiDAR
 /// noise from `rng`.
 pub fn run_episode(
-    mut world: World,
+    world: World,
     planner: &mut dyn LocalPlanner,
     cfg: &SimConfig,
     rng: &mut Rng,
     mut observer: Option<&mut dyn EpisodeObserver>,
 ) -> Result<EpisodeResult, String> {
-    let (control_every, scan_every) = cfg.step_ratios()?;
-    let lidar = Lidar::new(cfg.lidar.clone());
-    let mut scene = Scene::default();
-    let mut scan = Scan::empty(&cfg.lidar);
-    let mut robot = RobotState::at_rest(world.task.start);
-    let mut cmd = Twist::ZERO;
     planner.reset();
-
-    let mut res = EpisodeResult {
-        outcome: Outcome::Timeout,
-        time: 0.0,
-        path_length: 0.0,
-        min_clearance: f64::INFINITY,
-        invalid_commands: 0,
-        contact: None,
-        planner_calls: 0,
-        planner_seconds: 0.0,
-    };
-    let max_steps = (world.task.time_limit / cfg.dt).round() as u64;
-    let c0 = world.clearance(&cfg.robot.footprint(robot.pose));
-    res.min_clearance = c0;
-    if c0 <= 0.0 {
-        res.outcome = Outcome::Collision;
-        res.contact = Some(world.contact(&cfg.robot.footprint(robot.pose)));
-        return Ok(res);
+    let mut ep = Episode::new(world, cfg)?;
+    loop {
+        // (Re-borrowed each time round: `advance` holds it only for the call.)
+        let obs = observer
+            .as_deref_mut()
+            .map(|o| o as &mut dyn EpisodeObserver);
+        if !ep.advance(rng, obs, &mut |s| planner.on_scan(s)) {
+            break;
+        }
+        let started = Instant::now();
+        let c = planner.plan(&ep.observation());
+        ep.res.planner_seconds += started.elapsed().as_secs_f64();
+        ep.command(c);
     }
-    for n in 0..max_steps {
-        let t = n as f64 * cfg.dt;
-        if n % scan_every == 0 {
-            world.fill_scene(&mut scene);
-            let sensor = cfg.lidar.sensor_pose(&robot.pose);
-            lidar.cast(&sensor, &scene, &mut scan.ranges);
-            lidar.add_noise(&mut scan.ranges, rng);
-            scan.stamp = t;
-            if let Some(o) = observer.as_deref_mut() {
-                o.on_scan(&scan, &robot);
-            }
-            planner.on_scan(&scan);
-        }
-        if n % control_every == 0 {
-            let obs = Observation {
-                time: t,
-                scan: &scan,
-                odom: Odometry {
-                    pose: robot.pose,
-                    twist: robot.twist,
-                },
-                global_path: &world.task.global_path,
-                goal: world.task.goal,
-            };
-            let started = Instant::now();
-            let c = planner.plan(&obs);
-            res.planner_seconds += started.elapsed().as_secs_f64();
-            res.planner_calls += 1;
-            cmd = if c.is_finite() {
-                c
-            } else {
-                res.invalid_commands += 1;
-                Twist::ZERO
-            };
-        }
-        let before = robot.pose.position();
-        robot.step(&cfg.robot, cmd, cfg.dt);
-        world.field.step(cfg.dt);
-        res.path_length += robot.pose.position().dist(before);
-        res.time = (n + 1) as f64 * cfg.dt;
-        if let Some(o) = observer.as_deref_mut() {
-            o.on_step(res.time, &robot, &world, cmd);
-        }
-        let c = world.clearance(&cfg.robot.footprint(robot.pose));
-        res.min_clearance = res.min_clearance.min(c);
-        if c <= 0.0 {
-            res.outcome = Outcome::Collision;
-            res.contact = Some(world.contact(&cfg.robot.footprint(robot.pose)));
-            return Ok(res);
-        }
-        if robot.pose.position().dist(world.task.goal) <= world.task.goal_radius {
-            res.outcome = Outcome::Success;
-            return Ok(res);
-        }
-    }
-    res.outcome = Outcome::Timeout;
-    Ok(res)
+    Ok(ep.res)
 }

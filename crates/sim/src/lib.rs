@@ -23,7 +23,7 @@ pub mod sdf;
 pub mod suite;
 pub mod world;
 
-pub use episode::{Contact, EpisodeResult, Outcome, SimConfig, run_episode};
+pub use episode::{Contact, Episode, EpisodeResult, Outcome, SimConfig, run_episode};
 pub use error::LoadError;
 pub use suite::{EpisodeRow, EpisodeSpec, Rates, Suite, Summary};
 pub use world::{Task, Tier, World};

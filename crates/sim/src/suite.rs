@@ -7,7 +7,9 @@
 
 use crate::arena::ArenaConfig;
 use crate::dynabarn::{DynaBarnTask, KeyframeLibrary, WorldFile, load_world, world_files};
-use crate::episode::{Contact, EpisodeObserver, EpisodeResult, Outcome, SimConfig, run_episode};
+use crate::episode::{
+    Contact, Episode, EpisodeObserver, EpisodeResult, Outcome, SimConfig, run_episode,
+};
 use crate::error::LoadError;
 use crate::random_field::RandomFieldConfig;
 use crate::world::{Tier, World};
@@ -57,6 +59,33 @@ pub struct Suite {
     pub name: String,
     /// Worlds and task.
     pub source: SuiteSource,
+}
+
+/// An episode of a suite stepped from outside ([`Suite::episode`]).
+pub struct SuiteEpisode {
+    /// The episode.
+    pub episode: Episode,
+    /// Its LiDAR noise (pass to [`Episode::advance`]).
+    pub rng: lflh_core::rng::Rng,
+    /// What the privileged expert sees of this episode's world (its future included).
+    pub oracle: lflh_planners::expert::Oracle,
+    row: EpisodeRow,
+}
+
+impl SuiteEpisode {
+    /// The `episodes.csv` row of the episode as it stands (final once it has ended).
+    pub fn row(&self) -> EpisodeRow {
+        let r = self.episode.result();
+        EpisodeRow {
+            outcome: r.outcome,
+            time_s: r.time,
+            path_length_m: r.path_length,
+            min_clearance_m: r.min_clearance,
+            invalid_commands: r.invalid_commands,
+            contact: r.contact,
+            ..self.row.clone()
+        }
+    }
 }
 
 /// One episode to run: which world of the suite, which trial.
@@ -353,6 +382,41 @@ impl Suite {
             o.finish(&row, &r)?;
         }
         Ok((row, r))
+    }
+
+    /// Episode `spec` of the suite, to be stepped from outside ([`Episode`]): the world,
+    /// LiDAR noise and outcome record of [`Suite::run_one`] for a driver that is not a
+    /// [`LocalPlanner`] (a Python policy, say). A planner driven through it takes the same
+    /// decisions, and the episode ends the same, as under [`Suite::run_one`].
+    pub fn episode(
+        &self,
+        spec: EpisodeSpec,
+        seed: u64,
+        sim: &SimConfig,
+    ) -> Result<SuiteEpisode, String> {
+        let (world, t0, tier) = self.build(spec, seed)?;
+        let oracle = oracle_of(&world, sim);
+        let row = EpisodeRow {
+            suite: self.name.clone(),
+            world: world.name.clone(),
+            world_index: self.world_index(spec.world),
+            tier,
+            trial: spec.trial,
+            obstacles: world.field.len(),
+            outcome: Outcome::Timeout,
+            time_s: 0.0,
+            path_length_m: 0.0,
+            min_clearance_m: 0.0,
+            invalid_commands: 0,
+            phase_offset_s: t0,
+            contact: None,
+        };
+        Ok(SuiteEpisode {
+            episode: Episode::new(world, sim)?,
+            rng: rng_for(self.episode_seed(spec, seed), &[2]),
+            oracle,
+            row,
+        })
     }
 
     /// Runs `specs` in parallel on the current rayon pool, calling `done` as each finishes

@@ -226,3 +226,40 @@ fn arena_trials_run_and_differ() {
         "all trials identical: {times:?}"
     );
 }
+
+/// A suite episode stepped from outside (as the Python environments drive it) takes the same
+/// course as `Suite::run_one`: the same row, to the bit.
+#[test]
+fn a_suite_episode_stepped_from_outside_is_run_one() {
+    use lflh_planners::dwa::{DwaConfig, DwaPlanner};
+    let suite = Suite::dynabarn_bundled(
+        lflh_sim::bundle::WorldSet::A,
+        DynaBarnTask::default(),
+        &Default::default(),
+    )
+    .unwrap();
+    let sim = SimConfig::default();
+    let f = FnFactory::new("dwa", || {
+        Box::new(DwaPlanner::new(DwaConfig::default())) as Box<dyn LocalPlanner>
+    });
+    for spec in [
+        lflh_sim::EpisodeSpec { world: 7, trial: 1 },
+        lflh_sim::EpisodeSpec {
+            world: 45,
+            trial: 0,
+        },
+    ] {
+        let (row, _) = suite.run_one(spec, &f, &sim, 3).unwrap();
+        let mut ep = suite.episode(spec, 3, &sim).unwrap();
+        let mut p = DwaPlanner::new(DwaConfig::default());
+        p.reset();
+        let mut calls = 0;
+        while ep.episode.advance(&mut ep.rng, None, &mut |s| p.on_scan(s)) {
+            let c = p.plan(&ep.episode.observation());
+            ep.episode.command(c);
+            calls += 1;
+        }
+        assert!(ep.episode.is_done() && calls > 10);
+        assert_eq!(ep.row(), row);
+    }
+}

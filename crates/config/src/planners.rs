@@ -1,0 +1,118 @@
+//! Planners by name, as `dyna-lflh eval --planner` and the Python package take them:
+//! `straight`, `dwa`, `log-mppi`, `mppi`, `expert`, and trained ones as `METHOD:DIR`.
+
+use crate::PlannersConfig;
+use lflh_learn::planner::deploy::LearnedFactory;
+use lflh_learn::planner::net::Method;
+use lflh_planners::dwa::DwaPlanner;
+use lflh_planners::expert::{ExpertConfig, Oracle, PrivilegedExpert};
+use lflh_planners::mppi::MppiPlanner;
+use lflh_planners::straight::StraightPlanner;
+use lflh_planners::{FnFactory, LocalPlanner, PlannerFactory};
+
+/// The planner names `--planner` accepts, with what they are.
+pub const PLANNERS: &[(&str, &str)] = &[
+    (
+        "straight",
+        "steers at the local goal, avoids nothing (reference lower bound)",
+    ),
+    (
+        "dwa",
+        "ROS TrajectoryPlannerROS with dwa: true, on a LiDAR costmap",
+    ),
+    (
+        "log-mppi",
+        "Log-MPPI (normal–log-normal sampling), 2496 × 300 rollouts",
+    ),
+    ("mppi", "plain MPPI (Gaussian sampling), same costs"),
+    (
+        "dyna-lflh:DIR",
+        "a trained Dyna-LfLH planner (`planner train` output directory)",
+    ),
+    ("lflh:DIR", "a trained LfLH planner"),
+    (
+        "expert",
+        "the privileged expert of behaviour cloning (sees the obstacles' future; a ceiling)",
+    ),
+    ("bc:DIR", "a behaviour-cloned planner"),
+];
+
+/// Why a planner name does not give a planner.
+#[derive(Debug, thiserror::Error)]
+pub enum PlannerError {
+    /// Not a name of [`PLANNERS`].
+    #[error("unknown planner `{0}`; available: {1}")]
+    Unknown(String, String),
+    /// `KIND:DIR` with a kind that is not a learned method.
+    #[error("unknown learned planner kind `{0}`; use dyna-lflh:DIR, lflh:DIR or bc:DIR")]
+    UnknownKind(String),
+    /// The trained planner's directory does not load.
+    #[error(transparent)]
+    Load(#[from] lflh_learn::planner::train::CheckpointError),
+}
+
+/// A factory for the planner called `name`, configured from `p`.
+pub fn factory(name: &str, p: &PlannersConfig) -> Result<Box<dyn PlannerFactory>, PlannerError> {
+    Ok(match name {
+        "straight" => {
+            let c = p.straight.clone();
+            Box::new(FnFactory::new(name, move || {
+                Box::new(StraightPlanner::new(c.clone())) as Box<dyn LocalPlanner>
+            }))
+        }
+        "dwa" => {
+            let c = p.dwa.clone();
+            Box::new(FnFactory::new(name, move || {
+                Box::new(DwaPlanner::new(c.clone())) as Box<dyn LocalPlanner>
+            }))
+        }
+        "log-mppi" | "mppi" => {
+            let c = p.mppi.clone();
+            let log = name == "log-mppi";
+            Box::new(FnFactory::new(name, move || {
+                Box::new(MppiPlanner::new(c.clone(), log)) as Box<dyn LocalPlanner>
+            }))
+        }
+        "expert" => Box::new(ExpertFactory(p.expert.clone())),
+        other if other.contains(':') => {
+            let (method, dir) = other.split_once(':').expect("has a colon");
+            Box::new(learned(method, std::path::Path::new(dir), p)?)
+        }
+        other => {
+            let names: Vec<&str> = PLANNERS.iter().map(|p| p.0).collect();
+            return Err(PlannerError::Unknown(other.into(), names.join(", ")));
+        }
+    })
+}
+
+/// The trained planner of kind `method` (`dyna-lflh`, `lflh` or `bc`) in `dir` (a
+/// `planner train` output directory or one of its checkpoints).
+pub fn learned(
+    method: &str,
+    dir: &std::path::Path,
+    p: &PlannersConfig,
+) -> Result<LearnedFactory, PlannerError> {
+    let method = match method {
+        "dyna-lflh" => Method::DynaLflh,
+        "lflh" => Method::Lflh,
+        "bc" => Method::Bc,
+        other => return Err(PlannerError::UnknownKind(other.into())),
+    };
+    Ok(LearnedFactory::from_dir(method, dir, &p.learned)?)
+}
+
+/// Makes privileged experts: with the harness's oracle they see the future; without one they
+/// stand still.
+pub struct ExpertFactory(pub ExpertConfig);
+
+impl PlannerFactory for ExpertFactory {
+    fn name(&self) -> String {
+        "expert".into()
+    }
+    fn make(&self) -> Box<dyn LocalPlanner> {
+        Box::new(PrivilegedExpert::new(self.0.clone(), None))
+    }
+    fn make_privileged(&self, oracle: Oracle) -> Box<dyn LocalPlanner> {
+        Box::new(PrivilegedExpert::new(self.0.clone(), Some(oracle)))
+    }
+}
