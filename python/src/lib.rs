@@ -1,0 +1,515 @@
+//! `dyna_lflh._core`: the Rust side of the Python package. The Python modules
+//! (`dyna_lflh/__init__.py`, `envs.py`) build the gymnasium environments on these classes.
+//!
+//! - [`Sim`]: one suite (DynaBARN set A or B, the arena, random fields, the validation
+//!   worlds) and the episode being stepped on it, through `lflh_sim::suite::Suite::episode`,
+//!   so an episode driven from Python is the episode `dyna-lflh eval` runs;
+//! - [`Planner`]: any planner `dyna-lflh eval --planner` takes, driving a [`Sim`];
+//! - [`BatchSim`]: N simulations stepped in parallel, scans written into one array;
+//! - `decode`: the hallucination decoder's JSON interface (`dyna-lflh hallucinate decode`);
+//! - `summarize`: the outcome statistics of `episodes.csv` rows, with Wilson intervals.
+//!
+//! Every failure is a Python exception carrying the Rust message; nothing here panics on
+//! input from Python.
+
+use lflh_config::Config;
+use lflh_core::{Scan, Twist, Vec2};
+use lflh_planners::path::local_goal;
+use lflh_planners::{LocalPlanner, PlannerFactory};
+use lflh_sim::SimConfig;
+use lflh_sim::suite::{EpisodeRow, EpisodeSpec, Suite, SuiteEpisode, Summary};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use rayon::prelude::*;
+
+/// At most this many scans wait for a [`Planner`] between two of its calls (a planner keeps
+/// a history of a few; a policy that never asks one must not grow memory).
+const MAX_PENDING: usize = 32;
+
+fn value_err(e: impl std::fmt::Display) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn config(text: Option<&str>) -> PyResult<Config> {
+    match text {
+        None => Ok(Config::default()),
+        Some(t) => Config::parse(t).map_err(value_err),
+    }
+}
+
+fn build_suite(kind: &str, set: &str, fields: usize, cfg: &Config) -> PyResult<Suite> {
+    let global = &cfg.global_planner;
+    match kind {
+        "dynabarn" => {
+            let set = match set.to_ascii_lowercase().as_str() {
+                "a" => lflh_sim::bundle::WorldSet::A,
+                "b" => lflh_sim::bundle::WorldSet::B,
+                other => {
+                    return Err(value_err(format!(
+                        "unknown DynaBARN set `{other}` (a or b)"
+                    )));
+                }
+            };
+            Suite::dynabarn_bundled(set, cfg.dynabarn.clone(), global).map_err(value_err)
+        }
+        "arena" => Suite::arena(cfg.arena.clone(), global).map_err(value_err),
+        "field" => {
+            if !(1..=100_000).contains(&fields) {
+                return Err(value_err(format!(
+                    "fields must be 1 … 100000 (got {fields})"
+                )));
+            }
+            Ok(Suite::random_fields(cfg.field.clone(), fields, global))
+        }
+        "dynagen" => {
+            Suite::dynagen(&cfg.dynagen, cfg.dynabarn.clone(), global).map_err(value_err)
+        }
+        other => Err(value_err(format!(
+            "unknown suite `{other}` (dynabarn, arena, field or dynagen)"
+        ))),
+    }
+}
+
+/// One suite and the episode being stepped on it.
+#[pyclass(module = "dyna_lflh._core", unsendable)]
+pub struct Sim {
+    suite: std::sync::Arc<Suite>,
+    sim: SimConfig,
+    goal_distance: f64,
+    ep: Option<SuiteEpisode>,
+    pending: Vec<Scan>,
+}
+
+impl Sim {
+    fn episode(&self) -> PyResult<&SuiteEpisode> {
+        self.ep
+            .as_ref()
+            .ok_or_else(|| PyRuntimeError::new_err("call reset() before stepping"))
+    }
+
+    /// Runs to the next command (or the end), keeping the scans for a planner.
+    fn advance(&mut self) {
+        let ep = self.ep.as_mut().expect("an episode");
+        let pending = &mut self.pending;
+        ep.episode.advance(&mut ep.rng, None, &mut |s| {
+            if pending.len() == MAX_PENDING {
+                pending.remove(0);
+            }
+            pending.push(s.clone());
+        });
+    }
+
+    fn start(&mut self, world: usize, trial: usize, seed: u64) -> PyResult<()> {
+        let n = self.suite.world_count();
+        if world >= n {
+            return Err(value_err(format!(
+                "world {world} is out of range: the suite has {n} worlds"
+            )));
+        }
+        let spec = EpisodeSpec { world, trial };
+        self.ep = Some(
+            self.suite
+                .episode(spec, seed, &self.sim)
+                .map_err(value_err)?,
+        );
+        self.pending.clear();
+        self.advance();
+        Ok(())
+    }
+
+    fn command(&mut self, v: f64, omega: f64) -> PyResult<bool> {
+        let ep = self
+            .ep
+            .as_mut()
+            .ok_or_else(|| PyRuntimeError::new_err("call reset() before step()"))?;
+        if ep.episode.is_done() {
+            return Err(PyRuntimeError::new_err(
+                "the episode has ended: call reset()",
+            ));
+        }
+        if !(v.is_finite() && omega.is_finite()) {
+            return Err(value_err(format!(
+                "the action must be finite (got v = {v}, omega = {omega})"
+            )));
+        }
+        ep.episode.command(Twist::new(v, omega));
+        self.advance();
+        Ok(self.ep.as_ref().expect("an episode").episode.is_done())
+    }
+
+    fn local_goal_vec(&self) -> PyResult<Vec2> {
+        let ep = &self.episode()?.episode;
+        let obs = ep.observation();
+        let pose = obs.odom.pose;
+        let target = local_goal(obs.global_path, pose.position(), self.goal_distance, obs.goal);
+        Ok(pose.inverse_transform_point(target))
+    }
+}
+
+#[pymethods]
+impl Sim {
+    /// `suite`: `dynabarn` (with `set` `a` or `b`), `arena`, `field` (`fields` seeded random
+    /// fields) or `dynagen` (the validation worlds); `config`: TOML text as `--config` takes.
+    #[new]
+    #[pyo3(signature = (suite, set = "a", fields = 60, config = None))]
+    fn new(suite: &str, set: &str, fields: usize, config: Option<&str>) -> PyResult<Self> {
+        let cfg = self::config(config)?;
+        cfg.sim.step_ratios().map_err(value_err)?;
+        Ok(Sim {
+            suite: std::sync::Arc::new(build_suite(suite, set, fields, &cfg)?),
+            sim: cfg.sim.clone(),
+            goal_distance: cfg.planners.learned.goal_distance,
+            ep: None,
+            pending: Vec::new(),
+        })
+    }
+
+    /// Number of worlds of the suite.
+    fn world_count(&self) -> usize {
+        self.suite.world_count()
+    }
+
+    /// Name of world `w`.
+    fn world_name(&self, w: usize) -> PyResult<String> {
+        if w >= self.suite.world_count() {
+            return Err(value_err(format!("world {w} is out of range")));
+        }
+        Ok(self.suite.world_name(w))
+    }
+
+    /// Starts trial `trial` of world `world` under run seed `seed` (the episode `dyna-lflh
+    /// eval --seed SEED` runs as that world's trial), up to the first command.
+    fn reset(&mut self, world: usize, trial: usize, seed: u64) -> PyResult<()> {
+        self.start(world, trial, seed)
+    }
+
+    /// Applies (v, ω) until the next command is due; returns whether the episode ended.
+    fn step(&mut self, v: f64, omega: f64) -> PyResult<bool> {
+        self.command(v, omega)
+    }
+
+    /// The latest scan (ranges in m, first beam first, counter-clockwise).
+    fn scan<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let ep = &self.episode()?.episode;
+        Ok(PyArray1::from_slice(py, &ep.observation().scan.ranges))
+    }
+
+    /// The local goal in the robot's frame (m): the point `planners.learned.goal_distance`
+    /// along the global path, as the learned planners take it.
+    fn local_goal(&self) -> PyResult<(f64, f64)> {
+        let g = self.local_goal_vec()?;
+        Ok((g.x, g.y))
+    }
+
+    /// The robot's velocity (v, ω).
+    fn velocity(&self) -> PyResult<(f64, f64)> {
+        let t = self.episode()?.episode.robot().twist;
+        Ok((t.v, t.omega))
+    }
+
+    /// The robot's pose (x, y, yaw).
+    fn pose(&self) -> PyResult<(f64, f64, f64)> {
+        let p = self.episode()?.episode.robot().pose;
+        Ok((p.x, p.y, p.yaw))
+    }
+
+    /// Simulated time (s).
+    fn time(&self) -> PyResult<f64> {
+        Ok(self.episode()?.episode.time())
+    }
+
+    /// Straight-line distance from the robot to the goal (m).
+    fn goal_distance(&self) -> PyResult<f64> {
+        let ep = &self.episode()?.episode;
+        Ok(ep.robot().pose.position().dist(ep.world().task.goal))
+    }
+
+    /// Whether the episode has ended.
+    fn done(&self) -> PyResult<bool> {
+        Ok(self.episode()?.episode.is_done())
+    }
+
+    /// The episode's `episodes.csv` row as JSON (final once it has ended).
+    fn row(&self) -> PyResult<String> {
+        serde_json::to_string(&self.episode()?.row()).map_err(value_err)
+    }
+
+    /// (beams, range_max, max_speed, max_yaw_rate, task time limit).
+    fn spec(&self) -> (usize, f64, f64, f64) {
+        (
+            self.sim.lidar.beams,
+            self.sim.lidar.range_max,
+            self.sim.robot.max_speed,
+            self.sim.robot.max_yaw_rate,
+        )
+    }
+
+    /// What a top-down picture shows: (obstacles (x, y, r), walls (x0, y0, x1, y1), wall
+    /// segments (x0, y0, x1, y1), global path (x, y), goal (x, y)).
+    #[allow(clippy::type_complexity)]
+    fn scene(
+        &self,
+    ) -> PyResult<(
+        Vec<(f64, f64, f64)>,
+        Vec<(f64, f64, f64, f64)>,
+        Vec<(f64, f64, f64, f64)>,
+        Vec<(f64, f64)>,
+        (f64, f64),
+    )> {
+        let w = self.episode()?.episode.world();
+        Ok((
+            w.field
+                .circles()
+                .iter()
+                .map(|c| (c.center.x, c.center.y, c.radius))
+                .collect(),
+            w.walls
+                .iter()
+                .map(|b| (b.min.x, b.min.y, b.max.x, b.max.y))
+                .collect(),
+            w.wall_segments
+                .iter()
+                .map(|s| (s.a.x, s.a.y, s.b.x, s.b.y))
+                .collect(),
+            w.task.global_path.iter().map(|p| (p.x, p.y)).collect(),
+            (w.task.goal.x, w.task.goal.y),
+        ))
+    }
+}
+
+/// A planner of `dyna-lflh eval --planner`, driving a [`Sim`].
+#[pyclass(module = "dyna_lflh._core", unsendable)]
+pub struct Planner {
+    factory: Box<dyn PlannerFactory>,
+    inst: Option<Box<dyn LocalPlanner>>,
+}
+
+#[pymethods]
+impl Planner {
+    /// `name`: `straight`, `dwa`, `log-mppi`, `mppi`, `expert`, `dyna-lflh:DIR`, `lflh:DIR`,
+    /// `bc:DIR`; `config`: TOML text (its `[planners]` section).
+    #[new]
+    #[pyo3(signature = (name, config = None))]
+    fn new(name: &str, config: Option<&str>) -> PyResult<Self> {
+        let cfg = self::config(config)?;
+        Ok(Planner {
+            factory: lflh_config::planners::factory(name, &cfg.planners).map_err(value_err)?,
+            inst: None,
+        })
+    }
+
+    /// The planner's name.
+    fn name(&self) -> String {
+        self.factory.name()
+    }
+
+    /// A fresh planner for the episode `sim` has just started (the expert gets that
+    /// episode's oracle, as under `dyna-lflh eval`).
+    fn reset(&mut self, sim: &Sim) -> PyResult<()> {
+        let ep = sim.episode()?;
+        let mut p = self.factory.make_privileged(ep.oracle.clone());
+        p.reset();
+        self.inst = Some(p);
+        Ok(())
+    }
+
+    /// The command (v, ω) for `sim`'s current step, after handing the planner every scan
+    /// taken since its last call.
+    fn act(&mut self, sim: &mut Sim) -> PyResult<(f64, f64)> {
+        let p = self
+            .inst
+            .as_mut()
+            .ok_or_else(|| PyRuntimeError::new_err("call reset(sim) before act(sim)"))?;
+        let ep = sim
+            .ep
+            .as_ref()
+            .ok_or_else(|| PyRuntimeError::new_err("call sim.reset() first"))?;
+        if ep.episode.is_done() {
+            return Err(PyRuntimeError::new_err("the episode has ended"));
+        }
+        for s in sim.pending.drain(..) {
+            p.on_scan(&s);
+        }
+        let c = p.plan(&ep.episode.observation());
+        Ok((c.v, c.omega))
+    }
+}
+
+/// N simulations of one suite, stepped in parallel (rayon), their scans written into one
+/// (N, beams) array.
+#[pyclass(module = "dyna_lflh._core", unsendable)]
+pub struct BatchSim {
+    sims: Vec<Sim>,
+}
+
+#[pymethods]
+impl BatchSim {
+    /// `n` simulations of the suite `Sim(suite, set, fields, config)` names.
+    #[new]
+    #[pyo3(signature = (n, suite, set = "a", fields = 60, config = None))]
+    fn new(n: usize, suite: &str, set: &str, fields: usize, config: Option<&str>) -> PyResult<Self> {
+        if !(1..=4096).contains(&n) {
+            return Err(value_err(format!("n must be 1 … 4096 (got {n})")));
+        }
+        let first = Sim::new(suite, set, fields, config)?;
+        let mut sims = Vec::with_capacity(n);
+        for _ in 1..n {
+            sims.push(Sim {
+                suite: first.suite.clone(),
+                sim: first.sim.clone(),
+                goal_distance: first.goal_distance,
+                ep: None,
+                pending: Vec::new(),
+            });
+        }
+        sims.insert(0, first);
+        Ok(BatchSim { sims })
+    }
+
+    /// Number of simulations.
+    fn __len__(&self) -> usize {
+        self.sims.len()
+    }
+
+    /// Starts simulation `i` on (world, trial, seed).
+    fn reset_one(&mut self, i: usize, world: usize, trial: usize, seed: u64) -> PyResult<()> {
+        let n = self.sims.len();
+        self.sims
+            .get_mut(i)
+            .ok_or_else(|| value_err(format!("index {i} is out of range (n = {n})")))?
+            .start(world, trial, seed)
+    }
+
+    /// Applies `actions` ((N, 2): v, ω) to every running simulation in parallel; returns
+    /// which ones have ended (an ended one is not stepped: reset it).
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: numpy::PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Vec<bool>> {
+        let shape = actions.shape();
+        if shape != [self.sims.len(), 2] {
+            return Err(value_err(format!(
+                "actions must have shape ({}, 2), got {shape:?}",
+                self.sims.len()
+            )));
+        }
+        let a: Vec<f64> = actions.as_array().iter().copied().collect();
+        if let Some(i) = a.iter().position(|x| !x.is_finite()) {
+            return Err(value_err(format!(
+                "the actions must be finite (row {} holds {})",
+                i / 2,
+                a[i]
+            )));
+        }
+        if let Some(i) = self.sims.iter().position(|s| s.ep.is_none()) {
+            return Err(PyRuntimeError::new_err(format!(
+                "simulation {i} has not been reset"
+            )));
+        }
+        let sims = &mut self.sims;
+        py.detach(|| {
+            sims.par_iter_mut()
+                .zip(a.par_chunks_exact(2))
+                .for_each(|(s, c)| {
+                    if !s.ep.as_ref().expect("reset").episode.is_done() {
+                        let ep = s.ep.as_mut().expect("reset");
+                        ep.episode.command(Twist::new(c[0], c[1]));
+                        // No planner reads these scans: drop them as they come.
+                        ep.episode.advance(&mut ep.rng, None, &mut |_| {});
+                    }
+                })
+        });
+        Ok(self
+            .sims
+            .iter()
+            .map(|s| s.ep.as_ref().expect("reset").episode.is_done())
+            .collect())
+    }
+
+    /// Writes every simulation's latest scan into `out` ((N, beams) float32, C order).
+    fn scans_into(&self, out: &Bound<'_, PyArray2<f32>>) -> PyResult<()> {
+        let beams = self.sims[0].sim.lidar.beams;
+        if out.shape() != [self.sims.len(), beams] {
+            return Err(value_err(format!(
+                "out must have shape ({}, {beams}), got {:?}",
+                self.sims.len(),
+                out.shape()
+            )));
+        }
+        let mut rw = out.try_readwrite().map_err(value_err)?;
+        let dst = rw
+            .as_slice_mut()
+            .map_err(|e| value_err(format!("out must be C-contiguous: {e}")))?;
+        for (s, row) in self.sims.iter().zip(dst.chunks_exact_mut(beams)) {
+            let ep = &s.episode()?.episode;
+            row.copy_from_slice(&ep.observation().scan.ranges);
+        }
+        Ok(())
+    }
+
+    /// Local goals (N, 2) in each robot's frame and velocities (N, 2).
+    #[allow(clippy::type_complexity)]
+    fn state<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let mut g = Vec::with_capacity(self.sims.len() * 2);
+        let mut v = Vec::with_capacity(self.sims.len() * 2);
+        for s in &self.sims {
+            let l = s.local_goal_vec()?;
+            g.extend([l.x, l.y]);
+            let t = s.episode()?.episode.robot().twist;
+            v.extend([t.v, t.omega]);
+        }
+        let n = self.sims.len();
+        let g = PyArray1::from_vec(py, g).reshape([n, 2])?;
+        let v = PyArray1::from_vec(py, v).reshape([n, 2])?;
+        Ok((g, v))
+    }
+
+    /// Simulation `i`'s row as JSON.
+    fn row(&self, i: usize) -> PyResult<String> {
+        let s = self
+            .sims
+            .get(i)
+            .ok_or_else(|| value_err(format!("index {i} is out of range")))?;
+        s.row()
+    }
+
+    /// Each simulation's straight-line distance to its goal (m).
+    fn goal_distances(&self) -> PyResult<Vec<f64>> {
+        self.sims.iter().map(|s| s.goal_distance()).collect()
+    }
+}
+
+/// Solves a decoder problem file (the JSON of `dyna-lflh hallucinate decode`) and returns the
+/// solutions as JSON: one per problem, an `error` entry where a problem is malformed.
+#[pyfunction]
+fn decode_json(py: Python<'_>, text: &str) -> PyResult<String> {
+    let out = py
+        .detach(|| lflh_learn::decode_file::solve_file(text))
+        .map_err(value_err)?;
+    serde_json::to_string(&out).map_err(value_err)
+}
+
+/// The outcome statistics of `rows` (a JSON list of `episodes.csv` rows) as `dyna-lflh
+/// eval`'s `summary.json`: per tier and overall, with 95 % Wilson intervals.
+#[pyfunction]
+#[pyo3(signature = (rows, suite, planner, seed, trials))]
+fn summarize(rows: &str, suite: &str, planner: &str, seed: u64, trials: usize) -> PyResult<String> {
+    let rows: Vec<EpisodeRow> = serde_json::from_str(rows).map_err(value_err)?;
+    serde_json::to_string(&Summary::new(suite, planner, seed, trials, &rows)).map_err(value_err)
+}
+
+/// The extension module.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Sim>()?;
+    m.add_class::<Planner>()?;
+    m.add_class::<BatchSim>()?;
+    m.add_function(wrap_pyfunction!(decode_json, m)?)?;
+    m.add_function(wrap_pyfunction!(summarize, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,189 @@
+"""The Python package against the Rust CLI and against finite differences.
+
+The CLI comparisons need the `dyna-lflh` binary: $DYNA_LFLH_BIN, else target/release/dyna-lflh
+of the repository (built by `cargo test --release` or `cargo build --release`).
+"""
+
+import csv
+import json
+import os
+import pathlib
+import subprocess
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import dyna_lflh as dl
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+IDS = ["dyna_lflh/DynaBARN-v0", "dyna_lflh/DynaBARN-B-v0", "dyna_lflh/Arena-v0",
+       "dyna_lflh/Field-v0", "dyna_lflh/Dynagen-v0"]
+
+
+def cli():
+    exe = pathlib.Path(os.environ.get("DYNA_LFLH_BIN", REPO / "target/release/dyna-lflh"))
+    if not exe.exists():
+        if os.environ.get("LFLH_REQUIRE_FIXTURE_TOOLS"):
+            pytest.fail(f"the dyna-lflh binary is not at {exe}")
+        pytest.skip(f"the dyna-lflh binary is not at {exe} (cargo build --release)")
+    return exe
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_every_environment_passes_check_env(env_id):
+    env = gym.make(env_id, render_mode="rgb_array")
+    check_env(env.unwrapped, skip_render_check=False)
+    obs, info = env.reset(seed=3)
+    assert obs["scan"].shape == (720,) and obs["scan"].dtype == np.float32
+    img = env.render()
+    assert img.shape[2] == 3 and img.dtype == np.uint8 and (img != 255).any()
+
+
+def test_reset_is_seeded():
+    env = gym.make("dyna_lflh/DynaBARN-v0")
+    a, _ = env.reset(seed=11)
+    b, _ = env.reset(seed=11)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert env.unwrapped.episode == env.unwrapped.episode
+
+
+def drive(env_kwargs, planner, world, trial):
+    env = dl.DynaLflhEnv(**env_kwargs)
+    env.reset(options={"world": world, "trial": trial})
+    p = dl.Planner(planner)
+    p.reset(env)
+    steps = 0
+    while True:
+        _, r, term, trunc, info = env.step(p.act(env))
+        steps += 1
+        assert np.isfinite(r)
+        if term or trunc:
+            return info["row"], steps
+
+
+def test_dwa_through_python_is_the_cli_episode(tmp_path):
+    exe = cli()
+    out = tmp_path / "eval"
+    subprocess.run([str(exe), "eval", "--planner", "dwa", "--world-ids", "3,45", "--trials", "2",
+                    "--seed", "4", "--out", str(out), "--quiet"], check=True)
+    with open(out / "episodes.csv") as f:
+        rows = {(int(r["world_index"]), int(r["trial"])): r for r in csv.DictReader(f)}
+    assert len(rows) == 4
+    for (w, t), want in rows.items():
+        got, _ = drive({"suite": "dynabarn", "run_seed": 4}, "dwa", w, t)
+        assert got["outcome"] == want["outcome"], (w, t)
+        assert got["time_s"] == pytest.approx(float(want["time_s"]), abs=1e-9), (w, t)
+        # episodes.csv prints the path length to the millimetre.
+        assert got["path_length_m"] == pytest.approx(float(want["path_length_m"]), abs=5e-4)
+
+
+def test_evaluate_gives_the_cli_summary(tmp_path):
+    exe = cli()
+    out = tmp_path / "eval"
+    subprocess.run([str(exe), "eval", "--suite", "arena", "--planner", "straight", "--trials", "3",
+                    "--seed", "1", "--out", str(out), "--quiet"], check=True)
+    want = json.loads((out / "summary.json").read_text())
+    got = dl.evaluate(dl.Planner("straight"), suite="arena", trials=3, seed=1)
+    assert got["summary"] == want
+
+
+def test_a_python_policy_is_evaluated():
+    def forward(obs):
+        return np.array([0.5, 0.0], np.float32)
+
+    r = dl.evaluate(forward, suite="field", fields=3, trials=1, seed=0)
+    assert len(r["rows"]) == 3
+    o = r["summary"]
+    assert o["episodes"] == 3 and 0.0 <= o["success_rate"] <= 1.0
+
+
+def problem(k=1):
+    ref = np.stack([np.linspace(0.0, 1.6, 17), 0.05 * np.sin(np.linspace(0, 3, 17))], axis=1)
+    obs = np.array([[0.8, 0.6, 0.0, -0.1, 0.3]] * k) + np.arange(k)[:, None] * [0.1, 0.05, 0, 0, 0]
+    return ref, obs
+
+
+def test_decode_equals_the_cli(tmp_path):
+    exe = cli()
+    ref, obs = problem(2)
+    up = np.random.default_rng(0).normal(size=ref.shape)
+    py = dl.decode(ref, obs, upstream=up)
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps({"problems": [{
+        "reference": ref.tolist(),
+        "obstacles": [{"p0": o[:2].tolist(), "v": o[2:4].tolist(), "radius": float(o[4])} for o in obs],
+        "upstream": up.tolist()}]}))
+    res = subprocess.run([str(exe), "hallucinate", "decode", "--input", str(f)], check=True,
+                         capture_output=True, text=True)
+    doc = json.loads(res.stdout)
+    sol = (doc["solutions"] if isinstance(doc, dict) else doc)[0]
+    assert np.array_equal(np.array(sol["control_points"]), py["control_points"])
+    assert np.array_equal(np.array([g["p0"] + g["v"] + [g["radius"]] for g in sol["grad"]]), py["grad"])
+
+
+def test_decode_gradient_equals_finite_differences():
+    ref, obs = problem(1)
+    up = np.random.default_rng(1).normal(size=ref.shape)
+    g = dl.decode(ref, obs, upstream=up)["grad"]
+    h = 1e-6
+    for j in range(5):
+        d = np.zeros_like(obs)
+        d[0, j] = h
+        lp = np.sum(up * dl.decode(ref, obs + d)["control_points"])
+        lm = np.sum(up * dl.decode(ref, obs - d)["control_points"])
+        assert g[0, j] == pytest.approx((lp - lm) / (2 * h), rel=1e-4, abs=1e-6), j
+
+
+def test_decode_is_batched():
+    ref, obs = problem(1)
+    one = dl.decode(ref, obs)
+    many = dl.decode(np.stack([ref, ref]), [obs, obs])
+    assert many["control_points"].shape == (2, 17, 2)
+    assert np.array_equal(many["control_points"][1], one["control_points"])
+
+
+def test_vector_env_steps_in_parallel():
+    venv = dl.DynaLflhVectorEnv(4, suite="dynabarn")
+    obs, _ = venv.reset(seed=5)
+    assert obs["scan"].shape == (4, 720) and obs["goal"].shape == (4, 2)
+    assert venv.observation_space.contains(obs)
+    ended = 0
+    for _ in range(400):
+        obs, r, term, trunc, info = venv.step(np.tile([1.0, 0.0], (4, 1)))
+        assert r.shape == (4,)
+        ended += int(np.sum(term | trunc))
+    assert ended > 0
+    # The same seed gives the same episodes.
+    a, _ = venv.reset(seed=5)
+    b, _ = dl.DynaLflhVectorEnv(4, suite="dynabarn").reset(seed=5)
+    assert np.array_equal(a["scan"], b["scan"])
+
+
+def test_bad_inputs_raise():
+    with pytest.raises(ValueError, match="unknown suite"):
+        dl.DynaLflhEnv(suite="moon")
+    with pytest.raises(ValueError, match="unknown DynaBARN set"):
+        dl.DynaLflhEnv(set="c")
+    with pytest.raises(ValueError, match="out of range"):
+        dl.DynaLflhEnv(world=60)
+    with pytest.raises(ValueError):
+        dl.DynaLflhEnv(config="[sim]\ndt = -1\n")
+    with pytest.raises(ValueError, match="unknown planner"):
+        dl.Planner("teleport")
+    env = dl.DynaLflhEnv()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.sim.step(0.0, 0.0)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step([np.nan, 0.0])
+    with pytest.raises(ValueError, match="shape"):
+        env.step([1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="shape"):
+        dl.DynaLflhVectorEnv(2).batch.step(np.zeros((3, 2)))
+    ref, obs = problem(1)
+    with pytest.raises(ValueError, match="reference"):
+        dl.decode(ref[:5], obs)
+    with pytest.raises(ValueError):
+        dl.decode(ref, np.array([[0.8, 0.6, 0.0, 0.0, -1.0]]))
