@@ -33,6 +33,20 @@ COLLISION_REWARD = -10.0
 SUCCESS_REWARD = 10.0
 
 
+def _spaces(spec):
+    """The observation and action spaces of one environment, from ``Sim.spec()``."""
+    beams, range_max, vmax, wmax = spec
+    obs = spaces.Dict(
+        {
+            "scan": spaces.Box(0.0, float(range_max), (beams,), np.float32),
+            "goal": spaces.Box(-np.inf, np.inf, (2,), np.float32),
+            "velocity": spaces.Box(-np.inf, np.inf, (2,), np.float32),
+        }
+    )
+    act = spaces.Box(np.array([-vmax, -wmax], np.float32), np.array([vmax, wmax], np.float32), dtype=np.float32)
+    return obs, act
+
+
 class DynaLflhEnv(gym.Env):
     """One suite of the Rust simulator as a gymnasium environment.
 
@@ -58,23 +72,14 @@ class DynaLflhEnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.sim = _core.Sim(suite, set=set, fields=fields, config=config)
-        beams, range_max, vmax, wmax = self.sim.spec()
+        _, range_max, _, _ = self.sim.spec()
         self.suite = suite
         self.world, self.trial, self.run_seed = world, trial, int(run_seed)
         if world is not None and not 0 <= world < self.sim.world_count():
             raise ValueError(f"world {world} is out of range: the suite has {self.sim.world_count()} worlds")
         self.render_mode = render_mode
         self.range_max = float(range_max)
-        self.observation_space = spaces.Dict(
-            {
-                "scan": spaces.Box(0.0, self.range_max, (beams,), np.float32),
-                "goal": spaces.Box(-np.inf, np.inf, (2,), np.float32),
-                "velocity": spaces.Box(-np.inf, np.inf, (2,), np.float32),
-            }
-        )
-        self.action_space = spaces.Box(
-            np.array([-vmax, -wmax], np.float32), np.array([vmax, wmax], np.float32), dtype=np.float32
-        )
+        self.observation_space, self.action_space = _spaces(self.sim.spec())
         self._dist = 0.0
         self.episode: Optional[tuple] = None
 
@@ -191,21 +196,12 @@ class DynaLflhVectorEnv(gym.vector.VectorEnv):
                  run_seed: int = 0, config: Optional[str] = None):
         self.batch = _core.BatchSim(num_envs, suite, set=set, fields=fields, config=config)
         probe = _core.Sim(suite, set=set, fields=fields, config=config)
-        beams, range_max, vmax, wmax = probe.spec()
+        beams, range_max, _, _ = probe.spec()
         self.world_count = probe.world_count()
         self.num_envs = num_envs
         self.run_seed = int(run_seed)
         self.range_max = float(range_max)
-        self.single_observation_space = spaces.Dict(
-            {
-                "scan": spaces.Box(0.0, self.range_max, (beams,), np.float32),
-                "goal": spaces.Box(-np.inf, np.inf, (2,), np.float32),
-                "velocity": spaces.Box(-np.inf, np.inf, (2,), np.float32),
-            }
-        )
-        self.single_action_space = spaces.Box(
-            np.array([-vmax, -wmax], np.float32), np.array([vmax, wmax], np.float32), dtype=np.float32
-        )
+        self.single_observation_space, self.single_action_space = _spaces(probe.spec())
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
         self._scans = np.zeros((num_envs, beams), np.float32)

@@ -155,22 +155,7 @@ pub fn parse_worlds(
             .ok()
             .filter(|&i| i < 1_000_000)
             .ok_or_else(|| LoadError::at(path, ln, format!("bad world index `{}`", f[1])))?;
-        let num = |i: usize, what: &str| -> Result<f64, LoadError> {
-            f[i].parse::<f64>()
-                .ok()
-                .filter(|v| v.abs() <= crate::sdf::MAX_COORDINATE)
-                .ok_or_else(|| {
-                    LoadError::at(
-                        path,
-                        ln,
-                        format!(
-                            "{what} `{}` is not a finite number within ±{}",
-                            f[i],
-                            crate::sdf::MAX_COORDINATE
-                        ),
-                    )
-                })
-        };
+        let num = |i: usize, what: &str| crate::dynabarn::csv_coordinate(f[i], what, path, ln);
         let new_world = out
             .last()
             .is_none_or(|(s, w)| *s != set || w.index != Some(index));

@@ -120,23 +120,7 @@ impl KeyframeLibrary {
                     format!("expected 7 comma-separated fields, found {}", f.len()),
                 ));
             }
-            let num = |i: usize, what: &str| -> Result<f64, LoadError> {
-                f[i].trim()
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|v| v.abs() <= crate::sdf::MAX_COORDINATE)
-                    .ok_or_else(|| {
-                        LoadError::at(
-                            path,
-                            ln,
-                            format!(
-                                "{what} `{}` is not a finite number within ±{}",
-                                f[i],
-                                crate::sdf::MAX_COORDINATE
-                            ),
-                        )
-                    })
-            };
+            let num = |i: usize, what: &str| csv_coordinate(f[i], what, path, ln);
             let k: usize = f[3]
                 .trim()
                 .parse()
@@ -309,6 +293,31 @@ pub fn parse_world(path: &Path, text: &str, lib: &KeyframeLibrary) -> Result<Wor
         ));
     }
     Ok(out)
+}
+
+/// A number field of a table row (`what` names it in the error): finite and within
+/// ±[`crate::sdf::MAX_COORDINATE`], as the world reader bounds coordinates.
+pub(crate) fn csv_coordinate(
+    field: &str,
+    what: &str,
+    path: &Path,
+    line: usize,
+) -> Result<f64, LoadError> {
+    field
+        .trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| v.abs() <= crate::sdf::MAX_COORDINATE)
+        .ok_or_else(|| {
+            LoadError::at(
+                path,
+                line,
+                format!(
+                    "{what} `{field}` is not a finite number within ±{}",
+                    crate::sdf::MAX_COORDINATE
+                ),
+            )
+        })
 }
 
 fn world_index(path: &Path) -> Option<usize> {
