@@ -82,13 +82,17 @@ class DynaLflhEnv(gym.Env):
         self.observation_space, self.action_space = _spaces(self.sim.spec())
         self._dist = 0.0
         self.episode: Optional[tuple] = None
+        self._scan = np.zeros(self.observation_space["scan"].shape, np.float32)
 
-    def _obs(self) -> dict:
-        return {
-            "scan": np.minimum(self.sim.scan(), np.float32(self.range_max)),
-            "goal": np.asarray(self.sim.local_goal(), np.float32),
-            "velocity": np.asarray(self.sim.velocity(), np.float32),
+    def _observe(self):
+        """(observation, done, distance to the goal, time) in one native call."""
+        done, dist, gx, gy, v, w, t = self.sim.observe_into(self._scan)
+        obs = {
+            "scan": np.minimum(self._scan, np.float32(self.range_max)),
+            "goal": np.array([gx, gy], np.float32),
+            "velocity": np.array([v, w], np.float32),
         }
+        return obs, done, dist, t
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         super().reset(seed=seed)
@@ -101,12 +105,12 @@ class DynaLflhEnv(gym.Env):
             trial = int(self.np_random.integers(2**31))
         self.episode = (int(world), int(trial), self.run_seed)
         self.sim.reset(*self.episode)
-        self._dist = self.sim.goal_distance()
-        return self._obs(), self._info()
+        obs, done, self._dist, t = self._observe()
+        return obs, self._info(done, t)
 
-    def _info(self) -> dict:
-        info: dict[str, Any] = {"outcome": None, "time": self.sim.time(), "episode": self.episode}
-        if self.sim.done():
+    def _info(self, done: bool, time: float) -> dict:
+        info: dict[str, Any] = {"outcome": None, "time": time, "episode": self.episode}
+        if done:
             row = json.loads(self.sim.row())
             info["outcome"] = row["outcome"]
             info["row"] = row
@@ -118,17 +122,17 @@ class DynaLflhEnv(gym.Env):
             raise ValueError(f"the action must be (v, omega), got shape {np.shape(action)}")
         if self.episode is None:
             raise RuntimeError("call reset() before step()")
-        done = self.sim.step(float(a[0]), float(a[1]))
-        d = self.sim.goal_distance()
+        self.sim.step(float(a[0]), float(a[1]))
+        obs, done, d, t = self._observe()
         reward, self._dist = self._dist - d, d
-        info = self._info()
+        info = self._info(done, t)
         terminated = truncated = False
         if done:
             outcome = info["outcome"]
             terminated = outcome in ("success", "collision")
             truncated = outcome == "timeout"
             reward += {"success": SUCCESS_REWARD, "collision": COLLISION_REWARD}.get(outcome, 0.0)
-        return self._obs(), float(reward), terminated, truncated, info
+        return obs, float(reward), terminated, truncated, info
 
     def render(self):
         if self.render_mode != "rgb_array":

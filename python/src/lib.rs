@@ -189,6 +189,41 @@ impl Sim {
         self.command(v, omega)
     }
 
+    /// Everything an environment step returns, in one call: writes the latest scan into
+    /// `scan` (float32, beams long) and returns (done, distance to the goal, local goal x,
+    /// y, v, ω, time).
+    #[allow(clippy::type_complexity)]
+    fn observe_into(
+        &self,
+        scan: &Bound<'_, PyArray1<f32>>,
+    ) -> PyResult<(bool, f64, f64, f64, f64, f64, f64)> {
+        let ep = &self.episode()?.episode;
+        let ranges = &ep.observation().scan.ranges;
+        let mut rw = scan.try_readwrite().map_err(value_err)?;
+        let dst = rw
+            .as_slice_mut()
+            .map_err(|e| value_err(format!("scan must be C-contiguous: {e}")))?;
+        if dst.len() != ranges.len() {
+            return Err(value_err(format!(
+                "scan must hold {} floats, not {}",
+                ranges.len(),
+                dst.len()
+            )));
+        }
+        dst.copy_from_slice(ranges);
+        let g = self.local_goal_vec()?;
+        let r = ep.robot();
+        Ok((
+            ep.is_done(),
+            r.pose.position().dist(ep.world().task.goal),
+            g.x,
+            g.y,
+            r.twist.v,
+            r.twist.omega,
+            ep.time(),
+        ))
+    }
+
     /// The latest scan (ranges in m, first beam first, counter-clockwise).
     fn scan<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let ep = &self.episode()?.episode;
