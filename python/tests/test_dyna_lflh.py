@@ -79,6 +79,42 @@ def test_dwa_through_python_is_the_cli_episode(tmp_path):
         assert got["path_length_m"] == pytest.approx(float(want["path_length_m"]), abs=5e-4)
 
 
+def small_planner(exe, d):
+    """A Dyna-LfLH planner (L = 3) trained by the CLI at the smallest scale, as the CLI tests
+    train one."""
+    run = lambda *a: subprocess.run([str(exe), *a, "--quiet"], check=True, capture_output=True)
+    run("data", "generate", "--minutes", "1", "--seed", "3", "--out", str(d / "rec.csv"))
+    (d / "h.toml").write_text("[hallucinate]\nepochs = 2\nbatches_per_epoch = 2\n")
+    run("hallucinate", "train", "--recording", str(d / "rec.csv"), "--config", str(d / "h.toml"),
+        "--out", str(d / "h"))
+    run("hallucinate", "sample", "--model", str(d / "h"), "--recording", str(d / "rec.csv"),
+        "--stride", "5", "--out", str(d / "sets.csv"))
+    run("planner", "train", "--method", "dyna-lflh", "--history", "3", "--recording",
+        str(d / "rec.csv"), "--samples", str(d / "sets.csv"), "--epochs", "1", "--select-on", "loss",
+        "--out", str(d / "p"))
+    return d / "p"
+
+
+def test_a_learned_planner_drives_as_under_eval(tmp_path):
+    exe = cli()
+    spec = f"dyna-lflh:{small_planner(exe, tmp_path)}"
+    out = tmp_path / "eval"
+    subprocess.run([str(exe), "eval", "--planner", spec, "--world-ids", "3,45", "--trials", "1",
+                    "--seed", "2", "--out", str(out), "--quiet"], check=True)
+    with open(out / "episodes.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2
+    for want in rows:
+        got, steps = drive({"suite": "dynabarn", "run_seed": 2}, spec, int(want["world_index"]), 0)
+        assert got["outcome"] == want["outcome"]
+        assert got["time_s"] == pytest.approx(float(want["time_s"]), abs=1e-9)
+        # Not to the millimetre as with DWA: the wheel's build and the CLI's differ in the last
+        # bits of the network's output (about 1e-8 relative), which the closed loop grows to
+        # about 2 cm of path here (see the README); the episodes end the same way at the same
+        # time.
+        assert got["path_length_m"] == pytest.approx(float(want["path_length_m"]), abs=0.05)
+
+
 def test_evaluate_gives_the_cli_summary(tmp_path):
     exe = cli()
     out = tmp_path / "eval"
