@@ -78,7 +78,7 @@ pub struct Sim {
     sim: SimConfig,
     goal_distance: f64,
     ep: Option<SuiteEpisode>,
-    pending: Vec<Scan>,
+    pending: std::collections::VecDeque<Scan>,
 }
 
 impl Sim {
@@ -88,15 +88,17 @@ impl Sim {
             .ok_or_else(|| PyRuntimeError::new_err("call reset() before stepping"))
     }
 
-    /// Runs to the next command (or the end), keeping the scans for a planner.
-    fn advance(&mut self) {
+    /// Runs to the next command (or the end), keeping the scans for a planner when `keep`.
+    fn advance(&mut self, keep: bool) {
         let ep = self.ep.as_mut().expect("an episode");
         let pending = &mut self.pending;
         ep.episode.advance(&mut ep.rng, None, &mut |s| {
-            if pending.len() == MAX_PENDING {
-                pending.remove(0);
+            if keep {
+                if pending.len() == MAX_PENDING {
+                    pending.pop_front();
+                }
+                pending.push_back(s.clone());
             }
-            pending.push(s.clone());
         });
     }
 
@@ -114,7 +116,7 @@ impl Sim {
                 .map_err(value_err)?,
         );
         self.pending.clear();
-        self.advance();
+        self.advance(true);
         Ok(())
     }
 
@@ -134,7 +136,7 @@ impl Sim {
             )));
         }
         ep.episode.command(Twist::new(v, omega));
-        self.advance();
+        self.advance(true);
         Ok(self.ep.as_ref().expect("an episode").episode.is_done())
     }
 
@@ -161,7 +163,7 @@ impl Sim {
             sim: cfg.sim.clone(),
             goal_distance: cfg.planners.learned.goal_distance,
             ep: None,
-            pending: Vec::new(),
+            pending: Default::default(),
         })
     }
 
@@ -395,7 +397,7 @@ impl BatchSim {
                 sim: first.sim.clone(),
                 goal_distance: first.goal_distance,
                 ep: None,
-                pending: Vec::new(),
+                pending: Default::default(),
             });
         }
         sims.insert(0, first);
@@ -448,11 +450,11 @@ impl BatchSim {
             sims.par_iter_mut()
                 .zip(a.par_chunks_exact(2))
                 .for_each(|(s, c)| {
-                    if !s.ep.as_ref().expect("reset").episode.is_done() {
-                        let ep = s.ep.as_mut().expect("reset");
-                        ep.episode.command(Twist::new(c[0], c[1]));
-                        // No planner reads these scans: drop them as they come.
-                        ep.episode.advance(&mut ep.rng, None, &mut |_| {});
+                    let ep = &mut s.ep.as_mut().expect("reset").episode;
+                    if !ep.is_done() {
+                        ep.command(Twist::new(c[0], c[1]));
+                        // No planner reads these scans: they are not kept.
+                        s.advance(false);
                     }
                 })
         });

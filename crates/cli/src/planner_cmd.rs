@@ -568,9 +568,5 @@ fn history_csv(t: &PlannerTrainer) -> String {
 }
 
 pub fn learned_factory(method: &str, dir: &Path, cfg: &DeployConfig) -> Result<LearnedFactory> {
-    let p = lflh_config::PlannersConfig {
-        learned: cfg.clone(),
-        ..Default::default()
-    };
-    Ok(lflh_config::planners::learned(method, dir, &p)?)
+    Ok(lflh_config::planners::learned(method, dir, cfg)?)
 }

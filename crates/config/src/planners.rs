@@ -2,7 +2,7 @@
 //! `straight`, `dwa`, `log-mppi`, `mppi`, `expert`, and trained ones as `METHOD:DIR`.
 
 use crate::PlannersConfig;
-use lflh_learn::planner::deploy::LearnedFactory;
+use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory};
 use lflh_learn::planner::net::Method;
 use lflh_planners::dwa::DwaPlanner;
 use lflh_planners::expert::{ExpertConfig, Oracle, PrivilegedExpert};
@@ -76,7 +76,7 @@ pub fn factory(name: &str, p: &PlannersConfig) -> Result<Box<dyn PlannerFactory>
         "expert" => Box::new(ExpertFactory(p.expert.clone())),
         other if other.contains(':') => {
             let (method, dir) = other.split_once(':').expect("has a colon");
-            Box::new(learned(method, std::path::Path::new(dir), p)?)
+            Box::new(learned(method, std::path::Path::new(dir), &p.learned)?)
         }
         other => {
             let names: Vec<&str> = PLANNERS.iter().map(|p| p.0).collect();
@@ -90,7 +90,7 @@ pub fn factory(name: &str, p: &PlannersConfig) -> Result<Box<dyn PlannerFactory>
 pub fn learned(
     method: &str,
     dir: &std::path::Path,
-    p: &PlannersConfig,
+    cfg: &DeployConfig,
 ) -> Result<LearnedFactory, PlannerError> {
     let method = match method {
         "dyna-lflh" => Method::DynaLflh,
@@ -98,7 +98,7 @@ pub fn learned(
         "bc" => Method::Bc,
         other => return Err(PlannerError::UnknownKind(other.into())),
     };
-    Ok(LearnedFactory::from_dir(method, dir, &p.learned)?)
+    Ok(LearnedFactory::from_dir(method, dir, cfg)?)
 }
 
 /// Makes privileged experts: with the harness's oracle they see the future; without one they

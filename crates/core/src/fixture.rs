@@ -28,10 +28,17 @@ pub fn python_with(modules: &str, install: &str) -> Option<PathBuf> {
         let msg = format!(
             "no Python with `{modules}` (tried $LFLH_FIXTURE_PYTHON, /usr/bin/python3, python3); {install}"
         );
-        if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
-            panic!("{msg}");
-        }
-        eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
+        missing(&msg);
     }
     found
+}
+
+/// What a test does when an outside tool or data set it needs is not here: prints a skip
+/// notice with `msg` (the test then returns early), or panics with it when
+/// `LFLH_REQUIRE_FIXTURE_TOOLS` is set (as CI sets it).
+pub fn missing(msg: &str) {
+    if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
+        panic!("{msg} (LFLH_REQUIRE_FIXTURE_TOOLS is set)");
+    }
+    eprintln!("\n!!!!!!!! SKIPPED: {msg} !!!!!!!!\n");
 }

@@ -119,35 +119,11 @@ pub fn parse_worlds(
     path: &Path,
     lib: &KeyframeLibrary,
 ) -> Result<Vec<(WorldSet, WorldFile)>, LoadError> {
-    let mut lines = text.lines().enumerate();
-    match lines.next() {
-        Some((_, h)) if h.trim() == WORLDS_HEADER => {}
-        Some((_, h)) => {
-            return Err(LoadError::at(
-                path,
-                1,
-                format!("expected the header `{WORLDS_HEADER}`, found `{h}`"),
-            ));
-        }
-        None => return Err(LoadError::new(path, "the file is empty")),
-    }
+    let rows = crate::dynabarn::table_rows(text, path, WORLDS_HEADER, 10)?;
     let mut out: Vec<(WorldSet, WorldFile)> = Vec::new();
     // The line each world's rows began on, to report a world split in two runs.
     let mut seen = std::collections::HashMap::new();
-    for (idx, raw) in lines {
-        let ln = idx + 1;
-        let row = raw.trim();
-        if row.is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = row.split(',').collect();
-        if f.len() != 10 {
-            return Err(LoadError::at(
-                path,
-                ln,
-                format!("expected 10 comma-separated fields, found {}", f.len()),
-            ));
-        }
+    for (ln, f) in rows {
         let set = WorldSet::from_letter(f[0])
             .ok_or_else(|| LoadError::at(path, ln, format!("unknown world set `{}`", f[0])))?;
         let index: usize = f[1]

@@ -39,10 +39,7 @@ pub fn dynabarn_for_tests(test: &str) -> Option<PathBuf> {
         let msg = format!(
             "{test}: the DynaBARN distribution (../shared/dynabarn or $DYNA_LFLH_SHARED/dynabarn) is not here"
         );
-        if std::env::var_os("LFLH_REQUIRE_FIXTURE_TOOLS").is_some() {
-            panic!("{msg} (LFLH_REQUIRE_FIXTURE_TOOLS is set)");
-        }
-        eprintln!("SKIPPED {msg}");
+        lflh_core::fixture::missing(&msg);
     }
     dir
 }

@@ -49,19 +49,7 @@ impl KeyframeLibrary {
 
     /// [`KeyframeLibrary::load`] on text already read; `path` names it in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, LoadError> {
-        let mut lines = text.lines().enumerate();
-        let expected = "plugin,difficulty,period_s,k,t_s,x_m,y_m";
-        match lines.next() {
-            Some((_, h)) if h.trim() == expected => {}
-            Some((_, h)) => {
-                return Err(LoadError::at(
-                    path,
-                    1,
-                    format!("expected the header `{expected}`, found `{h}`"),
-                ));
-            }
-            None => return Err(LoadError::new(path, "the file is empty")),
-        }
+        let rows = table_rows(text, path, "plugin,difficulty,period_s,k,t_s,x_m,y_m", 7)?;
         struct Pending {
             name: String,
             difficulty: String,
@@ -106,20 +94,7 @@ impl KeyframeLibrary {
             }
             Ok(())
         };
-        for (idx, raw) in lines {
-            let ln = idx + 1;
-            let row = raw.trim();
-            if row.is_empty() {
-                continue;
-            }
-            let f: Vec<&str> = row.split(',').collect();
-            if f.len() != 7 {
-                return Err(LoadError::at(
-                    path,
-                    ln,
-                    format!("expected 7 comma-separated fields, found {}", f.len()),
-                ));
-            }
+        for (ln, f) in rows {
             let num = |i: usize, what: &str| csv_coordinate(f[i], what, path, ln);
             let k: usize = f[3]
                 .trim()
@@ -293,6 +268,49 @@ pub fn parse_world(path: &Path, text: &str, lib: &KeyframeLibrary) -> Result<Wor
         ));
     }
     Ok(out)
+}
+
+/// The rows of a comma-separated table after its header line `header`, as (1-based line,
+/// fields), blank lines skipped. An empty file, another header and a row of another number
+/// of fields are errors naming the file and line.
+pub(crate) fn table_rows<'a>(
+    text: &'a str,
+    path: &Path,
+    header: &str,
+    fields: usize,
+) -> Result<Vec<(usize, Vec<&'a str>)>, LoadError> {
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h.trim() == header => {}
+        Some((_, h)) => {
+            return Err(LoadError::at(
+                path,
+                1,
+                format!("expected the header `{header}`, found `{h}`"),
+            ));
+        }
+        None => return Err(LoadError::new(path, "the file is empty")),
+    }
+    let mut rows = Vec::new();
+    for (idx, raw) in lines {
+        let row = raw.trim();
+        if row.is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = row.split(',').collect();
+        if f.len() != fields {
+            return Err(LoadError::at(
+                path,
+                idx + 1,
+                format!(
+                    "expected {fields} comma-separated fields, found {}",
+                    f.len()
+                ),
+            ));
+        }
+        rows.push((idx + 1, f));
+    }
+    Ok(rows)
 }
 
 /// A number field of a table row (`what` names it in the error): finite and within

@@ -327,11 +327,6 @@ impl Episode {
     pub fn time(&self) -> f64 {
         self.n as f64 * self.cfg.dt
     }
-
-    /// The command in force.
-    pub fn current_command(&self) -> Twist {
-        self.cmd
-    }
 }
 
 /// Runs one episode of `planner` in `world` (consumed: the obstacles move), drawing LiDAR

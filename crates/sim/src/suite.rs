@@ -61,6 +61,21 @@ pub struct Suite {
     pub source: SuiteSource,
 }
 
+impl EpisodeRow {
+    /// This row with the outcome figures of `r`.
+    pub fn with_result(self, r: &EpisodeResult) -> EpisodeRow {
+        EpisodeRow {
+            outcome: r.outcome,
+            time_s: r.time,
+            path_length_m: r.path_length,
+            min_clearance_m: r.min_clearance,
+            invalid_commands: r.invalid_commands,
+            contact: r.contact,
+            ..self
+        }
+    }
+}
+
 /// An episode of a suite stepped from outside ([`Suite::episode`]).
 pub struct SuiteEpisode {
     /// The episode.
@@ -75,16 +90,7 @@ pub struct SuiteEpisode {
 impl SuiteEpisode {
     /// The `episodes.csv` row of the episode as it stands (final once it has ended).
     pub fn row(&self) -> EpisodeRow {
-        let r = self.episode.result();
-        EpisodeRow {
-            outcome: r.outcome,
-            time_s: r.time,
-            path_length_m: r.path_length,
-            min_clearance_m: r.min_clearance,
-            invalid_commands: r.invalid_commands,
-            contact: r.contact,
-            ..self.row.clone()
-        }
+        self.row.clone().with_result(self.episode.result())
     }
 }
 
@@ -356,32 +362,37 @@ impl Suite {
         mut observer: Option<&mut dyn EpisodeObserver>,
     ) -> Result<(EpisodeRow, EpisodeResult), String> {
         let (world, t0, tier) = built;
-        let obstacles = world.field.len();
-        let name = world.name.clone();
+        let row = self.row_of(spec, &world, t0, tier);
         let mut rng = rng_for(self.episode_seed(spec, seed), &[2]);
         let r = match observer.as_mut() {
             Some(o) => run_episode(world, planner, sim, &mut rng, Some(&mut **o))?,
             None => run_episode(world, planner, sim, &mut rng, None)?,
         };
-        let row = EpisodeRow {
-            suite: self.name.clone(),
-            world: name,
-            world_index: self.world_index(spec.world),
-            tier,
-            trial: spec.trial,
-            obstacles,
-            outcome: r.outcome,
-            time_s: r.time,
-            path_length_m: r.path_length,
-            min_clearance_m: r.min_clearance,
-            invalid_commands: r.invalid_commands,
-            phase_offset_s: t0,
-            contact: r.contact,
-        };
+        let row = row.with_result(&r);
         if let Some(o) = observer.as_mut() {
             o.finish(&row, &r)?;
         }
         Ok((row, r))
+    }
+
+    /// The row of episode `spec` in `world` before it runs (its outcome figures are filled
+    /// in by [`EpisodeRow::with_result`]).
+    fn row_of(&self, spec: EpisodeSpec, world: &World, t0: f64, tier: Tier) -> EpisodeRow {
+        EpisodeRow {
+            suite: self.name.clone(),
+            world: world.name.clone(),
+            world_index: self.world_index(spec.world),
+            tier,
+            trial: spec.trial,
+            obstacles: world.field.len(),
+            outcome: Outcome::Timeout,
+            time_s: 0.0,
+            path_length_m: 0.0,
+            min_clearance_m: 0.0,
+            invalid_commands: 0,
+            phase_offset_s: t0,
+            contact: None,
+        }
     }
 
     /// Episode `spec` of the suite, to be stepped from outside ([`Episode`]): the world,
@@ -396,21 +407,7 @@ impl Suite {
     ) -> Result<SuiteEpisode, String> {
         let (world, t0, tier) = self.build(spec, seed)?;
         let oracle = oracle_of(&world, sim);
-        let row = EpisodeRow {
-            suite: self.name.clone(),
-            world: world.name.clone(),
-            world_index: self.world_index(spec.world),
-            tier,
-            trial: spec.trial,
-            obstacles: world.field.len(),
-            outcome: Outcome::Timeout,
-            time_s: 0.0,
-            path_length_m: 0.0,
-            min_clearance_m: 0.0,
-            invalid_commands: 0,
-            phase_offset_s: t0,
-            contact: None,
-        };
+        let row = self.row_of(spec, &world, t0, tier);
         Ok(SuiteEpisode {
             episode: Episode::new(world, sim)?,
             rng: rng_for(self.episode_seed(spec, seed), &[2]),
