@@ -184,8 +184,8 @@ fn probe(a: &ProbeArgs) -> Result<()> {
         .risk_weight;
     if let Some(r) = &risk {
         println!(
-            "a risk head over {} × {} commands, {:.1} s ahead; risk weight {weight}",
-            r.bins[0], r.bins[1], r.horizon
+            "a risk head over {} × {} commands, {:.1} s ahead at {} level(s); risk weight {weight}",
+            r.bins[0], r.bins[1], r.horizon, r.levels
         );
     }
     println!(
@@ -538,10 +538,11 @@ fn export(a: &ExportArgs) -> Result<()> {
     write_atomic(&wout, &weights)?;
     let output = if d.risk() {
         format!(
-            "risk_logits [N, {}] over the {} × {} command grid (choose with the planner's risk_command)",
-            d.risk_bins[0] * d.risk_bins[1],
+            "risk_logits [N, {}] over the {} × {} command grid at {} look-ahead level(s), level-major (choose with the planner's risk_command)",
+            d.risk_bins[0] * d.risk_bins[1] * d.risk_levels,
             d.risk_bins[0],
-            d.risk_bins[1]
+            d.risk_bins[1],
+            d.risk_levels
         )
     } else {
         "cmd [N, 2]".to_string()

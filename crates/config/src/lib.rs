@@ -79,6 +79,8 @@ pub struct PlannersConfig {
     pub expert: lflh_planners::expert::ExpertConfig,
     /// Learned planners (`dyna-lflh:DIR`, `lflh:DIR`, `bc:DIR`): goal, safety check, recovery.
     pub learned: lflh_learn::planner::deploy::DeployConfig,
+    /// The privileged `risk-oracle` diagnostic: the risk head's choice on the true labels.
+    pub risk_oracle: lflh_learn::planner::oracle::RiskOracleConfig,
 }
 
 /// The whole configuration.
@@ -229,6 +231,7 @@ impl Config {
             self.planners.dwa.validate(),
             self.planners.mppi.validate(),
             self.planners.expert.validate(),
+            self.planners.risk_oracle.validate(),
             self.planners.learned.validate(),
             self.global_planner.validate(),
             self.field.validate(),

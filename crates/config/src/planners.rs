@@ -35,6 +35,10 @@ pub const PLANNERS: &[(&str, &str)] = &[
         "the privileged expert of behaviour cloning (sees the obstacles' future; a ceiling)",
     ),
     ("bc:DIR", "a behaviour-cloned planner"),
+    (
+        "risk-oracle",
+        "the risk head's choice on the true collision labels (privileged; the ceiling of a perfect risk head)",
+    ),
 ];
 
 /// Why a planner name does not give a planner.
@@ -46,6 +50,9 @@ pub enum PlannerError {
     /// `KIND:DIR` with a kind that is not a learned method.
     #[error("unknown learned planner kind `{0}`; use dyna-lflh:DIR, lflh:DIR or bc:DIR")]
     UnknownKind(String),
+    /// The planner's settings are invalid.
+    #[error("{0}")]
+    Config(String),
     /// The trained planner's directory does not load.
     #[error(transparent)]
     Load(#[from] lflh_learn::planner::train::CheckpointError),
@@ -74,6 +81,10 @@ pub fn factory(name: &str, p: &PlannersConfig) -> Result<Box<dyn PlannerFactory>
             }))
         }
         "expert" => Box::new(ExpertFactory(p.expert.clone())),
+        "risk-oracle" => Box::new(
+            lflh_learn::planner::oracle::RiskOracleFactory::new(p.risk_oracle.clone())
+                .map_err(PlannerError::Config)?,
+        ),
         other if other.contains(':') => {
             let (method, dir) = other.split_once(':').expect("has a colon");
             Box::new(learned(method, std::path::Path::new(dir), &p.learned)?)

@@ -11,8 +11,10 @@ use lflh_core::{LidarSpec, Pose2, Segment, Twist, Vec2};
 use lflh_learn::Device;
 use lflh_learn::decoder::{Obstacle, Shape};
 use lflh_learn::halluc::sample::ObstacleSet;
-use lflh_learn::planner::data::{DatasetConfig, PlannerDataset, PointSource, RISK_DT, risk_labels};
-use lflh_learn::planner::deploy::{RiskSpec, risk_command};
+use lflh_learn::planner::data::{
+    DatasetConfig, PlannerDataset, PointSource, RISK_DT, risk_labels, risk_labels_levels,
+};
+use lflh_learn::planner::deploy::{RiskSpec, risk_command, risk_ranking};
 use lflh_learn::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
 use rand::RngExt;
@@ -197,6 +199,7 @@ fn the_risk_head_trades_progress_against_predicted_collision() {
     let spec = RiskSpec {
         bins: BINS,
         horizon: 1.5,
+        levels: 1,
     };
     let k = BINS[0] * BINS[1];
     let straight = Vec2::new(1.0, 0.0);
@@ -512,5 +515,243 @@ fn random_walls_are_seen_and_labelled() {
     assert!(
         walls_seen > 60 && wall_beams > 10_000,
         "{walls_seen} walls, {wall_beams} beams"
+    );
+}
+
+#[test]
+fn next_best_takes_the_first_command_of_the_ranking_that_passes_the_check() {
+    use lflh_learn::planner::deploy::{DeployConfig, Fallback, LearnedPlanner};
+    use lflh_planners::{LocalPlanner, Observation, Odometry};
+    use std::sync::Arc;
+    let spec_l = LidarSpec::default();
+    // A wall 0.40 m ahead of the sensor: every command that drives forward for the check's
+    // 0.2 s fails it, turning on the spot and standing still pass.
+    let wall: Vec<f32> = (0..720)
+        .map(|k| {
+            let a = spec_l.beam_angle(k);
+            if a.cos() > 0.2 {
+                (0.40 / a.cos()) as f32
+            } else {
+                30.0
+            }
+        })
+        .collect();
+    let scan = |stamp: f64| {
+        let mut s = lflh_core::Scan::empty(&spec_l);
+        s.stamp = stamp;
+        s.ranges = wall.clone();
+        s
+    };
+    let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
+    let mut exercised = 0;
+    for seed in 0..6u64 {
+        let mut cfg = PlannerTrainConfig {
+            seed,
+            ..Default::default()
+        };
+        cfg.dataset.risk_bins = BINS;
+        let t = PlannerTrainer::new(cfg, 720, Device::default().autodiff()).unwrap();
+        let net = Arc::new(t.net.fast());
+        let mk = |fallback| {
+            let deploy = DeployConfig {
+                fallback,
+                ..Default::default()
+            };
+            let mut p = LearnedPlanner::new("t", net.clone(), t.net_spec(), deploy);
+            for k in 0..6 {
+                p.on_scan(&scan(k as f64 * 0.1));
+            }
+            p
+        };
+        let last = scan(0.5);
+        let obs = Observation {
+            time: 0.5,
+            scan: &last,
+            odom: Odometry {
+                pose: Pose2::default(),
+                twist: Twist::ZERO,
+            },
+            global_path: &path,
+            goal: Vec2::new(10.0, 0.0),
+        };
+        let mut nb = mk(Fallback::NextBest);
+        let ranking = nb.network_candidates(Vec2::new(1.0, 0.0), Twist::ZERO);
+        assert_eq!(ranking.len(), BINS[0] * BINS[1]);
+        // Brute force over the ranking: the first that passes the check.
+        let first_safe = ranking.iter().copied().find(|&c| nb.is_safe(c));
+        let cmd = nb.plan(&obs);
+        assert_eq!(Some(cmd), first_safe, "seed {seed}");
+        let mut sr = mk(Fallback::StopReverse);
+        let paper = sr.plan(&obs);
+        if !nb.is_safe(ranking[0]) {
+            // The paper's recovery stops instead (standing still passes here).
+            assert_eq!(paper, Twist::ZERO, "seed {seed}");
+            assert!(cmd != ranking[0] && nb.counts.next_best == 1, "seed {seed}");
+            exercised += 1;
+        } else {
+            assert_eq!(paper, ranking[0]);
+        }
+    }
+    assert!(exercised > 0, "no seed's first choice failed the check");
+}
+
+#[test]
+fn look_ahead_levels_label_the_time_of_the_first_collision() {
+    // A still disc of radius 0.2 m centred 1 m ahead, the robot's disc 0.3 m: driving
+    // straight at v, the discs touch when v·t = 0.5 m (first checked step after it).
+    let obstacles = [Obstacle {
+        p0: [1.0, 0.0],
+        v: [0.0, 0.0],
+        shape: Shape::Circle(0.2),
+    }];
+    let straight = (BINS[1] - 1) / 2;
+    assert!(bin_centre(BIN_OMEGA, BINS[1], straight).abs() < 1e-6);
+    let levels = risk_labels_levels(&obstacles, &[], BINS, 1.5, 0.3, 3);
+    let k = BINS[0] * BINS[1];
+    assert_eq!(levels.len(), 3 * k);
+    // The last level is the one-level label.
+    assert_eq!(
+        &levels[2 * k..],
+        &risk_labels(&obstacles, &[], BINS, 1.5, 0.3)[..]
+    );
+    for i in 0..BINS[0] {
+        let v = bin_centre(BIN_V, BINS[0], i) as f64;
+        let contact = if v > 0.0 { 0.5 / v } else { f64::INFINITY };
+        for h in 1..=3 {
+            let within = 0.5 * h as f64;
+            let want = contact + RISK_DT / 2.0 < within;
+            let got = levels[(h - 1) * k + i * BINS[1] + straight] == 1.0;
+            assert_eq!(got, want, "v {v}, level {h} (within {within} s)");
+        }
+    }
+    // Cumulative: a collision within a shorter look-ahead is one within every longer one.
+    for c in 0..k {
+        assert!(levels[c] <= levels[k + c] && levels[k + c] <= levels[2 * k + c]);
+    }
+}
+
+#[test]
+fn the_ranking_costs_the_mean_risk_over_the_levels() {
+    let spec = RiskSpec {
+        bins: BINS,
+        horizon: 1.5,
+        levels: 3,
+    };
+    let k = BINS[0] * BINS[1];
+    let mut rng = rng_for(7, &[31]);
+    let logits: Vec<f32> = (0..3 * k).map(|_| rng.random_range(-4.0..4.0)).collect();
+    let goal = Vec2::new(0.8, 0.6);
+    let ranking = risk_ranking(&spec, &logits, goal, 5.0);
+    assert_eq!(ranking.len(), k);
+    // Brute force: every command's cost from its three logits.
+    let sigma = |x: f32| 1.0 / (1.0 + (-(x as f64)).exp());
+    for (cost, c) in &ranking {
+        let i = (0..BINS[0])
+            .find(|&i| (bin_centre(BIN_V, BINS[0], i) as f64 - c.v).abs() < 1e-9)
+            .unwrap();
+        let j = (0..BINS[1])
+            .find(|&j| (bin_centre(BIN_OMEGA, BINS[1], j) as f64 - c.omega).abs() < 1e-9)
+            .unwrap();
+        let p = (0..3)
+            .map(|h| sigma(logits[h * k + i * BINS[1] + j]))
+            .sum::<f64>()
+            / 3.0;
+        let end = lflh_learn::planner::data::arc_position(c.v, c.omega, 1.5);
+        assert!((cost - (5.0 * p - end.dot(goal))).abs() < 1e-9);
+    }
+    assert!(ranking.windows(2).all(|w| w[0].0 <= w[1].0));
+    assert_eq!(risk_command(&spec, &logits, goal, 5.0), ranking[0].1);
+}
+
+#[test]
+fn the_risk_oracle_labels_the_world_in_the_robots_frame() {
+    use lflh_core::field::{ObstacleField, ScriptedDisc};
+    use lflh_core::geom::Aabb;
+    use lflh_core::motion::Motion;
+    use lflh_learn::planner::oracle::{RiskOracleConfig, RiskOracleFactory};
+    use lflh_planners::expert::Oracle;
+    use lflh_planners::{Observation, Odometry, PlannerFactory};
+    // One disc crossing in front of a robot that stands rotated and away from the origin,
+    // and a wall box: the oracle's choice must be the ranking of the labels of the same
+    // scene written in the robot's frame by hand.
+    let (px, py, yaw) = (1.0, 2.0, 0.7);
+    let disc = ScriptedDisc {
+        radius: 0.3,
+        motion: Motion::ConstantVelocity {
+            p0: Vec2::new(2.2, 2.1),
+            v: Vec2::new(-0.4, 0.9),
+        },
+    };
+    let wall = Aabb::new(Vec2::new(1.6, 3.4), Vec2::new(3.0, 3.6));
+    let cfg = RiskOracleConfig {
+        levels: 3,
+        radius: 0.37,
+        ..Default::default()
+    };
+    let field = ObstacleField::new(vec![disc], None);
+    let oracle = Oracle::new(field, vec![wall], vec![], 0.05);
+    let factory = RiskOracleFactory::new(cfg.clone()).unwrap();
+    let mut planner = factory.make_privileged(oracle);
+    let scan = lflh_core::Scan::empty(&LidarSpec::default());
+    let goal_world = Vec2::new(6.0, 2.0);
+    let path = [Vec2::new(px, py), goal_world];
+    let pose = Pose2::new(px, py, yaw);
+    let obs = Observation {
+        time: 0.0,
+        scan: &scan,
+        odom: Odometry {
+            pose,
+            twist: Twist::ZERO,
+        },
+        global_path: &path,
+        goal: goal_world,
+    };
+    let chosen = planner.plan(&obs);
+    // By hand: rotate world offsets by −yaw.
+    let (c, s) = (yaw.cos(), yaw.sin());
+    let body =
+        |x: f64, y: f64| Vec2::new(c * (x - px) + s * (y - py), -s * (x - px) + c * (y - py));
+    let bv = |x: f64, y: f64| Vec2::new(c * x + s * y, -s * x + c * y);
+    let p0 = body(2.2, 2.1);
+    let v = bv(-0.4, 0.9);
+    let obstacles = [Obstacle {
+        p0: [p0.x, p0.y],
+        v: [v.x, v.y],
+        shape: Shape::Circle(0.3),
+    }];
+    let corners = [(1.6, 3.4), (3.0, 3.4), (3.0, 3.6), (1.6, 3.6)];
+    let walls: Vec<Segment> = (0..4)
+        .map(|k| {
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            Segment::new(body(a.0, a.1), body(b.0, b.1))
+        })
+        .collect();
+    let labels = risk_labels_levels(&obstacles, &walls, cfg.bins, cfg.horizon, cfg.radius, 3);
+    assert!(labels.contains(&1.0) && labels.contains(&0.0));
+    let logits: Vec<f32> = labels
+        .iter()
+        .map(|&l| if l > 0.5 { 30.0 } else { -30.0 })
+        .collect();
+    // The local goal 2.5 m along the straight path, in the robot's frame.
+    let g = body(px + 2.5, py).normalized().unwrap();
+    let spec = RiskSpec {
+        bins: cfg.bins,
+        horizon: cfg.horizon,
+        levels: 3,
+    };
+    let want = risk_ranking(&spec, &logits, g, cfg.risk_weight)[0].1;
+    assert_eq!(chosen, want);
+    // Without the oracle it cannot see, and stands still.
+    assert_eq!(factory.make().plan(&obs), Twist::ZERO);
+    // Settings are checked.
+    let bad = RiskOracleConfig {
+        levels: 0,
+        ..Default::default()
+    };
+    assert!(
+        RiskOracleFactory::new(bad)
+            .err()
+            .unwrap()
+            .contains("levels")
     );
 }

@@ -40,6 +40,21 @@ impl Oracle {
         }
     }
 
+    /// The obstacles now.
+    pub fn circles(&self) -> &[Circle] {
+        self.field.circles()
+    }
+
+    /// The obstacles' velocities now, in the order of [`Oracle::circles`].
+    pub fn velocities(&self) -> Vec<Vec2> {
+        self.field.velocities()
+    }
+
+    /// The world's walls: boxes and zero-thickness segments.
+    pub fn walls(&self) -> (&[Aabb], &[Segment]) {
+        (&self.walls, &self.segments)
+    }
+
     /// Brings the field to time `t` (never backwards).
     pub fn advance_to(&mut self, t: f64) {
         while self.field.time() < t - 1e-9 {

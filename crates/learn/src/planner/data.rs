@@ -106,6 +106,13 @@ pub struct DatasetConfig {
     pub risk_bins: [usize; 2],
     /// How far ahead the risk labels look (s).
     pub risk_horizon: f64,
+    /// Look-ahead levels of the risk labels (not the paper's; 1, the default = one label per
+    /// command: a collision within `risk_horizon`). With H levels each command gets H
+    /// labels, collision within `risk_horizon`·h/H for h = 1 … H (level-major), and the
+    /// deployed planner's risk is their mean, so that a collision predicted sooner costs
+    /// more: a rough time to collision, which the privileged expert's choice (the command
+    /// that stays free longest) also uses.
+    pub risk_levels: usize,
     /// Radius of the robot's disc in the risk labels (m; the footprint's circumscribed
     /// 0.267 m plus a margin).
     pub risk_radius: f64,
@@ -150,6 +157,7 @@ impl Default for DatasetConfig {
             validation_fraction: 0.1,
             risk_bins: [5, 9],
             risk_horizon: 1.5,
+            risk_levels: 1,
             risk_radius: 0.3,
             random_scenes: 1.0,
             seed: 0,
@@ -202,6 +210,12 @@ impl DatasetConfig {
         if !(self.risk_bins == [0, 0] || ((2..=64).contains(&nv) && (2..=64).contains(&nw))) {
             return Err(format!(
                 "dataset.risk_bins must be [0, 0] (off) or two counts in 2 … 64 (got [{nv}, {nw}])"
+            ));
+        }
+        if !(1..=8).contains(&self.risk_levels) {
+            return Err(format!(
+                "dataset.risk_levels must be 1 … 8 (got {})",
+                self.risk_levels
             ));
         }
         let horizon_ok = self.risk_horizon > 0.0 && self.risk_horizon <= 10.0;
@@ -328,7 +342,7 @@ pub struct Batch {
     pub goal: Vec<f32>,
     /// Recorded commands (v, ω) [B, 2].
     pub cmd: Vec<f32>,
-    /// Risk labels [B, K_v·K_ω] (empty without a risk head).
+    /// Risk labels [B, levels·K_v·K_ω] (empty without a risk head).
     pub risk: Vec<f32>,
 }
 
@@ -600,12 +614,13 @@ impl PointSource for PlannerDataset {
         // The state the scans are seen from: the measured velocity at the last scan.
         let vel = samples[it.end].vel;
         let risk = if cfg.risk() {
-            risk_labels(
+            risk_labels_levels(
                 &obstacles,
                 &walls,
                 cfg.risk_bins,
                 cfg.risk_horizon,
                 cfg.risk_radius,
+                cfg.risk_levels,
             )
         } else {
             Vec::new()
@@ -802,16 +817,33 @@ pub fn risk_labels(
     horizon: f64,
     radius: f64,
 ) -> Vec<f32> {
+    risk_labels_levels(obstacles, walls, bins, horizon, radius, 1)
+}
+
+/// [`risk_labels`] at `levels` look-ahead levels, level-major: level h (1 … `levels`) holds
+/// the labels of a collision within `horizon`·h/`levels` (rounded to [`RISK_DT`]), so the
+/// last level is [`risk_labels`]'s.
+pub fn risk_labels_levels(
+    obstacles: &[Obstacle],
+    walls: &[Segment],
+    bins: [usize; 2],
+    horizon: f64,
+    radius: f64,
+    levels: usize,
+) -> Vec<f32> {
     use crate::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
     let [nv, nw] = bins;
+    let levels = levels.max(1);
     let steps = (horizon / RISK_DT).round().max(1.0) as usize;
-    let mut out = vec![0f32; nv * nw];
+    let k = nv * nw;
+    let mut out = vec![0f32; k * levels];
     for i in 0..nv {
         let v = bin_centre(BIN_V, nv, i) as f64;
         for j in 0..nw {
             let w = bin_centre(BIN_OMEGA, nw, j) as f64;
-            let hit = (1..=steps).any(|k| {
-                let t = k as f64 * RISK_DT;
+            // The first step that collides, if any within the horizon.
+            let first = (1..=steps).find(|&s| {
+                let t = s as f64 * RISK_DT;
                 let p = arc_position(v, w, t);
                 obstacles.iter().any(|o| {
                     let r = match o.shape {
@@ -825,7 +857,18 @@ pub fn risk_labels(
                     .iter()
                     .any(|w| w.distance_sq_to_point(p) < radius * radius)
             });
-            out[i * nw + j] = if hit { 1.0 } else { 0.0 };
+            if let Some(first) = first {
+                for h in 1..=levels {
+                    let within = if h == levels {
+                        steps
+                    } else {
+                        (horizon * h as f64 / levels as f64 / RISK_DT).round() as usize
+                    };
+                    if first <= within {
+                        out[(h - 1) * k + i * nw + j] = 1.0;
+                    }
+                }
+            }
         }
     }
     out

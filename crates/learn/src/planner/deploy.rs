@@ -1,5 +1,5 @@
 //! The learned local planner: the trained network at 20 Hz with a 10 Hz scan history, a
-//! local goal 2.5 m along the global path, the safety check, and stop-then-reverse recovery.
+//! local goal 2.5 m along the global path, the safety check, and the recovery.
 //!
 //! Safety check (Dyna-LfLH's, two details fixed knowingly): the command is rolled out as a
 //! unicycle for 20 steps of 0.01 s; the padded footprint (40 points on its outline) at the
@@ -8,9 +8,11 @@
 //! than its beam's extrapolated range is a predicted collision. The original multiplies the
 //! difference by the rollout's steps times the scan period (0.4 at 50 Hz, not 10) and measures
 //! the footprint points with |x| + |y|; here the extrapolation is over the rollout's 0.2 s and
-//! distances are Euclidean. Recovery: if the command is unsafe, stop (v = ω = 0) if standing
-//! still is predicted safe, otherwise back up at −0.2 m/s. With recovery off the network's
-//! command is applied as it is.
+//! distances are Euclidean. Recovery (the paper's, [`Fallback::StopReverse`]): if the command
+//! is unsafe, stop (v = ω = 0) if standing still is predicted safe, otherwise back up at
+//! −0.2 m/s. A risk head ranks every command of its grid, and by default
+//! ([`Fallback::NextBest`], not the paper's) takes the best-ranked one that passes the check
+//! before it stops or backs up. With recovery off the network's command is applied as it is.
 
 use crate::planner::net::FastNet;
 use lflh_core::geom::integrate_unicycle;
@@ -27,8 +29,12 @@ use std::sync::Arc;
 pub struct DeployConfig {
     /// Local goal distance along the global path (m).
     pub goal_distance: f64,
-    /// Safety check and stop-then-reverse recovery on or off.
+    /// Safety check and recovery on or off.
     pub recovery: bool,
+    /// What replaces a command that fails the safety check ([`Fallback`]; `next-best` by
+    /// default, which only a risk head uses: every other network gets the paper's
+    /// `stop-reverse`).
+    pub fallback: Fallback,
     /// Rollout of the safety check (s) and its step (s).
     pub rollout_time: f64,
     /// Step of the rollout (s).
@@ -39,6 +45,12 @@ pub struct DeployConfig {
     pub padding: f64,
     /// Back-up speed of the recovery (m/s).
     pub backup_speed: f64,
+    /// The safety check's extrapolation takes no beam closer (or farther) than this speed
+    /// allows (m/s; 0 = unbounded, the paper's). The range of a beam that an obstacle's edge
+    /// crosses jumps between the obstacle and what lies behind it, metres in one 0.02 s
+    /// scan: extrapolated over the rollout unbounded, such a jump reads as an obstacle
+    /// at the sensor, and every command, standing still included, fails the check.
+    pub closing_speed_max: f64,
     /// Speed limit (m/s).
     pub v_max: f64,
     /// Yaw-rate limit (rad/s).
@@ -54,11 +66,13 @@ impl Default for DeployConfig {
         DeployConfig {
             goal_distance: 2.5,
             recovery: true,
+            fallback: Fallback::NextBest,
             rollout_time: 0.2,
             rollout_dt: 0.01,
             footprint_half: [0.21, 0.165],
             padding: 0.1,
             backup_speed: -0.2,
+            closing_speed_max: 0.0,
             v_max: 1.0,
             omega_max: 1.57,
             risk_weight: 12.0,
@@ -87,10 +101,27 @@ impl DeployConfig {
         r("footprint_half[1]", self.footprint_half[1], 0.0, 10.0)?;
         r("padding", self.padding, 0.0, 10.0)?;
         r("backup_speed", self.backup_speed, -100.0, 0.0)?;
+        r("closing_speed_max", self.closing_speed_max, 0.0, 1e3)?;
         r("v_max", self.v_max, 0.0, 100.0)?;
         r("omega_max", self.omega_max, 0.0, 100.0)?;
         r("risk_weight", self.risk_weight, 0.0, 1e6)
     }
+}
+
+/// What the safety layer does with a command that fails its check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fallback {
+    /// The paper's recovery: stop if standing still passes the check, otherwise back up at
+    /// `backup_speed`.
+    StopReverse,
+    /// Not the paper's; risk-head networks only (others fall back to `stop-reverse`): the
+    /// risk head's commands in the order of its trade (`risk_weight`·p − progress), the
+    /// first that passes the check; `stop-reverse` only when none does. A Roomba closing in
+    /// fails every slow command's check as well, and backing away at 0.2 m/s does not
+    /// outrun one at 0.45 m/s, while turning away at speed can.
+    #[default]
+    NextBest,
 }
 
 /// What the network needs from its training.
@@ -117,29 +148,46 @@ pub struct RiskSpec {
     pub bins: [usize; 2],
     /// Look-ahead of the labels (s).
     pub horizon: f64,
+    /// Look-ahead levels: the logits hold, level by level, collision within
+    /// `horizon`·h/`levels` for h = 1 … `levels` (1: within the horizon only).
+    pub levels: usize,
 }
 
 /// The command a risk head chooses: over the grid's commands (v-major, as the logits), the
-/// one minimising `weight`·σ(logit) − progress, the progress being the dot product of the
-/// command's arc end after `horizon` seconds with the goal unit vector `goal`. Ties go to
-/// the first in grid order.
+/// one minimising `weight`·p − progress, p being the mean over the look-ahead levels of
+/// σ(logit) (with one level, the predicted probability of a collision within the horizon;
+/// with several, a collision predicted sooner costs more) and the progress the dot product
+/// of the command's arc end after `horizon` seconds with the goal unit vector `goal`. Ties
+/// go to the first in grid order.
 pub fn risk_command(spec: &RiskSpec, logits: &[f32], goal: Vec2, weight: f64) -> Twist {
+    risk_ranking(spec, logits, goal, weight)
+        .first()
+        .map_or(Twist::ZERO, |c| c.1)
+}
+
+/// Every command of the risk head's grid with its cost `weight`·p − progress (as
+/// [`risk_command`]), cheapest first; equal costs keep the grid order.
+pub fn risk_ranking(spec: &RiskSpec, logits: &[f32], goal: Vec2, weight: f64) -> Vec<(f64, Twist)> {
     use crate::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
     let [nv, nw] = spec.bins;
-    let mut best = (f64::INFINITY, Twist::ZERO);
+    let levels = spec.levels.max(1);
+    let k = nv * nw;
+    let mut all = Vec::with_capacity(k);
     for i in 0..nv {
         let v = bin_centre(BIN_V, nv, i) as f64;
         for j in 0..nw {
             let omega = bin_centre(BIN_OMEGA, nw, j) as f64;
-            let p = 1.0 / (1.0 + (-(logits[i * nw + j] as f64)).exp());
+            let p = (0..levels)
+                .map(|h| 1.0 / (1.0 + (-(logits[h * k + i * nw + j] as f64)).exp()))
+                .sum::<f64>()
+                / levels as f64;
             let end = crate::planner::data::arc_position(v, omega, spec.horizon);
-            let cost = weight * p - end.dot(goal);
-            if cost < best.0 {
-                best = (cost, Twist { v, omega });
-            }
+            all.push((weight * p - end.dot(goal), Twist { v, omega }));
         }
     }
-    best.1
+    // A stable sort: ties keep the grid order, so the first is risk_command's choice.
+    all.sort_by(|a, b| a.0.total_cmp(&b.0));
+    all
 }
 
 /// Counts of what the safety layer did.
@@ -151,6 +199,8 @@ pub struct SafetyCounts {
     pub unsafe_commands: u64,
     /// Steps that backed up.
     pub backups: u64,
+    /// Steps that took a later command of the risk head's ranking ([`Fallback::NextBest`]).
+    pub next_best: u64,
 }
 
 /// The learned local planner.
@@ -253,10 +303,20 @@ impl LearnedPlanner {
     /// The network's command for the current history, a goal unit vector and the robot's
     /// measured velocity (used only by a network trained with it).
     pub fn network_command(&self, goal: Vec2, velocity: Twist) -> Twist {
+        self.network_candidates(goal, velocity)
+            .first()
+            .copied()
+            .unwrap_or(Twist::ZERO)
+    }
+
+    /// The network's commands, best first, within the limits: a risk head's whole grid in
+    /// the order of its trade ([`risk_ranking`]), a regression network's one command. Empty
+    /// before the first scan.
+    pub fn network_candidates(&self, goal: Vec2, velocity: Twist) -> Vec<Twist> {
         let l = self.spec.history;
         let oldest = self.history.front().map(|h| &h.1);
         let Some(oldest) = oldest else {
-            return Twist::ZERO;
+            return vec![Twist::ZERO];
         };
         // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
         let pad = l.saturating_sub(self.history.len());
@@ -274,16 +334,19 @@ impl LearnedPlanner {
             scans.extend(self.history.iter().map(|h| h.1.as_slice()));
             self.net.outputs(&scans, &g)
         };
-        let c = match &self.spec.risk {
-            Some(risk) => risk_command(risk, &y, goal, self.cfg.risk_weight),
-            None => {
-                let [v, omega] = self.net.command(&y);
-                Twist::new(v as f64, omega as f64)
-            }
-        };
-        Twist {
+        let clamp = |c: Twist| Twist {
             v: c.v.clamp(-self.cfg.v_max, self.cfg.v_max),
             omega: c.omega.clamp(-self.cfg.omega_max, self.cfg.omega_max),
+        };
+        match &self.spec.risk {
+            Some(risk) => risk_ranking(risk, &y, goal, self.cfg.risk_weight)
+                .into_iter()
+                .map(|c| clamp(c.1))
+                .collect(),
+            None => {
+                let [v, omega] = self.net.command(&y);
+                vec![clamp(Twist::new(v as f64, omega as f64))]
+            }
         }
     }
 
@@ -298,12 +361,17 @@ impl LearnedPlanner {
             return Some(s1.clone());
         }
         let k = (self.cfg.rollout_time / dt) as f32;
+        let bound = if self.cfg.closing_speed_max > 0.0 {
+            (self.cfg.closing_speed_max * dt) as f32
+        } else {
+            f32::INFINITY
+        };
         Some(
             s1.iter()
                 .zip(s0)
                 .map(|(&a, &b)| {
                     if a.is_finite() && b.is_finite() {
-                        (a + (a - b) * k).max(0.0)
+                        (a + (a - b).clamp(-bound, bound) * k).max(0.0)
                     } else {
                         a
                     }
@@ -406,11 +474,18 @@ impl LocalPlanner for LearnedPlanner {
         if self.record {
             self.last_input = self.network_input(goal, obs.odom.twist);
         }
-        let cmd = self.network_command(goal, obs.odom.twist);
+        let candidates = self.network_candidates(goal, obs.odom.twist);
+        let cmd = candidates[0];
         if !self.cfg.recovery || self.is_safe(cmd) {
             return cmd;
         }
         self.counts.unsafe_commands += 1;
+        if self.cfg.fallback == Fallback::NextBest
+            && let Some(&c) = candidates[1..].iter().find(|&&c| self.is_safe(c))
+        {
+            self.counts.next_best += 1;
+            return c;
+        }
         if self.is_safe(Twist::ZERO) {
             return Twist::ZERO;
         }

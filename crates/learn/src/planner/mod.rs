@@ -6,6 +6,7 @@ pub mod data;
 pub mod deploy;
 pub mod net;
 pub mod onnx;
+pub mod oracle;
 pub mod probe;
 pub mod select;
 pub mod train;

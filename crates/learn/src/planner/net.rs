@@ -163,7 +163,7 @@ impl PlannerNet {
         // The goal (and, with the velocity input, the robot's velocity) beside the scans.
         let ctx = arch.context;
         let bins = arch.bins;
-        let outputs = head_outputs(bins);
+        let outputs = head_outputs(bins) * arch.levels.max(1);
         if arch.encoder == Encoder::Patches {
             return PlannerNet {
                 rnn: None,
@@ -550,6 +550,9 @@ pub struct Arch {
     /// Width of the non-scan input: 2 (the goal) or 4 (goal and the robot's velocity,
     /// [`crate::planner::data::DatasetConfig::velocity_input`]).
     pub context: usize,
+    /// Outputs per bin: a risk head's look-ahead levels
+    /// ([`crate::planner::data::DatasetConfig::risk_levels`]; 1 otherwise).
+    pub levels: usize,
 }
 
 impl Default for Arch {
@@ -561,6 +564,7 @@ impl Default for Arch {
             encoder: Encoder::Method,
             history: 5,
             context: 2,
+            levels: 1,
         }
     }
 }
@@ -750,6 +754,15 @@ impl FastNet {
             FastNet::Rnn { bins, .. }
             | FastNet::Mlp { bins, .. }
             | FastNet::Patches { bins, .. } => *bins,
+        }
+    }
+
+    /// Outputs of the last layer (2, K_v·K_ω, or K_v·K_ω·levels for a risk head).
+    pub fn output_count(&self) -> usize {
+        match self {
+            FastNet::Rnn { out, .. } | FastNet::Mlp { out, .. } | FastNet::Patches { out, .. } => {
+                out.outputs
+            }
         }
     }
 

@@ -189,7 +189,7 @@ pub fn export_risk(net: &FastNet, history: usize, beams: usize, clip: f32) -> Ve
 }
 
 fn graph(net: &FastNet, history: usize, beams: usize, clip: f32, output: &str) -> Vec<u8> {
-    let outputs = crate::planner::net::head_outputs(net.bins());
+    let outputs = net.output_count();
     let mut g = Graph {
         nodes: Vec::new(),
         inits: Vec::new(),

@@ -125,6 +125,11 @@ impl PlannerTrainConfig {
             encoder: self.encoder,
             history: self.dataset.history,
             context: self.dataset.context(),
+            levels: if self.risk_head() {
+                self.dataset.risk_levels
+            } else {
+                1
+            },
         }
     }
 }
@@ -225,6 +230,7 @@ impl PlannerTrainer {
                 .then_some(crate::planner::deploy::RiskSpec {
                     bins: d.risk_bins,
                     horizon: d.risk_horizon,
+                    levels: d.risk_levels,
                 }),
         }
     }
@@ -286,7 +292,7 @@ impl PlannerTrainer {
         let bins = self.net.bins();
         if self.cfg.risk_head() {
             // Binary cross-entropy of the risk logits, log(1 + e^y) − t·y, summed over the grid.
-            let k = bins[0] * bins[1];
+            let k = bins[0] * bins[1] * data.config().risk_levels;
             assert_eq!(
                 b.risk.len(),
                 b.len * k,
