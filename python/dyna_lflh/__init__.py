@@ -7,6 +7,8 @@
 - ``Planner(name)``: any planner ``dyna-lflh eval --planner`` takes (``dwa``, ``log-mppi``,
   ``mppi``, ``straight``, ``expert``, ``dyna-lflh:DIR``, ``lflh:DIR``, ``bc:DIR``), driving an
   environment: ``planner.reset(env)`` after ``env.reset()``, then ``planner.act(env)``.
+- ``load_planner(dir).act(scans, goal)``: a trained learned planner as a function of its
+  input (scan history, goal, velocity), for a control loop of your own.
 - ``evaluate(policy, ...)``: a suite's episodes under any policy, with the outcome table of
   ``dyna-lflh eval`` (Wilson intervals).
 - ``decode(reference, obstacles, upstream=None)``: the hallucination decoder and its gradient.
@@ -30,6 +32,8 @@ __all__ = [
     "DynaLflhEnv",
     "DynaLflhVectorEnv",
     "Planner",
+    "LearnedPolicy",
+    "load_planner",
     "evaluate",
     "decode",
     "render_top_down",
@@ -73,6 +77,49 @@ class Planner:
     def act(self, env) -> np.ndarray:
         """The command (v, omega) for the environment's current step."""
         return np.asarray(self._p.act(_sim_of(env)), np.float32)
+
+
+class LearnedPolicy:
+    """A trained learned planner as a plain function: ``act(scans, goal, velocity)`` gives the
+    command the deployed planner (recovery off) gives with that scan history, without a
+    simulator, for a control loop of your own. ``scans``: (n, beams) ranges in metres, oldest
+    first, one per 0.1 s, 1 <= n <= L (fewer are padded by repeating the oldest, as in an
+    episode's first 0.4 s; ``input_shape`` is (L, beams)); ``goal``: the local goal in the
+    robot frame (its direction is used); ``velocity``: the measured (v, omega), read only by a
+    network trained with it. The safety check is not applied."""
+
+    def __init__(self, dir: str, method: str = "dyna-lflh", config: Optional[str] = None):
+        self._p = _core.LearnedPolicy(method, str(dir), config)
+
+    @property
+    def name(self) -> str:
+        return self._p.name()
+
+    @property
+    def input_shape(self) -> tuple:
+        return self._p.input_shape()
+
+    def act(self, scans, goal, velocity=(0.0, 0.0)) -> np.ndarray:
+        """The command (v, omega) as a float64 array of shape (2,)."""
+        a = np.ascontiguousarray(np.asarray(scans, dtype=np.float32))
+        if a.ndim == 1:
+            a = a[None, :]
+        if a.ndim != 2:
+            raise ValueError(f"scans must be (n, beams) or (beams,), got shape {a.shape}")
+        g = np.asarray(goal, dtype=np.float64).reshape(-1)
+        u = np.asarray(velocity, dtype=np.float64).reshape(-1)
+        if g.shape != (2,) or u.shape != (2,):
+            raise ValueError(f"goal and velocity must have 2 values (got {g.shape}, {u.shape})")
+        v, w = self._p.act(a, (float(g[0]), float(g[1])), (float(u[0]), float(u[1])))
+        return np.array([v, w], np.float64)
+
+
+def load_planner(dir, method: str = "dyna-lflh", config: Optional[str] = None) -> LearnedPolicy:
+    """A planner trained by ``dyna-lflh planner train`` (``dir``: its directory, whose
+    ``best/`` is loaded, or a checkpoint directory; ``method``: ``dyna-lflh``, ``lflh`` or
+    ``bc``; ``config``: TOML text, its ``[planners.learned]`` section) as a function of its
+    input: ``load_planner(dir).act(scans, goal)``."""
+    return LearnedPolicy(dir, method, config)
 
 
 def evaluate(

@@ -6,6 +6,7 @@
 //!   so an episode driven from Python is the episode `dyna-lflh eval` runs;
 //! - [`Planner`]: any planner `dyna-lflh eval --planner` takes, driving a [`Sim`];
 //! - [`BatchSim`]: N simulations stepped in parallel, scans written into one array;
+//! - [`LearnedPolicy`]: a trained learned planner as a function (scan history, goal) → command;
 //! - `decode`: the hallucination decoder's JSON interface (`dyna-lflh hallucinate decode`);
 //! - `summarize`: the outcome statistics of `episodes.csv` rows, with Wilson intervals.
 //!
@@ -62,9 +63,7 @@ fn build_suite(kind: &str, set: &str, fields: usize, cfg: &Config) -> PyResult<S
             }
             Ok(Suite::random_fields(cfg.field.clone(), fields, global))
         }
-        "dynagen" => {
-            Suite::dynagen(&cfg.dynagen, cfg.dynabarn.clone(), global).map_err(value_err)
-        }
+        "dynagen" => Suite::dynagen(&cfg.dynagen, cfg.dynabarn.clone(), global).map_err(value_err),
         other => Err(value_err(format!(
             "unknown suite `{other}` (dynabarn, arena, field or dynagen)"
         ))),
@@ -144,7 +143,12 @@ impl Sim {
         let ep = &self.episode()?.episode;
         let obs = ep.observation();
         let pose = obs.odom.pose;
-        let target = local_goal(obs.global_path, pose.position(), self.goal_distance, obs.goal);
+        let target = local_goal(
+            obs.global_path,
+            pose.position(),
+            self.goal_distance,
+            obs.goal,
+        );
         Ok(pose.inverse_transform_point(target))
     }
 }
@@ -230,6 +234,16 @@ impl Sim {
     fn scan<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
         let ep = &self.episode()?.episode;
         Ok(PyArray1::from_slice(py, &ep.observation().scan.ranges))
+    }
+
+    /// The scans taken since a [`Planner`] last acted on this simulation (or, with none, the
+    /// latest 32), oldest first, as (stamp in s, ranges in m): what a planner driving it is
+    /// handed, for a policy that keeps its own history.
+    fn pending_scans<'py>(&self, py: Python<'py>) -> Vec<(f64, Bound<'py, PyArray1<f32>>)> {
+        self.pending
+            .iter()
+            .map(|s| (s.stamp, PyArray1::from_slice(py, &s.ranges)))
+            .collect()
     }
 
     /// The local goal in the robot's frame (m): the point `planners.learned.goal_distance`
@@ -373,6 +387,66 @@ impl Planner {
     }
 }
 
+/// A trained learned planner as a function of its input (`dyna_lflh.load_planner`): the
+/// scan history and goal in, the command out, with no simulator.
+#[pyclass(module = "dyna_lflh._core", unsendable)]
+pub struct LearnedPolicy {
+    f: lflh_learn::planner::deploy::LearnedFactory,
+}
+
+#[pymethods]
+impl LearnedPolicy {
+    /// `method`: `dyna-lflh`, `lflh` or `bc`; `dir`: the training directory (its `best/`) or
+    /// a checkpoint directory; `config`: TOML text (its `[planners.learned]` section).
+    #[new]
+    #[pyo3(signature = (method, dir, config = None))]
+    fn new(method: &str, dir: &str, config: Option<&str>) -> PyResult<Self> {
+        let cfg = self::config(config)?;
+        let f = lflh_config::planners::learned(
+            method,
+            std::path::Path::new(dir),
+            &cfg.planners.learned,
+        )
+        .map_err(value_err)?;
+        Ok(LearnedPolicy { f })
+    }
+
+    /// The planner's name (as in `eval`'s reports).
+    fn name(&self) -> String {
+        self.f.name.clone()
+    }
+
+    /// (L, beams): the trained history length and beam count.
+    fn input_shape(&self) -> (usize, usize) {
+        self.f.input_shape()
+    }
+
+    /// The command (v, ω) for `scans` (an (n, beams) float32 array of ranges in metres,
+    /// oldest first, one per 0.1 s, 1 ≤ n ≤ L), the local goal in the robot frame and the
+    /// measured velocity (v, ω).
+    #[pyo3(signature = (scans, goal, velocity = (0.0, 0.0)))]
+    fn act(
+        &self,
+        scans: &Bound<'_, PyArray2<f32>>,
+        goal: (f64, f64),
+        velocity: (f64, f64),
+    ) -> PyResult<(f64, f64)> {
+        let ro = scans.try_readonly().map_err(value_err)?;
+        let a = ro.as_array();
+        let rows: Vec<Vec<f32>> = a.outer_iter().map(|r| r.to_vec()).collect();
+        let refs: Vec<&[f32]> = rows.iter().map(|r| r.as_slice()).collect();
+        let c = self
+            .f
+            .command_for(
+                &refs,
+                Vec2::new(goal.0, goal.1),
+                Twist::new(velocity.0, velocity.1),
+            )
+            .map_err(value_err)?;
+        Ok((c.v, c.omega))
+    }
+}
+
 /// N simulations of one suite, stepped in parallel (rayon), their scans written into one
 /// (N, beams) array.
 #[pyclass(module = "dyna_lflh._core", unsendable)]
@@ -385,7 +459,13 @@ impl BatchSim {
     /// `n` simulations of the suite `Sim(suite, set, fields, config)` names.
     #[new]
     #[pyo3(signature = (n, suite, set = "a", fields = 60, config = None))]
-    fn new(n: usize, suite: &str, set: &str, fields: usize, config: Option<&str>) -> PyResult<Self> {
+    fn new(
+        n: usize,
+        suite: &str,
+        set: &str,
+        fields: usize,
+        config: Option<&str>,
+    ) -> PyResult<Self> {
         if !(1..=4096).contains(&n) {
             return Err(value_err(format!("n must be 1 … 4096 (got {n})")));
         }
@@ -546,6 +626,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Sim>()?;
     m.add_class::<Planner>()?;
     m.add_class::<BatchSim>()?;
+    m.add_class::<LearnedPolicy>()?;
     m.add_function(wrap_pyfunction!(decode_json, m)?)?;
     m.add_function(wrap_pyfunction!(summarize, m)?)?;
     Ok(())

@@ -79,10 +79,14 @@ def test_dwa_through_python_is_the_cli_episode(tmp_path):
         assert got["path_length_m"] == pytest.approx(float(want["path_length_m"]), abs=5e-4)
 
 
-def small_planner(exe, d):
+def small_planner(exe, d, config=None):
     """A Dyna-LfLH planner (L = 3) trained by the CLI at the smallest scale, as the CLI tests
-    train one."""
+    train one (`config`: TOML text for its training)."""
     run = lambda *a: subprocess.run([str(exe), *a, "--quiet"], check=True, capture_output=True)
+    extra = []
+    if config is not None:
+        (d / "p.toml").write_text(config)
+        extra = ["--config", str(d / "p.toml")]
     run("data", "generate", "--minutes", "1", "--seed", "3", "--out", str(d / "rec.csv"))
     (d / "h.toml").write_text("[hallucinate]\nepochs = 2\nbatches_per_epoch = 2\n")
     run("hallucinate", "train", "--recording", str(d / "rec.csv"), "--config", str(d / "h.toml"),
@@ -91,13 +95,26 @@ def small_planner(exe, d):
         "--stride", "5", "--out", str(d / "sets.csv"))
     run("planner", "train", "--method", "dyna-lflh", "--history", "3", "--recording",
         str(d / "rec.csv"), "--samples", str(d / "sets.csv"), "--epochs", "1", "--select-on", "loss",
-        "--out", str(d / "p"))
+        "--out", str(d / "p"), *extra)
     return d / "p"
 
 
-def test_a_learned_planner_drives_as_under_eval(tmp_path):
+@pytest.fixture(scope="module")
+def small_planner_dir(tmp_path_factory):
+    return small_planner(cli(), tmp_path_factory.mktemp("planner"))
+
+
+@pytest.fixture(scope="module")
+def small_regression_planner_dir(tmp_path_factory):
+    """The paper's network (a (v, omega) regression): a tiny risk head trained for one epoch
+    picks the same grid command at every step, which would leave a comparison of commands
+    with nothing to compare."""
+    return small_planner(cli(), tmp_path_factory.mktemp("paper-planner"), 'preset = "paper"\n')
+
+
+def test_a_learned_planner_drives_as_under_eval(tmp_path, small_planner_dir):
     exe = cli()
-    spec = f"dyna-lflh:{small_planner(exe, tmp_path)}"
+    spec = f"dyna-lflh:{small_planner_dir}"
     out = tmp_path / "eval"
     subprocess.run([str(exe), "eval", "--planner", spec, "--world-ids", "3,45", "--trials", "1",
                     "--seed", "2", "--out", str(out), "--quiet"], check=True)
@@ -113,6 +130,55 @@ def test_a_learned_planner_drives_as_under_eval(tmp_path):
         # about 2 cm of path here (see the README); the episodes end the same way at the same
         # time.
         assert got["path_length_m"] == pytest.approx(float(want["path_length_m"]), abs=0.05)
+
+
+@pytest.mark.parametrize("head", ["risk", "regression"])
+def test_load_planner_gives_the_deployed_commands(head, small_planner_dir,
+                                                  small_regression_planner_dir):
+    """load_planner(dir).act(scans, goal), fed a history kept in Python by the documented
+    rule (a scan joins when 0.1 s have passed since the last one joined; L at most), commands
+    what the deployed planner (recovery off) driving the same episode commands, to the bit."""
+    d = small_planner_dir if head == "risk" else small_regression_planner_dir
+    off = "[planners.learned]\nrecovery = false\n"
+    env = dl.DynaLflhEnv(suite="dynabarn", run_seed=2)
+    env.reset(options={"world": 45, "trial": 0})
+    deployed = dl.Planner(f"dyna-lflh:{d}", config=off)
+    deployed.reset(env)
+    policy = dl.load_planner(d, config=off)
+    hist_len, beams = policy.input_shape
+    assert (hist_len, beams) == (3, 720)
+    history, last, seen = [], None, set()
+    for _ in range(150):
+        for stamp, ranges in env.sim.pending_scans():
+            if last is None or stamp - last >= 0.1 - 1e-3:
+                history = (history + [ranges])[-hist_len:]
+                last = stamp
+        want = deployed.act(env)
+        got = policy.act(np.stack(history), env.sim.local_goal(), env.sim.velocity())
+        assert np.array_equal(got.astype(np.float32), want), (env.sim.time(), got, want)
+        seen.add(tuple(want))
+        _, _, term, trunc, _ = env.step(want)
+        if term or trunc:
+            break
+    # A regression network that answered everything alike would make this comparison empty
+    # (the tiny risk head does: it picks one grid command throughout).
+    assert len(seen) > (10 if head == "regression" else 0)
+
+
+def test_load_planner_refuses_bad_input(small_planner_dir):
+    policy = dl.load_planner(small_planner_dir)
+    ok = np.full((3, 720), 4.0, np.float32)
+    assert policy.act(ok, (1.0, 0.0)).shape == (2,)
+    with pytest.raises(ValueError, match="1 … 3 scans"):
+        policy.act(np.full((4, 720), 4.0, np.float32), (1.0, 0.0))
+    with pytest.raises(ValueError, match="negative range"):
+        policy.act(np.full((3, 720), -1.0, np.float32), (1.0, 0.0))
+    with pytest.raises(ValueError, match="zero vector"):
+        policy.act(ok, (0.0, 0.0))
+    with pytest.raises(ValueError, match="finite"):
+        policy.act(ok, (float("nan"), 0.0))
+    with pytest.raises(ValueError, match="not lflh"):
+        dl.load_planner(small_planner_dir, method="lflh")
 
 
 def test_evaluate_gives_the_cli_summary(tmp_path):

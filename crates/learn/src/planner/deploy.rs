@@ -548,6 +548,76 @@ impl LearnedFactory {
     }
 }
 
+impl LearnedFactory {
+    /// The network's command for a scan history handed over whole: what the deployed
+    /// planner with recovery off commands when its history holds these scans. `scans` are
+    /// raw ranges (m), oldest first, one per history period (1/`scan_rate_hz`, 0.1 s), at
+    /// most the trained history L; fewer are padded by repeating the oldest, as in an
+    /// episode's first 0.4 s. Any beam count is resampled as a live scan is; a non-finite
+    /// range is "no return". `goal` is the local goal in the robot frame (any length; its
+    /// direction is used), `velocity` the measured (v, ω), read only by a network trained
+    /// with it. The safety check is not applied: it needs the scans at the LiDAR's rate.
+    pub fn command_for(
+        &self,
+        scans: &[&[f32]],
+        goal: Vec2,
+        velocity: Twist,
+    ) -> Result<Twist, String> {
+        let l = self.spec.history;
+        if scans.is_empty() || scans.len() > l {
+            return Err(format!(
+                "the network takes 1 … {l} scans, oldest first (got {})",
+                scans.len()
+            ));
+        }
+        for (k, s) in scans.iter().enumerate() {
+            if s.is_empty() {
+                return Err(format!("scan {k} has no beams"));
+            }
+            if let Some(j) = s.iter().position(|&r| r < 0.0) {
+                return Err(format!("scan {k}, beam {j}: a negative range ({})", s[j]));
+            }
+        }
+        if !(goal.x.is_finite() && goal.y.is_finite()) {
+            return Err(format!(
+                "the goal must be finite (got {}, {})",
+                goal.x, goal.y
+            ));
+        }
+        let Some(goal) = goal.normalized() else {
+            return Err("the goal must not be the zero vector (its direction is used)".into());
+        };
+        if !(velocity.v.is_finite() && velocity.omega.is_finite()) {
+            return Err(format!(
+                "the velocity must be finite (got v = {}, omega = {})",
+                velocity.v, velocity.omega
+            ));
+        }
+        // One fresh deployed planner fed the history at its own rate: the same scaling,
+        // padding and forward pass as in an episode, so the two agree to the bit.
+        let mut p = LearnedPlanner::try_new(
+            self.name.clone(),
+            self.net.clone(),
+            self.spec.clone(),
+            self.cfg.clone(),
+        )?;
+        let lidar = default_lidar();
+        for (k, s) in scans.iter().enumerate() {
+            let mut scan = Scan::empty(&lidar);
+            scan.stamp = k as f64 / self.spec.scan_rate_hz;
+            scan.range_max = self.spec.clip;
+            scan.ranges = s.to_vec();
+            p.on_scan(&scan);
+        }
+        Ok(p.network_command(goal, velocity))
+    }
+
+    /// The trained history length L and beam count of the network's input.
+    pub fn input_shape(&self) -> (usize, usize) {
+        (self.spec.history, self.spec.beams)
+    }
+}
+
 impl PlannerFactory for LearnedFactory {
     fn name(&self) -> String {
         self.name.clone()
