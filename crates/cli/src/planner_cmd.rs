@@ -37,6 +37,50 @@ pub enum PlannerCommand {
     /// Ask a trained network what it commands in canonical situations (open space, a still
     /// obstacle ahead, crossing and head-on obstacles): a blind network answers all alike.
     Probe(ProbeArgs),
+    /// Score a trained risk head's predictions against the true collision labels of the
+    /// states it visits while it drives a suite as deployed (privileged; a diagnostic).
+    Audit(AuditArgs),
+}
+
+/// Arguments of `planner audit`.
+#[derive(Debug, Clone, Args)]
+pub struct AuditArgs {
+    /// A Dyna-LfLH risk head: a training directory (its best/ checkpoint) or a checkpoint
+    /// directory.
+    #[arg(long, value_name = "DIR")]
+    pub model: PathBuf,
+    /// Suite to drive (a validation suite: `dynagen`, `field`, or `arena` with a config).
+    #[arg(long, value_enum, default_value = "dynagen")]
+    pub suite: crate::eval::SuiteArg,
+    /// Trials per world [default: as `eval`].
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Number of random fields (suite `field`).
+    #[arg(long, default_value_t = 20)]
+    pub fields: usize,
+    /// Run seed.
+    #[arg(long, default_value_t = 100)]
+    pub seed: u64,
+    /// Safety check and recovery [default: off].
+    #[arg(long, value_enum, default_value = "off")]
+    pub recovery: crate::eval::OnOff,
+    /// TOML config (the suite's sections, `[planners.learned]`; `[planners.risk_oracle]`
+    /// radius overrides the training's robot disc of the labels).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Robot disc of the true labels (m) [default: the training's `dataset.risk_radius`].
+    #[arg(long)]
+    pub radius: Option<f64>,
+    /// Also score the held-out validation data points of the training (the recording and
+    /// obstacle sets it was trained on), for the same figures on the training distribution.
+    #[arg(long, value_name = "FILE", requires = "samples")]
+    pub recording: Option<PathBuf>,
+    /// The obstacle sets of the training (with --recording).
+    #[arg(long, value_name = "FILE", requires = "recording")]
+    pub samples: Option<PathBuf>,
+    /// Also write the figures as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
 }
 
 /// Arguments of `planner probe`.
@@ -167,7 +211,119 @@ pub fn run(cmd: &PlannerCommand) -> Result<()> {
         PlannerCommand::Export(a) => export(a),
         PlannerCommand::ExpertData(a) => expert_data(a),
         PlannerCommand::Probe(a) => probe(a),
+        PlannerCommand::Audit(a) => audit(a),
     }
+}
+
+fn audit(a: &AuditArgs) -> Result<()> {
+    use crate::eval::{EvalArgs, OnOff, SuiteArg, build_suite};
+    let mut cfg = Config::from_arg(a.config.as_deref())?;
+    cfg.planners.learned.recovery = a.recovery == OnOff::On;
+    let trainer = PlannerTrainer::load(&checkpoint_dir(&a.model)?, Device::default())?;
+    let mut labels = cfg.planners.risk_oracle.clone();
+    labels.radius = a.radius.unwrap_or(trainer.cfg.dataset.risk_radius);
+    let factory = LearnedFactory::from_dir(Method::DynaLflh, &a.model, &cfg.planners.learned)?;
+    let mut args = EvalArgs::for_suite(a.suite, None, a.config.clone());
+    args.fields = a.fields;
+    let suite = build_suite(&args, &cfg)?;
+    let trials = a.trials.unwrap_or(match a.suite {
+        SuiteArg::Dynabarn => 3,
+        SuiteArg::Dynagen => 4,
+        SuiteArg::Arena => 20,
+        SuiteArg::Field => 1,
+    });
+    if !(1..=crate::eval::MAX_TRIALS).contains(&trials) {
+        bail!("--trials must be in 1 … {}", crate::eval::MAX_TRIALS);
+    }
+    if !(1..=crate::eval::MAX_FIELDS).contains(&a.fields) {
+        bail!("--fields must be in 1 … {}", crate::eval::MAX_FIELDS);
+    }
+    let specs = suite.episodes(trials);
+    eprintln!(
+        "auditing {} on {} episodes (labels: robot disc {:.3} m)",
+        a.model.display(),
+        specs.len(),
+        labels.radius
+    );
+    let report =
+        lflh_learn::planner::oracle::audit(&suite, &specs, factory, &labels, &cfg.sim, a.seed)
+            .map_err(anyhow::Error::msg)?;
+    let (rows, audit, in_view) = (&report.rows, &report.all, &report.in_view);
+    let rates = lflh_sim::suite::Rates::of(rows);
+    // The same figures on the training's held-out data points, where asked.
+    let offline = match (&a.recording, &a.samples) {
+        (Some(rec), Some(samples)) => {
+            let spec = trainer
+                .net_spec()
+                .risk
+                .expect("audit checked it is a risk head");
+            let text = std::fs::read_to_string(samples)
+                .with_context(|| format!("cannot read {}", samples.display()))?;
+            let sets = parse_sets_csv(&text, samples)?;
+            let (ds, _) = PlannerDataset::new(
+                lflh_io::read_recording(rec)?,
+                sets,
+                trainer.cfg.dataset.clone(),
+                cfg.sim.lidar.clone(),
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", samples.display()))?;
+            let (_, val_idx) = ds.split();
+            eprintln!("scoring {} held-out data points", val_idx.len());
+            Some(
+                lflh_learn::planner::oracle::audit_points(
+                    &trainer.net.fast(),
+                    &spec,
+                    &ds,
+                    &val_idx,
+                    cfg.planners.learned.risk_weight,
+                )
+                .map_err(anyhow::Error::msg)?,
+            )
+        }
+        _ => None,
+    };
+    let off_rows = offline.as_ref().map(|o| o.rows());
+    println!(
+        "{:<46} {:>11} {:>11}{}",
+        "figure",
+        "closed loop",
+        "in view",
+        if offline.is_some() {
+            "  held-out data"
+        } else {
+            ""
+        }
+    );
+    println!("{:<46} {:>11.3}", "success rate", rates.success_rate);
+    let seen = in_view.rows();
+    for (i, (name, v)) in audit.rows().into_iter().enumerate() {
+        match &off_rows {
+            Some(o) => println!("{name:<46} {v:>11.4} {:>11.4} {:>14.4}", seen[i].1, o[i].1),
+            None => println!("{name:<46} {v:>11.4} {:>11.4}", seen[i].1),
+        }
+    }
+    if let Some(out) = &a.out {
+        let figures = |r: Vec<(&str, f64)>| {
+            r.into_iter()
+                .map(|(k, v)| (k.to_string(), serde_json::json!(v)))
+                .collect::<serde_json::Map<_, _>>()
+        };
+        let v = serde_json::json!({
+            "model": a.model.display().to_string(),
+            "episodes": rows.len(),
+            "success_rate": rates.success_rate,
+            "label_radius": labels.radius,
+            "figures": figures(audit.rows()),
+            "counts": audit,
+            "in_view_figures": figures(in_view.rows()),
+            "in_view_counts": in_view,
+            "held_out_figures": off_rows.map(figures),
+            "held_out_counts": offline,
+        });
+        write_atomic(out, serde_json::to_string_pretty(&v)?.as_bytes())?;
+        println!("wrote {}", out.display());
+    }
+    Ok(())
 }
 
 fn probe(a: &ProbeArgs) -> Result<()> {

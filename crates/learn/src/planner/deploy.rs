@@ -168,6 +168,20 @@ pub fn risk_command(spec: &RiskSpec, logits: &[f32], goal: Vec2, weight: f64) ->
 /// Every command of the risk head's grid with its cost `weight`·p − progress (as
 /// [`risk_command`]), cheapest first; equal costs keep the grid order.
 pub fn risk_ranking(spec: &RiskSpec, logits: &[f32], goal: Vec2, weight: f64) -> Vec<(f64, Twist)> {
+    risk_ranking_indexed(spec, logits, goal, weight)
+        .into_iter()
+        .map(|(cost, _, c)| (cost, c))
+        .collect()
+}
+
+/// [`risk_ranking`] with each command's index in the grid (v-major: `i·K_ω + j`, the index
+/// of its label at every level).
+pub fn risk_ranking_indexed(
+    spec: &RiskSpec,
+    logits: &[f32],
+    goal: Vec2,
+    weight: f64,
+) -> Vec<(f64, usize, Twist)> {
     use crate::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
     let [nv, nw] = spec.bins;
     let levels = spec.levels.max(1);
@@ -182,7 +196,7 @@ pub fn risk_ranking(spec: &RiskSpec, logits: &[f32], goal: Vec2, weight: f64) ->
                 .sum::<f64>()
                 / levels as f64;
             let end = crate::planner::data::arc_position(v, omega, spec.horizon);
-            all.push((weight * p - end.dot(goal), Twist { v, omega }));
+            all.push((weight * p - end.dot(goal), i * nw + j, Twist { v, omega }));
         }
     }
     // A stable sort: ties keep the grid order, so the first is risk_command's choice.
@@ -309,30 +323,43 @@ impl LearnedPlanner {
             .unwrap_or(Twist::ZERO)
     }
 
+    /// The network's raw outputs for the current history: a risk head's logits (level-major,
+    /// v-major within a level), a regression network's (v, ω) or a categorical head's
+    /// logits. `None` before the first scan.
+    pub fn network_outputs(&self, goal: Vec2, velocity: Twist) -> Option<Vec<f32>> {
+        let l = self.spec.history;
+        let oldest = &self.history.front()?.1;
+        // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
+        let pad = l.saturating_sub(self.history.len());
+        let g = self.context(goal, velocity);
+        Some(
+            if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
+                let mut proj: Vec<&[f32]> = vec![first; pad];
+                proj.extend(
+                    self.history
+                        .iter()
+                        .map(|h| h.2.as_deref().expect("every entry is projected")),
+                );
+                self.net.outputs_projected(&proj, &g)
+            } else {
+                let mut scans: Vec<&[f32]> = vec![oldest; pad];
+                scans.extend(self.history.iter().map(|h| h.1.as_slice()));
+                self.net.outputs(&scans, &g)
+            },
+        )
+    }
+
+    /// The spec of the network it deploys.
+    pub fn spec(&self) -> &NetSpec {
+        &self.spec
+    }
+
     /// The network's commands, best first, within the limits: a risk head's whole grid in
     /// the order of its trade ([`risk_ranking`]), a regression network's one command. Empty
     /// before the first scan.
     pub fn network_candidates(&self, goal: Vec2, velocity: Twist) -> Vec<Twist> {
-        let l = self.spec.history;
-        let oldest = self.history.front().map(|h| &h.1);
-        let Some(oldest) = oldest else {
+        let Some(y) = self.network_outputs(goal, velocity) else {
             return vec![Twist::ZERO];
-        };
-        // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
-        let pad = l.saturating_sub(self.history.len());
-        let g = self.context(goal, velocity);
-        let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
-            let mut proj: Vec<&[f32]> = vec![first; pad];
-            proj.extend(
-                self.history
-                    .iter()
-                    .map(|h| h.2.as_deref().expect("every entry is projected")),
-            );
-            self.net.outputs_projected(&proj, &g)
-        } else {
-            let mut scans: Vec<&[f32]> = vec![oldest; pad];
-            scans.extend(self.history.iter().map(|h| h.1.as_slice()));
-            self.net.outputs(&scans, &g)
         };
         let clamp = |c: Twist| Twist {
             v: c.v.clamp(-self.cfg.v_max, self.cfg.v_max),
@@ -462,15 +489,7 @@ impl LocalPlanner for LearnedPlanner {
 
     fn plan(&mut self, obs: &Observation) -> Twist {
         self.counts.steps += 1;
-        let pose = obs.odom.pose;
-        let target = local_goal(
-            obs.global_path,
-            pose.position(),
-            self.cfg.goal_distance,
-            obs.goal,
-        );
-        let g = pose.inverse_transform_point(target);
-        let goal = g.normalized().unwrap_or(Vec2::new(1.0, 0.0));
+        let goal = goal_direction(obs, self.cfg.goal_distance);
         if self.record {
             self.last_input = self.network_input(goal, obs.odom.twist);
         }
@@ -495,6 +514,17 @@ impl LocalPlanner for LearnedPlanner {
             omega: 0.0,
         }
     }
+}
+
+/// The unit vector, in the robot's frame, towards the point `goal_distance` along the global
+/// path (the final goal where the path is shorter): the goal a learned planner (and the risk
+/// oracle) steers by; straight ahead where the point is the robot's own position.
+pub fn goal_direction(obs: &Observation, goal_distance: f64) -> Vec2 {
+    let pose = obs.odom.pose;
+    let target = local_goal(obs.global_path, pose.position(), goal_distance, obs.goal);
+    pose.inverse_transform_point(target)
+        .normalized()
+        .unwrap_or(Vec2::new(1.0, 0.0))
 }
 
 /// Makes learned planners that share one network.
@@ -595,12 +625,7 @@ impl LearnedFactory {
         }
         // One fresh deployed planner fed the history at its own rate: the same scaling,
         // padding and forward pass as in an episode, so the two agree to the bit.
-        let mut p = LearnedPlanner::try_new(
-            self.name.clone(),
-            self.net.clone(),
-            self.spec.clone(),
-            self.cfg.clone(),
-        )?;
+        let mut p = self.planner()?;
         let lidar = default_lidar();
         for (k, s) in scans.iter().enumerate() {
             let mut scan = Scan::empty(&lidar);
@@ -610,6 +635,16 @@ impl LearnedFactory {
             p.on_scan(&scan);
         }
         Ok(p.network_command(goal, velocity))
+    }
+
+    /// A planner of this factory as its concrete type (what [`PlannerFactory::make`] boxes).
+    pub fn planner(&self) -> Result<LearnedPlanner, String> {
+        LearnedPlanner::try_new(
+            self.name.clone(),
+            self.net.clone(),
+            self.spec.clone(),
+            self.cfg.clone(),
+        )
     }
 
     /// The trained history length L and beam count of the network's input.
