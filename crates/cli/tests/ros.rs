@@ -165,25 +165,34 @@ fn field(row: &[(String, String)], k: &str) -> String {
     row.iter().find(|(h, _)| h == k).unwrap().1.clone()
 }
 
-/// Runs `planner` on DynaBARN world `world` over ROS in lock-step and in-process, and checks
-/// that the two agree. Returns the node's latency figures.
-fn lockstep_matches_in_process(m: &Master, planner: &str, world: &str) -> serde_json::Value {
+/// Runs `planner` on DynaBARN world `world` over ROS in lock-step and in-process (both with
+/// the planner settings of `config`, if given), and checks that the two agree. Returns the
+/// node's latency figures.
+fn lockstep_matches_in_process(
+    m: &Master,
+    planner: &str,
+    world: &str,
+    config: Option<&Path>,
+) -> serde_json::Value {
     let d = m.dir.path();
     let tag = planner.replace([':', '/'], "_");
     let stats = d.join(format!("{tag}-stats.json"));
-    let mut node = m.dyna(
-        &format!("node-{tag}"),
-        &[
-            "ros",
-            "run",
-            "--planner",
-            planner,
-            "--trigger",
-            "odometry",
-            "--stats",
-            s(&stats),
-        ],
-    );
+    let mut node_args = vec![
+        "ros",
+        "run",
+        "--planner",
+        planner,
+        "--trigger",
+        "odometry",
+        "--stats",
+        s(&stats),
+    ];
+    let mut eval_config = vec![];
+    if let Some(c) = config {
+        node_args.extend(["--config", s(c)]);
+        eval_config.extend(["--config", s(c)]);
+    }
+    let mut node = m.dyna(&format!("node-{tag}"), &node_args);
     let out = d.join(format!("{tag}-sim.json"));
     let rec = d.join(format!("{tag}.mcap"));
     let mut sim = m.dyna(
@@ -222,7 +231,7 @@ fn lockstep_matches_in_process(m: &Master, planner: &str, world: &str) -> serde_
     let ros: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     let ev = d.join(format!("{tag}-eval"));
-    ok(&run(&[
+    let mut eval_args = vec![
         "eval",
         "--planner",
         planner,
@@ -233,7 +242,9 @@ fn lockstep_matches_in_process(m: &Master, planner: &str, world: &str) -> serde_
         "--out",
         s(&ev),
         "--quiet",
-    ]));
+    ];
+    eval_args.extend(eval_config);
+    ok(&run(&eval_args));
     let local = csv_row(&ev.join("episodes.csv"));
     let num = |v: &serde_json::Value| v.as_f64().unwrap();
     let path_len = num(&ros["path_length_m"]);
@@ -280,13 +291,19 @@ fn lockstep_matches_in_process(m: &Master, planner: &str, world: &str) -> serde_
 #[test]
 fn lockstep_episodes_over_ros_equal_in_process_runs() {
     let Some(m) = master() else { return };
-    lockstep_matches_in_process(&m, "dwa", "0");
+    lockstep_matches_in_process(&m, "dwa", "0", None);
 
-    // A small trained Dyna-LfLH planner, as `ros run --planner dyna-lflh:DIR` takes it.
+    // A small trained Dyna-LfLH planner, as `ros run --planner dyna-lflh:DIR` takes it. Its
+    // one-epoch risk head picks the same grid command, turning on the spot, at every step;
+    // with the default `next-best` fallback that stays safe, and the robot would travel 0.3 m
+    // in 95 s (ROS and in-process alike), too little for the comparison to say anything. The
+    // paper's `stop-reverse` fallback backs it up and about (3.9 m), on both sides.
     let small = small_dyna_lflh(m.dir.path());
     ok(&small.train);
     let p = small.planner;
-    lockstep_matches_in_process(&m, &format!("dyna-lflh:{}", s(&p)), "12");
+    let cfg = m.dir.path().join("stop-reverse.toml");
+    std::fs::write(&cfg, "[planners.learned]\nfallback = \"stop-reverse\"\n").unwrap();
+    lockstep_matches_in_process(&m, &format!("dyna-lflh:{}", s(&p)), "12", Some(&cfg));
 }
 
 #[test]
