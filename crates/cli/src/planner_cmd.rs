@@ -302,6 +302,35 @@ fn audit(a: &AuditArgs) -> Result<()> {
             None => println!("{name:<46} {v:>11.4} {:>11.4}", seen[i].1),
         }
     }
+    // Where the errors are: the closed-loop figures by robot speed and by obstacle distance.
+    let classes = |edges: [f64; 2], unit: &str| {
+        [
+            format!("< {} {unit}", edges[0]),
+            format!("{} … {} {unit}", edges[0], edges[1]),
+            format!(">= {} {unit}", edges[1]),
+        ]
+    };
+    use lflh_learn::planner::oracle::{GAP_EDGES, SPEED_EDGES};
+    for (title, names, split) in [
+        ("robot speed", classes(SPEED_EDGES, "m/s"), &report.by_speed),
+        (
+            "nearest obstacle's surface",
+            classes(GAP_EDGES, "m"),
+            &report.by_gap,
+        ),
+    ] {
+        println!(
+            "by {title:<27} {:>8} {:>10} {:>8} {:>8} {:>8}",
+            "steps", "collision", "CE", "AUC", "recall"
+        );
+        for (name, c) in names.iter().zip(split) {
+            let r = c.rows();
+            println!(
+                "  {name:<32} {:>8} {:>10.3} {:>8.3} {:>8.3} {:>8.3}",
+                c.steps, r[1].1, r[2].1, r[4].1, r[5].1
+            );
+        }
+    }
     if let Some(out) = &a.out {
         let figures = |r: Vec<(&str, f64)>| {
             r.into_iter()
@@ -317,6 +346,8 @@ fn audit(a: &AuditArgs) -> Result<()> {
             "counts": audit,
             "in_view_figures": figures(in_view.rows()),
             "in_view_counts": in_view,
+            "by_speed_figures": report.by_speed.iter().map(|c| figures(c.rows())).collect::<Vec<_>>(),
+            "by_gap_figures": report.by_gap.iter().map(|c| figures(c.rows())).collect::<Vec<_>>(),
             "held_out_figures": off_rows.map(figures),
             "held_out_counts": offline,
         });

@@ -231,6 +231,17 @@ fn the_held_out_cross_entropy_is_the_trainers_validation_loss_and_the_audit_driv
     assert!(r.all.steps > 50);
     assert_eq!(r.all.steps, r.in_view.steps);
     assert!(r.in_view.positives <= r.all.positives);
+    // The speed and distance classes split the steps, and their labels, without loss.
+    for split in [&r.by_speed, &r.by_gap] {
+        assert_eq!(split.iter().map(|c| c.steps).sum::<u64>(), r.all.steps);
+        assert_eq!(
+            split.iter().map(|c| c.positives).sum::<u64>(),
+            r.all.positives
+        );
+        let bce: f64 = split.iter().map(|c| c.bce_sum).sum();
+        assert!((bce - r.all.bce_sum).abs() <= 1e-9 * r.all.bce_sum);
+    }
+    assert!(r.by_gap.iter().filter(|c| c.steps > 0).count() >= 2);
     // A regression network has nothing to audit.
     let mut regression = factory();
     regression.spec.risk = None;

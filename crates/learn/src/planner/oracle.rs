@@ -432,8 +432,8 @@ struct AuditPlanner {
     oracle: Option<Oracle>,
     /// The LiDAR's (angle_min, angle_max, range_max), from its scans.
     view: Option<(f64, f64, f64)>,
-    audit: [RiskAudit; 2],
-    sink: Arc<Mutex<[RiskAudit; 2]>>,
+    audit: [RiskAudit; SLOTS],
+    sink: Arc<Mutex<[RiskAudit; SLOTS]>>,
 }
 
 impl LocalPlanner for AuditPlanner {
@@ -467,6 +467,18 @@ impl LocalPlanner for AuditPlanner {
             self.audit[0].add_step(&self.spec, &logits, &truth, goal, self.weight);
             let seen = labels_of(oracle, obs, &self.cfg, self.view);
             self.audit[1].add_step(&self.spec, &logits, &seen, goal, self.weight);
+            // The same step, in its robot-speed class and its nearest-obstacle class.
+            let v = obs.odom.twist.v;
+            let speed = SPEED_EDGES.iter().filter(|&&e| v >= e).count();
+            let me = obs.odom.pose.position();
+            let gap = oracle
+                .circles()
+                .iter()
+                .map(|c| (c.center - me).norm() - c.radius)
+                .fold(f64::INFINITY, f64::min);
+            let near = GAP_EDGES.iter().filter(|&&e| gap >= e).count();
+            self.audit[2 + speed].add_step(&self.spec, &logits, &truth, goal, self.weight);
+            self.audit[5 + near].add_step(&self.spec, &logits, &truth, goal, self.weight);
         }
         self.inner.plan(obs)
     }
@@ -476,8 +488,9 @@ impl Drop for AuditPlanner {
     fn drop(&mut self) {
         // An episode's counts join the run's when its planner is done with.
         if let Ok(mut all) = self.sink.lock() {
-            all[0].merge(&self.audit[0]);
-            all[1].merge(&self.audit[1]);
+            for (a, b) in all.iter_mut().zip(&self.audit) {
+                a.merge(b);
+            }
         }
     }
 }
@@ -486,7 +499,7 @@ struct AuditFactory {
     inner: LearnedFactory,
     spec: RiskSpec,
     cfg: RiskOracleConfig,
-    sink: Arc<Mutex<[RiskAudit; 2]>>,
+    sink: Arc<Mutex<[RiskAudit; SLOTS]>>,
 }
 
 impl PlannerFactory for AuditFactory {
@@ -522,7 +535,20 @@ pub struct AuditReport {
     /// Against the labels of the walls and the obstacles in the LiDAR's field of view and
     /// range only (occlusion ignored): what the scans could show.
     pub in_view: RiskAudit,
+    /// [`AuditReport::all`]'s steps split by the robot's measured speed: below 0.3 m/s,
+    /// 0.3 … 0.6, and faster ([`SPEED_EDGES`]).
+    pub by_speed: [RiskAudit; 3],
+    /// Split by the nearest obstacle's surface distance: below 0.5 m, 0.5 … 1.5, and farther
+    /// ([`GAP_EDGES`]).
+    pub by_gap: [RiskAudit; 3],
 }
+
+/// Audit slots: all labels, in view, three speed classes, three distance classes.
+const SLOTS: usize = 8;
+/// Edges of [`AuditReport::by_speed`]'s classes (m/s).
+pub const SPEED_EDGES: [f64; 2] = [0.3, 0.6];
+/// Edges of [`AuditReport::by_gap`]'s classes (m).
+pub const GAP_EDGES: [f64; 2] = [0.5, 1.5];
 
 /// Runs `specs` of `suite` with the learned risk head of `factory` driving as deployed and
 /// scores its predictions against the true labels of every state it visits (labelled at the
@@ -550,7 +576,7 @@ pub fn audit(
         levels: spec.levels,
         ..labels.clone()
     };
-    let sink = Arc::new(Mutex::new(<[RiskAudit; 2]>::default()));
+    let sink = Arc::new(Mutex::new(<[RiskAudit; SLOTS]>::default()));
     let f = AuditFactory {
         inner: factory,
         spec,
@@ -559,11 +585,17 @@ pub fn audit(
     };
     let rows = suite.run_many(specs, &f, sim, seed, &|_, _| {})?;
     drop(f);
-    let [all, in_view] = sink
+    let [all, in_view, s0, s1, s2, g0, g1, g2] = sink
         .lock()
         .map_err(|_| "an audited episode panicked".to_string())?
         .clone();
-    Ok(AuditReport { rows, all, in_view })
+    Ok(AuditReport {
+        rows,
+        all,
+        in_view,
+        by_speed: [s0, s1, s2],
+        by_gap: [g0, g1, g2],
+    })
 }
 
 /// [`RiskAudit`] of a risk head on rendered data points (`idx` of `data`, as the validation
