@@ -73,6 +73,51 @@ fn hallucinate_train_a_planner_and_evaluate_it() {
         s(&partial.join("checkpoint")),
     ]));
 
+    // The audit of the risk head: closed loop, in view and held out, with its JSON.
+    let audit = d.path().join("audit.json");
+    let o = run(&[
+        "planner",
+        "audit",
+        "--model",
+        s(&out),
+        "--suite",
+        "arena",
+        "--trials",
+        "2",
+        "--recording",
+        s(&rec),
+        "--samples",
+        s(&sets),
+        "--out",
+        s(&audit),
+    ]);
+    ok(&o);
+    let printed = text(&o.stdout);
+    for want in [
+        "closed loop",
+        "in view",
+        "held-out data",
+        "recall",
+        "by robot speed",
+    ] {
+        assert!(printed.contains(want), "{want}: {printed}");
+    }
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&audit).unwrap()).unwrap();
+    assert_eq!(j["episodes"], 2);
+    assert!(j["held_out_figures"]["AUC"].as_f64().is_some(), "{j}");
+    let o = run(&[
+        "planner",
+        "audit",
+        "--model",
+        s(&out),
+        "--suite",
+        "arena",
+        "--trials",
+        "0",
+    ]);
+    assert!(!o.status.success() && text(&o.stderr).contains("--trials"));
+
     let ev = d.path().join("ev");
     let planner = format!("dyna-lflh:{}", s(&out));
     let o = run(&[
