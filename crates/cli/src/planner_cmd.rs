@@ -282,6 +282,10 @@ fn audit(a: &AuditArgs) -> Result<()> {
         }
         _ => None,
     };
+    let (offline, offline_gap) = match offline {
+        Some((a, g)) => (Some(a), Some(g)),
+        None => (None, None),
+    };
     let off_rows = offline.as_ref().map(|o| o.rows());
     println!(
         "{:<46} {:>11} {:>11}{}",
@@ -331,6 +335,19 @@ fn audit(a: &AuditArgs) -> Result<()> {
             );
         }
     }
+    if let Some(gaps) = &offline_gap {
+        println!(
+            "held-out points by nearest obstacle {:>8} {:>10} {:>8} {:>8} {:>8}",
+            "points", "collision", "CE", "AUC", "recall"
+        );
+        for (name, c) in classes(GAP_EDGES, "m").iter().zip(gaps) {
+            let r = c.rows();
+            println!(
+                "  {name:<32} {:>8} {:>10.3} {:>8.3} {:>8.3} {:>8.3}",
+                c.steps, r[1].1, r[2].1, r[4].1, r[5].1
+            );
+        }
+    }
     if let Some(out) = &a.out {
         let figures = |r: Vec<(&str, f64)>| {
             r.into_iter()
@@ -348,6 +365,7 @@ fn audit(a: &AuditArgs) -> Result<()> {
             "in_view_counts": in_view,
             "by_speed_figures": report.by_speed.iter().map(|c| figures(c.rows())).collect::<Vec<_>>(),
             "by_gap_figures": report.by_gap.iter().map(|c| figures(c.rows())).collect::<Vec<_>>(),
+            "held_out_by_gap_figures": offline_gap.as_ref().map(|g| g.iter().map(|c| figures(c.rows())).collect::<Vec<_>>()),
             "held_out_figures": off_rows.map(figures),
             "held_out_counts": offline,
         });

@@ -180,8 +180,11 @@ fn the_held_out_cross_entropy_is_the_trainers_validation_loss_and_the_audit_driv
     let (t, data, val) = trained();
     let spec = t.net_spec().risk.unwrap();
     let net = t.net.fast();
-    let a = audit_points(&net, &spec, &data, &val, 12.0).unwrap();
+    let (a, gaps) = audit_points(&net, &spec, &data, &val, 12.0).unwrap();
     assert_eq!(a.steps as usize, val.len());
+    // The distance classes split the points without loss.
+    assert_eq!(gaps.iter().map(|c| c.steps).sum::<u64>(), a.steps);
+    assert_eq!(gaps.iter().map(|c| c.positives).sum::<u64>(), a.positives);
     // The trainer's validation loss is the cross-entropy summed over a point's labels, mean
     // over the points (burn, batched); the audit's is the fast network's, label by label.
     let k = (BINS[0] * BINS[1] * 2) as f64;

@@ -600,14 +600,17 @@ pub fn audit(
 
 /// [`RiskAudit`] of a risk head on rendered data points (`idx` of `data`, as the validation
 /// loss renders them: epoch 0, no augmentation), against their own risk labels: the same
-/// figures as [`audit`]'s closed-loop ones, on the training distribution.
+/// figures as [`audit`]'s closed-loop ones, on the training distribution; with them, the
+/// points split by their nearest obstacle's surface distance at the last scan, as
+/// [`AuditReport::by_gap`] ([`GAP_EDGES`]; an ellipse counts by its larger semi-axis).
 pub fn audit_points(
     net: &crate::planner::net::FastNet,
     spec: &RiskSpec,
-    data: &dyn crate::planner::data::PointSource,
+    data: &crate::planner::data::PlannerDataset,
     idx: &[usize],
     weight: f64,
-) -> Result<RiskAudit, String> {
+) -> Result<(RiskAudit, [RiskAudit; 3]), String> {
+    use crate::planner::data::PointSource;
     let d = data.config();
     let k = spec.bins[0] * spec.bins[1] * spec.levels.max(1);
     if d.risk_bins != spec.bins || d.risk_levels.max(1) != spec.levels.max(1) {
@@ -619,9 +622,10 @@ pub fn audit_points(
     let (l, beams, ctx) = (d.history, data.beams(), d.context());
     let clip = d.clip as f32;
     let mut audit = RiskAudit::default();
+    let mut by_gap: [RiskAudit; 3] = Default::default();
     for chunk in idx.chunks(1024) {
         let b = data.render(chunk, 0, false);
-        for p in 0..b.len {
+        for (p, &i) in chunk.iter().enumerate() {
             let scans: Vec<Vec<f32>> = (0..l)
                 .map(|h| {
                     let at = (p * l + h) * beams;
@@ -632,8 +636,23 @@ pub fn audit_points(
             let g = &b.goal[p * ctx..(p + 1) * ctx];
             let logits = net.outputs(&refs, g);
             let goal = Vec2::new(g[0] as f64, g[1] as f64);
-            audit.add_step(spec, &logits, &b.risk[p * k..(p + 1) * k], goal, weight);
+            let labels = &b.risk[p * k..(p + 1) * k];
+            audit.add_step(spec, &logits, labels, goal, weight);
+            // The scene is the one rendered (same seed, epoch and augmentation).
+            let (obstacles, _) = data.scene(i, 0, false);
+            let gap = obstacles
+                .iter()
+                .map(|o| {
+                    let r = match o.shape {
+                        Shape::Circle(r) => r,
+                        Shape::Ellipse([a, b]) => a.max(b),
+                    };
+                    Vec2::new(o.p0[0], o.p0[1]).norm() - r
+                })
+                .fold(f64::INFINITY, f64::min);
+            let near = GAP_EDGES.iter().filter(|&&e| gap >= e).count();
+            by_gap[near].add_step(spec, &logits, labels, goal, weight);
         }
     }
-    Ok(audit)
+    Ok((audit, by_gap))
 }
