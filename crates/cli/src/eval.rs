@@ -175,7 +175,7 @@ pub const MAX_TRIALS: usize = 10_000;
 pub const MAX_JOBS: usize = 1024;
 
 /// Refuses counts that cannot work or that ask for unbounded work, naming the flag.
-fn check_limits(args: &EvalArgs) -> Result<()> {
+pub(crate) fn check_limits(args: &EvalArgs) -> Result<()> {
     if args.suite == SuiteArg::Field && !(1..=MAX_FIELDS).contains(&args.fields) {
         bail!("--fields must be 1 … {MAX_FIELDS} (got {})", args.fields);
     }
@@ -190,6 +190,16 @@ fn check_limits(args: &EvalArgs) -> Result<()> {
         bail!("--jobs must be 1 … {MAX_JOBS} (got {j})");
     }
     Ok(())
+}
+
+/// Trials per world when `--trials` is not given: the protocol of each suite's report.
+pub fn default_trials(suite: SuiteArg) -> usize {
+    match suite {
+        SuiteArg::Dynabarn => 3,
+        SuiteArg::Dynagen => 4,
+        SuiteArg::Arena => 20,
+        SuiteArg::Field => 1,
+    }
 }
 
 fn parse_ids(list: &str) -> Result<BTreeSet<i64>> {
@@ -273,12 +283,7 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
     }
     let suite = build_suite(args, &cfg)?;
     let factory = planner_factory(&args.planner, &cfg)?;
-    let trials = args.trials.unwrap_or(match args.suite {
-        SuiteArg::Dynabarn => 3,
-        SuiteArg::Dynagen => 4,
-        SuiteArg::Arena => 20,
-        SuiteArg::Field => 1,
-    });
+    let trials = args.trials.unwrap_or(default_trials(args.suite));
     if trials == 0 {
         bail!("--trials must be at least 1");
     }

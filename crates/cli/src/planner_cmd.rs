@@ -216,28 +216,20 @@ pub fn run(cmd: &PlannerCommand) -> Result<()> {
 }
 
 fn audit(a: &AuditArgs) -> Result<()> {
-    use crate::eval::{EvalArgs, OnOff, SuiteArg, build_suite};
+    use crate::eval::{EvalArgs, OnOff, build_suite, check_limits, default_trials};
     let mut cfg = Config::from_arg(a.config.as_deref())?;
     cfg.planners.learned.recovery = a.recovery == OnOff::On;
+    let mut args = EvalArgs::for_suite(a.suite, None, a.config.clone());
+    args.fields = a.fields;
+    args.trials = a.trials;
+    check_limits(&args)?;
     let trainer = PlannerTrainer::load(&checkpoint_dir(&a.model)?, Device::default())?;
     let mut labels = cfg.planners.risk_oracle.clone();
     labels.radius = a.radius.unwrap_or(trainer.cfg.dataset.risk_radius);
-    let factory = LearnedFactory::from_dir(Method::DynaLflh, &a.model, &cfg.planners.learned)?;
-    let mut args = EvalArgs::for_suite(a.suite, None, a.config.clone());
-    args.fields = a.fields;
+    let factory =
+        LearnedFactory::from_trainer(Method::DynaLflh, &a.model, &trainer, &cfg.planners.learned)?;
     let suite = build_suite(&args, &cfg)?;
-    let trials = a.trials.unwrap_or(match a.suite {
-        SuiteArg::Dynabarn => 3,
-        SuiteArg::Dynagen => 4,
-        SuiteArg::Arena => 20,
-        SuiteArg::Field => 1,
-    });
-    if !(1..=crate::eval::MAX_TRIALS).contains(&trials) {
-        bail!("--trials must be in 1 … {}", crate::eval::MAX_TRIALS);
-    }
-    if !(1..=crate::eval::MAX_FIELDS).contains(&a.fields) {
-        bail!("--fields must be in 1 … {}", crate::eval::MAX_FIELDS);
-    }
+    let trials = a.trials.unwrap_or(default_trials(a.suite));
     let specs = suite.episodes(trials);
     eprintln!(
         "auditing {} on {} episodes (labels: robot disc {:.3} m)",

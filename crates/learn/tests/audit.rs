@@ -245,6 +245,18 @@ fn the_held_out_cross_entropy_is_the_trainers_validation_loss_and_the_audit_driv
         assert!((bce - r.all.bce_sum).abs() <= 1e-9 * r.all.bce_sum);
     }
     assert!(r.by_gap.iter().filter(|c| c.steps > 0).count() >= 2);
+    // The same run gives the same figures to the bit, whatever order its episodes finish in.
+    let again = audit(
+        &suite,
+        &specs,
+        factory(),
+        &RiskOracleConfig::default(),
+        &sim,
+        5,
+    )
+    .unwrap();
+    assert_eq!(again.all, r.all);
+    assert_eq!(again.by_gap, r.by_gap);
     // A regression network has nothing to audit.
     let mut regression = factory();
     regression.spec.risk = None;

@@ -358,20 +358,25 @@ impl LearnedPlanner {
     /// the order of its trade ([`risk_ranking`]), a regression network's one command. Empty
     /// before the first scan.
     pub fn network_candidates(&self, goal: Vec2, velocity: Twist) -> Vec<Twist> {
-        let Some(y) = self.network_outputs(goal, velocity) else {
-            return vec![Twist::ZERO];
-        };
+        match self.network_outputs(goal, velocity) {
+            Some(y) => self.candidates_of(&y, goal),
+            None => vec![Twist::ZERO],
+        }
+    }
+
+    /// The commands, best first, within the limits, that the network's outputs `y` give.
+    fn candidates_of(&self, y: &[f32], goal: Vec2) -> Vec<Twist> {
         let clamp = |c: Twist| Twist {
             v: c.v.clamp(-self.cfg.v_max, self.cfg.v_max),
             omega: c.omega.clamp(-self.cfg.omega_max, self.cfg.omega_max),
         };
         match &self.spec.risk {
-            Some(risk) => risk_ranking(risk, &y, goal, self.cfg.risk_weight)
+            Some(risk) => risk_ranking(risk, y, goal, self.cfg.risk_weight)
                 .into_iter()
                 .map(|c| clamp(c.1))
                 .collect(),
             None => {
-                let [v, omega] = self.net.command(&y);
+                let [v, omega] = self.net.command(y);
                 vec![clamp(Twist::new(v as f64, omega as f64))]
             }
         }
@@ -488,12 +493,30 @@ impl LocalPlanner for LearnedPlanner {
     }
 
     fn plan(&mut self, obs: &Observation) -> Twist {
+        self.plan_traced(obs).0
+    }
+}
+
+impl LearnedPlanner {
+    /// [`LocalPlanner::plan`], with what the network saw and said: the goal direction and
+    /// its raw outputs (`None` before the first scan), for a diagnostic that watches it.
+    pub fn plan_traced(&mut self, obs: &Observation) -> (Twist, Option<(Vec2, Vec<f32>)>) {
         self.counts.steps += 1;
         let goal = goal_direction(obs, self.cfg.goal_distance);
         if self.record {
             self.last_input = self.network_input(goal, obs.odom.twist);
         }
-        let candidates = self.network_candidates(goal, obs.odom.twist);
+        let y = self.network_outputs(goal, obs.odom.twist);
+        let candidates = match &y {
+            Some(y) => self.candidates_of(y, goal),
+            None => vec![Twist::ZERO],
+        };
+        let trace = y.map(|y| (goal, y));
+        (self.choose(&candidates), trace)
+    }
+
+    /// The safety layer's choice among the network's candidates, best first.
+    fn choose(&mut self, candidates: &[Twist]) -> Twist {
         let cmd = candidates[0];
         if !self.cfg.recovery || self.is_safe(cmd) {
             return cmd;
@@ -555,6 +578,21 @@ impl LearnedFactory {
         cfg.validate().map_err(refuse)?;
         let ckpt = checkpoint_dir(dir)?;
         let t = PlannerTrainer::load(&ckpt, crate::Device::default())?;
+        Self::from_trainer(method, dir, &t, cfg)
+    }
+
+    /// [`LearnedFactory::from_dir`] with the checkpoint of `dir` already loaded as `t`.
+    pub fn from_trainer(
+        method: crate::planner::net::Method,
+        dir: &std::path::Path,
+        t: &crate::planner::train::PlannerTrainer,
+        cfg: &DeployConfig,
+    ) -> Result<Self, crate::planner::train::CheckpointError> {
+        let refuse = |message: String| crate::planner::train::CheckpointError {
+            path: dir.to_path_buf(),
+            message,
+        };
+        cfg.validate().map_err(refuse)?;
         if method != t.cfg.method {
             return Err(refuse(format!(
                 "the checkpoint is a {} network, not {}",
@@ -659,12 +697,10 @@ impl PlannerFactory for LearnedFactory {
     }
 
     fn make(&self) -> Box<dyn LocalPlanner> {
-        Box::new(LearnedPlanner::new(
-            self.name.clone(),
-            self.net.clone(),
-            self.spec.clone(),
-            self.cfg.clone(),
-        ))
+        Box::new(
+            self.planner()
+                .unwrap_or_else(|e| panic!("invalid learned-planner config: {e}")),
+        )
     }
 }
 

@@ -97,6 +97,15 @@ impl RiskOraclePlanner {
     }
 }
 
+/// Labels as logits that are certain: σ(±30) is 0 or 1 to f64's precision, so the ranking
+/// of these logits is the ranking of the labels.
+fn certain_logits(labels: &[f32]) -> Vec<f32> {
+    labels
+        .iter()
+        .map(|&l| if l > 0.5 { 30.0 } else { -30.0 })
+        .collect()
+}
+
 /// The true risk labels of the world around the robot now: obstacles in the body frame with
 /// the velocity they have now, walls as segments.
 fn labels(oracle: &Oracle, obs: &Observation, cfg: &RiskOracleConfig) -> Vec<f32> {
@@ -171,11 +180,7 @@ impl LocalPlanner for RiskOraclePlanner {
         oracle.advance_to(obs.time);
         let oracle = self.oracle.as_ref().expect("present");
         let cfg = &self.cfg;
-        // Labels as logits that are certain: σ(±30) is 0 or 1 to f64's precision.
-        let logits: Vec<f32> = labels(oracle, obs, cfg)
-            .iter()
-            .map(|&l| if l > 0.5 { 30.0 } else { -30.0 })
-            .collect();
+        let logits = certain_logits(&labels(oracle, obs, cfg));
         let goal = goal_direction(obs, cfg.goal_distance);
         let spec = RiskSpec {
             bins: cfg.bins,
@@ -315,11 +320,7 @@ impl RiskAudit {
         let last = (spec.levels.max(1) - 1) * k;
         let collides = |c: usize| labels[last + c] > 0.5;
         let chosen = risk_ranking_indexed(spec, logits, goal, weight)[0].1;
-        let certain: Vec<f32> = labels
-            .iter()
-            .map(|&l| if l > 0.5 { 30.0 } else { -30.0 })
-            .collect();
-        let oracle = risk_ranking_indexed(spec, &certain, goal, weight)[0].1;
+        let oracle = risk_ranking_indexed(spec, &certain_logits(labels), goal, weight)[0].1;
         let free = (0..k).any(|c| !collides(c));
         if !free {
             self.no_free_command += 1;
@@ -428,12 +429,11 @@ struct AuditPlanner {
     spec: RiskSpec,
     cfg: RiskOracleConfig,
     weight: f64,
-    goal_distance: f64,
     oracle: Option<Oracle>,
     /// The LiDAR's (angle_min, angle_max, range_max), from its scans.
     view: Option<(f64, f64, f64)>,
     audit: [RiskAudit; SLOTS],
-    sink: Arc<Mutex<[RiskAudit; SLOTS]>>,
+    sink: Arc<Mutex<Vec<[RiskAudit; SLOTS]>>>,
 }
 
 impl LocalPlanner for AuditPlanner {
@@ -457,10 +457,9 @@ impl LocalPlanner for AuditPlanner {
     }
 
     fn plan(&mut self, obs: &Observation) -> Twist {
-        // The goal and network outputs are those the deployed planner computes in its plan.
-        let goal = goal_direction(obs, self.goal_distance);
-        let logits = self.inner.network_outputs(goal, obs.odom.twist);
-        if let (Some(logits), Some(oracle)) = (logits, self.oracle.as_mut()) {
+        // The goal and outputs are the deployed planner's own, from its one forward pass.
+        let (cmd, trace) = self.inner.plan_traced(obs);
+        if let (Some((goal, logits)), Some(oracle)) = (trace, self.oracle.as_mut()) {
             oracle.advance_to(obs.time);
             let oracle = self.oracle.as_ref().expect("present");
             let truth = labels_of(oracle, obs, &self.cfg, None);
@@ -480,7 +479,7 @@ impl LocalPlanner for AuditPlanner {
             self.audit[2 + speed].add_step(&self.spec, &logits, &truth, goal, self.weight);
             self.audit[5 + near].add_step(&self.spec, &logits, &truth, goal, self.weight);
         }
-        self.inner.plan(obs)
+        cmd
     }
 }
 
@@ -488,9 +487,7 @@ impl Drop for AuditPlanner {
     fn drop(&mut self) {
         // An episode's counts join the run's when its planner is done with.
         if let Ok(mut all) = self.sink.lock() {
-            for (a, b) in all.iter_mut().zip(&self.audit) {
-                a.merge(b);
-            }
+            all.push(std::mem::take(&mut self.audit));
         }
     }
 }
@@ -499,7 +496,7 @@ struct AuditFactory {
     inner: LearnedFactory,
     spec: RiskSpec,
     cfg: RiskOracleConfig,
-    sink: Arc<Mutex<[RiskAudit; SLOTS]>>,
+    sink: Arc<Mutex<Vec<[RiskAudit; SLOTS]>>>,
 }
 
 impl PlannerFactory for AuditFactory {
@@ -516,7 +513,6 @@ impl PlannerFactory for AuditFactory {
             spec: self.spec,
             cfg: self.cfg.clone(),
             weight: self.inner.cfg.risk_weight,
-            goal_distance: self.inner.cfg.goal_distance,
             oracle: Some(oracle),
             view: None,
             audit: Default::default(),
@@ -576,7 +572,7 @@ pub fn audit(
         levels: spec.levels,
         ..labels.clone()
     };
-    let sink = Arc::new(Mutex::new(<[RiskAudit; SLOTS]>::default()));
+    let sink = Arc::new(Mutex::new(Vec::new()));
     let f = AuditFactory {
         inner: factory,
         spec,
@@ -585,10 +581,34 @@ pub fn audit(
     };
     let rows = suite.run_many(specs, &f, sim, seed, &|_, _| {})?;
     drop(f);
-    let [all, in_view, s0, s1, s2, g0, g1, g2] = sink
-        .lock()
-        .map_err(|_| "an audited episode panicked".to_string())?
-        .clone();
+    let mut episodes = std::mem::take(
+        &mut *sink
+            .lock()
+            .map_err(|_| "an audited episode panicked".to_string())?,
+    );
+    // Episodes finish in any order on the worker threads, and floating-point sums depend
+    // on the order: merging in an order of the episodes' own counts makes the figures the
+    // same on every run.
+    episodes.sort_by(|a, b| {
+        let key = |e: &[RiskAudit; SLOTS]| {
+            let a = &e[0];
+            (
+                a.steps,
+                a.labels,
+                a.positives,
+                a.bce_sum.to_bits(),
+                a.brier_sum.to_bits(),
+            )
+        };
+        key(a).cmp(&key(b))
+    });
+    let mut total: [RiskAudit; SLOTS] = Default::default();
+    for e in &episodes {
+        for (t, a) in total.iter_mut().zip(e) {
+            t.merge(a);
+        }
+    }
+    let [all, in_view, s0, s1, s2, g0, g1, g2] = total;
     Ok(AuditReport {
         rows,
         all,
