@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use lflh_learn::Device;
 use lflh_learn::halluc::sets::parse_sets_csv;
 use lflh_learn::planner::bc::{DemoDataset, Student, collect, demo_csv, parse_demo_csv};
-use lflh_learn::planner::data::{PlannerDataset, PointSource};
+use lflh_learn::planner::data::{ConcatSource, PlannerDataset, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory};
 use lflh_learn::planner::net::Method;
 use lflh_learn::planner::select::Validator;
@@ -112,8 +112,10 @@ pub struct ExpertDataArgs {
     /// TOML config (sections [field], [planners.expert], [sim]).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// DAgger: a trained BC planner (training or checkpoint directory) drives, with the safety
-    /// layer off, while the expert labels every point with its own command.
+    /// DAgger: a trained planner (training or checkpoint directory; a BC network, or any
+    /// learned one whose states a risk head is to learn from with `planner train --dagger`)
+    /// drives, with the safety layer off, while the expert labels every point with its own
+    /// command.
     #[arg(long, value_name = "DIR")]
     pub student: Option<PathBuf>,
     /// With --student: share of control steps at which the expert's command is applied.
@@ -179,6 +181,11 @@ pub struct TrainArgs {
     /// Demonstrations for --method bc (CSV from `planner expert-data`).
     #[arg(long, value_name = "FILE", default_value = "runs/bc/demos.csv")]
     pub demos: PathBuf,
+    /// States a learned planner drove into in random fields (`planner expert-data
+    /// --student`), learnt beside the hallucinated data with their true risk labels
+    /// (DAgger for the risk head; privileged, simulated worlds: not the paper's pipeline).
+    #[arg(long, value_name = "FILE")]
+    pub dagger: Option<PathBuf>,
     /// Epochs [default: planner_train.epochs].
     #[arg(long)]
     pub epochs: Option<usize>,
@@ -487,7 +494,46 @@ fn train(a: &TrainArgs) -> Result<()> {
         );
         Box::new(ds)
     };
-    let data = data.as_ref();
+    let dagger: Option<DemoDataset> = match &a.dagger {
+        None => None,
+        Some(_) if cfg.method == Method::Bc => {
+            bail!(
+                "--dagger adds risk-labelled states to a risk head's data; --method bc learns the expert's commands from --demos"
+            )
+        }
+        Some(_) if !cfg.dataset.risk() => {
+            bail!(
+                "--dagger needs a risk head (planner_train.dataset.risk_bins), which this configuration turns off"
+            )
+        }
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| {
+                format!(
+                    "cannot read {} (collect it with `dyna-lflh planner expert-data --student DIR`)",
+                    path.display()
+                )
+            })?;
+            let points = parse_demo_csv(&text, path).map_err(anyhow::Error::msg)?;
+            let ds = DemoDataset::with_risk_labels(
+                points,
+                &file_cfg.field,
+                &file_cfg.global_planner,
+                cfg.dataset.clone(),
+                file_cfg.sim.lidar.clone(),
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            eprintln!("{} risk-labelled states of {}", ds.len(), path.display());
+            Some(ds)
+        }
+    };
+    let joined;
+    let data: &dyn PointSource = match &dagger {
+        None => data.as_ref(),
+        Some(d) => {
+            joined = ConcatSource::new(vec![data.as_ref(), d]).map_err(anyhow::Error::msg)?;
+            &joined
+        }
+    };
     let (train_idx, val_idx) = data.split();
     eprintln!(
         "{} training and {} validation data points",
@@ -505,7 +551,7 @@ fn train(a: &TrainArgs) -> Result<()> {
         );
     }
     let ckpt = a.out.join("checkpoint");
-    let inputs: Vec<(&str, &Path)> = if cfg.method == Method::Bc {
+    let mut inputs: Vec<(&str, &Path)> = if cfg.method == Method::Bc {
         vec![("demonstrations", a.demos.as_path())]
     } else {
         vec![
@@ -513,6 +559,9 @@ fn train(a: &TrainArgs) -> Result<()> {
             ("samples", a.samples.as_path()),
         ]
     };
+    if let Some(d) = &a.dagger {
+        inputs.push(("dagger", d.as_path()));
+    }
     let resuming = start_or_resume(&a.out, &ckpt, a.resume, &inputs)?;
     let device = Device::default().autodiff();
     let mut t = if resuming {
@@ -673,7 +722,10 @@ fn expert_data(a: &ExpertDataArgs) -> Result<()> {
                 recovery: false,
                 ..cfg.planners.learned.clone()
             };
-            Some(learned_factory("bc", dir, &deploy)?)
+            Some(
+                lflh_learn::planner::deploy::LearnedFactory::from_dir_any(dir, &deploy)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+            )
         }
         None => None,
     };
@@ -763,8 +815,4 @@ fn history_csv(t: &PlannerTrainer) -> String {
         let _ = writeln!(s, "{},{:.6},{:.6}", h.epoch, h.train, h.validation);
     }
     s
-}
-
-pub fn learned_factory(method: &str, dir: &Path, cfg: &DeployConfig) -> Result<LearnedFactory> {
-    Ok(lflh_config::planners::learned(method, dir, cfg)?)
 }

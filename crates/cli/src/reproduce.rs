@@ -370,6 +370,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
                 recording: rec.clone(),
                 samples: samples.clone(),
                 demos: demos.clone(),
+                dagger: None,
                 epochs: plan.planner_epochs,
                 seed: Some(seed),
                 out: d.clone(),

@@ -232,3 +232,123 @@ fn bad_input_is_refused(
     )
     .is_err_and(|e| e.contains("β"))
 }
+
+/// DAgger for the risk head: a demonstration point labelled with the true risk labels of its
+/// state. Independent truth: the field stepped forward as the simulator steps it, each
+/// obstacle's velocity from two of its positions a physics step apart, and every grid
+/// command rolled out in the world frame (not the body frame the labels are computed in).
+#[test]
+fn risk_labelled_demonstrations_are_the_states_true_labels() {
+    use lflh_core::geom::integrate_unicycle;
+    use lflh_core::{Pose2, Twist, Vec2};
+    use lflh_learn::planner::data::ConcatSource;
+    use lflh_learn::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
+    let fields = RandomFieldConfig::default();
+    let global = GlobalPlannerConfig::default();
+    let sim = SimConfig::default();
+    let (points, _) = collect(
+        40.0,
+        6,
+        &fields,
+        &global,
+        &ExpertConfig::default(),
+        &sim,
+        2.5,
+        None,
+        &mut |_| {},
+    )
+    .unwrap();
+    let cfg = DatasetConfig {
+        noise_std: 0.0,
+        ..DatasetConfig::default()
+    };
+    assert!(cfg.risk(), "the default data set has a risk head");
+    let ds = DemoDataset::with_risk_labels(
+        points.clone(),
+        &fields,
+        &global,
+        cfg.clone(),
+        LidarSpec::default(),
+    )
+    .unwrap();
+    let [nv, nw] = cfg.risk_bins;
+    let steps = (cfg.risk_horizon / 0.05).round() as usize;
+    let (mut agree, mut total, mut positives) = (0usize, 0usize, 0usize);
+    for i in (0..points.len()).step_by(7) {
+        let p = &points[i];
+        let labels = ds.render_one(i, 0, false).risk;
+        assert_eq!(labels.len(), nv * nw * cfg.risk_levels);
+        let mut world = demo_fields(&fields).generate(p.field, &global);
+        let t_last = p.times[9];
+        for _ in 0..(t_last / sim.dt).round() as usize {
+            world.field.step(sim.dt);
+        }
+        let mut now = Scene::default();
+        world.fill_scene(&mut now);
+        world.field.step(sim.dt);
+        let mut next = Scene::default();
+        world.fill_scene(&mut next);
+        let discs: Vec<(Vec2, Vec2, f64)> = now
+            .circles
+            .iter()
+            .zip(&next.circles)
+            .map(|(a, b)| (a.center, (b.center - a.center) * (1.0 / sim.dt), a.radius))
+            .collect();
+        let pose: Pose2 = p.poses[9];
+        for a in 0..nv {
+            let v = bin_centre(BIN_V, nv, a) as f64;
+            for b in 0..nw {
+                let w = bin_centre(BIN_OMEGA, nw, b) as f64;
+                let hit = (1..=steps).any(|s| {
+                    let t = s as f64 * 0.05;
+                    let q = integrate_unicycle(&pose, Twist::new(v, w), t).position();
+                    discs
+                        .iter()
+                        .any(|&(c, u, r)| (q - (c + u * t)).norm() < r + cfg.risk_radius)
+                        || world
+                            .walls
+                            .iter()
+                            .any(|bx| bx.distance_to_point(q) < cfg.risk_radius)
+                        || world
+                            .wall_segments
+                            .iter()
+                            .any(|sg| sg.distance_to_point(q) < cfg.risk_radius)
+                });
+                total += 1;
+                positives += hit as usize;
+                agree += ((labels[a * nw + b] > 0.5) == hit) as usize;
+            }
+        }
+    }
+    assert!(positives > 0 && positives < total, "{positives} of {total}");
+    // Only a velocity taken across a keyframe's turn or a distance on the threshold to the
+    // float may differ.
+    assert!(
+        agree as f64 >= 0.995 * total as f64,
+        "{agree} of {total} labels agree"
+    );
+
+    // Joined with another source, the points keep their own renders and splits.
+    let plain = DemoDataset::new(
+        points.clone(),
+        &fields,
+        &global,
+        cfg.clone(),
+        LidarSpec::default(),
+    )
+    .unwrap();
+    assert!(
+        ConcatSource::new(vec![&ds, &plain]).is_err(),
+        "a source without risk labels does not join a risk head's"
+    );
+    let both = ConcatSource::new(vec![&ds, &ds]).unwrap();
+    let n = ds.len();
+    assert_eq!(both.len(), 2 * n);
+    let (t1, v1) = ds.split();
+    let (t2, v2) = both.split();
+    assert_eq!(t2.len(), 2 * t1.len());
+    assert_eq!(v2.len(), 2 * v1.len());
+    assert_eq!(t2[t1.len()], t1[0] + n);
+    assert_eq!(both.render_one(n + 3, 2, true), ds.render_one(3, 2, true));
+    assert_eq!(both.render_one(3, 2, true), ds.render_one(3, 2, true));
+}

@@ -15,9 +15,10 @@
 //! covers the states the student reaches by its own mistakes, which the expert's own driving
 //! never visits.
 
-use crate::planner::data::{DatasetConfig, Point, PointSource};
+use crate::decoder::{Obstacle, Shape};
+use crate::planner::data::{DatasetConfig, Point, PointSource, risk_labels_levels};
 use lflh_core::rng::rng_for;
-use lflh_core::{Lidar, LidarSpec, Pose2, RobotState, Scan, Scene, Twist, Vec2};
+use lflh_core::{Lidar, LidarSpec, Pose2, RobotState, Scan, Scene, Segment, Twist, Vec2};
 use lflh_planners::expert::{ExpertConfig, PrivilegedExpert};
 use lflh_planners::global::GlobalPlannerConfig;
 use lflh_planners::path::local_goal;
@@ -371,6 +372,35 @@ impl DemoDataset {
         lidar: LidarSpec,
     ) -> Result<Self, String> {
         cfg.risk_bins = [0, 0];
+        Self::build(points, fields, global, cfg, lidar)
+    }
+
+    /// The same points as a risk head's data (DAgger for the risk head; not in the paper):
+    /// each point is labelled with the true risk labels of its state instead of the expert's
+    /// command (every scripted obstacle of the field at its position and velocity at the
+    /// last scan, moving on at that velocity, and the field's walls, at the grid, horizon,
+    /// robot disc and levels of `cfg`), the labels [`risk_labels_levels`] gives a
+    /// hallucinated scene. `cfg` must ask for a risk head.
+    pub fn with_risk_labels(
+        points: Vec<DemoPoint>,
+        fields: &RandomFieldConfig,
+        global: &GlobalPlannerConfig,
+        cfg: DatasetConfig,
+        lidar: LidarSpec,
+    ) -> Result<Self, String> {
+        if !cfg.risk() {
+            return Err("risk-labelled demonstrations need a risk head (dataset.risk_bins)".into());
+        }
+        Self::build(points, fields, global, cfg, lidar)
+    }
+
+    fn build(
+        points: Vec<DemoPoint>,
+        fields: &RandomFieldConfig,
+        global: &GlobalPlannerConfig,
+        mut cfg: DatasetConfig,
+        lidar: LidarSpec,
+    ) -> Result<Self, String> {
         cfg.random_scenes = 0.0;
         cfg.extra_walls = 0;
         cfg.validate()?;
@@ -476,16 +506,69 @@ impl PointSource for DemoDataset {
                 *r = v as f32;
             }
         }
+        let risk = if cfg.risk() {
+            let (obstacles, walls) = self.scene_at(i);
+            risk_labels_levels(
+                &obstacles,
+                &walls,
+                cfg.risk_bins,
+                cfg.risk_horizon,
+                cfg.risk_radius,
+                cfg.risk_levels,
+            )
+        } else {
+            Vec::new()
+        };
         let mut point = Point {
             scans,
             goal: [p.goal.x as f32, p.goal.y as f32],
             velocity: [p.vel.v as f32, p.vel.omega as f32],
             cmd: [p.cmd.v as f32, p.cmd.omega as f32],
-            risk: Vec::new(),
+            risk,
         };
         if augment && rng.random_bool(cfg.mirror_prob) {
-            point.mirror(beams, 0);
+            point.mirror(beams, cfg.risk_bins[1]);
         }
         point
+    }
+}
+
+impl DemoDataset {
+    /// The state of point `i` as a risk label sees it, in the body frame at its last scan:
+    /// every scripted obstacle at its position and velocity then (moving on at that
+    /// velocity), and the field's walls as segments (a box as its four edges).
+    pub fn scene_at(&self, i: usize) -> (Vec<Obstacle>, Vec<Segment>) {
+        let p = &self.points[i];
+        let world = &self.worlds[&p.field];
+        let pose = p.poses[MAX_HISTORY - 1];
+        let t = p.times[MAX_HISTORY - 1];
+        let obstacles = world
+            .field
+            .scripted()
+            .iter()
+            .map(|d| {
+                let c = pose.inverse_transform_point(d.motion.position(t));
+                let v = d.motion.velocity(t).rotated(-pose.yaw);
+                Obstacle {
+                    p0: [c.x, c.y],
+                    v: [v.x, v.y],
+                    shape: Shape::Circle(d.radius),
+                }
+            })
+            .collect();
+        let body = |a: Vec2, b: Vec2| {
+            Segment::new(
+                pose.inverse_transform_point(a),
+                pose.inverse_transform_point(b),
+            )
+        };
+        let mut walls: Vec<Segment> = world.wall_segments.iter().map(|s| body(s.a, s.b)).collect();
+        for w in &world.walls {
+            let c = w.corners();
+            for k in 0..4 {
+                walls.push(body(c[k], c[(k + 1) % 4]));
+            }
+        }
+        (obstacles, walls)
     }
 }

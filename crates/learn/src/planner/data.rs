@@ -391,6 +391,84 @@ pub trait PointSource: Sync {
     }
 }
 
+/// Several point sources trained as one: point indices run through the parts in order, and
+/// each part keeps its own split and its own render seeds. All parts must render the same
+/// inputs and labels (history, beams, network input, risk grid and levels).
+pub struct ConcatSource<'a> {
+    parts: Vec<&'a dyn PointSource>,
+    offsets: Vec<usize>,
+}
+
+impl<'a> ConcatSource<'a> {
+    /// Joins `parts`; refuses parts whose points would not fit one network.
+    pub fn new(parts: Vec<&'a dyn PointSource>) -> Result<Self, String> {
+        let Some(first) = parts.first() else {
+            return Err("no data sources to join".into());
+        };
+        let key = |p: &dyn PointSource| {
+            let c = p.config();
+            (
+                c.history,
+                c.context(),
+                c.risk_bins,
+                c.risk_levels,
+                p.beams(),
+            )
+        };
+        let k0 = key(*first);
+        for (n, p) in parts.iter().enumerate().skip(1) {
+            let k = key(*p);
+            if k != k0 {
+                return Err(format!(
+                    "data source {n} renders other points than the first: (history, network input, risk grid, levels, beams) {k:?} against {k0:?}"
+                ));
+            }
+        }
+        let mut offsets = Vec::with_capacity(parts.len());
+        let mut n = 0;
+        for p in &parts {
+            offsets.push(n);
+            n += p.len();
+        }
+        Ok(ConcatSource { parts, offsets })
+    }
+
+    /// The part holding point `i` and its index there.
+    fn locate(&self, i: usize) -> (usize, usize) {
+        let k = self.offsets.partition_point(|&o| o <= i) - 1;
+        (k, i - self.offsets[k])
+    }
+}
+
+impl PointSource for ConcatSource<'_> {
+    fn len(&self) -> usize {
+        self.parts.iter().map(|p| p.len()).sum()
+    }
+
+    fn config(&self) -> &DatasetConfig {
+        self.parts[0].config()
+    }
+
+    fn beams(&self) -> usize {
+        self.parts[0].beams()
+    }
+
+    fn split(&self) -> (Vec<usize>, Vec<usize>) {
+        let (mut t, mut v) = (Vec::new(), Vec::new());
+        for (p, &o) in self.parts.iter().zip(&self.offsets) {
+            let (pt, pv) = p.split();
+            t.extend(pt.into_iter().map(|i| i + o));
+            v.extend(pv.into_iter().map(|i| i + o));
+        }
+        (t, v)
+    }
+
+    fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point {
+        let (k, j) = self.locate(i);
+        self.parts[k].render_one(j, epoch, augment)
+    }
+}
+
 /// The data set: a recording, its obstacle sets, and the list of data points.
 pub struct PlannerDataset {
     rec: Recording,

@@ -581,6 +581,20 @@ impl LearnedFactory {
         Self::from_trainer(method, dir, &t, cfg)
     }
 
+    /// [`LearnedFactory::from_dir`] for whatever network the checkpoint holds.
+    pub fn from_dir_any(
+        dir: &std::path::Path,
+        cfg: &DeployConfig,
+    ) -> Result<Self, crate::planner::train::CheckpointError> {
+        use crate::planner::train::{CheckpointError, PlannerTrainer, checkpoint_dir};
+        cfg.validate().map_err(|message| CheckpointError {
+            path: dir.to_path_buf(),
+            message,
+        })?;
+        let t = PlannerTrainer::load(&checkpoint_dir(dir)?, crate::Device::default())?;
+        Self::from_trainer(t.cfg.method, dir, &t, cfg)
+    }
+
     /// [`LearnedFactory::from_dir`] with the checkpoint of `dir` already loaded as `t`.
     pub fn from_trainer(
         method: crate::planner::net::Method,
