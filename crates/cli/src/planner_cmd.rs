@@ -78,6 +78,10 @@ pub struct AuditArgs {
     /// The obstacle sets of the training (with --recording).
     #[arg(long, value_name = "FILE", requires = "recording")]
     pub samples: Option<PathBuf>,
+    /// Score the held-out states of a DAgger file instead (`planner expert-data --student`,
+    /// the part `planner train --dagger` validates on), with their true risk labels.
+    #[arg(long, value_name = "FILE", conflicts_with = "recording")]
+    pub dagger: Option<PathBuf>,
     /// Also write the figures as JSON here.
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -250,12 +254,36 @@ fn audit(a: &AuditArgs) -> Result<()> {
     let (rows, audit, in_view) = (&report.rows, &report.all, &report.in_view);
     let rates = lflh_sim::suite::Rates::of(rows);
     // The same figures on the training's held-out data points, where asked.
-    let offline = match (&a.recording, &a.samples) {
-        (Some(rec), Some(samples)) => {
-            let spec = trainer
-                .net_spec()
-                .risk
-                .expect("audit checked it is a risk head");
+    let spec = trainer.net_spec().risk;
+    let offline = match (&a.recording, &a.samples, &a.dagger) {
+        (_, _, Some(path)) => {
+            let spec = spec.expect("audit checked it is a risk head");
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read {}", path.display()))?;
+            let points = parse_demo_csv(&text, path).map_err(anyhow::Error::msg)?;
+            let ds = DemoDataset::with_risk_labels(
+                points,
+                &cfg.field,
+                &cfg.global_planner,
+                trainer.cfg.dataset.clone(),
+                cfg.sim.lidar.clone(),
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let (_, val_idx) = ds.split();
+            eprintln!("scoring {} held-out DAgger states", val_idx.len());
+            Some(
+                lflh_learn::planner::oracle::audit_points(
+                    &trainer.net.fast(),
+                    &spec,
+                    &ds,
+                    &val_idx,
+                    cfg.planners.learned.risk_weight,
+                )
+                .map_err(anyhow::Error::msg)?,
+            )
+        }
+        (Some(rec), Some(samples), None) => {
+            let spec = spec.expect("audit checked it is a risk head");
             let text = std::fs::read_to_string(samples)
                 .with_context(|| format!("cannot read {}", samples.display()))?;
             let sets = parse_sets_csv(&text, samples)?;
@@ -462,6 +490,11 @@ fn train(a: &TrainArgs) -> Result<()> {
         };
     }
     cfg.validate().map_err(anyhow::Error::msg)?;
+    if a.dagger.is_some() && cfg.method == Method::Bc {
+        bail!(
+            "--dagger adds risk-labelled states to a risk head's data; --method bc learns the expert's commands from --demos"
+        );
+    }
     let data: Box<dyn PointSource> = if cfg.method == Method::Bc {
         let text = std::fs::read_to_string(&a.demos).with_context(|| {
             format!(
@@ -496,11 +529,6 @@ fn train(a: &TrainArgs) -> Result<()> {
     };
     let dagger: Option<DemoDataset> = match &a.dagger {
         None => None,
-        Some(_) if cfg.method == Method::Bc => {
-            bail!(
-                "--dagger adds risk-labelled states to a risk head's data; --method bc learns the expert's commands from --demos"
-            )
-        }
         Some(_) if !cfg.dataset.risk() => {
             bail!(
                 "--dagger needs a risk head (planner_train.dataset.risk_bins), which this configuration turns off"

@@ -214,3 +214,91 @@ fn hallucinate_train_a_planner_and_evaluate_it() {
         );
     }
 }
+
+/// DAgger for the risk head, as a user runs it: a trained planner drives in random fields,
+/// its states join a new training with their true risk labels, and the audit scores the
+/// held-out ones.
+#[test]
+fn dagger_states_train_and_audit_a_risk_head() {
+    let d = tempfile::tempdir().unwrap();
+    let small = small_dyna_lflh(d.path());
+    ok(&small.train);
+    let states = d.path().join("dagger.csv");
+    let o = run(&[
+        "planner",
+        "expert-data",
+        "--student",
+        s(&small.planner),
+        "--hours",
+        "0.01",
+        "--out",
+        s(&states),
+        "--quiet",
+    ]);
+    ok(&o);
+    assert!(
+        text(&o.stdout).contains("student under the expert's labels"),
+        "{}",
+        text(&o.stdout)
+    );
+    let out = d.path().join("p-dagger");
+    let train = |extra: &[&str], out: &std::path::Path| {
+        let mut args = vec![
+            "planner",
+            "train",
+            "--history",
+            "3",
+            "--recording",
+            s(&small.recording),
+            "--samples",
+            s(&small.samples),
+            "--dagger",
+            s(&states),
+            "--epochs",
+            "1",
+            "--select-on",
+            "loss",
+            "--out",
+            s(out),
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    let o = train(&[], &out);
+    ok(&o);
+    assert!(
+        text(&o.stderr).contains("risk-labelled states"),
+        "{}",
+        text(&o.stderr)
+    );
+    let inputs = std::fs::read_to_string(out.join("inputs.json")).unwrap();
+    assert!(inputs.contains("dagger"), "{inputs}");
+    // Behaviour cloning learns commands, not risk: refused, naming the flag.
+    let o = train(&["--method", "bc"], &d.path().join("bc"));
+    assert!(!o.status.success());
+    assert!(text(&o.stderr).contains("--dagger"), "{}", text(&o.stderr));
+    let o = run(&[
+        "planner",
+        "audit",
+        "--model",
+        s(&out),
+        "--suite",
+        "arena",
+        "--trials",
+        "2",
+        "--dagger",
+        s(&states),
+    ]);
+    ok(&o);
+    assert!(
+        text(&o.stderr).contains("held-out DAgger states"),
+        "{}",
+        text(&o.stderr)
+    );
+    assert!(
+        text(&o.stdout).contains("held-out data"),
+        "{}",
+        text(&o.stdout)
+    );
+}

@@ -472,6 +472,10 @@ impl PointSource for DemoDataset {
         (t, v)
     }
 
+    fn scene(&self, i: usize, _epoch: u64, _augment: bool) -> (Vec<Obstacle>, Vec<Segment>) {
+        self.scene_at(i)
+    }
+
     fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point {
         let cfg = &self.cfg;
         let p = &self.points[i];
@@ -536,8 +540,9 @@ impl PointSource for DemoDataset {
 impl DemoDataset {
     /// The state of point `i` as a risk label sees it, in the body frame at its last scan:
     /// every scripted obstacle at its position and velocity then (moving on at that
-    /// velocity), and the field's walls as segments (a box as its four edges).
-    pub fn scene_at(&self, i: usize) -> (Vec<Obstacle>, Vec<Segment>) {
+    /// velocity), and the field's walls as segments (a box as its four edges). The same
+    /// for every epoch: a demonstration has no random scene.
+    fn scene_at(&self, i: usize) -> (Vec<Obstacle>, Vec<Segment>) {
         let p = &self.points[i];
         let world = &self.worlds[&p.field];
         let pose = p.poses[MAX_HISTORY - 1];

@@ -362,6 +362,10 @@ pub trait PointSource: Sync {
     fn split(&self) -> (Vec<usize>, Vec<usize>);
     /// One data point.
     fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point;
+    /// The scene data point `i` is rendered and labelled from, in the body frame at its last
+    /// scan: the obstacles (moving as p0 + v·τ, or, for simulated worlds, where they are at
+    /// the last scan with their velocity then) and the still walls.
+    fn scene(&self, i: usize, epoch: u64, augment: bool) -> (Vec<Obstacle>, Vec<Segment>);
     /// Renders the items `idx` in parallel into one batch.
     fn render(&self, idx: &[usize], epoch: u64, augment: bool) -> Batch {
         let l = self.config().history;
@@ -466,6 +470,11 @@ impl PointSource for ConcatSource<'_> {
     fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point {
         let (k, j) = self.locate(i);
         self.parts[k].render_one(j, epoch, augment)
+    }
+
+    fn scene(&self, i: usize, epoch: u64, augment: bool) -> (Vec<Obstacle>, Vec<Segment>) {
+        let (k, j) = self.locate(i);
+        self.parts[k].scene(j, epoch, augment)
     }
 }
 
@@ -583,6 +592,14 @@ impl PlannerDataset {
 }
 
 impl PointSource for PlannerDataset {
+    /// The scene of data point `i` in epoch `epoch`, in the body frame at its end (the
+    /// window's t = 0): its obstacles (the set's, or random ones, plus the random extras)
+    /// moving as p0 + v·τ, and its still walls. What `render_one` renders and labels.
+    fn scene(&self, i: usize, epoch: u64, augment: bool) -> (Vec<Obstacle>, Vec<Segment>) {
+        let (o, w, _) = self.draw_scene(i, epoch, augment);
+        (o, w)
+    }
+
     fn len(&self) -> usize {
         self.items.len()
     }
@@ -718,14 +735,6 @@ impl PointSource for PlannerDataset {
 }
 
 impl PlannerDataset {
-    /// The scene of data point `i` in epoch `epoch`, in the body frame at its end (the
-    /// window's t = 0): its obstacles (the set's, or random ones, plus the random extras)
-    /// moving as p0 + v·τ, and its still walls. What `render_one` renders and labels.
-    pub fn scene(&self, i: usize, epoch: u64, augment: bool) -> (Vec<Obstacle>, Vec<Segment>) {
-        let (o, w, _) = self.draw_scene(i, epoch, augment);
-        (o, w)
-    }
-
     /// [`PlannerDataset::scene`], with the data point's generator after the scene's draws
     /// (its noise and mirror come next).
     fn draw_scene(

@@ -626,11 +626,10 @@ pub fn audit(
 pub fn audit_points(
     net: &crate::planner::net::FastNet,
     spec: &RiskSpec,
-    data: &crate::planner::data::PlannerDataset,
+    data: &dyn crate::planner::data::PointSource,
     idx: &[usize],
     weight: f64,
 ) -> Result<(RiskAudit, [RiskAudit; 3]), String> {
-    use crate::planner::data::PointSource;
     let d = data.config();
     let k = spec.bins[0] * spec.bins[1] * spec.levels.max(1);
     if d.risk_bins != spec.bins || d.risk_levels.max(1) != spec.levels.max(1) {
