@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use lflh_learn::Device;
 use lflh_learn::halluc::sets::parse_sets_csv;
 use lflh_learn::planner::bc::{DemoDataset, Student, collect, demo_csv, parse_demo_csv};
-use lflh_learn::planner::data::{ConcatSource, PlannerDataset, PointSource};
+use lflh_learn::planner::data::{ConcatSource, DatasetConfig, PlannerDataset, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory};
 use lflh_learn::planner::net::Method;
 use lflh_learn::planner::select::Validator;
@@ -253,37 +253,15 @@ fn audit(a: &AuditArgs) -> Result<()> {
             .map_err(anyhow::Error::msg)?;
     let (rows, audit, in_view) = (&report.rows, &report.all, &report.in_view);
     let rates = lflh_sim::suite::Rates::of(rows);
-    // The same figures on the training's held-out data points, where asked.
-    let spec = trainer.net_spec().risk;
-    let offline = match (&a.recording, &a.samples, &a.dagger) {
-        (_, _, Some(path)) => {
-            let spec = spec.expect("audit checked it is a risk head");
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read {}", path.display()))?;
-            let points = parse_demo_csv(&text, path).map_err(anyhow::Error::msg)?;
-            let ds = DemoDataset::with_risk_labels(
-                points,
-                &cfg.field,
-                &cfg.global_planner,
-                trainer.cfg.dataset.clone(),
-                cfg.sim.lidar.clone(),
-            )
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-            let (_, val_idx) = ds.split();
-            eprintln!("scoring {} held-out DAgger states", val_idx.len());
-            Some(
-                lflh_learn::planner::oracle::audit_points(
-                    &trainer.net.fast(),
-                    &spec,
-                    &ds,
-                    &val_idx,
-                    cfg.planners.learned.risk_weight,
-                )
-                .map_err(anyhow::Error::msg)?,
-            )
-        }
+    // The same figures on held-out data points, where asked: the training's own, or a
+    // DAgger file's states.
+    let held_out: Option<(Box<dyn PointSource>, &str)> = match (&a.recording, &a.samples, &a.dagger)
+    {
+        (_, _, Some(path)) => Some((
+            Box::new(load_dagger(path, &cfg, trainer.cfg.dataset.clone())?),
+            "held-out DAgger states",
+        )),
         (Some(rec), Some(samples), None) => {
-            let spec = spec.expect("audit checked it is a risk head");
             let text = std::fs::read_to_string(samples)
                 .with_context(|| format!("cannot read {}", samples.display()))?;
             let sets = parse_sets_csv(&text, samples)?;
@@ -294,20 +272,30 @@ fn audit(a: &AuditArgs) -> Result<()> {
                 cfg.sim.lidar.clone(),
             )
             .map_err(|e| anyhow::anyhow!("{}: {e}", samples.display()))?;
+            Some((Box::new(ds), "held-out data points"))
+        }
+        _ => None,
+    };
+    let offline = match held_out {
+        Some((ds, what)) => {
+            let spec = trainer
+                .net_spec()
+                .risk
+                .expect("audit checked it is a risk head");
             let (_, val_idx) = ds.split();
-            eprintln!("scoring {} held-out data points", val_idx.len());
+            eprintln!("scoring {} {what}", val_idx.len());
             Some(
                 lflh_learn::planner::oracle::audit_points(
                     &trainer.net.fast(),
                     &spec,
-                    &ds,
+                    ds.as_ref(),
                     &val_idx,
                     cfg.planners.learned.risk_weight,
                 )
                 .map_err(anyhow::Error::msg)?,
             )
         }
-        _ => None,
+        None => None,
     };
     let (offline, offline_gap) = match offline {
         Some((a, g)) => (Some(a), Some(g)),
@@ -535,21 +523,7 @@ fn train(a: &TrainArgs) -> Result<()> {
             )
         }
         Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| {
-                format!(
-                    "cannot read {} (collect it with `dyna-lflh planner expert-data --student DIR`)",
-                    path.display()
-                )
-            })?;
-            let points = parse_demo_csv(&text, path).map_err(anyhow::Error::msg)?;
-            let ds = DemoDataset::with_risk_labels(
-                points,
-                &file_cfg.field,
-                &file_cfg.global_planner,
-                cfg.dataset.clone(),
-                file_cfg.sim.lidar.clone(),
-            )
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let ds = load_dagger(path, &file_cfg, cfg.dataset.clone())?;
             eprintln!("{} risk-labelled states of {}", ds.len(), path.display());
             Some(ds)
         }
@@ -843,4 +817,24 @@ fn history_csv(t: &PlannerTrainer) -> String {
         let _ = writeln!(s, "{},{:.6},{:.6}", h.epoch, h.train, h.validation);
     }
     s
+}
+
+/// A DAgger file (`planner expert-data --student`) as a risk head's data, labelled at
+/// `dataset`'s risk settings in the fields of `cfg` (those it was collected in).
+fn load_dagger(path: &Path, cfg: &Config, dataset: DatasetConfig) -> Result<DemoDataset> {
+    let text = std::fs::read_to_string(path).with_context(|| {
+        format!(
+            "cannot read {} (collect it with `dyna-lflh planner expert-data --student DIR`)",
+            path.display()
+        )
+    })?;
+    let points = parse_demo_csv(&text, path).map_err(anyhow::Error::msg)?;
+    DemoDataset::with_risk_labels(
+        points,
+        &cfg.field,
+        &cfg.global_planner,
+        dataset,
+        cfg.sim.lidar.clone(),
+    )
+    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }

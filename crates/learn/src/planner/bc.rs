@@ -16,7 +16,7 @@
 //! never visits.
 
 use crate::decoder::{Obstacle, Shape};
-use crate::planner::data::{DatasetConfig, Point, PointSource, risk_labels_levels};
+use crate::planner::data::{DatasetConfig, Point, PointSource};
 use lflh_core::rng::rng_for;
 use lflh_core::{Lidar, LidarSpec, Pose2, RobotState, Scan, Scene, Segment, Twist, Vec2};
 use lflh_planners::expert::{ExpertConfig, PrivilegedExpert};
@@ -379,8 +379,8 @@ impl DemoDataset {
     /// each point is labelled with the true risk labels of its state instead of the expert's
     /// command (every scripted obstacle of the field at its position and velocity at the
     /// last scan, moving on at that velocity, and the field's walls, at the grid, horizon,
-    /// robot disc and levels of `cfg`), the labels [`risk_labels_levels`] gives a
-    /// hallucinated scene. `cfg` must ask for a risk head.
+    /// robot disc and levels of `cfg`), the labels a
+    /// hallucinated scene ([`DatasetConfig::risk_labels`]). `cfg` must ask for a risk head.
     pub fn with_risk_labels(
         points: Vec<DemoPoint>,
         fields: &RandomFieldConfig,
@@ -512,14 +512,7 @@ impl PointSource for DemoDataset {
         }
         let risk = if cfg.risk() {
             let (obstacles, walls) = self.scene_at(i);
-            risk_labels_levels(
-                &obstacles,
-                &walls,
-                cfg.risk_bins,
-                cfg.risk_horizon,
-                cfg.risk_radius,
-                cfg.risk_levels,
-            )
+            cfg.risk_labels(&obstacles, &walls)
         } else {
             Vec::new()
         };

@@ -251,6 +251,23 @@ impl DatasetConfig {
         crate::planner::net::is_categorical(self.risk_bins)
     }
 
+    /// The risk labels of a scene (body frame at the data point's last scan) at this
+    /// configuration's grid, horizon, robot disc and levels ([`risk_labels_levels`]); empty
+    /// without a risk head.
+    pub fn risk_labels(&self, obstacles: &[Obstacle], walls: &[Segment]) -> Vec<f32> {
+        if !self.risk() {
+            return Vec::new();
+        }
+        risk_labels_levels(
+            obstacles,
+            walls,
+            self.risk_bins,
+            self.risk_horizon,
+            self.risk_radius,
+            self.risk_levels,
+        )
+    }
+
     /// Samples between two history scans of a 50 Hz recording.
     pub fn scan_stride(&self) -> usize {
         (50.0 / self.scan_rate_hz).round().max(1.0) as usize
@@ -708,18 +725,7 @@ impl PointSource for PlannerDataset {
         };
         // The state the scans are seen from: the measured velocity at the last scan.
         let vel = samples[it.end].vel;
-        let risk = if cfg.risk() {
-            risk_labels_levels(
-                &obstacles,
-                &walls,
-                cfg.risk_bins,
-                cfg.risk_horizon,
-                cfg.risk_radius,
-                cfg.risk_levels,
-            )
-        } else {
-            Vec::new()
-        };
+        let risk = cfg.risk_labels(&obstacles, &walls);
         let mut p = Point {
             scans,
             goal: [g.x as f32, g.y as f32],
