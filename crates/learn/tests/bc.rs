@@ -9,14 +9,27 @@ use lflh_planners::global::GlobalPlannerConfig;
 use lflh_sim::SimConfig;
 use lflh_sim::random_field::RandomFieldConfig;
 
-#[test]
-fn demonstrations_render_what_the_simulator_saw() {
-    let fields = RandomFieldConfig::default();
-    let global = GlobalPlannerConfig::default();
-    let sim = SimConfig::default();
-    let (points, rep) = collect(
-        60.0,
-        4,
+/// The fields, global planner and simulator every test here drives in.
+fn defaults() -> (RandomFieldConfig, GlobalPlannerConfig, SimConfig) {
+    (
+        RandomFieldConfig::default(),
+        GlobalPlannerConfig::default(),
+        SimConfig::default(),
+    )
+}
+
+/// `seconds` of the expert's demonstrations in the default fields of seed `seed`.
+fn expert_points(
+    seconds: f64,
+    seed: u64,
+) -> (
+    Vec<lflh_learn::planner::bc::DemoPoint>,
+    lflh_learn::planner::bc::CollectReport,
+) {
+    let (fields, global, sim) = defaults();
+    collect(
+        seconds,
+        seed,
         &fields,
         &global,
         &ExpertConfig::default(),
@@ -25,7 +38,13 @@ fn demonstrations_render_what_the_simulator_saw() {
         None,
         &mut |_| {},
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn demonstrations_render_what_the_simulator_saw() {
+    let (fields, global, sim) = defaults();
+    let (points, rep) = expert_points(60.0, 4);
     assert!(rep.seconds >= 60.0 && rep.episodes >= 1);
     assert!(points.len() > 100, "{} points", points.len());
     // Ten scans 0.1 s apart end at every point; the command is in the limits.
@@ -243,21 +262,8 @@ fn risk_labelled_demonstrations_are_the_states_true_labels() {
     use lflh_core::{Pose2, Twist, Vec2};
     use lflh_learn::planner::data::ConcatSource;
     use lflh_learn::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
-    let fields = RandomFieldConfig::default();
-    let global = GlobalPlannerConfig::default();
-    let sim = SimConfig::default();
-    let (points, _) = collect(
-        40.0,
-        6,
-        &fields,
-        &global,
-        &ExpertConfig::default(),
-        &sim,
-        2.5,
-        None,
-        &mut |_| {},
-    )
-    .unwrap();
+    let (fields, global, sim) = defaults();
+    let (points, _) = expert_points(40.0, 6);
     let cfg = DatasetConfig {
         noise_std: 0.0,
         ..DatasetConfig::default()
