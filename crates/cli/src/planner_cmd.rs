@@ -517,11 +517,6 @@ fn train(a: &TrainArgs) -> Result<()> {
     };
     let dagger: Option<DemoDataset> = match &a.dagger {
         None => None,
-        Some(_) if !cfg.dataset.risk() => {
-            bail!(
-                "--dagger needs a risk head (planner_train.dataset.risk_bins), which this configuration turns off"
-            )
-        }
         Some(path) => {
             let ds = load_dagger(path, &file_cfg, cfg.dataset.clone())?;
             eprintln!("{} risk-labelled states of {}", ds.len(), path.display());
@@ -724,10 +719,7 @@ fn expert_data(a: &ExpertDataArgs) -> Result<()> {
                 recovery: false,
                 ..cfg.planners.learned.clone()
             };
-            Some(
-                lflh_learn::planner::deploy::LearnedFactory::from_dir_any(dir, &deploy)
-                    .map_err(|e| anyhow::anyhow!("{e}"))?,
-            )
+            Some(LearnedFactory::from_dir_any(dir, &deploy)?)
         }
         None => None,
     };

@@ -214,15 +214,18 @@ fn the_held_out_cross_entropy_is_the_trainers_validation_loss_and_the_audit_driv
     let want = suite
         .run_many(&specs, &factory(), &sim, 5, &|_, _| {})
         .unwrap();
-    let r = audit(
-        &suite,
-        &specs,
-        factory(),
-        &RiskOracleConfig::default(),
-        &sim,
-        5,
-    )
-    .unwrap();
+    let run = || {
+        audit(
+            &suite,
+            &specs,
+            factory(),
+            &RiskOracleConfig::default(),
+            &sim,
+            5,
+        )
+        .unwrap()
+    };
+    let r = run();
     assert_eq!(r.rows.len(), want.len());
     for (got, want) in r.rows.iter().zip(&want) {
         assert_eq!(got.outcome, want.outcome);
@@ -246,15 +249,7 @@ fn the_held_out_cross_entropy_is_the_trainers_validation_loss_and_the_audit_driv
     }
     assert!(r.by_gap.iter().filter(|c| c.steps > 0).count() >= 2);
     // The same run gives the same figures to the bit, whatever order its episodes finish in.
-    let again = audit(
-        &suite,
-        &specs,
-        factory(),
-        &RiskOracleConfig::default(),
-        &sim,
-        5,
-    )
-    .unwrap();
+    let again = run();
     assert_eq!(again.all, r.all);
     assert_eq!(again.by_gap, r.by_gap);
     // A regression network has nothing to audit.

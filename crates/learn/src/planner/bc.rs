@@ -15,8 +15,10 @@
 //! covers the states the student reaches by its own mistakes, which the expert's own driving
 //! never visits.
 
-use crate::decoder::{Obstacle, Shape};
-use crate::planner::data::{DatasetConfig, Point, PointSource};
+use crate::decoder::Obstacle;
+use crate::planner::data::{
+    DatasetConfig, Point, PointSource, body_frame_obstacle, body_frame_walls,
+};
 use lflh_core::rng::rng_for;
 use lflh_core::{Lidar, LidarSpec, Pose2, RobotState, Scan, Scene, Segment, Twist, Vec2};
 use lflh_planners::expert::{ExpertConfig, PrivilegedExpert};
@@ -389,7 +391,10 @@ impl DemoDataset {
         lidar: LidarSpec,
     ) -> Result<Self, String> {
         if !cfg.risk() {
-            return Err("risk-labelled demonstrations need a risk head (dataset.risk_bins)".into());
+            return Err(
+                "risk-labelled states need a risk head (planner_train.dataset.risk_bins), which this configuration turns off"
+                    .into(),
+            );
         }
         Self::build(points, fields, global, cfg, lidar)
     }
@@ -545,28 +550,10 @@ impl DemoDataset {
             .scripted()
             .iter()
             .map(|d| {
-                let c = pose.inverse_transform_point(d.motion.position(t));
-                let v = d.motion.velocity(t).rotated(-pose.yaw);
-                Obstacle {
-                    p0: [c.x, c.y],
-                    v: [v.x, v.y],
-                    shape: Shape::Circle(d.radius),
-                }
+                body_frame_obstacle(&pose, d.motion.position(t), d.motion.velocity(t), d.radius)
             })
             .collect();
-        let body = |a: Vec2, b: Vec2| {
-            Segment::new(
-                pose.inverse_transform_point(a),
-                pose.inverse_transform_point(b),
-            )
-        };
-        let mut walls: Vec<Segment> = world.wall_segments.iter().map(|s| body(s.a, s.b)).collect();
-        for w in &world.walls {
-            let c = w.corners();
-            for k in 0..4 {
-                walls.push(body(c[k], c[(k + 1) % 4]));
-            }
-        }
+        let walls = body_frame_walls(&pose, &world.walls, &world.wall_segments);
         (obstacles, walls)
     }
 }

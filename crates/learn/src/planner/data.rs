@@ -887,6 +887,41 @@ impl PlannerDataset {
     }
 }
 
+/// A disc seen from `pose`, as a risk label takes it: its centre and velocity in the body
+/// frame, moving on at that velocity.
+pub fn body_frame_obstacle(pose: &Pose2, centre: Vec2, velocity: Vec2, radius: f64) -> Obstacle {
+    let c = pose.inverse_transform_point(centre);
+    let v = velocity.rotated(-pose.yaw);
+    Obstacle {
+        p0: [c.x, c.y],
+        v: [v.x, v.y],
+        shape: Shape::Circle(radius),
+    }
+}
+
+/// A world's walls seen from `pose`, as the risk labels take them: every segment, and every
+/// box as its four edges, in the body frame.
+pub fn body_frame_walls(
+    pose: &Pose2,
+    boxes: &[lflh_core::Aabb],
+    segments: &[Segment],
+) -> Vec<Segment> {
+    let body = |a: Vec2, b: Vec2| {
+        Segment::new(
+            pose.inverse_transform_point(a),
+            pose.inverse_transform_point(b),
+        )
+    };
+    let mut walls: Vec<Segment> = segments.iter().map(|s| body(s.a, s.b)).collect();
+    for w in boxes {
+        let c = w.corners();
+        for k in 0..4 {
+            walls.push(body(c[k], c[(k + 1) % 4]));
+        }
+    }
+    walls
+}
+
 /// Step of the risk labels' collision check (s).
 pub const RISK_DT: f64 = 0.05;
 

@@ -570,14 +570,7 @@ impl LearnedFactory {
         dir: &std::path::Path,
         cfg: &DeployConfig,
     ) -> Result<Self, crate::planner::train::CheckpointError> {
-        use crate::planner::train::{CheckpointError, PlannerTrainer, checkpoint_dir};
-        let refuse = |message: String| CheckpointError {
-            path: dir.to_path_buf(),
-            message,
-        };
-        cfg.validate().map_err(refuse)?;
-        let ckpt = checkpoint_dir(dir)?;
-        let t = PlannerTrainer::load(&ckpt, crate::Device::default())?;
+        let t = Self::load_checked(dir, cfg)?;
         Self::from_trainer(method, dir, &t, cfg)
     }
 
@@ -586,13 +579,22 @@ impl LearnedFactory {
         dir: &std::path::Path,
         cfg: &DeployConfig,
     ) -> Result<Self, crate::planner::train::CheckpointError> {
+        let t = Self::load_checked(dir, cfg)?;
+        Self::from_trainer(t.cfg.method, dir, &t, cfg)
+    }
+
+    /// The checkpoint `dir` deploys, loaded after `cfg` is checked (so a bad deployment
+    /// setting is refused before the network is read).
+    fn load_checked(
+        dir: &std::path::Path,
+        cfg: &DeployConfig,
+    ) -> Result<crate::planner::train::PlannerTrainer, crate::planner::train::CheckpointError> {
         use crate::planner::train::{CheckpointError, PlannerTrainer, checkpoint_dir};
         cfg.validate().map_err(|message| CheckpointError {
             path: dir.to_path_buf(),
             message,
         })?;
-        let t = PlannerTrainer::load(&checkpoint_dir(dir)?, crate::Device::default())?;
-        Self::from_trainer(t.cfg.method, dir, &t, cfg)
+        PlannerTrainer::load(&checkpoint_dir(dir)?, crate::Device::default())
     }
 
     /// [`LearnedFactory::from_dir`] with the checkpoint of `dir` already loaded as `t`.

@@ -13,11 +13,11 @@
 //! on its own closed-loop states can be set beside its validation loss on the training data.
 
 use crate::decoder::{Obstacle, Shape};
-use crate::planner::data::risk_labels_levels;
+use crate::planner::data::{body_frame_obstacle, body_frame_walls, risk_labels_levels};
 use crate::planner::deploy::{
     LearnedFactory, LearnedPlanner, RiskSpec, goal_direction, risk_ranking, risk_ranking_indexed,
 };
-use lflh_core::{Scan, Segment, Twist, Vec2};
+use lflh_core::{Scan, Twist, Vec2};
 use lflh_planners::expert::Oracle;
 use lflh_planners::{LocalPlanner, Observation, PlannerFactory};
 use lflh_sim::SimConfig;
@@ -133,31 +133,10 @@ fn labels_of(
                 (lo..=hi).contains(&bearing) && p.norm() - c.radius <= range
             })
         })
-        .map(|(c, v)| {
-            let p = pose.inverse_transform_point(c.center);
-            let v = v.rotated(-pose.yaw);
-            Obstacle {
-                p0: [p.x, p.y],
-                v: [v.x, v.y],
-                shape: Shape::Circle(c.radius),
-            }
-        })
+        .map(|(c, v)| body_frame_obstacle(&pose, c.center, v, c.radius))
         .collect();
     let (boxes, segments) = oracle.walls();
-    let body = |a: Vec2, b: Vec2| {
-        Segment::new(
-            pose.inverse_transform_point(a),
-            pose.inverse_transform_point(b),
-        )
-    };
-    let mut walls: Vec<Segment> = segments.iter().map(|s| body(s.a, s.b)).collect();
-    for w in boxes {
-        let (lo, hi) = (w.min, w.max);
-        let c = [lo, Vec2::new(hi.x, lo.y), hi, Vec2::new(lo.x, hi.y)];
-        for k in 0..4 {
-            walls.push(body(c[k], c[(k + 1) % 4]));
-        }
-    }
+    let walls = body_frame_walls(&pose, boxes, segments);
     risk_labels_levels(
         &obstacles,
         &walls,
