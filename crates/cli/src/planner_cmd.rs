@@ -125,6 +125,10 @@ pub struct ExpertDataArgs {
     /// With --student: share of control steps at which the expert's command is applied.
     #[arg(long, default_value_t = 0.0)]
     pub beta: f64,
+    /// Keep the fields' Roomba discs ([field] roombas; demonstrations are otherwise driven
+    /// without them). The file records it, so training rebuilds the same fields.
+    #[arg(long)]
+    pub roombas: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -496,7 +500,7 @@ fn train(a: &TrainArgs) -> Result<()> {
             &file_cfg.field,
             &file_cfg.global_planner,
             cfg.dataset.clone(),
-            file_cfg.sim.lidar.clone(),
+            &file_cfg.sim,
         )
         .map_err(|e| anyhow::anyhow!("{}: {e}", a.demos.display()))?;
         eprintln!("{} demonstration points of {}", ds.len(), a.demos.display());
@@ -732,6 +736,7 @@ fn expert_data(a: &ExpertDataArgs) -> Result<()> {
         a.hours * 3600.0,
         a.seed,
         &cfg.field,
+        a.roombas,
         &cfg.global_planner,
         &cfg.planners.expert,
         &cfg.sim,
@@ -821,12 +826,6 @@ fn load_dagger(path: &Path, cfg: &Config, dataset: DatasetConfig) -> Result<Demo
         )
     })?;
     let points = parse_demo_csv(&text, path).map_err(anyhow::Error::msg)?;
-    DemoDataset::with_risk_labels(
-        points,
-        &cfg.field,
-        &cfg.global_planner,
-        dataset,
-        cfg.sim.lidar.clone(),
-    )
-    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    DemoDataset::with_risk_labels(points, &cfg.field, &cfg.global_planner, dataset, &cfg.sim)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }

@@ -467,6 +467,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             config: r.config.clone(),
             student: None,
             beta: 0.0,
+            roombas: false,
             quiet: false,
         };
         run.stage("expert-data", &a, &[], std::slice::from_ref(&demos), || {

@@ -231,6 +231,7 @@ fn dagger_states_train_and_audit_a_risk_head() {
         s(&small.planner),
         "--hours",
         "0.01",
+        "--roombas",
         "--out",
         s(&states),
         "--quiet",
@@ -241,6 +242,11 @@ fn dagger_states_train_and_audit_a_risk_head() {
         "{}",
         text(&o.stdout)
     );
+    // The file says its fields kept their Roombas, so training rebuilds the same fields.
+    let file = std::fs::read_to_string(&states).unwrap();
+    let mut lines = file.lines();
+    assert!(lines.next().unwrap().ends_with(",roombas"));
+    assert!(lines.all(|l| l.ends_with(",1")), "every point flagged");
     let out = d.path().join("p-dagger");
     let train = |extra: &[&str], out: &std::path::Path| {
         let mut args = vec![

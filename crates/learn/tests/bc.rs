@@ -18,10 +18,12 @@ fn defaults() -> (RandomFieldConfig, GlobalPlannerConfig, SimConfig) {
     )
 }
 
-/// `seconds` of the expert's demonstrations in the default fields of seed `seed`.
+/// `seconds` of the expert's demonstrations in the default fields of seed `seed` (with their
+/// Roombas if `roombas`).
 fn expert_points(
     seconds: f64,
     seed: u64,
+    roombas: bool,
 ) -> (
     Vec<lflh_learn::planner::bc::DemoPoint>,
     lflh_learn::planner::bc::CollectReport,
@@ -31,6 +33,7 @@ fn expert_points(
         seconds,
         seed,
         &fields,
+        roombas,
         &global,
         &ExpertConfig::default(),
         &sim,
@@ -44,7 +47,10 @@ fn expert_points(
 #[test]
 fn demonstrations_render_what_the_simulator_saw() {
     let (fields, global, sim) = defaults();
-    let (points, rep) = expert_points(60.0, 4);
+    // With Roombas: the loader replays their swarm, which the check below steps as the
+    // simulator does.
+    let (points, rep) = expert_points(60.0, 4, true);
+    assert!(points.iter().all(|p| p.roombas));
     assert!(rep.seconds >= 60.0 && rep.episodes >= 1);
     assert!(points.len() > 100, "{} points", points.len());
     // Ten scans 0.1 s apart end at every point; the command is in the limits.
@@ -65,23 +71,35 @@ fn demonstrations_render_what_the_simulator_saw() {
     // The robot moves in a demonstration, and its velocity is kept.
     assert!(points.iter().any(|p| p.vel.v > 0.3));
     assert!(points.iter().all(|p| p.vel.is_finite()));
-    // A file written before the velocity was kept still reads, without it, and cannot
-    // train a network that takes it.
-    let old: String = demo_csv(&points[..20])
-        .lines()
-        .map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            f[..f.len() - 2].join(",") + "\n"
-        })
-        .collect();
-    let back = parse_demo_csv(&old, &f).unwrap();
+    assert!(back.iter().all(|p| p.roombas));
+    // Files written before the Roomba flag (or also before the velocity) was kept still
+    // read: their fields had no Roombas (and their points no velocity, so they cannot train
+    // a network that takes it).
+    let strip = |k: usize| -> String {
+        demo_csv(&points[..20])
+            .lines()
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                f[..f.len() - k].join(",") + "\n"
+            })
+            .collect()
+    };
+    let v2 = parse_demo_csv(&strip(1), &f).unwrap();
+    assert!(v2.iter().all(|p| !p.roombas && p.vel.is_finite()));
+    let back = parse_demo_csv(&strip(3), &f).unwrap();
     assert_eq!(back.len(), 20);
-    assert!(back.iter().all(|p| p.vel.v.is_nan()));
+    assert!(back.iter().all(|p| p.vel.v.is_nan() && !p.roombas));
+    let bad_flag = demo_csv(&points[..2]).replacen(",1\n", ",2\n", 1);
+    assert!(
+        parse_demo_csv(&bad_flag, &f)
+            .unwrap_err()
+            .contains("roombas column"),
+    );
     let vcfg = DatasetConfig {
         velocity_input: true,
         ..DatasetConfig::default()
     };
-    let err = DemoDataset::new(back, &fields, &global, vcfg, LidarSpec::default())
+    let err = DemoDataset::new(back, &fields, &global, vcfg, &sim)
         .err()
         .expect("refused");
     assert!(err.contains("velocity"), "{err}");
@@ -95,18 +113,21 @@ fn demonstrations_render_what_the_simulator_saw() {
         noise_std: 0.0,
         ..DatasetConfig::default()
     };
-    let ds = DemoDataset::new(points.clone(), &fields, &global, cfg, LidarSpec::default()).unwrap();
+    let ds = DemoDataset::new(points.clone(), &fields, &global, cfg, &sim).unwrap();
     let lidar = Lidar::new(LidarSpec {
         noise_std: 0.0,
         ..LidarSpec::default()
     });
-    // Independent truth: the world stepped forward as the simulator steps it.
-    for &i in &[0usize, points.len() / 2, points.len() - 1] {
+    // Independent truth: the world (its Roombas included) stepped forward as the simulator
+    // steps it.
+    let mut roomba_scans = 0;
+    for i in (0..points.len()).step_by(points.len() / 12) {
         let p = &points[i];
         let lflh_learn::planner::data::Point {
             scans, goal, cmd, ..
         } = ds.render_one(i, 0, false);
-        let mut world = demo_fields(&fields).generate(p.field, &global);
+        let mut world = demo_fields(&fields, true).generate(p.field, &global);
+        roomba_scans += usize::from(world.field.swarm().is_some());
         let mut scene = Scene::default();
         let t_last = p.times[9];
         let steps = (t_last / sim.dt).round() as usize;
@@ -139,6 +160,10 @@ fn demonstrations_render_what_the_simulator_saw() {
         assert_eq!(goal, [p.goal.x as f32, p.goal.y as f32]);
         assert_eq!(cmd, [p.cmd.v as f32, p.cmd.omega as f32]);
     }
+    assert!(
+        roomba_scans >= 3,
+        "{roomba_scans} checked points with Roombas"
+    );
     let (train, val) = ds.split();
     assert!(!train.is_empty() && !val.is_empty());
     assert!(train.iter().all(|i| !val.contains(i)));
@@ -158,6 +183,7 @@ fn with_a_student_the_student_drives_and_the_expert_labels() {
             20.0,
             6,
             &fields,
+            false,
             &global,
             &expert,
             &sim,
@@ -194,6 +220,7 @@ fn with_a_student_the_student_drives_and_the_expert_labels() {
         20.0,
         6,
         &fields,
+        false,
         &global,
         &other,
         &sim,
@@ -242,6 +269,7 @@ fn bad_input_is_refused(
         5.0,
         1,
         fields,
+        false,
         global,
         expert,
         sim,
@@ -263,28 +291,44 @@ fn risk_labelled_demonstrations_are_the_states_true_labels() {
     use lflh_learn::planner::data::ConcatSource;
     use lflh_learn::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
     let (fields, global, sim) = defaults();
-    let (points, _) = expert_points(40.0, 6);
+    // With Roombas, thirty of them so that they come near the robot (the default field's
+    // zero to four in 20 m × 12 m seldom do): their velocity is the one of the step they
+    // just took.
+    let fields = RandomFieldConfig {
+        roombas: [30, 30],
+        ..fields
+    };
+    let (points, _) = collect(
+        40.0,
+        6,
+        &fields,
+        true,
+        &global,
+        &ExpertConfig::default(),
+        &sim,
+        2.5,
+        None,
+        &mut |_| {},
+    )
+    .unwrap();
     let cfg = DatasetConfig {
         noise_std: 0.0,
         ..DatasetConfig::default()
     };
     assert!(cfg.risk(), "the default data set has a risk head");
-    let ds = DemoDataset::with_risk_labels(
-        points.clone(),
-        &fields,
-        &global,
-        cfg.clone(),
-        LidarSpec::default(),
-    )
-    .unwrap();
+    let ds =
+        DemoDataset::with_risk_labels(points.clone(), &fields, &global, cfg.clone(), &sim).unwrap();
     let [nv, nw] = cfg.risk_bins;
     let steps = (cfg.risk_horizon / 0.05).round() as usize;
-    let (mut agree, mut total, mut positives) = (0usize, 0usize, 0usize);
-    for i in (0..points.len()).step_by(7) {
+    let (mut agree, mut total, mut positives, mut with_roombas) = (0usize, 0usize, 0usize, 0usize);
+    // Labels only a Roomba decides, and how many of them agree.
+    let (mut by_roomba, mut by_roomba_agree) = (0usize, 0usize);
+    for i in (0..points.len()).step_by(3) {
         let p = &points[i];
         let labels = ds.render_one(i, 0, false).risk;
         assert_eq!(labels.len(), nv * nw * cfg.risk_levels);
-        let mut world = demo_fields(&fields).generate(p.field, &global);
+        let mut world = demo_fields(&fields, true).generate(p.field, &global);
+        with_roombas += usize::from(world.field.swarm().is_some());
         let t_last = p.times[9];
         for _ in 0..(t_last / sim.dt).round() as usize {
             world.field.step(sim.dt);
@@ -301,32 +345,51 @@ fn risk_labelled_demonstrations_are_the_states_true_labels() {
             .map(|(a, b)| (a.center, (b.center - a.center) * (1.0 / sim.dt), a.radius))
             .collect();
         let pose: Pose2 = p.poses[9];
+        let scripted = world.field.scripted().len();
         for a in 0..nv {
             let v = bin_centre(BIN_V, nv, a) as f64;
             for b in 0..nw {
                 let w = bin_centre(BIN_OMEGA, nw, b) as f64;
-                let hit = (1..=steps).any(|s| {
+                // (hit by anything, hit by the walls or a scripted obstacle)
+                let hits = (1..=steps).fold((false, false), |(all, plain), s| {
                     let t = s as f64 * 0.05;
                     let q = integrate_unicycle(&pose, Twist::new(v, w), t).position();
-                    discs
+                    let disc = |k: usize| {
+                        let (c, u, r) = discs[k];
+                        (q - (c + u * t)).norm() < r + cfg.risk_radius
+                    };
+                    let wall = world
+                        .walls
                         .iter()
-                        .any(|&(c, u, r)| (q - (c + u * t)).norm() < r + cfg.risk_radius)
-                        || world
-                            .walls
-                            .iter()
-                            .any(|bx| bx.distance_to_point(q) < cfg.risk_radius)
+                        .any(|bx| bx.distance_to_point(q) < cfg.risk_radius)
                         || world
                             .wall_segments
                             .iter()
-                            .any(|sg| sg.distance_to_point(q) < cfg.risk_radius)
+                            .any(|sg| sg.distance_to_point(q) < cfg.risk_radius);
+                    let plain_hit = wall || (0..scripted).any(disc);
+                    (
+                        all || plain_hit || (scripted..discs.len()).any(disc),
+                        plain || plain_hit,
+                    )
                 });
+                let (hit, plain) = hits;
+                let ok = (labels[a * nw + b] > 0.5) == hit;
                 total += 1;
                 positives += hit as usize;
-                agree += ((labels[a * nw + b] > 0.5) == hit) as usize;
+                agree += ok as usize;
+                if hit != plain {
+                    by_roomba += 1;
+                    by_roomba_agree += ok as usize;
+                }
             }
         }
     }
     assert!(positives > 0 && positives < total, "{positives} of {total}");
+    assert!(with_roombas > 0, "no checked point had Roombas");
+    assert!(
+        by_roomba >= 100 && by_roomba_agree as f64 >= 0.95 * by_roomba as f64,
+        "{by_roomba_agree} of the {by_roomba} labels only a Roomba decides agree"
+    );
     // Only a velocity taken across a keyframe's turn or a distance on the threshold to the
     // float may differ.
     assert!(
@@ -335,14 +398,7 @@ fn risk_labelled_demonstrations_are_the_states_true_labels() {
     );
 
     // Joined with another source, the points keep their own renders and splits.
-    let plain = DemoDataset::new(
-        points.clone(),
-        &fields,
-        &global,
-        cfg.clone(),
-        LidarSpec::default(),
-    )
-    .unwrap();
+    let plain = DemoDataset::new(points.clone(), &fields, &global, cfg.clone(), &sim).unwrap();
     assert!(
         ConcatSource::new(vec![&ds, &plain]).is_err(),
         "a source without risk labels does not join a risk head's"

@@ -6,7 +6,7 @@
 //! clipping, scaling, the goal and the robot's velocity (the network here takes it).
 
 use lflh_core::rng::rng_for;
-use lflh_core::{LidarSpec, Scan, Twist};
+use lflh_core::{Scan, Twist};
 use lflh_learn::Device;
 use lflh_learn::planner::bc::{DemoDataset, FIELD_SEED_OFFSET, collect, demo_fields};
 use lflh_learn::planner::data::{DatasetConfig, PointSource};
@@ -56,6 +56,7 @@ fn deployment_feeds_the_network_what_training_fed_it() {
         15.0,
         seed,
         &fields,
+        true,
         &global,
         &expert,
         &sim,
@@ -71,7 +72,9 @@ fn deployment_feeds_the_network_what_training_fed_it() {
     assert!(mine.len() > 50, "{} points in the first field", mine.len());
 
     // The same episode again, with the learned planner riding along.
-    let world = demo_fields(&fields).generate(fs, &global);
+    // With its Roombas, whose replay in the loader must match the simulator's swarm.
+    let world = demo_fields(&fields, true).generate(fs, &global);
+    assert!(world.field.swarm().is_some(), "the first field has Roombas");
     let oracle = oracle_of(&world, &sim);
     // A network that takes the velocity, so that its part of the input is compared too.
     let arch = Arch {
@@ -105,7 +108,7 @@ fn deployment_feeds_the_network_what_training_fed_it() {
         velocity_input: true,
         ..DatasetConfig::default()
     };
-    let ds = DemoDataset::new(points.clone(), &fields, &global, cfg, LidarSpec::default()).unwrap();
+    let ds = DemoDataset::new(points.clone(), &fields, &global, cfg, &sim).unwrap();
     let mut compared = 0;
     for &i in &mine {
         let p = &points[i];

@@ -4,10 +4,13 @@
 //!
 //! A demonstration point holds, for the last 10 scans at 10 Hz before a control step, the
 //! scan time and the robot's pose, plus the local goal (unit vector 2.5 m along the global
-//! path, robot frame) and the expert's command. The fields are generated without Roomba discs
-//! so that every obstacle's position is a function of time: the loader rebuilds the field
-//! from its seed and renders each scan exactly as the simulator saw it (same walls, same
-//! obstacles, same pose), without keeping any scan in memory.
+//! path, robot frame) and the expert's command. By default the fields are generated without
+//! Roomba discs, so that every obstacle's position is a function of time: the loader rebuilds
+//! the field from its seed and renders each scan exactly as the simulator saw it (same walls,
+//! same obstacles, same pose), without keeping any scan in memory. Fields with Roombas
+//! (`roombas` on a point) are rebuilt the same way and their swarm replayed at the
+//! simulator's physics step: the discs bounce off each other and the field's bounds but never
+//! react to the robot, so a field's Roomba motion is a function of its seed and time too.
 //!
 //! With a *student* (DAgger, Ross et al. 2011; not in the paper), a trained planner drives
 //! and the expert only labels: at every control step both are asked, the student's command is
@@ -55,6 +58,8 @@ pub struct DemoPoint {
     /// The robot's measured velocity at the last scan (NaN in files written before it was
     /// kept).
     pub vel: Twist,
+    /// Whether the field had its Roomba discs (false in files written before they could).
+    pub roombas: bool,
 }
 
 /// What the collection did.
@@ -70,11 +75,16 @@ pub struct CollectReport {
     pub collisions: usize,
 }
 
-/// The random fields demonstrations are driven in: the configured generator without Roombas.
-pub fn demo_fields(cfg: &RandomFieldConfig) -> RandomFieldConfig {
-    RandomFieldConfig {
-        roombas: [0, 0],
-        ..cfg.clone()
+/// The random fields demonstrations are driven in: the configured generator, without its
+/// Roombas unless `roombas`.
+pub fn demo_fields(cfg: &RandomFieldConfig, roombas: bool) -> RandomFieldConfig {
+    if roombas {
+        cfg.clone()
+    } else {
+        RandomFieldConfig {
+            roombas: [0, 0],
+            ..cfg.clone()
+        }
     }
 }
 
@@ -83,6 +93,7 @@ pub const FIELD_SEED_OFFSET: u64 = 1 << 40;
 
 struct Recorder {
     field: u64,
+    roombas: bool,
     scans: Vec<(f64, Pose2, Twist)>,
     points: Vec<DemoPoint>,
     path: Vec<Vec2>,
@@ -173,18 +184,21 @@ impl EpisodeObserver for Recorder {
             goal: g.normalized().unwrap_or(Vec2::new(1.0, 0.0)),
             cmd,
             vel: last.2,
+            roombas: self.roombas,
         });
     }
 }
 
 /// Drives the expert (or, with `student`, the student under the expert's labels) in random
-/// fields until `seconds` of simulated driving are recorded. Episodes run in parallel, in
-/// rounds, so the result does not depend on the thread count.
+/// fields (with their Roombas if `roombas`) until `seconds` of simulated driving are
+/// recorded. Episodes run in parallel, in rounds, so the result does not depend on the thread
+/// count.
 #[allow(clippy::too_many_arguments)]
 pub fn collect(
     seconds: f64,
     seed: u64,
     fields: &RandomFieldConfig,
+    roombas: bool,
     global: &GlobalPlannerConfig,
     expert: &ExpertConfig,
     sim: &SimConfig,
@@ -200,7 +214,7 @@ pub fn collect(
             s.beta
         ));
     }
-    let fields = demo_fields(fields);
+    let fields = demo_fields(fields, roombas);
     let mut points = Vec::new();
     let mut rep = CollectReport::default();
     let mut next = 0u64;
@@ -229,6 +243,7 @@ pub fn collect(
                 };
                 let mut rec = Recorder {
                     field: fs,
+                    roombas,
                     scans: Vec::new(),
                     points: Vec::new(),
                     path: world.task.global_path.clone(),
@@ -263,6 +278,14 @@ pub fn collect(
 
 /// The CSV header of demonstration files.
 pub fn demo_header() -> String {
+    let mut h = demo_header_v2();
+    h.push_str(",roombas");
+    h
+}
+
+/// The header of demonstration files written before fields could keep their Roombas (still
+/// read; their fields had none).
+pub fn demo_header_v2() -> String {
     let mut h = demo_header_v1();
     h.push_str(",vel_v,vel_omega");
     h
@@ -291,8 +314,14 @@ pub fn demo_csv(points: &[DemoPoint]) -> String {
         }
         let _ = writeln!(
             s,
-            ",{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
-            p.goal.x, p.goal.y, p.cmd.v, p.cmd.omega, p.vel.v, p.vel.omega
+            ",{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+            p.goal.x,
+            p.goal.y,
+            p.cmd.v,
+            p.cmd.omega,
+            p.vel.v,
+            p.vel.omega,
+            u8::from(p.roombas)
         );
     }
     s
@@ -301,9 +330,11 @@ pub fn demo_csv(points: &[DemoPoint]) -> String {
 /// Reads a demonstration file; errors name the file and line.
 pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String> {
     let mut lines = text.lines().enumerate();
-    let with_vel = match lines.next() {
-        Some((_, h)) if h.trim() == demo_header() => true,
-        Some((_, h)) if h.trim() == demo_header_v1() => false,
+    // (velocity kept, Roomba flag kept)
+    let (with_vel, with_roombas) = match lines.next() {
+        Some((_, h)) if h.trim() == demo_header() => (true, true),
+        Some((_, h)) if h.trim() == demo_header_v2() => (true, false),
+        Some((_, h)) if h.trim() == demo_header_v1() => (false, false),
         _ => {
             return Err(format!(
                 "{}: not a demonstration file (bad header)",
@@ -311,7 +342,7 @@ pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String>
             ));
         }
     };
-    let n = 1 + 4 * MAX_HISTORY + if with_vel { 6 } else { 4 };
+    let n = 1 + 4 * MAX_HISTORY + if with_vel { 6 } else { 4 } + usize::from(with_roombas);
     let mut out = Vec::new();
     for (i, line) in lines {
         if line.trim().is_empty() {
@@ -323,6 +354,16 @@ pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String>
             return Err(bad(&format!("expected {n} fields, found {}", f.len())));
         }
         let field: u64 = f[0].parse().map_err(|_| bad("bad field number"))?;
+        let (f, roombas) = if with_roombas {
+            let flag = match f[n - 1].trim() {
+                "0" => false,
+                "1" => true,
+                _ => return Err(bad("the roombas column must be 0 or 1")),
+            };
+            (&f[..n - 1], flag)
+        } else {
+            (&f[..], false)
+        };
         let v: Vec<f64> = f[1..]
             .iter()
             .map(|x| x.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
@@ -348,22 +389,63 @@ pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String>
                     omega: f64::NAN,
                 }
             },
+            roombas,
         });
     }
     Ok(out)
 }
 
-/// Demonstrations as a data set: fields rebuilt from their seeds, scans rendered on demand.
+/// A field's Roomba discs replayed at the simulator's physics step: the centre and velocity
+/// of every disc at each 10 Hz stamp (index `round(10 t)`), from time 0 to the field's last
+/// point.
+struct RoombaTrack {
+    radius: f64,
+    states: Vec<Vec<(Vec2, Vec2)>>,
+}
+
+impl RoombaTrack {
+    /// Replays `world`'s swarm (if it has one) as the simulator steps it, every `dt`, up to
+    /// the 10 Hz stamp `last`.
+    fn replay(world: &World, dt: f64, last: usize) -> Option<Self> {
+        let swarm = world.field.swarm()?;
+        let mut field = world.field.clone();
+        let mut states = Vec::with_capacity(last + 1);
+        let mut n = 0u64;
+        while states.len() <= last {
+            // The simulator's scan at step n sees the field after n steps; its time is n·dt.
+            let t10 = n as f64 * dt * 10.0;
+            if (t10 - t10.round()).abs() < 1e-6 && t10.round() as usize == states.len() {
+                let s = field.swarm().expect("the swarm stays");
+                states.push(s.discs().iter().map(|d| (d.pos, d.vel)).collect());
+            }
+            field.step(dt);
+            n += 1;
+        }
+        Some(RoombaTrack {
+            radius: swarm.radius(),
+            states,
+        })
+    }
+}
+
+/// Demonstrations as a data set: fields rebuilt from their seeds (their Roombas replayed),
+/// scans rendered on demand.
 pub struct DemoDataset {
     points: Vec<DemoPoint>,
-    worlds: std::collections::HashMap<u64, World>,
+    worlds: std::collections::HashMap<(u64, bool), World>,
+    roombas: std::collections::HashMap<(u64, bool), RoombaTrack>,
     cfg: DatasetConfig,
     lidar: Lidar,
 }
 
+/// The 10 Hz stamp index of a stored scan time.
+fn stamp(t: f64) -> usize {
+    (t * 10.0).round().max(0.0) as usize
+}
+
 impl DemoDataset {
-    /// Builds the data set; `fields` and `global` must be those the demonstrations were
-    /// collected with. Behaviour cloning learns the expert's command in real worlds, so the
+    /// Builds the data set; `fields`, `global` and `sim` (its physics step and LiDAR) must be
+    /// those the demonstrations were collected with. Behaviour cloning learns the expert's command in real worlds, so the
     /// risk head ([`DatasetConfig::risk_bins`]) and the hallucinated data's random scenes
     /// and walls are set off here.
     pub fn new(
@@ -371,10 +453,10 @@ impl DemoDataset {
         fields: &RandomFieldConfig,
         global: &GlobalPlannerConfig,
         mut cfg: DatasetConfig,
-        lidar: LidarSpec,
+        sim: &SimConfig,
     ) -> Result<Self, String> {
         cfg.risk_bins = [0, 0];
-        Self::build(points, fields, global, cfg, lidar)
+        Self::build(points, fields, global, cfg, sim)
     }
 
     /// The same points as a risk head's data (DAgger for the risk head; not in the paper):
@@ -388,7 +470,7 @@ impl DemoDataset {
         fields: &RandomFieldConfig,
         global: &GlobalPlannerConfig,
         cfg: DatasetConfig,
-        lidar: LidarSpec,
+        sim: &SimConfig,
     ) -> Result<Self, String> {
         if !cfg.risk() {
             return Err(
@@ -396,7 +478,7 @@ impl DemoDataset {
                     .into(),
             );
         }
-        Self::build(points, fields, global, cfg, lidar)
+        Self::build(points, fields, global, cfg, sim)
     }
 
     fn build(
@@ -404,7 +486,7 @@ impl DemoDataset {
         fields: &RandomFieldConfig,
         global: &GlobalPlannerConfig,
         mut cfg: DatasetConfig,
-        lidar: LidarSpec,
+        sim: &SimConfig,
     ) -> Result<Self, String> {
         cfg.random_scenes = 0.0;
         cfg.extra_walls = 0;
@@ -424,21 +506,47 @@ impl DemoDataset {
                     .into(),
             );
         }
-        let fields = demo_fields(fields);
-        let mut seeds: Vec<u64> = points.iter().map(|p| p.field).collect();
-        seeds.sort_unstable();
-        seeds.dedup();
-        let worlds = seeds
+        if let Some((i, _)) = points.iter().enumerate().find(|(_, p)| {
+            p.times
+                .iter()
+                .any(|&t| t < 0.0 || (t * 10.0 - (t * 10.0).round()).abs() > 1e-6)
+        }) {
+            return Err(format!(
+                "demonstration point {i} has a scan time off the 10 Hz stamps"
+            ));
+        }
+        // The last stamp each field is rendered at (its Roombas are replayed up to it).
+        let mut last: std::collections::BTreeMap<(u64, bool), usize> = Default::default();
+        for p in &points {
+            let e = last.entry((p.field, p.roombas)).or_insert(0);
+            *e = (*e).max(stamp(p.times[MAX_HISTORY - 1]));
+        }
+        let keys: Vec<((u64, bool), usize)> = last.into_iter().collect();
+        let (with, without) = (demo_fields(fields, true), demo_fields(fields, false));
+        let built: Vec<(World, Option<RoombaTrack>)> = keys
             .par_iter()
-            .map(|&s| (s, fields.generate(s, global)))
+            .map(|&((s, r), last)| {
+                let world = if r { &with } else { &without }.generate(s, global);
+                let track = RoombaTrack::replay(&world, sim.dt, last);
+                (world, track)
+            })
             .collect();
+        let mut worlds = std::collections::HashMap::new();
+        let mut roombas = std::collections::HashMap::new();
+        for ((key, _), (world, track)) in keys.into_iter().zip(built) {
+            worlds.insert(key, world);
+            if let Some(t) = track {
+                roombas.insert(key, t);
+            }
+        }
         Ok(DemoDataset {
             points,
             worlds,
+            roombas,
             cfg,
             lidar: Lidar::new(LidarSpec {
                 noise_std: 0.0,
-                ..lidar
+                ..sim.lidar.clone()
             }),
         })
     }
@@ -484,7 +592,9 @@ impl PointSource for DemoDataset {
     fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point {
         let cfg = &self.cfg;
         let p = &self.points[i];
-        let world = &self.worlds[&p.field];
+        let key = (p.field, p.roombas);
+        let world = &self.worlds[&key];
+        let track = self.roombas.get(&key);
         let mut rng = rng_for(cfg.seed, &[31, epoch, i as u64]);
         let noise = Normal::new(0.0, cfg.noise_std.max(1e-12)).expect("valid σ");
         let beams = self.beams();
@@ -503,6 +613,13 @@ impl PointSource for DemoDataset {
                 scene
                     .circles
                     .push(lflh_core::Circle::new(d.motion.position(t), d.radius));
+            }
+            if let Some(tr) = track {
+                scene.circles.extend(
+                    tr.states[stamp(t)]
+                        .iter()
+                        .map(|&(c, _)| lflh_core::Circle::new(c, tr.radius)),
+                );
             }
             let out = &mut scans[h * beams..(h + 1) * beams];
             self.lidar
@@ -537,15 +654,16 @@ impl PointSource for DemoDataset {
 
 impl DemoDataset {
     /// The state of point `i` as a risk label sees it, in the body frame at its last scan:
-    /// every scripted obstacle at its position and velocity then (moving on at that
-    /// velocity), and the field's walls as segments (a box as its four edges). The same
+    /// every scripted obstacle and Roomba at its position and velocity then (moving on at
+    /// that velocity), and the field's walls as segments (a box as its four edges). The same
     /// for every epoch: a demonstration has no random scene.
     fn scene_at(&self, i: usize) -> (Vec<Obstacle>, Vec<Segment>) {
         let p = &self.points[i];
-        let world = &self.worlds[&p.field];
+        let key = (p.field, p.roombas);
+        let world = &self.worlds[&key];
         let pose = p.poses[MAX_HISTORY - 1];
         let t = p.times[MAX_HISTORY - 1];
-        let obstacles = world
+        let mut obstacles: Vec<Obstacle> = world
             .field
             .scripted()
             .iter()
@@ -553,6 +671,13 @@ impl DemoDataset {
                 body_frame_obstacle(&pose, d.motion.position(t), d.motion.velocity(t), d.radius)
             })
             .collect();
+        if let Some(tr) = self.roombas.get(&key) {
+            obstacles.extend(
+                tr.states[stamp(t)]
+                    .iter()
+                    .map(|&(c, v)| body_frame_obstacle(&pose, c, v, tr.radius)),
+            );
+        }
         let walls = body_frame_walls(&pose, &world.walls, &world.wall_segments);
         (obstacles, walls)
     }
