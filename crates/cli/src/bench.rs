@@ -43,7 +43,8 @@ pub enum BenchWhat {
 pub enum Kernel {
     /// One 720-beam scan against 20 discs.
     Lidar,
-    /// One DWA control cycle (costmap update, maps, rollouts) at the start of world 45.
+    /// One DWA control cycle (costmap update, maps, rollouts), in turn each of the cycles of
+    /// the first 10 s of DWA driving world 45 (the cycles `bench planners` times).
     Dwa,
     /// One Log-MPPI control cycle (2496 × 300 rollouts) at the start of world 45.
     LogMppi,
@@ -279,15 +280,31 @@ fn kernel_workload(k: Kernel) -> Result<Box<dyn FnMut()>> {
                 i += 1;
             })
         }
-        Kernel::Dwa | Kernel::LogMppi | Kernel::Mppi => {
+        Kernel::Dwa => {
+            // The situations of an episode, not only its start: near obstacles the outline
+            // checks and the distance maps cost most.
+            let (seen, path, goal) = dwa_episode_observations()?;
+            let mut p = DwaPlanner::new(DwaConfig::default());
+            let mut i = 0;
+            Box::new(move || {
+                if i % seen.len() == 0 {
+                    p.reset();
+                }
+                let (time, scan, odom) = &seen[i % seen.len()];
+                let obs = Observation {
+                    time: *time,
+                    scan,
+                    odom: *odom,
+                    global_path: &path,
+                    goal,
+                };
+                std::hint::black_box(p.plan(&obs));
+                i += 1;
+            })
+        }
+        Kernel::LogMppi | Kernel::Mppi => {
             let sit = Situation::world_45()?;
-            let mut p: Box<dyn LocalPlanner> = match k {
-                Kernel::Dwa => Box::new(DwaPlanner::new(DwaConfig::default())),
-                _ => Box::new(MppiPlanner::new(
-                    MppiConfig::default(),
-                    k == Kernel::LogMppi,
-                )),
-            };
+            let mut p = MppiPlanner::new(MppiConfig::default(), k == Kernel::LogMppi);
             Box::new(move || {
                 std::hint::black_box(p.plan(&sit.observation()));
             })
@@ -330,6 +347,43 @@ fn kernel_workload(k: Kernel) -> Result<Box<dyn FnMut()>> {
             })
         }
     })
+}
+
+/// What DWA saw at each control cycle of the first 10 s of world 45 (time, scan, odometry),
+/// with the global path and goal: the episode `bench planners` times.
+#[allow(clippy::type_complexity)]
+fn dwa_episode_observations() -> Result<(
+    Vec<(f64, lflh_core::Scan, lflh_planners::Odometry)>,
+    Vec<Vec2>,
+    Vec2,
+)> {
+    use lflh_planners::dwa::{DwaConfig, DwaPlanner};
+    struct Recording {
+        dwa: DwaPlanner,
+        seen: Vec<(f64, lflh_core::Scan, lflh_planners::Odometry)>,
+    }
+    impl LocalPlanner for Recording {
+        fn name(&self) -> &str {
+            "dwa"
+        }
+        fn plan(&mut self, obs: &Observation) -> Twist {
+            self.seen.push((obs.time, obs.scan.clone(), obs.odom));
+            self.dwa.plan(obs)
+        }
+    }
+    let (wf, global) = world_45()?;
+    let mut rng = rng_for(0, &[]);
+    let (mut world, _) = wf.instantiate(&DynaBarnTask::default(), &global, &mut rng);
+    world.task.time_limit = 10.0;
+    let goal = world.task.goal;
+    let mut rec = Recording {
+        dwa: DwaPlanner::new(DwaConfig::default()),
+        seen: Vec::new(),
+    };
+    run_episode(world, &mut rec, &SimConfig::default(), &mut rng, None)
+        .map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(!rec.seen.is_empty(), "DWA saw nothing in world 45");
+    Ok((rec.seen, global, goal))
 }
 
 /// A deployed learned planner with seeded, untrained weights (its speed does not depend on
@@ -419,7 +473,7 @@ fn instructions(
         // valgrind (≈ 50× slower) stays quick.
         let calls = match k {
             Kernel::LogMppi | Kernel::Mppi => 3,
-            Kernel::Dwa => 20,
+            Kernel::Dwa => 100,
             Kernel::Decoder | Kernel::Learned => 200,
             Kernel::Lidar => 500,
         };

@@ -21,6 +21,8 @@
 //! resolution (`meter_scoring`), while the occupancy term is the raw 0–252 cell cost.
 
 use crate::costmap::{Costmap, CostmapConfig, LETHAL, NO_INFORMATION};
+
+const _: () = assert!(NO_INFORMATION > LETHAL);
 use crate::mapgrid::{MapGrid, Passable, path_cells};
 use crate::{LocalPlanner, Observation};
 use lflh_core::{Pose2, Twist, Vec2, wrap_angle};
@@ -206,12 +208,117 @@ pub struct Scorer<'a> {
     pub path_map: &'a MapGrid,
     /// Goal distance map.
     pub goal_map: &'a MapGrid,
-    /// Per cell (row-major): the square of cells that can hold the footprint outline of a
-    /// pose in this cell lies inside the map and holds no non-free cell, so every outline
-    /// cell costs 0 ([`DwaPlanner`] computes it from an integral image each cycle).
-    pub clear: &'a [bool],
+    /// Per cell (row-major): the largest cost in the square of cells that can hold the
+    /// footprint outline of a pose in this cell, or [`NO_INFORMATION`] where that square
+    /// leaves the map (or the cell is not one the cycle reads). The outline of a pose in a
+    /// cell whose value is below [`LETHAL`] and does not exceed the rollout's occupancy so
+    /// far touches no lethal cell and cannot raise the occupancy, so it need not be traced ([`DwaPlanner`] computes it each
+    /// cycle with a separable running maximum).
+    pub near: &'a [u8],
     /// Padded half extents of the footprint (m).
     half: (f64, f64),
+    /// Edge costs already traced this cycle, if kept.
+    memo: Option<&'a EdgeMemo>,
+    /// Skip the outlines [`Scorer::near`] rules out and reuse an outline edge whose corner
+    /// cells did not change (off: every outline traced afresh, the plain computation the
+    /// equivalence test compares with).
+    shortcuts: bool,
+}
+
+/// The cost of every outline edge traced in one control cycle, by its two corner cells: all
+/// rollouts of a cycle start at the robot's pose and neighbouring samples stay within a cell
+/// of each other for much of their length, so their outlines share edges. Open addressing
+/// over a fixed table (cleared each cycle); a slot holds an occupied bit, the key (two cell
+/// indices of 24 bits; the costmap has at most 4000² < 2²⁴ cells) and the cost + 1 (9 bits).
+/// A key that finds no free slot within a few probes is traced and not stored.
+struct EdgeMemo {
+    slots: Vec<std::cell::Cell<u64>>,
+}
+
+impl EdgeMemo {
+    const BITS: u32 = 16;
+    const PROBES: usize = 8;
+    const OCCUPIED: u64 = 1 << 63;
+
+    fn new() -> Self {
+        EdgeMemo {
+            slots: (0..1usize << Self::BITS)
+                .map(|_| std::cell::Cell::new(0))
+                .collect(),
+        }
+    }
+
+    fn clear(&mut self) {
+        for s in &mut self.slots {
+            *s.get_mut() = 0;
+        }
+    }
+
+    /// The cost stored under `key`, or `trace()`'s, stored if there is room.
+    #[inline]
+    fn get_or(&self, key: u64, trace: impl FnOnce() -> f64) -> f64 {
+        let mask = self.slots.len() - 1;
+        let mut i = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - Self::BITS)) as usize;
+        for _ in 0..Self::PROBES {
+            let s = self.slots[i].get();
+            if s == 0 {
+                let v = trace();
+                // Costs are −1 … 253: stored + 1 in nine bits.
+                self.slots[i].set(Self::OCCUPIED | key << 9 | (v + 1.0) as u64);
+                return v;
+            }
+            if (s >> 9) & ((1 << 48) - 1) == key {
+                return (s & 0x1ff) as f64 - 1.0;
+            }
+            i = (i + 1) & mask;
+        }
+        trace()
+    }
+}
+
+/// `out[i]` = the largest of `input[i .. i + k]` (van Herk / Gil–Werman: prefix maxima
+/// within blocks of k and suffix maxima within them, so each window is one suffix and one
+/// prefix); `out` holds `input.len() − k + 1` values, `scratch` is reused.
+fn running_max(input: &[u8], k: usize, scratch: &mut Vec<u8>, out: &mut [u8]) {
+    let len = input.len();
+    debug_assert_eq!(out.len(), len + 1 - k);
+    scratch.clear();
+    scratch.resize(2 * len, 0);
+    let (pre, suf) = scratch.split_at_mut(len);
+    for i in 0..len {
+        pre[i] = if i % k == 0 {
+            input[i]
+        } else {
+            pre[i - 1].max(input[i])
+        };
+    }
+    for i in (0..len).rev() {
+        suf[i] = if i + 1 == len || (i + 1) % k == 0 {
+            input[i]
+        } else {
+            suf[i + 1].max(input[i])
+        };
+    }
+    for (i, o) in out.iter_mut().enumerate() {
+        *o = suf[i].max(pre[i + k - 1]);
+    }
+}
+
+/// The corner cells of the footprint outline a rollout checked last, and each edge's cost
+/// (edge i joins corners i and i + 1); no corner matches at first.
+#[derive(Debug, Clone, Copy)]
+struct OutlineCache {
+    corners: [(usize, usize); 4],
+    edges: [f64; 4],
+}
+
+impl Default for OutlineCache {
+    fn default() -> Self {
+        OutlineCache {
+            corners: [(usize::MAX, usize::MAX); 4],
+            edges: [0.0; 4],
+        }
+    }
 }
 
 /// Cells from a footprint's centre cell to beyond its outline.
@@ -226,75 +333,114 @@ impl<'a> Scorer<'a> {
         costmap: &'a Costmap,
         path_map: &'a MapGrid,
         goal_map: &'a MapGrid,
-        clear: &'a [bool],
+        near: &'a [u8],
     ) -> Self {
         Scorer {
             cfg,
             costmap,
             path_map,
             goal_map,
-            clear,
+            near,
             half: cfg.costmap.padded_half_extents(),
+            shortcuts: true,
+            memo: None,
         }
     }
 
     /// Cost of the padded footprint at `pose`: the largest cell cost under its outline, or
     /// −1 when the outline touches a lethal or unknown cell.
-    /// `heading` is the unit vector (cos θ, sin θ) of the pose's yaw, `cell` the cell of `p`.
-    pub fn footprint_cost(&self, p: Vec2, heading: Vec2, cell: (usize, usize)) -> f64 {
-        // Exact shortcut: nothing non-free near enough to touch the outline.
-        if self.clear[cell.1 * self.costmap.size_cells() + cell.0] {
-            return 0.0;
-        }
+    /// `heading` is the unit vector (cos θ, sin θ) of the pose's yaw.
+    pub fn footprint_cost(&self, p: Vec2, heading: Vec2) -> f64 {
+        self.trace_outline(p, heading, &mut OutlineCache::default())
+    }
+
+    /// The footprint's cost, traced along its outline, reusing the edges of the outline
+    /// `cache` last held: an edge's cells are the Bresenham line between its two corner
+    /// cells, so an edge whose corner cells are unchanged costs what it cost before (exact,
+    /// not an approximation). A rollout step moves the corners by less than a cell, so most
+    /// edges repeat.
+    fn trace_outline(&self, p: Vec2, heading: Vec2, cache: &mut OutlineCache) -> f64 {
         let (hx, hy) = self.half;
         let (fwd, left) = (heading * hx, heading.perp() * hy);
-        let c = [
+        let points = [
             p + fwd + left,
             p - fwd + left,
             p - fwd - left,
             p + fwd - left,
         ];
+        let mut corners = [(0, 0); 4];
+        for (c, &q) in corners.iter_mut().zip(&points) {
+            match self.costmap.world_to_map(q) {
+                Some(m) => *c = m,
+                None => {
+                    // An edge off the map is an edge on a lethal cell.
+                    *cache = OutlineCache::default();
+                    return -1.0;
+                }
+            }
+        }
         let mut worst = 0.0f64;
         for i in 0..4 {
-            let v = self.line_cost(c[i], c[(i + 1) % 4]);
+            let (a, b) = (corners[i], corners[(i + 1) % 4]);
+            let v = if cache.corners[i] == a && cache.corners[(i + 1) % 4] == b {
+                cache.edges[i]
+            } else {
+                self.memo_line_cost(a, b)
+            };
             if v < 0.0 {
+                *cache = OutlineCache::default();
                 return -1.0;
             }
+            cache.edges[i] = v;
             worst = worst.max(v);
         }
+        cache.corners = corners;
         worst
     }
 
-    /// Largest cost of the cells on a segment (Bresenham), −1 on a lethal/unknown cell or
-    /// off the map.
-    fn line_cost(&self, a: Vec2, b: Vec2) -> f64 {
-        let m = self.costmap;
-        let (Some(ca), Some(cb)) = (m.world_to_map(a), m.world_to_map(b)) else {
-            return -1.0;
+    /// [`Scorer::line_cost`] through the cycle's memo of edges ([`EdgeMemo`]), when it has
+    /// one.
+    fn memo_line_cost(&self, a: (usize, usize), b: (usize, usize)) -> f64 {
+        let Some(memo) = self.memo else {
+            return self.line_cost(a, b);
         };
-        let (mut x, mut y) = (ca.0 as i64, ca.1 as i64);
+        let n = self.costmap.size_cells();
+        let key = ((a.1 * n + a.0) as u64) << 24 | (b.1 * n + b.0) as u64;
+        memo.get_or(key, || self.line_cost(a, b))
+    }
+
+    /// Largest cost of the cells on the Bresenham line between two cells, −1 on a
+    /// lethal/unknown cell.
+    fn line_cost(&self, ca: (usize, usize), cb: (usize, usize)) -> f64 {
+        let costs = self.costmap.costs();
+        let n = self.costmap.size_cells() as i64;
+        let (x0, y0) = (ca.0 as i64, ca.1 as i64);
         let (x1, y1) = (cb.0 as i64, cb.1 as i64);
-        let (dx, dy) = ((x1 - x).abs(), -(y1 - y).abs());
-        let (sx, sy) = (if x < x1 { 1 } else { -1 }, if y < y1 { 1 } else { -1 });
+        let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
+        // Walk the cell index itself: both ends are on the map, so every cell between is, and
+        // the index is the cell.
+        let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { n } else { -n });
+        let (mut i, end) = (y0 * n + x0, y1 * n + x1);
         let mut err = dx + dy;
-        let mut worst = 0.0f64;
+        let mut worst = 0u8;
         loop {
-            let c = m.cost(x as usize, y as usize);
-            if c == LETHAL || c == NO_INFORMATION {
+            let c = costs[i as usize];
+            // LETHAL and NO_INFORMATION are the two largest costs.
+            if c >= LETHAL {
                 return -1.0;
             }
-            worst = worst.max(c as f64);
-            if x == x1 && y == y1 {
-                return worst;
+            worst = worst.max(c);
+            if i == end {
+                return worst as f64;
             }
             let e2 = 2 * err;
             if e2 >= dy {
                 err += dy;
-                x += sx;
+                i += sx;
             }
             if e2 <= dx {
                 err += dx;
-                y += sy;
+                i += sy;
             }
         }
     }
@@ -325,7 +471,12 @@ impl<'a> Scorer<'a> {
         let mut end = pose;
         // (Δθ, cos Δθ, sin Δθ) of the last step.
         let mut rot = (f64::NAN, 1.0, 0.0);
+        let mut outline = OutlineCache::default();
+        let n = self.costmap.size_cells();
         for _ in 0..steps {
+            if !self.shortcuts {
+                outline = OutlineCache::default();
+            }
             let here = Pose2::new(x, y, th);
             let Some(cell) = self.costmap.world_to_map(Vec2::new(x, y)) else {
                 return Sample {
@@ -335,7 +486,15 @@ impl<'a> Scorer<'a> {
                     end,
                 };
             };
-            let fc = self.footprint_cost(Vec2::new(x, y), Vec2::new(c, s), cell);
+            // Exact shortcut: nothing near enough to touch the outline is lethal or costs
+            // more than the rollout has already met. (The occupancy so far can be lethal: the
+            // centre cell counts, and a small obstacle can lie inside the outline.)
+            let near = self.near[cell.1 * n + cell.0];
+            let fc = if self.shortcuts && near < LETHAL && near as f64 <= occ {
+                0.0
+            } else {
+                self.trace_outline(Vec2::new(x, y), Vec2::new(c, s), &mut outline)
+            };
             if fc < 0.0 {
                 return Sample {
                     vx: vx_samp,
@@ -446,8 +605,13 @@ pub struct DwaPlanner {
     within_robot: Vec<bool>,
     /// The cells the distance maps may enter, shared by both.
     passable: Passable,
-    occupied_sum: Vec<u32>,
-    clear: Vec<bool>,
+    near: Vec<u8>,
+    /// The cycle's edge memo.
+    memo: EdgeMemo,
+    /// Scratch for [`DwaPlanner::compute_near`].
+    row_max: Vec<u8>,
+    column: Vec<u8>,
+    scratch: Vec<u8>,
     rotating_left: bool,
     rotating_right: bool,
     stuck_left: bool,
@@ -457,6 +621,8 @@ pub struct DwaPlanner {
     escape_pose: Pose2,
     /// The samples of the last cycle (for plots and tests).
     last_samples: Vec<Sample>,
+    /// Run the plain computation instead of the exact shortcuts (for the equivalence test).
+    reference: bool,
 }
 
 impl DwaPlanner {
@@ -476,8 +642,11 @@ impl DwaPlanner {
             goal_map: MapGrid::default(),
             within_robot: Vec::new(),
             passable: Passable::default(),
-            occupied_sum: Vec::new(),
-            clear: Vec::new(),
+            near: Vec::new(),
+            memo: EdgeMemo::new(),
+            row_max: Vec::new(),
+            column: Vec::new(),
+            scratch: Vec::new(),
             rotating_left: false,
             rotating_right: false,
             stuck_left: false,
@@ -486,6 +655,7 @@ impl DwaPlanner {
             escaping: false,
             escape_pose: Pose2::default(),
             last_samples: Vec::new(),
+            reference: false,
         })
     }
 
@@ -499,34 +669,55 @@ impl DwaPlanner {
         &self.last_samples
     }
 
-    /// [`Scorer::clear`] from an integral image of the non-free cells.
-    fn compute_clear(&mut self) {
+    /// [`Scorer::near`] for the cells of `region` (inclusive cell bounds; every other cell
+    /// gets [`NO_INFORMATION`], which only means its outline is traced): a running maximum
+    /// along the rows, then along the columns (van Herk / Gil–Werman, three comparisons a
+    /// cell whatever the square's size).
+    fn compute_near(&mut self, region: [usize; 4]) {
         let n = self.costmap.size_cells();
         let costs = self.costmap.costs();
-        let w = n + 1;
-        let s = &mut self.occupied_sum;
-        s.clear();
-        s.resize(w * w, 0);
-        for y in 0..n {
-            let mut row = 0u32;
-            for x in 0..n {
-                row += (costs[y * n + x] != 0) as u32;
-                s[(y + 1) * w + x + 1] = s[y * w + x + 1] + row;
-            }
+        let r = footprint_reach(&self.cfg, &self.costmap);
+        self.near.clear();
+        self.near.resize(n * n, NO_INFORMATION);
+        // Cells whose square lies on the map.
+        let [x0, y0, x1, y1] = [
+            region[0].max(r),
+            region[1].max(r),
+            region[2].min(n.saturating_sub(r + 1)),
+            region[3].min(n.saturating_sub(r + 1)),
+        ];
+        if x0 > x1 || y0 > y1 || n < 2 * r + 1 {
+            return;
         }
-        let reach = footprint_reach(&self.cfg, &self.costmap);
-        self.clear.clear();
-        self.clear.resize(n * n, false);
-        for cy in reach..n.saturating_sub(reach) {
-            for cx in reach..n.saturating_sub(reach) {
-                let (x0, y0, x1, y1) = (cx - reach, cy - reach, cx + reach + 1, cy + reach + 1);
-                let count = s[y1 * w + x1] + s[y0 * w + x0] - s[y0 * w + x1] - s[y1 * w + x0];
-                self.clear[cy * n + cx] = count == 0;
+        let (w, h) = (x1 - x0 + 1, y1 - y0 + 1 + 2 * r);
+        // Row maxima over [x − r, x + r] for the rows the columns pass needs.
+        let rows = &mut self.row_max;
+        rows.clear();
+        rows.resize(w * h, 0);
+        for (k, y) in (y0 - r..=y1 + r).enumerate() {
+            let line = &costs[y * n + x0 - r..=y * n + x1 + r];
+            running_max(
+                line,
+                2 * r + 1,
+                &mut self.scratch,
+                &mut rows[k * w..(k + 1) * w],
+            );
+        }
+        let (col, mut out) = (&mut self.column, vec![0u8; y1 - y0 + 1]);
+        for i in 0..w {
+            col.clear();
+            col.extend((0..h).map(|k| rows[k * w + i]));
+            running_max(col, 2 * r + 1, &mut self.scratch, &mut out);
+            for (k, &v) in out.iter().enumerate() {
+                self.near[(y0 + k) * n + x0 + i] = v;
             }
         }
     }
 
-    fn update_maps(&mut self, pose: &Pose2, path: &[Vec2], goal: Vec2) {
+    /// The distance maps, and [`Scorer::clear`] for the cells a cycle at `pose` reads: its
+    /// rollouts and heading checks stay within `reach` metres of the robot (infinite: every
+    /// cell; the plain computation computes every cell too).
+    fn update_maps(&mut self, pose: &Pose2, path: &[Vec2], goal: Vec2, reach: f64) {
         let n = self.costmap.size_cells();
         self.within_robot.clear();
         self.within_robot.resize(n * n, false);
@@ -564,25 +755,51 @@ impl DwaPlanner {
         }
         let cells = path_cells(&self.costmap, &pruned);
         self.passable.update(&self.costmap, &self.within_robot);
+        // The cells the cycle reads: a box around the robot's cell, two cells of rounding to
+        // spare. Off the map (or with the plain computation) every cell.
+        let whole = [0, 0, n.saturating_sub(1), n.saturating_sub(1)];
+        let region = match self.costmap.world_to_map(pose.position()) {
+            Some((cx, cy)) if reach.is_finite() && !self.reference => {
+                let k = (reach / res).ceil() as usize + 2;
+                [
+                    cx.saturating_sub(k),
+                    cy.saturating_sub(k),
+                    (cx + k).min(n.saturating_sub(1)),
+                    (cy + k).min(n.saturating_sub(1)),
+                ]
+            }
+            _ => whole,
+        };
         self.path_map.compute_from(&self.passable, &cells);
         let goal_seed: Vec<(usize, usize)> = cells.last().copied().into_iter().collect();
         self.goal_map.compute_from(&self.passable, &goal_seed);
-        self.compute_clear();
+        self.compute_near(region);
     }
 
     /// One control cycle from pose and velocity (after the costmap has been updated).
     pub fn compute(&mut self, pose: Pose2, vel: Twist, path: &[Vec2], goal: Vec2) -> Twist {
-        self.update_maps(&pose, path, goal);
+        let (min_vx, max_vx, min_vth, max_vth) =
+            dynamic_window(&self.cfg, vel, Some(pose.position().dist(goal)));
+        // Every rollout's speed ramps from the robot's towards its sample, so none gets
+        // further than the fastest of them over sim_time; the heading check looks beyond.
+        let vmax = [vel.v, min_vx, max_vx, self.cfg.escape_vel]
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()));
+        let reach = self.cfg.sim_time * vmax + self.cfg.heading_lookahead;
+        self.update_maps(&pose, path, goal, reach);
+        self.memo.clear();
         let cfg = &self.cfg;
-        let scorer = Scorer::new(
+        let mut scorer = Scorer::new(
             cfg,
             &self.costmap,
             &self.path_map,
             &self.goal_map,
-            &self.clear,
+            &self.near,
         );
-        let (min_vx, max_vx, min_vth, max_vth) =
-            dynamic_window(cfg, vel, Some(pose.position().dist(goal)));
+        scorer.shortcuts = !self.reference;
+        if !self.reference {
+            scorer.memo = Some(&self.memo);
+        }
         let dvx = if cfg.vx_samples > 1 {
             (max_vx - min_vx) / (cfg.vx_samples - 1) as f64
         } else {
@@ -752,7 +969,12 @@ mod tests {
         p.costmap.centre_on(Vec2::ZERO);
         p.costmap.refresh();
         let path: Vec<Vec2> = (0..=200).map(|i| Vec2::new(i as f64 * 0.05, 0.0)).collect();
-        p.update_maps(&Pose2::default(), &path, Vec2::new(10.0, 0.0));
+        p.update_maps(
+            &Pose2::default(),
+            &path,
+            Vec2::new(10.0, 0.0),
+            f64::INFINITY,
+        );
         p
     }
 
@@ -786,7 +1008,7 @@ mod tests {
     #[test]
     fn rollout_scores_like_trajectory_planner() {
         let p = open_planner();
-        let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.clear);
+        let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.near);
         for &(vx, vth) in &[(1.0, 0.0), (0.1, 1.0), (0.6, -0.7), (0.0, 0.5)] {
             let s = scorer.rollout(Pose2::default(), Twist::ZERO, vx, vth, f64::INFINITY);
             let (end, steps) = resimulate(&p.cfg, Twist::ZERO, vx, vth);
@@ -827,8 +1049,13 @@ mod tests {
         }
         p.costmap.refresh();
         let path: Vec<Vec2> = (0..=200).map(|i| Vec2::new(i as f64 * 0.05, 0.0)).collect();
-        p.update_maps(&Pose2::default(), &path, Vec2::new(10.0, 0.0));
-        let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.clear);
+        p.update_maps(
+            &Pose2::default(),
+            &path,
+            Vec2::new(10.0, 0.0),
+            f64::INFINITY,
+        );
+        let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.near);
         let s = scorer.rollout(
             Pose2::default(),
             Twist::new(1.0, 0.0),
@@ -860,6 +1087,178 @@ mod tests {
             .find(|s| s.vx == cmd.v && s.vtheta == cmd.omega)
             .unwrap();
         assert!(chosen.cost <= best + 1e-12 || chosen.vx == 0.0);
+    }
+
+    /// The exact shortcuts change nothing: on many situations (random obstacle fields, poses,
+    /// velocities and paths, one after another so the oscillation state carries over) the
+    /// planner chooses the command the plain computation chooses, from samples with the same
+    /// costs and ends, bit for bit.
+    #[test]
+    fn shortcuts_choose_what_the_plain_computation_chooses() {
+        use lflh_core::rng::splitmix64;
+        let mut state = 12345u64;
+        let mut uniform = |lo: f64, hi: f64| {
+            state = splitmix64(state);
+            lo + (hi - lo) * ((state >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        let mut fast = DwaPlanner::new(DwaConfig::default());
+        let mut plain = DwaPlanner::new(DwaConfig::default());
+        plain.reference = true;
+        let (mut touched, mut invalid) = (0usize, 0usize);
+        for _ in 0..300 {
+            let pose = Pose2::new(uniform(-0.5, 0.5), uniform(-0.5, 0.5), uniform(-3.1, 3.1));
+            let vel = Twist::new(uniform(-0.2, 1.0), uniform(-1.5, 1.5));
+            let discs: Vec<(Vec2, f64)> = (0..uniform(0.0, 25.0) as usize)
+                .map(|_| {
+                    (
+                        Vec2::new(uniform(-4.0, 4.0), uniform(-4.0, 4.0)),
+                        uniform(0.05, 0.5),
+                    )
+                })
+                .collect();
+            let heading = uniform(-3.1, 3.1);
+            let dir = Vec2::from_angle(heading);
+            let path: Vec<Vec2> = (0..=120)
+                .map(|i| pose.position() + dir * (i as f64 * 0.05))
+                .collect();
+            let goal = *path.last().unwrap();
+            for p in [&mut fast, &mut plain] {
+                p.costmap.reset();
+                p.costmap.centre_on(pose.position());
+                let n = p.costmap.size_cells();
+                for cy in 0..n {
+                    for cx in 0..n {
+                        let q = p.costmap.map_to_world(cx, cy);
+                        if discs.iter().any(|&(c, r)| q.dist(c) < r) {
+                            p.costmap.set_obstacle(cx, cy);
+                        }
+                    }
+                }
+                p.costmap.refresh();
+            }
+            let a = fast.compute(pose, vel, &path, goal);
+            let b = plain.compute(pose, vel, &path, goal);
+
+            assert_eq!(a, b);
+            assert_eq!(fast.last_samples(), plain.last_samples());
+            touched += fast
+                .last_samples()
+                .iter()
+                .any(|s| s.cost > 0.0 && s.cost.is_finite()) as usize;
+            invalid += fast.last_samples().iter().any(|s| s.cost == -1.0) as usize;
+        }
+        // The situations reach the outline checks and the lethal cells.
+        assert!(touched > 100 && invalid > 50, "{touched} {invalid}");
+    }
+
+    /// The running maximum gives, cell by cell, the largest cost in the square around it
+    /// (brute force over the square), and marks every cell outside the region or too near
+    /// the map's edge as one to trace.
+    #[test]
+    fn near_is_the_largest_cost_in_the_outline_square() {
+        use lflh_core::rng::splitmix64;
+        let mut p = DwaPlanner::new(DwaConfig::default());
+        p.costmap.centre_on(Vec2::ZERO);
+        let n = p.costmap.size_cells();
+        let mut state = 5u64;
+        let mut draw = |k: usize| {
+            state = splitmix64(state);
+            (state % k as u64) as usize
+        };
+        for _ in 0..60 {
+            p.costmap.set_obstacle(draw(n), draw(n));
+        }
+        p.costmap.refresh();
+        let r = footprint_reach(&p.cfg, &p.costmap);
+        for region in [[0, 0, n - 1, n - 1], [20, 35, 70, 61], [3, 3, 12, 200]] {
+            p.compute_near(region);
+            let mut below_lethal = 0;
+            for cy in 0..n {
+                for cx in 0..n {
+                    let inside = (region[0]..=region[2]).contains(&cx)
+                        && (region[1]..=region[3]).contains(&cy)
+                        && cx >= r
+                        && cy >= r
+                        && cx + r < n
+                        && cy + r < n;
+                    let want = if inside {
+                        let mut m = 0u8;
+                        for y in cy - r..=cy + r {
+                            for x in cx - r..=cx + r {
+                                m = m.max(p.costmap.cost(x, y));
+                            }
+                        }
+                        m
+                    } else {
+                        NO_INFORMATION
+                    };
+                    assert_eq!(p.near[cy * n + cx], want, "cell ({cx}, {cy}) of {region:?}");
+                    below_lethal += (want < LETHAL) as usize;
+                }
+            }
+            assert!(below_lethal > 0);
+        }
+    }
+
+    /// The outline's edge walk (one cell index) visits the cells of the textbook Bresenham
+    /// line in (x, y), written out plainly here, and finds their largest cost or a lethal one.
+    #[test]
+    fn edge_cost_is_the_largest_cost_on_the_bresenham_line() {
+        use lflh_core::rng::splitmix64;
+        let mut p = DwaPlanner::new(DwaConfig::default());
+        p.costmap.centre_on(Vec2::ZERO);
+        let n = p.costmap.size_cells();
+        let mut state = 3u64;
+        let mut draw = |k: usize| {
+            state = splitmix64(state);
+            (state % k as u64) as usize
+        };
+        for _ in 0..200 {
+            p.costmap.set_obstacle(draw(n), draw(n));
+        }
+        p.costmap.refresh();
+        let plain = |a: (usize, usize), b: (usize, usize)| -> f64 {
+            let (mut x, mut y) = (a.0 as i64, a.1 as i64);
+            let (dx, dy) = ((b.0 as i64 - x).abs(), -(b.1 as i64 - y).abs());
+            let (sx, sy) = (
+                if x < b.0 as i64 { 1 } else { -1 },
+                if y < b.1 as i64 { 1 } else { -1 },
+            );
+            let (mut err, mut worst) = (dx + dy, 0.0f64);
+            loop {
+                let c = p.costmap.cost(x as usize, y as usize);
+                if c == LETHAL || c == NO_INFORMATION {
+                    return -1.0;
+                }
+                worst = worst.max(c as f64);
+                if (x, y) == (b.0 as i64, b.1 as i64) {
+                    return worst;
+                }
+                let e2 = 2 * err;
+                if e2 >= dy {
+                    err += dy;
+                    x += sx;
+                }
+                if e2 <= dx {
+                    err += dx;
+                    y += sy;
+                }
+            }
+        };
+        let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.near);
+        let (mut lethal, mut costly) = (0, 0);
+        for _ in 0..5000 {
+            let a = (draw(n), draw(n));
+            let b = (
+                (a.0 + draw(30)).saturating_sub(15).min(n - 1),
+                (a.1 + draw(30)).saturating_sub(15).min(n - 1),
+            );
+            let (got, want) = (scorer.line_cost(a, b), plain(a, b));
+            assert_eq!(got, want, "{a:?} → {b:?}");
+            lethal += (want < 0.0) as usize;
+            costly += (want > 0.0) as usize;
+        }
+        assert!(lethal > 100 && costly > 100, "{lethal} {costly}");
     }
 
     #[test]
