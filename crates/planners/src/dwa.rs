@@ -236,7 +236,7 @@ struct EdgeMemo {
 }
 
 impl EdgeMemo {
-    const BITS: u32 = 16;
+    const BITS: u32 = 14;
     const PROBES: usize = 8;
     const OCCUPIED: u64 = 1 << 63;
 
