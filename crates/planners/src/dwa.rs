@@ -1151,24 +1151,31 @@ mod tests {
         assert!(touched > 100 && invalid > 50, "{touched} {invalid}");
     }
 
+    /// A planner whose costmap (centred on the origin) holds `count` lethal cells drawn from
+    /// `seed`, inflated, and the draw (a number below k) to go on with.
+    fn scattered_obstacles(count: usize, seed: u64) -> (DwaPlanner, impl FnMut(usize) -> usize) {
+        let mut state = seed;
+        let mut draw = move |k: usize| {
+            state = lflh_core::rng::splitmix64(state);
+            (state % k as u64) as usize
+        };
+        let mut p = DwaPlanner::new(DwaConfig::default());
+        p.costmap.centre_on(Vec2::ZERO);
+        let n = p.costmap.size_cells();
+        for _ in 0..count {
+            p.costmap.set_obstacle(draw(n), draw(n));
+        }
+        p.costmap.refresh();
+        (p, draw)
+    }
+
     /// The running maximum gives, cell by cell, the largest cost in the square around it
     /// (brute force over the square), and marks every cell outside the region or too near
     /// the map's edge as one to trace.
     #[test]
     fn near_is_the_largest_cost_in_the_outline_square() {
-        use lflh_core::rng::splitmix64;
-        let mut p = DwaPlanner::new(DwaConfig::default());
-        p.costmap.centre_on(Vec2::ZERO);
+        let (mut p, _) = scattered_obstacles(60, 5);
         let n = p.costmap.size_cells();
-        let mut state = 5u64;
-        let mut draw = |k: usize| {
-            state = splitmix64(state);
-            (state % k as u64) as usize
-        };
-        for _ in 0..60 {
-            p.costmap.set_obstacle(draw(n), draw(n));
-        }
-        p.costmap.refresh();
         let r = footprint_reach(&p.cfg, &p.costmap);
         for region in [[0, 0, n - 1, n - 1], [20, 35, 70, 61], [3, 3, 12, 200]] {
             p.compute_near(region);
@@ -1204,19 +1211,8 @@ mod tests {
     /// line in (x, y), written out plainly here, and finds their largest cost or a lethal one.
     #[test]
     fn edge_cost_is_the_largest_cost_on_the_bresenham_line() {
-        use lflh_core::rng::splitmix64;
-        let mut p = DwaPlanner::new(DwaConfig::default());
-        p.costmap.centre_on(Vec2::ZERO);
+        let (p, mut draw) = scattered_obstacles(200, 3);
         let n = p.costmap.size_cells();
-        let mut state = 3u64;
-        let mut draw = |k: usize| {
-            state = splitmix64(state);
-            (state % k as u64) as usize
-        };
-        for _ in 0..200 {
-            p.costmap.set_obstacle(draw(n), draw(n));
-        }
-        p.costmap.refresh();
         let plain = |a: (usize, usize), b: (usize, usize)| -> f64 {
             let (mut x, mut y) = (a.0 as i64, a.1 as i64);
             let (dx, dy) = ((b.0 as i64 - x).abs(), -(b.1 as i64 - y).abs());
