@@ -21,12 +21,13 @@
 //! resolution (`meter_scoring`), while the occupancy term is the raw 0–252 cell cost.
 
 use crate::costmap::{Costmap, CostmapConfig, LETHAL, NO_INFORMATION};
-
-const _: () = assert!(NO_INFORMATION > LETHAL);
 use crate::mapgrid::{MapGrid, Passable, path_cells};
 use crate::{LocalPlanner, Observation};
 use lflh_core::{Pose2, Twist, Vec2, wrap_angle};
 use serde::{Deserialize, Serialize};
+
+// The outline checks test `cost >= LETHAL` for "lethal or unknown".
+const _: () = assert!(NO_INFORMATION > LETHAL);
 
 /// TrajectoryPlannerROS parameters (the paper's limits, the authors' harness otherwise).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -212,8 +213,8 @@ pub struct Scorer<'a> {
     /// footprint outline of a pose in this cell, or [`NO_INFORMATION`] where that square
     /// leaves the map (or the cell is not one the cycle reads). The outline of a pose in a
     /// cell whose value is below [`LETHAL`] and does not exceed the rollout's occupancy so
-    /// far touches no lethal cell and cannot raise the occupancy, so it need not be traced ([`DwaPlanner`] computes it each
-    /// cycle with a separable running maximum).
+    /// far touches no lethal cell and cannot raise the occupancy, so it need not be traced
+    /// ([`DwaPlanner`] computes it each cycle with a separable running maximum).
     pub near: &'a [u8],
     /// Padded half extents of the footprint (m).
     half: (f64, f64),
@@ -611,6 +612,7 @@ pub struct DwaPlanner {
     /// Scratch for [`DwaPlanner::compute_near`].
     row_max: Vec<u8>,
     column: Vec<u8>,
+    column_max: Vec<u8>,
     scratch: Vec<u8>,
     rotating_left: bool,
     rotating_right: bool,
@@ -646,6 +648,7 @@ impl DwaPlanner {
             memo: EdgeMemo::new(),
             row_max: Vec::new(),
             column: Vec::new(),
+            column_max: Vec::new(),
             scratch: Vec::new(),
             rotating_left: false,
             rotating_right: false,
@@ -703,18 +706,20 @@ impl DwaPlanner {
                 &mut rows[k * w..(k + 1) * w],
             );
         }
-        let (col, mut out) = (&mut self.column, vec![0u8; y1 - y0 + 1]);
+        let (col, out) = (&mut self.column, &mut self.column_max);
+        out.clear();
+        out.resize(y1 - y0 + 1, 0);
         for i in 0..w {
             col.clear();
             col.extend((0..h).map(|k| rows[k * w + i]));
-            running_max(col, 2 * r + 1, &mut self.scratch, &mut out);
+            running_max(col, 2 * r + 1, &mut self.scratch, out);
             for (k, &v) in out.iter().enumerate() {
                 self.near[(y0 + k) * n + x0 + i] = v;
             }
         }
     }
 
-    /// The distance maps, and [`Scorer::clear`] for the cells a cycle at `pose` reads: its
+    /// The distance maps, and [`Scorer::near`] for the cells a cycle at `pose` reads: its
     /// rollouts and heading checks stay within `reach` metres of the robot (infinite: every
     /// cell; the plain computation computes every cell too).
     fn update_maps(&mut self, pose: &Pose2, path: &[Vec2], goal: Vec2, reach: f64) {

@@ -151,8 +151,7 @@ impl LocalPlanner for Mixed {
 
 impl EpisodeObserver for Recorder {
     fn on_scan(&mut self, scan: &Scan, robot: &RobotState) {
-        let k = (scan.stamp * 10.0).round();
-        if (scan.stamp * 10.0 - k).abs() < 1e-6 {
+        if stamp(scan.stamp).is_some() {
             self.scans.push((scan.stamp, robot.pose, robot.twist));
         }
     }
@@ -161,8 +160,7 @@ impl EpisodeObserver for Recorder {
         // The first physics step after a 10 Hz control step carries the command decided on
         // that step's scan.
         let t = time - self.dt;
-        let k = (t * 10.0).round();
-        if (t * 10.0 - k).abs() > 1e-6 || self.scans.len() < MAX_HISTORY {
+        if stamp(t).is_none() || self.scans.len() < MAX_HISTORY {
             return;
         }
         let last = self.scans[self.scans.len() - 1];
@@ -413,8 +411,7 @@ impl RoombaTrack {
         let mut n = 0u64;
         while states.len() <= last {
             // The simulator's scan at step n sees the field after n steps; its time is n·dt.
-            let t10 = n as f64 * dt * 10.0;
-            if (t10 - t10.round()).abs() < 1e-6 && t10.round() as usize == states.len() {
+            if stamp(n as f64 * dt) == Some(states.len()) {
                 let s = field.swarm().expect("the swarm stays");
                 states.push(s.discs().iter().map(|d| (d.pos, d.vel)).collect());
             }
@@ -426,28 +423,35 @@ impl RoombaTrack {
             states,
         })
     }
+
+    /// The discs (centre, velocity) at stored scan time `t`, a stamp the data set checked.
+    fn at(&self, t: f64) -> &[(Vec2, Vec2)] {
+        &self.states[stamp(t).expect("scan times are checked to be 10 Hz stamps")]
+    }
 }
 
 /// Demonstrations as a data set: fields rebuilt from their seeds (their Roombas replayed),
 /// scans rendered on demand.
 pub struct DemoDataset {
     points: Vec<DemoPoint>,
-    worlds: std::collections::HashMap<(u64, bool), World>,
-    roombas: std::collections::HashMap<(u64, bool), RoombaTrack>,
+    /// Each (field seed, Roombas kept) rebuilt, with its Roombas replayed if it has any.
+    fields: std::collections::HashMap<(u64, bool), (World, Option<RoombaTrack>)>,
     cfg: DatasetConfig,
     lidar: Lidar,
 }
 
-/// The 10 Hz stamp index of a stored scan time.
-fn stamp(t: f64) -> usize {
-    (t * 10.0).round().max(0.0) as usize
+/// The index `round(10 t)` of a 10 Hz stamp (the scans demonstrations keep), if `t` (s) is
+/// one.
+fn stamp(t: f64) -> Option<usize> {
+    let k = (t * 10.0).round();
+    (t >= 0.0 && (t * 10.0 - k).abs() < 1e-6).then_some(k as usize)
 }
 
 impl DemoDataset {
     /// Builds the data set; `fields`, `global` and `sim` (its physics step and LiDAR) must be
-    /// those the demonstrations were collected with. Behaviour cloning learns the expert's command in real worlds, so the
-    /// risk head ([`DatasetConfig::risk_bins`]) and the hallucinated data's random scenes
-    /// and walls are set off here.
+    /// those the demonstrations were collected with. Behaviour cloning learns the expert's
+    /// command in real worlds, so the risk head ([`DatasetConfig::risk_bins`]) and the
+    /// hallucinated data's random scenes and walls are set off here.
     pub fn new(
         points: Vec<DemoPoint>,
         fields: &RandomFieldConfig,
@@ -506,11 +510,10 @@ impl DemoDataset {
                     .into(),
             );
         }
-        if let Some((i, _)) = points.iter().enumerate().find(|(_, p)| {
-            p.times
-                .iter()
-                .any(|&t| t < 0.0 || (t * 10.0 - (t * 10.0).round()).abs() > 1e-6)
-        }) {
+        if let Some(i) = points
+            .iter()
+            .position(|p| p.times.iter().any(|&t| stamp(t).is_none()))
+        {
             return Err(format!(
                 "demonstration point {i} has a scan time off the 10 Hz stamps"
             ));
@@ -519,30 +522,21 @@ impl DemoDataset {
         let mut last: std::collections::BTreeMap<(u64, bool), usize> = Default::default();
         for p in &points {
             let e = last.entry((p.field, p.roombas)).or_insert(0);
-            *e = (*e).max(stamp(p.times[MAX_HISTORY - 1]));
+            *e = (*e).max(stamp(p.times[MAX_HISTORY - 1]).expect("checked above"));
         }
         let keys: Vec<((u64, bool), usize)> = last.into_iter().collect();
         let (with, without) = (demo_fields(fields, true), demo_fields(fields, false));
-        let built: Vec<(World, Option<RoombaTrack>)> = keys
+        let rebuilt = keys
             .par_iter()
             .map(|&((s, r), last)| {
                 let world = if r { &with } else { &without }.generate(s, global);
                 let track = RoombaTrack::replay(&world, sim.dt, last);
-                (world, track)
+                ((s, r), (world, track))
             })
             .collect();
-        let mut worlds = std::collections::HashMap::new();
-        let mut roombas = std::collections::HashMap::new();
-        for ((key, _), (world, track)) in keys.into_iter().zip(built) {
-            worlds.insert(key, world);
-            if let Some(t) = track {
-                roombas.insert(key, t);
-            }
-        }
         Ok(DemoDataset {
             points,
-            worlds,
-            roombas,
+            fields: rebuilt,
             cfg,
             lidar: Lidar::new(LidarSpec {
                 noise_std: 0.0,
@@ -592,9 +586,7 @@ impl PointSource for DemoDataset {
     fn render_one(&self, i: usize, epoch: u64, augment: bool) -> Point {
         let cfg = &self.cfg;
         let p = &self.points[i];
-        let key = (p.field, p.roombas);
-        let world = &self.worlds[&key];
-        let track = self.roombas.get(&key);
+        let (world, track) = &self.fields[&(p.field, p.roombas)];
         let mut rng = rng_for(cfg.seed, &[31, epoch, i as u64]);
         let noise = Normal::new(0.0, cfg.noise_std.max(1e-12)).expect("valid σ");
         let beams = self.beams();
@@ -616,7 +608,7 @@ impl PointSource for DemoDataset {
             }
             if let Some(tr) = track {
                 scene.circles.extend(
-                    tr.states[stamp(t)]
+                    tr.at(t)
                         .iter()
                         .map(|&(c, _)| lflh_core::Circle::new(c, tr.radius)),
                 );
@@ -659,8 +651,7 @@ impl DemoDataset {
     /// for every epoch: a demonstration has no random scene.
     fn scene_at(&self, i: usize) -> (Vec<Obstacle>, Vec<Segment>) {
         let p = &self.points[i];
-        let key = (p.field, p.roombas);
-        let world = &self.worlds[&key];
+        let (world, track) = &self.fields[&(p.field, p.roombas)];
         let pose = p.poses[MAX_HISTORY - 1];
         let t = p.times[MAX_HISTORY - 1];
         let mut obstacles: Vec<Obstacle> = world
@@ -671,9 +662,9 @@ impl DemoDataset {
                 body_frame_obstacle(&pose, d.motion.position(t), d.motion.velocity(t), d.radius)
             })
             .collect();
-        if let Some(tr) = self.roombas.get(&key) {
+        if let Some(tr) = track {
             obstacles.extend(
-                tr.states[stamp(t)]
+                tr.at(t)
                     .iter()
                     .map(|&(c, v)| body_frame_obstacle(&pose, c, v, tr.radius)),
             );
