@@ -78,6 +78,20 @@ pub fn summary_table(s: &Summary) -> String {
             s.overall.wall_collisions
         );
     }
+    if let Some(a) = &s.obstacle_contacts {
+        let _ = writeln!(
+            out,
+            "  with an obstacle: {} of {} closed by the obstacle; robot standing {}, backing {}; \
+             obstacle ahead {}, beside {}, behind {}",
+            a.obstacle_closed,
+            a.count,
+            a.robot_standing,
+            a.robot_backing,
+            a.ahead,
+            a.beside,
+            a.behind,
+        );
+    }
     if s.overall.episodes_with_invalid_commands > 0 {
         let _ = writeln!(
             out,

@@ -295,7 +295,7 @@ fn lockstep_episodes_over_ros_equal_in_process_runs() {
 
     // A small trained Dyna-LfLH planner, as `ros run --planner dyna-lflh:DIR` takes it. Its
     // one-epoch risk head picks the same grid command, turning on the spot, at every step;
-    // with the default `next-best` fallback that stays safe, and the robot would travel 0.3 m
+    // with the default fallback (`escape`) that stays safe, and the robot would travel 0.3 m
     // in 95 s (ROS and in-process alike), too little for the comparison to say anything. The
     // paper's `stop-reverse` fallback backs it up and about (3.9 m), on both sides.
     let small = small_dyna_lflh(m.dir.path());

@@ -12,7 +12,7 @@ use lflh_learn::halluc::sample::ObstacleSet;
 use lflh_learn::planner::data::{
     DatasetConfig, GoalMode, PlannerDataset, Point, PointSource, Source, goal_at,
 };
-use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec};
+use lflh_learn::planner::deploy::{DeployConfig, Fallback, LearnedPlanner, NetSpec};
 use lflh_learn::planner::net::{Arch, Encoder, Method, PlannerNet, scans_tensor};
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
 use lflh_planners::LocalPlanner;
@@ -450,6 +450,118 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
             }
         );
     }
+}
+
+#[test]
+fn the_margin_is_the_room_the_scan_leaves_the_footprint() {
+    let net = PlannerNet::seeded(Method::DynaLflh, 720, 2, &Device::default()).fast();
+    let spec = NetSpec {
+        history: 5,
+        scan_rate_hz: 10.0,
+        clip: 5.0,
+        beams: 720,
+        velocity_input: false,
+        risk: None,
+    };
+    let mut p = LearnedPlanner::new("t", Arc::new(net), spec, DeployConfig::default());
+    // Every beam reads 0.8 m and nothing moves: the margin of a command is 0.8 m less the
+    // distance from the sensor (0.055 m ahead of the centre) of the farthest of the padded
+    // footprint's outline points (±0.31 × ±0.265 m, ten per side from each corner) that lie
+    // in the scan's field of view, where the 0.2 s arc ends (in closed form).
+    p.on_scan(&scan_with(vec![0.8; 720], 0.0));
+    p.on_scan(&scan_with(vec![0.8; 720], 0.02));
+    let lidar = LidarSpec::default();
+    // Beam k covers [angle_min + k·inc, angle_min + (k + 1)·inc).
+    let (lo, hi) = (
+        lidar.angle_min,
+        lidar.angle_min + 720.0 * lidar.angle_increment(),
+    );
+    let (hx, hy) = (0.31, 0.265);
+    let mut outline = vec![];
+    for k in 0..10 {
+        let f = k as f64 / 10.0;
+        outline.extend([
+            (-hx + 2.0 * hx * f, -hy),
+            (hx, -hy + 2.0 * hy * f),
+            (hx - 2.0 * hx * f, hy),
+            (-hx, hy - 2.0 * hy * f),
+        ]);
+    }
+    for (v, omega) in [
+        (0.0f64, 0.0f64),
+        (0.5, 0.0),
+        (-0.2, 0.0),
+        (1.0, 1.2),
+        (0.3, -1.5),
+    ] {
+        let t = 0.2;
+        let (x, y, yaw) = if omega == 0.0 {
+            (v * t, 0.0, 0.0)
+        } else {
+            let r = v / omega;
+            (
+                r * (omega * t).sin(),
+                r * (1.0 - (omega * t).cos()),
+                omega * t,
+            )
+        };
+        let far = outline
+            .iter()
+            .map(|&(cx, cy)| {
+                let wx = x + cx * yaw.cos() - cy * yaw.sin() - 0.055;
+                let wy = y + cx * yaw.sin() + cy * yaw.cos();
+                (wy.atan2(wx), wx.hypot(wy))
+            })
+            .filter(|&(a, _)| a >= lo && a < hi)
+            .fold(0.0, |m: f64, (_, d)| m.max(d));
+        let m = p.margin(Twist { v, omega }) as f64;
+        assert!(
+            (m - (0.8 - far)).abs() < 1e-5,
+            "({v}, {omega}): {m} vs {}",
+            0.8 - far
+        );
+        assert_eq!(p.is_safe(Twist { v, omega }), m >= 0.0);
+    }
+    // Before any scan there is nothing to check against.
+    p.reset();
+    assert_eq!(p.margin(Twist::ZERO), f32::INFINITY);
+    // Something on the right, behind the sensor, closing in at 2 m/s: no command passes, and
+    // a network without a risk head recovers as the paper does (back up straight) under the
+    // default fallback too.
+    assert_eq!(DeployConfig::default().fallback, Fallback::Escape);
+    let side = |d: f32| -> Vec<f32> {
+        (0..720)
+            .map(|k| {
+                let a = lidar.beam_angle(k);
+                if a > -2.36 && a < -1.6 { d } else { 30.0 }
+            })
+            .collect()
+    };
+    p.on_scan(&scan_with(side(0.40), 0.0));
+    p.on_scan(&scan_with(side(0.36), 0.02));
+    let raw = p.network_command(Vec2::new(1.0, 0.0), Twist::ZERO);
+    // Turning while backing would leave more room here than backing straight.
+    assert!(p.margin(Twist::new(-0.2, -0.785)) > p.margin(Twist::new(-0.2, 0.0)));
+    assert!(!p.is_safe(raw) && !p.is_safe(Twist::ZERO));
+    let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
+    let scan = scan_with(side(0.36), 0.02);
+    let obs = lflh_planners::Observation {
+        time: 0.02,
+        scan: &scan,
+        odom: lflh_planners::Odometry {
+            pose: Pose2::default(),
+            twist: Twist::ZERO,
+        },
+        global_path: &path,
+        goal: Vec2::new(10.0, 0.0),
+    };
+    assert_eq!(
+        p.plan(&obs),
+        Twist {
+            v: -0.2,
+            omega: 0.0
+        }
+    );
 }
 
 #[test]

@@ -596,6 +596,87 @@ fn next_best_takes_the_first_command_of_the_ranking_that_passes_the_check() {
 }
 
 #[test]
+fn escape_takes_the_command_the_scan_invades_least_when_none_passes() {
+    use lflh_learn::planner::deploy::{DeployConfig, Fallback, LearnedPlanner};
+    use lflh_planners::{LocalPlanner, Observation, Odometry};
+    use std::sync::Arc;
+    let spec_l = LidarSpec::default();
+    // Something beside and behind on the left (beams 57–135°), 0.35 m from the sensor and
+    // closing at 1 m/s: within the check's 0.2 s it reaches the padded footprint's side, so
+    // no command passes, backing up included; driving on at speed buys the most room.
+    let ranges = |d: f32| -> Vec<f32> {
+        (0..720)
+            .map(|k| {
+                let a = spec_l.beam_angle(k);
+                if a > 1.0 && a < 2.36 { d } else { 30.0 }
+            })
+            .collect()
+    };
+    let scan = |stamp: f64, d: f32| {
+        let mut s = lflh_core::Scan::empty(&spec_l);
+        s.stamp = stamp;
+        s.ranges = ranges(d);
+        s
+    };
+    let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
+    let mut cfg = PlannerTrainConfig::default();
+    cfg.dataset.risk_bins = BINS;
+    let t = PlannerTrainer::new(cfg, 720, Device::default().autodiff()).unwrap();
+    let net = Arc::new(t.net.fast());
+    let mk = |fallback| {
+        let deploy = DeployConfig {
+            fallback,
+            ..Default::default()
+        };
+        let mut p = LearnedPlanner::new("t", net.clone(), t.net_spec(), deploy);
+        for k in 0..6 {
+            p.on_scan(&scan(k as f64 * 0.02, 0.45 - 0.02 * k as f32));
+        }
+        p
+    };
+    let last = scan(0.1, 0.35);
+    let obs = Observation {
+        time: 0.1,
+        scan: &last,
+        odom: Odometry {
+            pose: Pose2::default(),
+            twist: Twist::ZERO,
+        },
+        global_path: &path,
+        goal: Vec2::new(10.0, 0.0),
+    };
+    let mut esc = mk(Fallback::Escape);
+    let ranking = esc.network_candidates(Vec2::new(1.0, 0.0), Twist::ZERO);
+    assert!(ranking.iter().all(|&c| !esc.is_safe(c)), "a command passes");
+    let back = Twist {
+        v: -0.2,
+        omega: 0.0,
+    };
+    assert!(!esc.is_safe(Twist::ZERO) && !esc.is_safe(back));
+    // Brute force: the largest margin over the ranking, standing still and the three
+    // back-ups, the first on a tie.
+    let w = 0.5 * 1.57;
+    let pool: Vec<Twist> = ranking
+        .iter()
+        .copied()
+        .chain([Twist::ZERO, back, Twist::new(-0.2, w), Twist::new(-0.2, -w)])
+        .collect();
+    let mut best = pool[0];
+    for &c in &pool {
+        if esc.margin(c) > esc.margin(best) {
+            best = c;
+        }
+    }
+    let cmd = esc.plan(&obs);
+    assert_eq!(cmd, best);
+    // It drives on, away from what closes in, with more room than the paper's back-up.
+    assert!(cmd.v > 0.5, "{cmd:?}");
+    let mut sr = mk(Fallback::StopReverse);
+    assert_eq!(sr.plan(&obs), back);
+    assert!(esc.margin(cmd) > esc.margin(back));
+}
+
+#[test]
 fn look_ahead_levels_label_the_time_of_the_first_collision() {
     // A still disc of radius 0.2 m centred 1 m ahead, the robot's disc 0.3 m: driving
     // straight at v, the discs touch when v·t = 0.5 m (first checked step after it).

@@ -7,9 +7,10 @@
 //! and counted as a planner fault; it never reaches the robot.
 
 use crate::world::World;
+use lflh_core::geom::{OrientedRect, wrap_angle};
 use lflh_core::lidar::{Lidar, LidarSpec, Scan, Scene};
 use lflh_core::rng::Rng;
-use lflh_core::{RobotConfig, RobotState, Twist};
+use lflh_core::{RobotConfig, RobotState, Twist, Vec2};
 use lflh_planners::{LocalPlanner, Observation, Odometry};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -109,6 +110,55 @@ impl Contact {
     }
 }
 
+/// How a collision with a disc obstacle came about: who closed the gap, and from where.
+/// Measured at the first physics step in contact, along the line from the robot's centre to
+/// the obstacle's.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ContactDetail {
+    /// The robot's forward speed (m/s; negative when backing up).
+    pub robot_speed: f64,
+    /// The obstacle's speed (m/s).
+    pub obstacle_speed: f64,
+    /// The robot's velocity towards the obstacle (m/s; > 0: the robot drove into it).
+    pub robot_closing: f64,
+    /// The obstacle's velocity towards the robot (m/s; > 0: it moved into the robot).
+    pub obstacle_closing: f64,
+    /// Where the obstacle was, in the robot's frame (degrees; 0 ahead, ±180 behind).
+    pub bearing_deg: f64,
+}
+
+impl ContactDetail {
+    /// The detail of a contact between `robot` and the disc of `world` nearest its footprint
+    /// `fp`; `None` when the world has no discs.
+    pub fn of(world: &World, robot: &RobotState, fp: &OrientedRect) -> Option<Self> {
+        let circles = world.field.circles();
+        let (i, _) = circles
+            .iter()
+            .map(|c| fp.clearance_to_circle(c))
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))?;
+        let vel = world.field.velocities()[i];
+        let p = robot.pose.position();
+        let d = circles[i].center - p;
+        let n = d * (1.0 / d.norm().max(1e-9));
+        let heading = Vec2::new(robot.pose.yaw.cos(), robot.pose.yaw.sin());
+        let v_robot = heading * robot.twist.v;
+        let bearing = wrap_angle(d.y.atan2(d.x) - robot.pose.yaw);
+        Some(ContactDetail {
+            robot_speed: robot.twist.v,
+            obstacle_speed: vel.norm(),
+            robot_closing: v_robot.dot(n),
+            obstacle_closing: -vel.dot(n),
+            bearing_deg: bearing.to_degrees(),
+        })
+    }
+
+    /// Whether the obstacle closed more of the gap than the robot did.
+    pub fn obstacle_closed(&self) -> bool {
+        self.obstacle_closing > self.robot_closing
+    }
+}
+
 /// What happened in one episode.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeResult {
@@ -125,6 +175,9 @@ pub struct EpisodeResult {
     /// What a collision touched (none for other outcomes).
     #[serde(default)]
     pub contact: Option<Contact>,
+    /// How a collision with a disc came about (none for other outcomes and for walls).
+    #[serde(default)]
+    pub contact_detail: Option<ContactDetail>,
     /// Planner calls made.
     pub planner_calls: u32,
     /// Wall-clock seconds spent inside the planner (not deterministic; not in artefacts
@@ -200,6 +253,7 @@ impl Episode {
                 min_clearance: c0,
                 invalid_commands: 0,
                 contact: None,
+                contact_detail: None,
                 planner_calls: 0,
                 planner_seconds: 0.0,
             },
@@ -209,7 +263,7 @@ impl Episode {
         };
         if c0 <= 0.0 {
             ep.res.outcome = Outcome::Collision;
-            ep.res.contact = Some(ep.world.contact(&ep.cfg.robot.footprint(ep.robot.pose)));
+            Self::record_contact(&mut ep.res, &ep.world, &ep.robot, &ep.cfg.robot);
             ep.done = true;
         }
         Ok(ep)
@@ -264,7 +318,7 @@ impl Episode {
             self.res.min_clearance = self.res.min_clearance.min(c);
             if c <= 0.0 {
                 self.res.outcome = Outcome::Collision;
-                self.res.contact = Some(self.world.contact(&cfg.robot.footprint(self.robot.pose)));
+                Self::record_contact(&mut self.res, &self.world, &self.robot, &cfg.robot);
                 self.done = true;
             } else if self.robot.pose.position().dist(self.world.task.goal)
                 <= self.world.task.goal_radius
@@ -274,6 +328,22 @@ impl Episode {
             }
         }
         false
+    }
+
+    /// Notes in `res` what the robot touches, and how, at a collision.
+    fn record_contact(
+        res: &mut EpisodeResult,
+        world: &World,
+        robot: &RobotState,
+        cfg: &RobotConfig,
+    ) {
+        let fp = cfg.footprint(robot.pose);
+        let contact = world.contact(&fp);
+        res.contact = Some(contact);
+        res.contact_detail = match contact {
+            Contact::Obstacle => ContactDetail::of(world, robot, &fp),
+            Contact::Wall => None,
+        };
     }
 
     /// What the robot sees now: the latest scan, its odometry, the global path and goal.

@@ -23,7 +23,9 @@ pub mod sdf;
 pub mod suite;
 pub mod world;
 
-pub use episode::{Contact, Episode, EpisodeResult, Outcome, SimConfig, run_episode};
+pub use episode::{
+    Contact, ContactDetail, Episode, EpisodeResult, Outcome, SimConfig, run_episode,
+};
 pub use error::LoadError;
-pub use suite::{EpisodeRow, EpisodeSpec, Rates, Suite, Summary};
+pub use suite::{ContactAnatomy, EpisodeRow, EpisodeSpec, Rates, Suite, Summary};
 pub use world::{Task, Tier, World};

@@ -8,7 +8,8 @@
 use crate::arena::ArenaConfig;
 use crate::dynabarn::{DynaBarnTask, KeyframeLibrary, WorldFile, load_world, world_files};
 use crate::episode::{
-    Contact, Episode, EpisodeObserver, EpisodeResult, Outcome, SimConfig, run_episode,
+    Contact, ContactDetail, Episode, EpisodeObserver, EpisodeResult, Outcome, SimConfig,
+    run_episode,
 };
 use crate::error::LoadError;
 use crate::random_field::RandomFieldConfig;
@@ -71,6 +72,7 @@ impl EpisodeRow {
             min_clearance_m: r.min_clearance,
             invalid_commands: r.invalid_commands,
             contact: r.contact,
+            contact_detail: r.contact_detail,
             ..self
         }
     }
@@ -134,6 +136,9 @@ pub struct EpisodeRow {
     /// existed read as none).
     #[serde(default)]
     pub contact: Option<Contact>,
+    /// How a collision with a disc came about (`episodes.jsonl` only; absent otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact_detail: Option<ContactDetail>,
 }
 
 impl Suite {
@@ -392,6 +397,7 @@ impl Suite {
             invalid_commands: 0,
             phase_offset_s: t0,
             contact: None,
+            contact_detail: None,
         }
     }
 
@@ -574,6 +580,60 @@ pub struct Summary {
     pub overall: Rates,
     /// Rates per difficulty bin (only bins that occur).
     pub tiers: BTreeMap<Tier, Rates>,
+    /// How the collisions with discs came about (absent when there were none).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub obstacle_contacts: Option<ContactAnatomy>,
+}
+
+/// How a set of collisions with disc obstacles came about ([`ContactDetail`] counted).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ContactAnatomy {
+    /// Collisions with a disc.
+    pub count: usize,
+    /// Those in which the disc closed more of the gap than the robot.
+    pub obstacle_closed: usize,
+    /// Those with the robot standing (|v| < 0.05 m/s).
+    pub robot_standing: usize,
+    /// Those with the robot backing up (v ≤ −0.05 m/s).
+    pub robot_backing: usize,
+    /// The disc ahead (|bearing| < 45°), beside (45–135°), behind (> 135°).
+    pub ahead: usize,
+    /// See `ahead`.
+    pub beside: usize,
+    /// See `ahead`.
+    pub behind: usize,
+    /// Mean forward speed of the robot at contact (m/s).
+    pub robot_speed_mean: f64,
+    /// Mean speed of the disc at contact (m/s).
+    pub obstacle_speed_mean: f64,
+}
+
+impl ContactAnatomy {
+    /// Counts the details of `rows`' collisions; `None` when none has one.
+    pub fn of<'a>(rows: impl IntoIterator<Item = &'a EpisodeRow>) -> Option<Self> {
+        let d: Vec<&ContactDetail> = rows
+            .into_iter()
+            .filter_map(|r| r.contact_detail.as_ref())
+            .collect();
+        if d.is_empty() {
+            return None;
+        }
+        let count = |f: &dyn Fn(&ContactDetail) -> bool| d.iter().filter(|c| f(c)).count();
+        let mean = |f: &dyn Fn(&ContactDetail) -> f64| {
+            d.iter().map(|c| f(c)).sum::<f64>() / d.len() as f64
+        };
+        Some(ContactAnatomy {
+            count: d.len(),
+            obstacle_closed: count(&|c| c.obstacle_closed()),
+            robot_standing: count(&|c| c.robot_speed.abs() < 0.05),
+            robot_backing: count(&|c| c.robot_speed <= -0.05),
+            ahead: count(&|c| c.bearing_deg.abs() < 45.0),
+            beside: count(&|c| (45.0..=135.0).contains(&c.bearing_deg.abs())),
+            behind: count(&|c| c.bearing_deg.abs() > 135.0),
+            robot_speed_mean: mean(&|c| c.robot_speed),
+            obstacle_speed_mean: mean(&|c| c.obstacle_speed),
+        })
+    }
 }
 
 impl Summary {
@@ -599,6 +659,7 @@ impl Summary {
             trials,
             overall: Rates::of(rows),
             tiers,
+            obstacle_contacts: ContactAnatomy::of(rows),
         }
     }
 }
@@ -616,6 +677,61 @@ pub fn oracle_of(world: &World, sim: &SimConfig) -> lflh_planners::expert::Oracl
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn contact_anatomy_counts_the_details() {
+        let row = |v: f64, closing: [f64; 2], bearing: f64| EpisodeRow {
+            suite: "s".into(),
+            world: "w".into(),
+            world_index: 0,
+            tier: Tier::Other,
+            trial: 0,
+            obstacles: 1,
+            outcome: Outcome::Collision,
+            time_s: 1.0,
+            path_length_m: 0.0,
+            min_clearance_m: 0.0,
+            invalid_commands: 0,
+            phase_offset_s: 0.0,
+            contact: Some(Contact::Obstacle),
+            contact_detail: Some(ContactDetail {
+                robot_speed: v,
+                obstacle_speed: 0.4,
+                robot_closing: closing[0],
+                obstacle_closing: closing[1],
+                bearing_deg: bearing,
+            }),
+        };
+        let mut wall = row(0.0, [0.0; 2], 0.0);
+        wall.contact = Some(Contact::Wall);
+        wall.contact_detail = None;
+        let rows = [
+            row(0.0, [0.0, 0.4], 170.0),
+            row(-0.2, [0.1, 0.3], -100.0),
+            row(0.9, [0.8, 0.1], 10.0),
+            row(0.5, [0.2, 0.3], -170.0),
+            wall,
+        ];
+        let a = ContactAnatomy::of(&rows).unwrap();
+        assert_eq!(
+            (
+                a.count,
+                a.obstacle_closed,
+                a.robot_standing,
+                a.robot_backing
+            ),
+            (4, 3, 1, 1)
+        );
+        assert_eq!((a.ahead, a.beside, a.behind), (1, 1, 2));
+        assert!((a.robot_speed_mean - 0.3).abs() < 1e-12);
+        assert!((a.obstacle_speed_mean - 0.4).abs() < 1e-12);
+        assert_eq!(ContactAnatomy::of(&rows[4..]), None);
+        // In the summary, and absent from its JSON when there is none.
+        let s = Summary::new("s", "p", 0, 1, &rows);
+        assert_eq!(s.obstacle_contacts, Some(a));
+        let none = serde_json::to_string(&Summary::new("s", "p", 0, 1, &rows[4..])).unwrap();
+        assert!(!none.contains("obstacle_contacts"), "{none}");
+    }
 
     #[test]
     fn wilson_matches_known_values() {

@@ -112,6 +112,95 @@ fn moving_disc_collision() {
     assert_eq!(r.contact, Some(Contact::Obstacle));
 }
 
+/// A planner that never moves.
+struct StandStill;
+impl LocalPlanner for StandStill {
+    fn name(&self) -> &str {
+        "still"
+    }
+    fn plan(&mut self, _: &Observation) -> Twist {
+        Twist::ZERO
+    }
+}
+
+fn disc(p0: Vec2, v: Vec2, radius: f64) -> ScriptedDisc {
+    ScriptedDisc {
+        radius,
+        motion: Motion::ConstantVelocity { p0, v },
+    }
+}
+
+#[test]
+fn a_collision_says_who_closed_the_gap_and_from_where() {
+    // A disc overtaking a standing robot from behind at 0.5 m/s.
+    let r = run_episode(
+        open_world(
+            vec![disc(Vec2::new(-3.0, 0.0), Vec2::new(0.5, 0.0), 0.3)],
+            vec![],
+        ),
+        &mut StandStill,
+        &SimConfig::default(),
+        &mut rng(),
+        None,
+    )
+    .unwrap();
+    assert_eq!(r.outcome, Outcome::Collision);
+    let d = r.contact_detail.expect("a disc contact has its detail");
+    assert!(
+        d.robot_speed.abs() < 1e-12 && d.robot_closing.abs() < 1e-12,
+        "{d:?}"
+    );
+    assert!((d.obstacle_speed - 0.5).abs() < 1e-9, "{d:?}");
+    assert!((d.obstacle_closing - 0.5).abs() < 1e-6, "{d:?}");
+    assert!((d.bearing_deg.abs() - 180.0).abs() < 1e-6, "{d:?}");
+    assert!(d.obstacle_closed());
+
+    // The robot driving at 1 m/s into a still disc ahead.
+    let mut p = StraightPlanner::default();
+    let r = run_episode(
+        open_world(vec![disc(Vec2::new(3.0, 0.0), Vec2::ZERO, 0.3)], vec![]),
+        &mut p,
+        &SimConfig::default(),
+        &mut rng(),
+        None,
+    )
+    .unwrap();
+    let d = r.contact_detail.expect("a disc contact has its detail");
+    assert!((d.robot_speed - 1.0).abs() < 1e-9, "{d:?}");
+    assert!((d.robot_closing - 1.0).abs() < 1e-3, "{d:?}");
+    assert_eq!((d.obstacle_speed, d.obstacle_closing), (0.0, 0.0));
+    assert!(d.bearing_deg.abs() < 1.0, "{d:?}");
+    assert!(!d.obstacle_closed());
+
+    // A disc crossing from the robot's right, square to its path, meets it beside.
+    let r = run_episode(
+        open_world(
+            vec![disc(Vec2::new(0.0, -3.0), Vec2::new(0.0, 1.0), 0.3)],
+            vec![],
+        ),
+        &mut StandStill,
+        &SimConfig::default(),
+        &mut rng(),
+        None,
+    )
+    .unwrap();
+    let d = r.contact_detail.expect("a disc contact has its detail");
+    assert!(d.bearing_deg < -45.0 && d.bearing_deg > -135.0, "{d:?}");
+    assert!(d.obstacle_closing > 0.0 && d.obstacle_closed(), "{d:?}");
+
+    // A wall has no detail.
+    let wall = Aabb::new(Vec2::new(2.0, -2.0), Vec2::new(2.5, 2.0));
+    let r = run_episode(
+        open_world(vec![], vec![wall]),
+        &mut StraightPlanner::default(),
+        &SimConfig::default(),
+        &mut rng(),
+        None,
+    )
+    .unwrap();
+    assert_eq!((r.contact, r.contact_detail), (Some(Contact::Wall), None));
+}
+
 struct NanPlanner;
 impl LocalPlanner for NanPlanner {
     fn name(&self) -> &str {

@@ -10,9 +10,11 @@
 //! the footprint points with |x| + |y|; here the extrapolation is over the rollout's 0.2 s and
 //! distances are Euclidean. Recovery (the paper's, [`Fallback::StopReverse`]): if the command
 //! is unsafe, stop (v = ω = 0) if standing still is predicted safe, otherwise back up at
-//! −0.2 m/s. A risk head ranks every command of its grid, and by default
-//! ([`Fallback::NextBest`], not the paper's) takes the best-ranked one that passes the check
-//! before it stops or backs up. With recovery off the network's command is applied as it is.
+//! −0.2 m/s. A risk head ranks every command of its grid and takes the best-ranked one that
+//! passes the check ([`Fallback::NextBest`], not the paper's); when none does, by default
+//! ([`Fallback::Escape`], not the paper's either) it takes the command the extrapolated scan
+//! invades least instead of stopping or backing up. With recovery off the network's command
+//! is applied as it is.
 
 use crate::planner::net::FastNet;
 use lflh_core::geom::integrate_unicycle;
@@ -31,7 +33,7 @@ pub struct DeployConfig {
     pub goal_distance: f64,
     /// Safety check and recovery on or off.
     pub recovery: bool,
-    /// What replaces a command that fails the safety check ([`Fallback`]; `next-best` by
+    /// What replaces a command that fails the safety check ([`Fallback`]; `escape` by
     /// default, which only a risk head uses: every other network gets the paper's
     /// `stop-reverse`).
     pub fallback: Fallback,
@@ -46,10 +48,11 @@ pub struct DeployConfig {
     /// Back-up speed of the recovery (m/s).
     pub backup_speed: f64,
     /// The safety check's extrapolation takes no beam closer (or farther) than this speed
-    /// allows (m/s; 0 = unbounded, the paper's). The range of a beam that an obstacle's edge
-    /// crosses jumps between the obstacle and what lies behind it, metres in one 0.02 s
-    /// scan: extrapolated over the rollout unbounded, such a jump reads as an obstacle
-    /// at the sensor, and every command, standing still included, fails the check.
+    /// allows (m/s; 0 = unbounded, the paper's; 2 by default, above every obstacle speed of
+    /// DynaBARN's and the arena's). The range of a beam that an obstacle's edge crosses
+    /// jumps between the obstacle and what lies behind it, metres in one 0.02 s scan:
+    /// extrapolated over the rollout unbounded, such a jump reads as an obstacle at the
+    /// sensor, and every command, standing still included, fails the check.
     pub closing_speed_max: f64,
     /// Speed limit (m/s).
     pub v_max: f64,
@@ -66,13 +69,13 @@ impl Default for DeployConfig {
         DeployConfig {
             goal_distance: 2.5,
             recovery: true,
-            fallback: Fallback::NextBest,
+            fallback: Fallback::Escape,
             rollout_time: 0.2,
             rollout_dt: 0.01,
             footprint_half: [0.21, 0.165],
             padding: 0.1,
             backup_speed: -0.2,
-            closing_speed_max: 0.0,
+            closing_speed_max: 2.0,
             v_max: 1.0,
             omega_max: 1.57,
             risk_weight: 12.0,
@@ -120,8 +123,14 @@ pub enum Fallback {
     /// first that passes the check; `stop-reverse` only when none does. A Roomba closing in
     /// fails every slow command's check as well, and backing away at 0.2 m/s does not
     /// outrun one at 0.45 m/s, while turning away at speed can.
-    #[default]
     NextBest,
+    /// Not the paper's: `next-best`, and when no command passes the check, instead of
+    /// stopping or backing up straight, the command whose footprint the extrapolated scan
+    /// invades least ([`LearnedPlanner::margin`]) among the network's commands, standing
+    /// still and backing up straight or turning. In the validation rooms most collisions under
+    /// `next-best` came while backing up, hit by the Roomba it backed from.
+    #[default]
+    Escape,
 }
 
 /// What the network needs from its training.
@@ -414,25 +423,38 @@ impl LearnedPlanner {
 
     /// Whether `cmd` is predicted collision-free.
     pub fn is_safe(&self, cmd: Twist) -> bool {
+        self.margin(cmd) >= 0.0
+    }
+
+    /// The safety check's margin of `cmd` (m): the smallest, over the padded footprint's
+    /// outline at the rollout's end, of the extrapolated range of the point's beam less the
+    /// point's distance from the sensor; negative where the check predicts a collision, +∞
+    /// before the first scan or when no point lies within the scan's field of view.
+    pub fn margin(&self, cmd: Twist) -> f32 {
         let (Some(pred), Some((angle_min, inc, mount))) =
             (self.predicted_scan(), self.scan_geometry)
         else {
             // No scan yet: nothing to check against.
-            return true;
+            return f32::INFINITY;
         };
         let steps = (self.cfg.rollout_time / self.cfg.rollout_dt).round() as usize;
         let mut pose = Pose2::default();
         for _ in 0..steps {
             pose = integrate_unicycle(&pose, cmd, self.cfg.rollout_dt);
         }
-        self.footprint.iter().all(|p| {
-            let q = mount.inverse_transform_point(pose.transform_point(*p));
-            let k = ((q.y.atan2(q.x) - angle_min) / inc).floor();
-            if k < 0.0 || k as usize >= pred.len() {
-                return true;
-            }
-            (q.norm() as f32) <= pred[k as usize]
-        })
+        self.footprint
+            .iter()
+            .map(|p| {
+                let q = mount.inverse_transform_point(pose.transform_point(*p));
+                let k = ((q.y.atan2(q.x) - angle_min) / inc).floor();
+                if k < 0.0 || k as usize >= pred.len() {
+                    return f32::INFINITY;
+                }
+                // Scans hold no NaN (non-finite ranges read as the range limit), so the
+                // difference is ≥ 0 exactly when the point is within its beam's range.
+                pred[k as usize] - q.norm() as f32
+            })
+            .fold(f32::INFINITY, f32::min)
     }
 }
 
@@ -522,11 +544,16 @@ impl LearnedPlanner {
             return cmd;
         }
         self.counts.unsafe_commands += 1;
-        if self.cfg.fallback == Fallback::NextBest
+        if self.cfg.fallback != Fallback::StopReverse
             && let Some(&c) = candidates[1..].iter().find(|&&c| self.is_safe(c))
         {
             self.counts.next_best += 1;
             return c;
+        }
+        // Only a risk head's grid is a choice to escape by; other networks recover as the
+        // paper does.
+        if self.cfg.fallback == Fallback::Escape && self.spec.risk.is_some() {
+            return self.escape(candidates);
         }
         if self.is_safe(Twist::ZERO) {
             return Twist::ZERO;
@@ -536,6 +563,32 @@ impl LearnedPlanner {
             v: self.cfg.backup_speed,
             omega: 0.0,
         }
+    }
+}
+
+impl LearnedPlanner {
+    /// [`Fallback::Escape`]'s choice when no candidate passes the check: the largest margin
+    /// among the candidates, standing still and backing up (straight, or turning at half the
+    /// yaw-rate limit either way); the earlier in that order on a tie.
+    fn escape(&mut self, candidates: &[Twist]) -> Twist {
+        let (b, w) = (self.cfg.backup_speed, 0.5 * self.cfg.omega_max);
+        let extra = [
+            Twist::ZERO,
+            Twist::new(b, 0.0),
+            Twist::new(b, w),
+            Twist::new(b, -w),
+        ];
+        let mut best = (f32::NEG_INFINITY, Twist::ZERO);
+        for &c in candidates.iter().chain(&extra) {
+            let m = self.margin(c);
+            if m > best.0 {
+                best = (m, c);
+            }
+        }
+        if best.1.v < 0.0 {
+            self.counts.backups += 1;
+        }
+        best.1
     }
 }
 
