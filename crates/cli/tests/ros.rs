@@ -295,14 +295,19 @@ fn lockstep_episodes_over_ros_equal_in_process_runs() {
 
     // A small trained Dyna-LfLH planner, as `ros run --planner dyna-lflh:DIR` takes it. Its
     // one-epoch risk head picks the same grid command, turning on the spot, at every step;
-    // with the default fallback (`escape`) that stays safe, and the robot would travel 0.3 m
-    // in 95 s (ROS and in-process alike), too little for the comparison to say anything. The
-    // paper's `stop-reverse` fallback backs it up and about (3.9 m), on both sides.
+    // with the default safety layer that stays safe, and the robot would travel 0.3 m in 95 s
+    // (ROS and in-process alike), too little for the comparison to say anything. The paper's
+    // (`stop-reverse`, the extrapolation unbounded) backs it up and about (3.9 m), on both
+    // sides.
     let small = small_dyna_lflh(m.dir.path());
     ok(&small.train);
     let p = small.planner;
     let cfg = m.dir.path().join("stop-reverse.toml");
-    std::fs::write(&cfg, "[planners.learned]\nfallback = \"stop-reverse\"\n").unwrap();
+    std::fs::write(
+        &cfg,
+        "[planners.learned]\nfallback = \"stop-reverse\"\nclosing_speed_max = 0.0\n",
+    )
+    .unwrap();
     lockstep_matches_in_process(&m, &format!("dyna-lflh:{}", s(&p)), "12", Some(&cfg));
 }
 

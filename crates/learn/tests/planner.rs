@@ -367,8 +367,8 @@ fn scan_with(ranges: Vec<f32>, stamp: f64) -> Scan {
     s
 }
 
-#[test]
-fn the_safety_check_sees_walls_and_approaching_obstacles() {
+/// A deployed planner on a seeded Dyna-LfLH network (no risk head), default settings.
+fn plain_planner() -> LearnedPlanner {
     let net = PlannerNet::seeded(Method::DynaLflh, 720, 2, &Device::default()).fast();
     let spec = NetSpec {
         history: 5,
@@ -378,14 +378,12 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
         velocity_input: false,
         risk: None,
     };
-    let mk = || {
-        LearnedPlanner::new(
-            "t",
-            Arc::new(net.clone()),
-            spec.clone(),
-            DeployConfig::default(),
-        )
-    };
+    LearnedPlanner::new("t", Arc::new(net), spec, DeployConfig::default())
+}
+
+#[test]
+fn the_safety_check_sees_walls_and_approaching_obstacles() {
+    let mk = plain_planner;
     // Open space: everything is safe.
     let mut p = mk();
     p.on_scan(&scan_with(vec![30.0; 720], 0.0));
@@ -454,16 +452,7 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
 
 #[test]
 fn the_margin_is_the_room_the_scan_leaves_the_footprint() {
-    let net = PlannerNet::seeded(Method::DynaLflh, 720, 2, &Device::default()).fast();
-    let spec = NetSpec {
-        history: 5,
-        scan_rate_hz: 10.0,
-        clip: 5.0,
-        beams: 720,
-        velocity_input: false,
-        risk: None,
-    };
-    let mut p = LearnedPlanner::new("t", Arc::new(net), spec, DeployConfig::default());
+    let mut p = plain_planner();
     // Every beam reads 0.8 m and nothing moves: the margin of a command is 0.8 m less the
     // distance from the sensor (0.055 m ahead of the centre) of the farthest of the padded
     // footprint's outline points (±0.31 × ±0.265 m, ten per side from each corner) that lie

@@ -518,11 +518,35 @@ fn random_walls_are_seen_and_labelled() {
     );
 }
 
+/// A freshly initialised risk head (seed `seed`) deployed with `fallback`, after `scans`.
+fn deployed_risk_head(
+    seed: u64,
+    fallback: lflh_learn::planner::deploy::Fallback,
+    scans: impl IntoIterator<Item = lflh_core::Scan>,
+) -> lflh_learn::planner::deploy::LearnedPlanner {
+    use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner};
+    use lflh_planners::LocalPlanner;
+    let mut cfg = PlannerTrainConfig {
+        seed,
+        ..Default::default()
+    };
+    cfg.dataset.risk_bins = BINS;
+    let t = PlannerTrainer::new(cfg, 720, Device::default().autodiff()).unwrap();
+    let deploy = DeployConfig {
+        fallback,
+        ..Default::default()
+    };
+    let mut p = LearnedPlanner::new("t", std::sync::Arc::new(t.net.fast()), t.net_spec(), deploy);
+    for s in scans {
+        p.on_scan(&s);
+    }
+    p
+}
+
 #[test]
 fn next_best_takes_the_first_command_of_the_ranking_that_passes_the_check() {
-    use lflh_learn::planner::deploy::{DeployConfig, Fallback, LearnedPlanner};
+    use lflh_learn::planner::deploy::Fallback;
     use lflh_planners::{LocalPlanner, Observation, Odometry};
-    use std::sync::Arc;
     let spec_l = LidarSpec::default();
     // A wall 0.40 m ahead of the sensor: every command that drives forward for the check's
     // 0.2 s fails it, turning on the spot and standing still pass.
@@ -545,24 +569,8 @@ fn next_best_takes_the_first_command_of_the_ranking_that_passes_the_check() {
     let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
     let mut exercised = 0;
     for seed in 0..6u64 {
-        let mut cfg = PlannerTrainConfig {
-            seed,
-            ..Default::default()
-        };
-        cfg.dataset.risk_bins = BINS;
-        let t = PlannerTrainer::new(cfg, 720, Device::default().autodiff()).unwrap();
-        let net = Arc::new(t.net.fast());
-        let mk = |fallback| {
-            let deploy = DeployConfig {
-                fallback,
-                ..Default::default()
-            };
-            let mut p = LearnedPlanner::new("t", net.clone(), t.net_spec(), deploy);
-            for k in 0..6 {
-                p.on_scan(&scan(k as f64 * 0.1));
-            }
-            p
-        };
+        let mk =
+            |fallback| deployed_risk_head(seed, fallback, (0..6).map(|k| scan(k as f64 * 0.1)));
         let last = scan(0.5);
         let obs = Observation {
             time: 0.5,
@@ -597,9 +605,8 @@ fn next_best_takes_the_first_command_of_the_ranking_that_passes_the_check() {
 
 #[test]
 fn escape_takes_the_command_the_scan_invades_least_when_none_passes() {
-    use lflh_learn::planner::deploy::{DeployConfig, Fallback, LearnedPlanner};
+    use lflh_learn::planner::deploy::Fallback;
     use lflh_planners::{LocalPlanner, Observation, Odometry};
-    use std::sync::Arc;
     let spec_l = LidarSpec::default();
     // Something beside and behind on the left (beams 57–135°), 0.35 m from the sensor and
     // closing at 1 m/s: within the check's 0.2 s it reaches the padded footprint's side, so
@@ -619,20 +626,9 @@ fn escape_takes_the_command_the_scan_invades_least_when_none_passes() {
         s
     };
     let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
-    let mut cfg = PlannerTrainConfig::default();
-    cfg.dataset.risk_bins = BINS;
-    let t = PlannerTrainer::new(cfg, 720, Device::default().autodiff()).unwrap();
-    let net = Arc::new(t.net.fast());
     let mk = |fallback| {
-        let deploy = DeployConfig {
-            fallback,
-            ..Default::default()
-        };
-        let mut p = LearnedPlanner::new("t", net.clone(), t.net_spec(), deploy);
-        for k in 0..6 {
-            p.on_scan(&scan(k as f64 * 0.02, 0.45 - 0.02 * k as f32));
-        }
-        p
+        let scans = (0..6).map(|k| scan(k as f64 * 0.02, 0.45 - 0.02 * k as f32));
+        deployed_risk_head(0, fallback, scans)
     };
     let last = scan(0.1, 0.35);
     let obs = Observation {

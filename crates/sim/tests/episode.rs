@@ -32,6 +32,11 @@ fn rng() -> lflh_core::rng::Rng {
     lflh_core::rng::rng_for(0, &[])
 }
 
+/// One episode of `planner` in `world` under the default simulation.
+fn run(world: World, planner: &mut dyn LocalPlanner) -> lflh_sim::EpisodeResult {
+    run_episode(world, planner, &SimConfig::default(), &mut rng(), None).unwrap()
+}
+
 #[test]
 fn straight_reaches_the_goal_in_open_space() {
     let mut p = StraightPlanner::default();
@@ -133,17 +138,13 @@ fn disc(p0: Vec2, v: Vec2, radius: f64) -> ScriptedDisc {
 #[test]
 fn a_collision_says_who_closed_the_gap_and_from_where() {
     // A disc overtaking a standing robot from behind at 0.5 m/s.
-    let r = run_episode(
+    let r = run(
         open_world(
             vec![disc(Vec2::new(-3.0, 0.0), Vec2::new(0.5, 0.0), 0.3)],
             vec![],
         ),
         &mut StandStill,
-        &SimConfig::default(),
-        &mut rng(),
-        None,
-    )
-    .unwrap();
+    );
     assert_eq!(r.outcome, Outcome::Collision);
     let d = r.contact_detail.expect("a disc contact has its detail");
     assert!(
@@ -157,14 +158,10 @@ fn a_collision_says_who_closed_the_gap_and_from_where() {
 
     // The robot driving at 1 m/s into a still disc ahead.
     let mut p = StraightPlanner::default();
-    let r = run_episode(
+    let r = run(
         open_world(vec![disc(Vec2::new(3.0, 0.0), Vec2::ZERO, 0.3)], vec![]),
         &mut p,
-        &SimConfig::default(),
-        &mut rng(),
-        None,
-    )
-    .unwrap();
+    );
     let d = r.contact_detail.expect("a disc contact has its detail");
     assert!((d.robot_speed - 1.0).abs() < 1e-9, "{d:?}");
     assert!((d.robot_closing - 1.0).abs() < 1e-3, "{d:?}");
@@ -173,31 +170,23 @@ fn a_collision_says_who_closed_the_gap_and_from_where() {
     assert!(!d.obstacle_closed());
 
     // A disc crossing from the robot's right, square to its path, meets it beside.
-    let r = run_episode(
+    let r = run(
         open_world(
             vec![disc(Vec2::new(0.0, -3.0), Vec2::new(0.0, 1.0), 0.3)],
             vec![],
         ),
         &mut StandStill,
-        &SimConfig::default(),
-        &mut rng(),
-        None,
-    )
-    .unwrap();
+    );
     let d = r.contact_detail.expect("a disc contact has its detail");
     assert!(d.bearing_deg < -45.0 && d.bearing_deg > -135.0, "{d:?}");
     assert!(d.obstacle_closing > 0.0 && d.obstacle_closed(), "{d:?}");
 
     // A wall has no detail.
     let wall = Aabb::new(Vec2::new(2.0, -2.0), Vec2::new(2.5, 2.0));
-    let r = run_episode(
+    let r = run(
         open_world(vec![], vec![wall]),
         &mut StraightPlanner::default(),
-        &SimConfig::default(),
-        &mut rng(),
-        None,
-    )
-    .unwrap();
+    );
     assert_eq!((r.contact, r.contact_detail), (Some(Contact::Wall), None));
 }
 
