@@ -5,7 +5,7 @@
 mod common;
 
 use common::recording;
-use lflh_core::{LidarSpec, Pose2, Scan, Twist, Vec2};
+use lflh_core::{LidarSpec, Scan, Twist, Vec2};
 use lflh_learn::Device;
 use lflh_learn::decoder::{Obstacle, Shape};
 use lflh_learn::halluc::sample::ObstacleSet;
@@ -423,18 +423,8 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
     p.on_scan(&scan_with(wall, 0.02));
     assert!(!p.is_safe(Twist::ZERO));
     // In plan(): unsafe command and unsafe stop → back up.
-    let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
     let scan = scan_with(vec![30.0; 720], 0.04);
-    let obs = lflh_planners::Observation {
-        time: 0.0,
-        scan: &scan,
-        odom: lflh_planners::Odometry {
-            pose: Pose2::default(),
-            twist: Twist::ZERO,
-        },
-        global_path: &path,
-        goal: Vec2::new(10.0, 0.0),
-    };
+    let obs = common::at_rest_at_origin(0.0, &scan);
     let cmd = p.plan(&obs);
     let raw = p.network_command(Vec2::new(1.0, 0.0), Twist::ZERO);
     if p.is_safe(raw) {
@@ -532,18 +522,8 @@ fn the_margin_is_the_room_the_scan_leaves_the_footprint() {
     // Turning while backing would leave more room here than backing straight.
     assert!(p.margin(Twist::new(-0.2, -0.785)) > p.margin(Twist::new(-0.2, 0.0)));
     assert!(!p.is_safe(raw) && !p.is_safe(Twist::ZERO));
-    let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
     let scan = scan_with(side(0.36), 0.02);
-    let obs = lflh_planners::Observation {
-        time: 0.02,
-        scan: &scan,
-        odom: lflh_planners::Odometry {
-            pose: Pose2::default(),
-            twist: Twist::ZERO,
-        },
-        global_path: &path,
-        goal: Vec2::new(10.0, 0.0),
-    };
+    let obs = common::at_rest_at_origin(0.02, &scan);
     assert_eq!(
         p.plan(&obs),
         Twist {

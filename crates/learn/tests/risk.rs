@@ -546,7 +546,7 @@ fn deployed_risk_head(
 #[test]
 fn next_best_takes_the_first_command_of_the_ranking_that_passes_the_check() {
     use lflh_learn::planner::deploy::Fallback;
-    use lflh_planners::{LocalPlanner, Observation, Odometry};
+    use lflh_planners::LocalPlanner;
     let spec_l = LidarSpec::default();
     // A wall 0.40 m ahead of the sensor: every command that drives forward for the check's
     // 0.2 s fails it, turning on the spot and standing still pass.
@@ -566,22 +566,12 @@ fn next_best_takes_the_first_command_of_the_ranking_that_passes_the_check() {
         s.ranges = wall.clone();
         s
     };
-    let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
     let mut exercised = 0;
     for seed in 0..6u64 {
         let mk =
             |fallback| deployed_risk_head(seed, fallback, (0..6).map(|k| scan(k as f64 * 0.1)));
         let last = scan(0.5);
-        let obs = Observation {
-            time: 0.5,
-            scan: &last,
-            odom: Odometry {
-                pose: Pose2::default(),
-                twist: Twist::ZERO,
-            },
-            global_path: &path,
-            goal: Vec2::new(10.0, 0.0),
-        };
+        let obs = common::at_rest_at_origin(0.5, &last);
         let mut nb = mk(Fallback::NextBest);
         let ranking = nb.network_candidates(Vec2::new(1.0, 0.0), Twist::ZERO);
         assert_eq!(ranking.len(), BINS[0] * BINS[1]);
@@ -606,7 +596,7 @@ fn next_best_takes_the_first_command_of_the_ranking_that_passes_the_check() {
 #[test]
 fn escape_takes_the_command_the_scan_invades_least_when_none_passes() {
     use lflh_learn::planner::deploy::Fallback;
-    use lflh_planners::{LocalPlanner, Observation, Odometry};
+    use lflh_planners::LocalPlanner;
     let spec_l = LidarSpec::default();
     // Something beside and behind on the left (beams 57–135°), 0.35 m from the sensor and
     // closing at 1 m/s: within the check's 0.2 s it reaches the padded footprint's side, so
@@ -625,22 +615,12 @@ fn escape_takes_the_command_the_scan_invades_least_when_none_passes() {
         s.ranges = ranges(d);
         s
     };
-    let path = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
     let mk = |fallback| {
         let scans = (0..6).map(|k| scan(k as f64 * 0.02, 0.45 - 0.02 * k as f32));
         deployed_risk_head(0, fallback, scans)
     };
     let last = scan(0.1, 0.35);
-    let obs = Observation {
-        time: 0.1,
-        scan: &last,
-        odom: Odometry {
-            pose: Pose2::default(),
-            twist: Twist::ZERO,
-        },
-        global_path: &path,
-        goal: Vec2::new(10.0, 0.0),
-    };
+    let obs = common::at_rest_at_origin(0.1, &last);
     let mut esc = mk(Fallback::Escape);
     let ranking = esc.network_candidates(Vec2::new(1.0, 0.0), Twist::ZERO);
     assert!(ranking.iter().all(|&c| !esc.is_safe(c)), "a command passes");

@@ -10,7 +10,7 @@ use crate::world::World;
 use lflh_core::geom::{OrientedRect, wrap_angle};
 use lflh_core::lidar::{Lidar, LidarSpec, Scan, Scene};
 use lflh_core::rng::Rng;
-use lflh_core::{RobotConfig, RobotState, Twist, Vec2};
+use lflh_core::{RobotConfig, RobotState, Twist};
 use lflh_planners::{LocalPlanner, Observation, Odometry};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
@@ -131,25 +131,17 @@ impl ContactDetail {
     /// The detail of a contact between `robot` and the disc of `world` nearest its footprint
     /// `fp`; `None` when the world has no discs.
     pub fn of(world: &World, robot: &RobotState, fp: &OrientedRect) -> Option<Self> {
-        let circles = world.field.circles();
-        let (i, _) = circles
-            .iter()
-            .map(|c| fp.clearance_to_circle(c))
-            .enumerate()
-            .min_by(|a, b| a.1.total_cmp(&b.1))?;
+        let (i, _) = world.nearest_disc(fp)?;
         let vel = world.field.velocities()[i];
-        let p = robot.pose.position();
-        let d = circles[i].center - p;
+        let centre = world.field.circles()[i].center;
+        let d = centre - robot.pose.position();
         let n = d * (1.0 / d.norm().max(1e-9));
-        let heading = Vec2::new(robot.pose.yaw.cos(), robot.pose.yaw.sin());
-        let v_robot = heading * robot.twist.v;
-        let bearing = wrap_angle(d.y.atan2(d.x) - robot.pose.yaw);
         Some(ContactDetail {
             robot_speed: robot.twist.v,
             obstacle_speed: vel.norm(),
-            robot_closing: v_robot.dot(n),
+            robot_closing: (robot.pose.heading() * robot.twist.v).dot(n),
             obstacle_closing: -vel.dot(n),
-            bearing_deg: bearing.to_degrees(),
+            bearing_deg: wrap_angle(d.y.atan2(d.x) - robot.pose.yaw).to_degrees(),
         })
     }
 

@@ -105,15 +105,23 @@ impl World {
         c
     }
 
+    /// The disc obstacle nearest `footprint`: its index in the field's circles and its
+    /// clearance; `None` when there are none.
+    pub fn nearest_disc(&self, footprint: &OrientedRect) -> Option<(usize, f64)> {
+        self.field
+            .circles()
+            .iter()
+            .map(|o| footprint.clearance_to_circle(o))
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
     /// What the footprint is closest to (what it touches, in a collision): a wall, or one of
     /// the disc obstacles. A tie goes to the obstacle.
     pub fn contact(&self, footprint: &OrientedRect) -> Contact {
         let obstacle = self
-            .field
-            .circles()
-            .iter()
-            .map(|o| footprint.clearance_to_circle(o))
-            .fold(f64::INFINITY, f64::min);
+            .nearest_disc(footprint)
+            .map_or(f64::INFINITY, |(_, c)| c);
         let wall = self
             .walls
             .iter()

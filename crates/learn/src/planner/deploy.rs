@@ -431,31 +431,71 @@ impl LearnedPlanner {
     /// point's distance from the sensor; negative where the check predicts a collision, +∞
     /// before the first scan or when no point lies within the scan's field of view.
     pub fn margin(&self, cmd: Twist) -> f32 {
-        let (Some(pred), Some((angle_min, inc, mount))) =
-            (self.predicted_scan(), self.scan_geometry)
-        else {
-            // No scan yet: nothing to check against.
-            return f32::INFINITY;
-        };
-        let steps = (self.cfg.rollout_time / self.cfg.rollout_dt).round() as usize;
+        self.safety_check()
+            .map_or(f32::INFINITY, |c| c.margin(&self.footprint, cmd))
+    }
+
+    /// The check against the current scans (extrapolated once, for every command checked in
+    /// a step); `None` before the first scan: nothing to check against.
+    fn safety_check(&self) -> Option<SafetyCheck> {
+        let (angle_min, inc, mount) = self.scan_geometry?;
+        Some(SafetyCheck {
+            pred: self.predicted_scan()?,
+            angle_min,
+            inc,
+            mount,
+            steps: (self.cfg.rollout_time / self.cfg.rollout_dt).round() as usize,
+            dt: self.cfg.rollout_dt,
+        })
+    }
+}
+
+/// The safety check of one control step: the extrapolated scan and the rollout.
+struct SafetyCheck {
+    pred: Vec<f32>,
+    angle_min: f64,
+    inc: f64,
+    mount: Pose2,
+    steps: usize,
+    dt: f64,
+}
+
+impl SafetyCheck {
+    /// [`LearnedPlanner::margin`] of `cmd` for the outline points `footprint`.
+    fn margin(&self, footprint: &[Vec2], cmd: Twist) -> f32 {
         let mut pose = Pose2::default();
-        for _ in 0..steps {
-            pose = integrate_unicycle(&pose, cmd, self.cfg.rollout_dt);
+        for _ in 0..self.steps {
+            pose = integrate_unicycle(&pose, cmd, self.dt);
         }
-        self.footprint
+        footprint
             .iter()
             .map(|p| {
-                let q = mount.inverse_transform_point(pose.transform_point(*p));
-                let k = ((q.y.atan2(q.x) - angle_min) / inc).floor();
-                if k < 0.0 || k as usize >= pred.len() {
+                let q = self.mount.inverse_transform_point(pose.transform_point(*p));
+                let k = ((q.y.atan2(q.x) - self.angle_min) / self.inc).floor();
+                if k < 0.0 || k as usize >= self.pred.len() {
                     return f32::INFINITY;
                 }
                 // Scans hold no NaN (non-finite ranges read as the range limit), so the
                 // difference is ≥ 0 exactly when the point is within its beam's range.
-                pred[k as usize] - q.norm() as f32
+                self.pred[k as usize] - q.norm() as f32
             })
             .fold(f32::INFINITY, f32::min)
     }
+}
+
+/// What the safety layer did with a step's command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Choice {
+    /// The network's first command passed the check (or recovery is off).
+    Network,
+    /// A later command of the risk head's ranking passed it.
+    NextBest,
+    /// Standing still passed it.
+    Stop,
+    /// Nothing passed: backed up.
+    BackUp,
+    /// Nothing passed: [`Fallback::Escape`]'s largest margin.
+    Escape,
 }
 
 impl LocalPlanner for LearnedPlanner {
@@ -539,56 +579,66 @@ impl LearnedPlanner {
 
     /// The safety layer's choice among the network's candidates, best first.
     fn choose(&mut self, candidates: &[Twist]) -> Twist {
-        let cmd = candidates[0];
-        if !self.cfg.recovery || self.is_safe(cmd) {
-            return cmd;
+        let (cmd, how) = self.decide(candidates);
+        if how != Choice::Network {
+            self.counts.unsafe_commands += 1;
         }
-        self.counts.unsafe_commands += 1;
+        match how {
+            Choice::NextBest => self.counts.next_best += 1,
+            Choice::BackUp => self.counts.backups += 1,
+            Choice::Escape if cmd.v < 0.0 => self.counts.backups += 1,
+            _ => {}
+        }
+        cmd
+    }
+
+    /// [`LearnedPlanner::choose`]'s decision, the scans extrapolated once for every command
+    /// it checks.
+    fn decide(&self, candidates: &[Twist]) -> (Twist, Choice) {
+        let first = candidates[0];
+        let check = match self.safety_check() {
+            Some(c) if self.cfg.recovery => c,
+            _ => return (first, Choice::Network),
+        };
+        let margin = |c: Twist| check.margin(&self.footprint, c);
+        if margin(first) >= 0.0 {
+            return (first, Choice::Network);
+        }
         if self.cfg.fallback != Fallback::StopReverse
-            && let Some(&c) = candidates[1..].iter().find(|&&c| self.is_safe(c))
+            && let Some(&c) = candidates[1..].iter().find(|&&c| margin(c) >= 0.0)
         {
-            self.counts.next_best += 1;
-            return c;
+            return (c, Choice::NextBest);
         }
         // Only a risk head's grid is a choice to escape by; other networks recover as the
         // paper does.
         if self.cfg.fallback == Fallback::Escape && self.spec.risk.is_some() {
-            return self.escape(candidates);
+            // The largest margin among the candidates, standing still and backing up
+            // (straight, or turning at half the yaw-rate limit either way); the earlier in
+            // that order on a tie.
+            let (b, w) = (self.cfg.backup_speed, 0.5 * self.cfg.omega_max);
+            let extra = [
+                Twist::ZERO,
+                Twist::new(b, 0.0),
+                Twist::new(b, w),
+                Twist::new(b, -w),
+            ];
+            let mut best = (f32::NEG_INFINITY, Twist::ZERO);
+            for &c in candidates.iter().chain(&extra) {
+                let m = margin(c);
+                if m > best.0 {
+                    best = (m, c);
+                }
+            }
+            return (best.1, Choice::Escape);
         }
-        if self.is_safe(Twist::ZERO) {
-            return Twist::ZERO;
+        if margin(Twist::ZERO) >= 0.0 {
+            return (Twist::ZERO, Choice::Stop);
         }
-        self.counts.backups += 1;
-        Twist {
+        let back = Twist {
             v: self.cfg.backup_speed,
             omega: 0.0,
-        }
-    }
-}
-
-impl LearnedPlanner {
-    /// [`Fallback::Escape`]'s choice when no candidate passes the check: the largest margin
-    /// among the candidates, standing still and backing up (straight, or turning at half the
-    /// yaw-rate limit either way); the earlier in that order on a tie.
-    fn escape(&mut self, candidates: &[Twist]) -> Twist {
-        let (b, w) = (self.cfg.backup_speed, 0.5 * self.cfg.omega_max);
-        let extra = [
-            Twist::ZERO,
-            Twist::new(b, 0.0),
-            Twist::new(b, w),
-            Twist::new(b, -w),
-        ];
-        let mut best = (f32::NEG_INFINITY, Twist::ZERO);
-        for &c in candidates.iter().chain(&extra) {
-            let m = self.margin(c);
-            if m > best.0 {
-                best = (m, c);
-            }
-        }
-        if best.1.v < 0.0 {
-            self.counts.backups += 1;
-        }
-        best.1
+        };
+        (back, Choice::BackUp)
     }
 }
 

@@ -3,6 +3,8 @@
 use lflh_core::explore::{ExploreConfig, explore};
 use lflh_core::recording::Recording;
 use lflh_core::robot::RobotConfig;
+use lflh_core::{Pose2, Scan, Twist, Vec2};
+use lflh_planners::{Observation, Odometry};
 
 /// A seeded open-space recording of `seconds` (the exploration driver, seed 9).
 #[allow(dead_code)] // not every test file uses it
@@ -38,5 +40,23 @@ pub fn assert_same_files(a: &std::path::Path, b: &std::path::Path, what: &str) {
             x.len(),
             y.len()
         );
+    }
+}
+
+/// The global path of a robot at the origin to the goal (10, 0).
+static PATH_TO_10: [Vec2; 2] = [Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0)];
+
+/// What a robot at rest at the origin, its goal at (10, 0), is handed at `time` with `scan`.
+#[allow(dead_code)] // not every test file uses it
+pub fn at_rest_at_origin(time: f64, scan: &Scan) -> Observation<'_> {
+    Observation {
+        time,
+        scan,
+        odom: Odometry {
+            pose: Pose2::default(),
+            twist: Twist::ZERO,
+        },
+        global_path: &PATH_TO_10,
+        goal: Vec2::new(10.0, 0.0),
     }
 }
