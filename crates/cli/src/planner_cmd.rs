@@ -241,16 +241,19 @@ fn audit(a: &AuditArgs) -> Result<()> {
     let trainer = PlannerTrainer::load(&checkpoint_dir(&a.model)?, Device::default())?;
     let mut labels = cfg.planners.risk_oracle.clone();
     labels.radius = a.radius.unwrap_or(trainer.cfg.dataset.risk_radius);
+    // The labels the network learnt: its training's heading uncertainty too.
+    labels.spread = trainer.cfg.dataset.risk_spread;
     let factory =
         LearnedFactory::from_trainer(Method::DynaLflh, &a.model, &trainer, &cfg.planners.learned)?;
     let suite = build_suite(&args, &cfg)?;
     let trials = a.trials.unwrap_or(default_trials(a.suite));
     let specs = suite.episodes(trials);
     eprintln!(
-        "auditing {} on {} episodes (labels: robot disc {:.3} m)",
+        "auditing {} on {} episodes (labels: robot disc {:.3} m, spread {})",
         a.model.display(),
         specs.len(),
-        labels.radius
+        labels.radius,
+        labels.spread
     );
     let report =
         lflh_learn::planner::oracle::audit(&suite, &specs, factory, &labels, &cfg.sim, a.seed)
@@ -378,6 +381,7 @@ fn audit(a: &AuditArgs) -> Result<()> {
             "episodes": rows.len(),
             "success_rate": rates.success_rate,
             "label_radius": labels.radius,
+            "label_spread": labels.spread,
             "figures": figures(audit.rows()),
             "counts": audit,
             "in_view_figures": figures(in_view.rows()),

@@ -57,9 +57,60 @@ fn point_segment_distance(p: Vec2, a: Vec2, b: Vec2) -> f64 {
     (p.x - a.x - t * abx).hypot(p.y - a.y - t * aby)
 }
 
+/// Truth for one constant command: the simulator's robot already at the command, stepped at
+/// 1 ms, its centre compared at the labels' instants with every obstacle (its disc grown by
+/// `spread`·speed·t) and wall. Returns (obstacle hit, wall hit, borderline within 1e-6 m).
+fn fine_rollout(
+    obstacles: &[Obstacle],
+    walls: &[Segment],
+    cmd: Twist,
+    horizon: f64,
+    radius: f64,
+    spread: f64,
+) -> (bool, bool, bool) {
+    let robot = RobotConfig::default();
+    let mut s = RobotState {
+        pose: Pose2::default(),
+        twist: cmd,
+    };
+    let per = (RISK_DT / 0.001).round() as usize;
+    let steps = (horizon / 0.001).round() as usize;
+    let (mut hit, mut wall_hit, mut borderline) = (false, false, false);
+    for k in 1..=steps {
+        s.step(&robot, cmd, 0.001);
+        if k % per != 0 {
+            continue;
+        }
+        let t = k as f64 * 0.001;
+        for o in obstacles {
+            let Shape::Circle(r) = o.shape else {
+                unreachable!()
+            };
+            let c = Vec2::new(o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t);
+            let grown = r + spread * (o.v[0] * o.v[0] + o.v[1] * o.v[1]).sqrt() * t;
+            let d = s.pose.position().dist(c) - grown - radius;
+            hit |= d < 0.0;
+            borderline |= d.abs() < 1e-6;
+        }
+        for w in walls {
+            let d = point_segment_distance(s.pose.position(), w.a, w.b) - radius;
+            wall_hit |= d < 0.0;
+            borderline |= d.abs() < 1e-6;
+        }
+    }
+    (hit, wall_hit, borderline)
+}
+
+/// The grid's command (i, j).
+fn grid_command(i: usize, j: usize) -> Twist {
+    Twist::new(
+        bin_centre(BIN_V, BINS[0], i) as f64,
+        bin_centre(BIN_OMEGA, BINS[1], j) as f64,
+    )
+}
+
 #[test]
 fn risk_labels_match_a_fine_rollout_of_the_robot() {
-    let robot = RobotConfig::default();
     let (horizon, radius) = (1.5, 0.3);
     let (mut ones, mut total) = (0, 0);
     let (mut wall_ones, mut wall_only) = (0, 0);
@@ -74,42 +125,9 @@ fn risk_labels_match_a_fine_rollout_of_the_robot() {
         let labels = risk_labels(&obstacles, &walls, BINS, horizon, radius);
         for i in 0..BINS[0] {
             for j in 0..BINS[1] {
-                let cmd = Twist::new(
-                    bin_centre(BIN_V, BINS[0], i) as f64,
-                    bin_centre(BIN_OMEGA, BINS[1], j) as f64,
-                );
-                // Truth: the simulator's robot already at the command, stepped at 1 ms, its
-                // centre compared with every obstacle at the labels' instants.
-                let mut s = RobotState {
-                    pose: Pose2::default(),
-                    twist: cmd,
-                };
-                let per = (RISK_DT / 0.001).round() as usize;
-                let steps = (horizon / 0.001).round() as usize;
-                let mut hit = false;
-                let mut wall_hit = false;
-                let mut borderline = false;
-                for k in 1..=steps {
-                    s.step(&robot, cmd, 0.001);
-                    if k % per != 0 {
-                        continue;
-                    }
-                    let t = k as f64 * 0.001;
-                    for o in &obstacles {
-                        let Shape::Circle(r) = o.shape else {
-                            unreachable!()
-                        };
-                        let c = Vec2::new(o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t);
-                        let d = s.pose.position().dist(c) - r - radius;
-                        hit |= d < 0.0;
-                        borderline |= d.abs() < 1e-6;
-                    }
-                    for w in &walls {
-                        let d = point_segment_distance(s.pose.position(), w.a, w.b) - radius;
-                        wall_hit |= d < 0.0;
-                        borderline |= d.abs() < 1e-6;
-                    }
-                }
+                let cmd = grid_command(i, j);
+                let (hit, wall_hit, borderline) =
+                    fine_rollout(&obstacles, &walls, cmd, horizon, radius, 0.0);
                 if wall_hit && !hit {
                     wall_only += 1;
                 }
@@ -144,6 +162,62 @@ fn risk_labels_match_a_fine_rollout_of_the_robot() {
     let l = risk_labels(&ahead, &[], BINS, 1.5, 0.3);
     assert_eq!(l[4 * 9 + 4], 1.0, "straight at full speed");
     assert_eq!(l[4], 0.0, "standing still");
+}
+
+#[test]
+fn spread_labels_grow_each_moving_disc_with_its_speed() {
+    // Random scenes at κ = 0.5, against the fine rollout with grown discs; the spread makes
+    // more commands risky than the constant-velocity labels, never fewer.
+    let (horizon, radius, spread) = (1.5, 0.3, 0.5);
+    let (mut grown, mut total) = (0, 0);
+    for seed in 0..40 {
+        let obstacles = random_obstacles(seed, 3);
+        let walls = random_walls(seed, (seed % 2) as usize);
+        let labels = risk_labels_levels(&obstacles, &walls, BINS, horizon, radius, 1, spread);
+        let plain = risk_labels(&obstacles, &walls, BINS, horizon, radius);
+        for i in 0..BINS[0] {
+            for j in 0..BINS[1] {
+                let k = i * BINS[1] + j;
+                let cmd = grid_command(i, j);
+                let (hit, wall_hit, borderline) =
+                    fine_rollout(&obstacles, &walls, cmd, horizon, radius, spread);
+                if !borderline {
+                    let want = if hit || wall_hit { 1.0 } else { 0.0 };
+                    assert_eq!(labels[k], want, "seed {seed}, command {cmd:?}");
+                }
+                assert!(labels[k] >= plain[k], "seed {seed}, command {cmd:?}");
+                grown += (labels[k] > plain[k]) as usize;
+                total += 1;
+            }
+        }
+    }
+    assert!(grown > total / 50, "{grown} of {total} labels changed");
+
+    // Closed form: a disc (r = 0.25) passing 0.8 m beside a robot standing still, at
+    // 1 m/s, nearest at t = 0.75 s. Constant velocity: its gap 0.8 − 0.25 − 0.3 = 0.25 m is
+    // never closed. Grown by κ·1·t it is closed when √(0.64 + (t − 0.75)²) < 0.55 + κt for
+    // some t ≤ 1.5 s, i.e. κ > min over t of (√(0.64 + (t − 0.75)²) − 0.55)/t = 0.288 (at
+    // t = 0.99 s).
+    let beside = [Obstacle {
+        p0: [-0.75, 0.8],
+        v: [1.0, 0.0],
+        shape: Shape::Circle(0.25),
+    }];
+    let stand = |spread: f64| risk_labels_levels(&beside, &[], BINS, 1.5, 0.3, 1, spread)[4];
+    assert_eq!(stand(0.0), 0.0, "constant velocity: it passes by");
+    assert_eq!(stand(0.27), 0.0, "κ = 0.27 < 0.288");
+    assert_eq!(stand(0.31), 1.0, "κ = 0.31 > 0.288");
+    // A still obstacle does not grow.
+    let still = [Obstacle {
+        p0: [0.0, 0.6],
+        v: [0.0, 0.0],
+        shape: Shape::Circle(0.25),
+    }];
+    assert_eq!(
+        risk_labels_levels(&still, &[], BINS, 1.5, 0.3, 1, 1.0)[4],
+        0.0,
+        "a still disc 0.05 m clear stays clear"
+    );
 }
 
 #[test]
@@ -663,7 +737,7 @@ fn look_ahead_levels_label_the_time_of_the_first_collision() {
     }];
     let straight = (BINS[1] - 1) / 2;
     assert!(bin_centre(BIN_OMEGA, BINS[1], straight).abs() < 1e-6);
-    let levels = risk_labels_levels(&obstacles, &[], BINS, 1.5, 0.3, 3);
+    let levels = risk_labels_levels(&obstacles, &[], BINS, 1.5, 0.3, 3, 0.0);
     let k = BINS[0] * BINS[1];
     assert_eq!(levels.len(), 3 * k);
     // The last level is the one-level label.
@@ -783,7 +857,15 @@ fn the_risk_oracle_labels_the_world_in_the_robots_frame() {
             Segment::new(body(a.0, a.1), body(b.0, b.1))
         })
         .collect();
-    let labels = risk_labels_levels(&obstacles, &walls, cfg.bins, cfg.horizon, cfg.radius, 3);
+    let labels = risk_labels_levels(
+        &obstacles,
+        &walls,
+        cfg.bins,
+        cfg.horizon,
+        cfg.radius,
+        3,
+        cfg.spread,
+    );
     assert!(labels.contains(&1.0) && labels.contains(&0.0));
     let logits: Vec<f32> = labels
         .iter()

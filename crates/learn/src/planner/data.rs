@@ -116,6 +116,14 @@ pub struct DatasetConfig {
     /// Radius of the robot's disc in the risk labels (m; the footprint's circumscribed
     /// 0.267 m plus a margin).
     pub risk_radius: f64,
+    /// Heading uncertainty of the moving obstacles in the risk labels (not the paper's; 0,
+    /// the default = each obstacle keeps its velocity, p0 + v·τ). With κ > 0 an obstacle of
+    /// speed s may be anywhere within κ·s·τ of that point after τ seconds (κ is the sine of
+    /// a heading error: 0.5 ≈ ±30°), so its disc grows along the horizon: a Roomba that
+    /// turns or bounces, or passes close beside a robot that stands still, counts as a
+    /// threat that the constant-velocity labels call safe. Still obstacles and walls are
+    /// unchanged.
+    pub risk_spread: f64,
     /// Fraction of the hallucinated obstacle sets whose obstacles are replaced by random
     /// ones (not the paper's; 0 = none, the paper's; 1, the default = no learned
     /// hallucination in the planner's data at all: for the risk head, random scenes were
@@ -159,6 +167,7 @@ impl Default for DatasetConfig {
             risk_horizon: 1.5,
             risk_levels: 1,
             risk_radius: 0.3,
+            risk_spread: 0.0,
             random_scenes: 1.0,
             seed: 0,
         }
@@ -225,6 +234,12 @@ impl DatasetConfig {
                 self.risk_horizon, self.risk_radius
             ));
         }
+        if !(0.0..=1.0).contains(&self.risk_spread) {
+            return Err(format!(
+                "dataset.risk_spread must be in [0, 1], the sine of a heading error (got {})",
+                self.risk_spread
+            ));
+        }
         if !(0.0..=1.0).contains(&self.random_scenes) {
             return Err(format!(
                 "dataset.random_scenes must be a fraction in [0, 1] (got {})",
@@ -252,7 +267,7 @@ impl DatasetConfig {
     }
 
     /// The risk labels of a scene (body frame at the data point's last scan) at this
-    /// configuration's grid, horizon, robot disc and levels ([`risk_labels_levels`]); empty
+    /// configuration's grid, horizon, robot disc, levels and spread ([`risk_labels_levels`]); empty
     /// without a risk head.
     pub fn risk_labels(&self, obstacles: &[Obstacle], walls: &[Segment]) -> Vec<f32> {
         if !self.risk() {
@@ -265,6 +280,7 @@ impl DatasetConfig {
             self.risk_horizon,
             self.risk_radius,
             self.risk_levels,
+            self.risk_spread,
         )
     }
 
@@ -945,12 +961,14 @@ pub fn risk_labels(
     horizon: f64,
     radius: f64,
 ) -> Vec<f32> {
-    risk_labels_levels(obstacles, walls, bins, horizon, radius, 1)
+    risk_labels_levels(obstacles, walls, bins, horizon, radius, 1, 0.0)
 }
 
 /// [`risk_labels`] at `levels` look-ahead levels, level-major: level h (1 … `levels`) holds
 /// the labels of a collision within `horizon`·h/`levels` (rounded to [`RISK_DT`]), so the
-/// last level is [`risk_labels`]'s.
+/// last level is [`risk_labels`]'s. With `spread` κ > 0 each obstacle's radius grows to
+/// r + κ·‖v‖·τ at time τ (its heading uncertain, [`DatasetConfig::risk_spread`]); 0 gives
+/// [`risk_labels`]'s constant-velocity discs.
 pub fn risk_labels_levels(
     obstacles: &[Obstacle],
     walls: &[Segment],
@@ -958,6 +976,7 @@ pub fn risk_labels_levels(
     horizon: f64,
     radius: f64,
     levels: usize,
+    spread: f64,
 ) -> Vec<f32> {
     use crate::planner::net::{BIN_OMEGA, BIN_V, bin_centre};
     let [nv, nw] = bins;
@@ -965,6 +984,17 @@ pub fn risk_labels_levels(
     let steps = (horizon / RISK_DT).round().max(1.0) as usize;
     let k = nv * nw;
     let mut out = vec![0f32; k * levels];
+    // Each obstacle's radius and its growth rate (κ·speed), once.
+    let discs: Vec<(f64, f64)> = obstacles
+        .iter()
+        .map(|o| {
+            let r = match o.shape {
+                Shape::Circle(r) => r,
+                Shape::Ellipse([a, b]) => a.max(b),
+            };
+            (r, spread * o.v[0].hypot(o.v[1]))
+        })
+        .collect();
     for i in 0..nv {
         let v = bin_centre(BIN_V, nv, i) as f64;
         for j in 0..nw {
@@ -973,11 +1003,8 @@ pub fn risk_labels_levels(
             let first = (1..=steps).find(|&s| {
                 let t = s as f64 * RISK_DT;
                 let p = arc_position(v, w, t);
-                obstacles.iter().any(|o| {
-                    let r = match o.shape {
-                        Shape::Circle(r) => r,
-                        Shape::Ellipse([a, b]) => a.max(b),
-                    };
+                obstacles.iter().zip(&discs).any(|(o, &(r0, grow))| {
+                    let r = r0 + grow * t;
                     let c = Vec2::new(o.p0[0] + o.v[0] * t, o.p0[1] + o.v[1] * t);
                     // Squared distances: the square roots were most of the labelling's cost.
                     (p - c).norm_sq() < (r + radius) * (r + radius)

@@ -38,6 +38,9 @@ pub struct RiskOracleConfig {
     pub levels: usize,
     /// Radius of the robot's disc in the labels (m).
     pub radius: f64,
+    /// Heading uncertainty of the moving obstacles in the labels
+    /// ([`crate::planner::data::DatasetConfig::risk_spread`]; 0 = constant velocity).
+    pub spread: f64,
     /// Risk weight of the choice.
     pub risk_weight: f64,
     /// Local goal distance along the global path (m).
@@ -53,6 +56,7 @@ impl Default for RiskOracleConfig {
             horizon: d.risk_horizon,
             levels: d.risk_levels,
             radius: d.risk_radius,
+            spread: d.risk_spread,
             risk_weight: p.risk_weight,
             goal_distance: p.goal_distance,
         }
@@ -79,6 +83,7 @@ impl RiskOracleConfig {
         };
         r("horizon", self.horizon, 1e-3, 10.0)?;
         r("radius", self.radius, 1e-3, 5.0)?;
+        r("spread", self.spread, 0.0, 1.0)?;
         r("risk_weight", self.risk_weight, 0.0, 1e6)?;
         r("goal_distance", self.goal_distance, 1e-3, 1e3)
     }
@@ -144,6 +149,7 @@ fn labels_of(
         cfg.horizon,
         cfg.radius,
         cfg.levels,
+        cfg.spread,
     )
 }
 
