@@ -75,6 +75,30 @@ class BatchSim:
     def state(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
     def row(self, i: int) -> str: ...
     def goal_distances(self) -> list[float]: ...
+    def reset_all(
+        self,
+        seed: int,
+        run_seed: int,
+        scans: npt.NDArray[np.float32],
+        goals: npt.NDArray[np.float32],
+        velocities: npt.NDArray[np.float32],
+    ) -> None:
+        """Starts every simulation on its first episode of the loop ``seed`` (world and trial
+        drawn from a hash of (seed, index, episode number); ``run_seed`` is ``eval --seed``) and
+        writes the first observations into the (N, beams) and (N, 2) float32 arrays."""
+    def step_all(
+        self,
+        actions: npt.NDArray[np.float64],
+        scans: npt.NDArray[np.float32],
+        goals: npt.NDArray[np.float32],
+        velocities: npt.NDArray[np.float32],
+        rewards: npt.NDArray[np.float64],
+        terminated: npt.NDArray[np.bool_],
+        truncated: npt.NDArray[np.bool_],
+    ) -> list[tuple[int, str]]:
+        """One vector-environment step in parallel: actions applied, rewards and end flags
+        written, ended episodes restarted, observations written; returns the ended episodes as
+        (index, row JSON)."""
 
 def decode_json(text: str) -> str:
     """``dyna-lflh hallucinate decode`` on a problem file's text; the solutions as JSON."""

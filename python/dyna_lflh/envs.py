@@ -188,16 +188,23 @@ def render_top_down(sim, range_max: float, size: int = 480) -> np.ndarray:
 
 
 class DynaLflhVectorEnv(gym.vector.VectorEnv):
-    """N environments of one suite stepped in Rust in parallel (``_core.BatchSim``), their
-    scans written straight into one (N, beams) array. An environment whose episode ends is
-    reset at once (the observation returned is the new episode's first; the ended episode's
-    ``row`` and outcome are in ``info["final_info"]``).
+    """N environments of one suite stepped in Rust in parallel (``_core.BatchSim``). One
+    native call per step applies the actions, computes the rewards and end flags, starts a
+    new episode wherever one ended, and writes every observation straight into preallocated
+    arrays (scans (N, beams), goals and velocities (N, 2)); Python only wraps them. An
+    environment whose episode ends is reset at once (the observation returned is the new
+    episode's first; the ended episode's ``row`` and outcome are in ``info["final_info"]``).
+    Environment i's k-th episode (world, trial) is drawn from a hash of (the ``reset`` seed,
+    i, k), so a seed gives the same episodes whatever the thread count. With ``copy=False``
+    the returned arrays are the environment's own buffers, overwritten by the next step
+    (gymnasium's ``copy`` option of its vector environments; the default copies them).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": "same-step"}
 
     def __init__(self, num_envs: int, suite: str = "dynabarn", set: str = "a", fields: int = 60,
-                 run_seed: int = 0, config: Optional[str] = None):
+                 run_seed: int = 0, config: Optional[str] = None, copy: bool = True):
+        self.copy = bool(copy)
         self.batch = _core.BatchSim(num_envs, suite, set=set, fields=fields, config=config)
         probe = _core.Sim(suite, set=set, fields=fields, config=config)
         beams, range_max, _, _ = probe.spec()
@@ -209,45 +216,35 @@ class DynaLflhVectorEnv(gym.vector.VectorEnv):
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
         self._scans = np.zeros((num_envs, beams), np.float32)
-        self._dist = np.zeros(num_envs)
-        self._rng = np.random.default_rng()
-
-    def _start(self, i: int) -> None:
-        world = int(self._rng.integers(self.world_count))
-        trial = int(self._rng.integers(2**31))
-        self.batch.reset_one(i, world, trial, self.run_seed)
+        self._goals = np.zeros((num_envs, 2), np.float32)
+        self._vels = np.zeros((num_envs, 2), np.float32)
+        self._rewards = np.zeros(num_envs)
+        self._terminated = np.zeros(num_envs, bool)
+        self._truncated = np.zeros(num_envs, bool)
 
     def _obs(self) -> dict:
-        self.batch.scans_into(self._scans)
-        goal, vel = self.batch.state()
-        return {
-            "scan": np.minimum(self._scans, np.float32(self.range_max)),
-            "goal": goal.astype(np.float32),
-            "velocity": vel.astype(np.float32),
-        }
+        obs = {"scan": self._scans, "goal": self._goals, "velocity": self._vels}
+        return {k: v.copy() for k, v in obs.items()} if self.copy else obs
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
-        self._rng = np.random.default_rng(seed)
-        for i in range(self.num_envs):
-            self._start(i)
-        self._dist = np.asarray(self.batch.goal_distances())
+        if seed is None:
+            seed = int(np.random.SeedSequence().entropy) % 2**64
+        self.batch.reset_all(int(seed) % 2**64, self.run_seed, self._scans, self._goals, self._vels)
         return self._obs(), {}
 
     def step(self, actions):
         a = np.ascontiguousarray(actions, dtype=np.float64)
-        done = np.asarray(self.batch.step(a))
-        d = np.asarray(self.batch.goal_distances())
-        reward = self._dist - d
-        terminated = np.zeros(self.num_envs, bool)
-        truncated = np.zeros(self.num_envs, bool)
-        final = [None] * self.num_envs
-        for i in np.flatnonzero(done):
-            row = json.loads(self.batch.row(int(i)))
-            final[i] = {"outcome": row["outcome"], "row": row}
-            terminated[i] = row["outcome"] in ("success", "collision")
-            truncated[i] = row["outcome"] == "timeout"
-            reward[i] += {"success": SUCCESS_REWARD, "collision": COLLISION_REWARD}.get(row["outcome"], 0.0)
-            self._start(int(i))
-        self._dist = np.asarray(self.batch.goal_distances())
-        info = {"final_info": final} if done.any() else {}
-        return self._obs(), reward, terminated, truncated, info
+        ended = self.batch.step_all(
+            a, self._scans, self._goals, self._vels, self._rewards, self._terminated, self._truncated
+        )
+        info = {}
+        if ended:
+            final = [None] * self.num_envs
+            for i, text in ended:
+                row = json.loads(text)
+                final[i] = {"outcome": row["outcome"], "row": row}
+            info = {"final_info": final}
+        flags = (self._rewards, self._terminated, self._truncated)
+        if self.copy:
+            flags = tuple(f.copy() for f in flags)
+        return (self._obs(), *flags, info)

@@ -18,6 +18,7 @@ use lflh_core::{Scan, Twist, Vec2};
 use lflh_planners::path::local_goal;
 use lflh_planners::{LocalPlanner, PlannerFactory};
 use lflh_sim::SimConfig;
+use lflh_sim::episode::Outcome;
 use lflh_sim::suite::{EpisodeRow, EpisodeSpec, Suite, SuiteEpisode, Summary};
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
@@ -452,6 +453,88 @@ impl LearnedPolicy {
 #[pyclass(module = "dyna_lflh._core", unsendable)]
 pub struct BatchSim {
     sims: Vec<Sim>,
+    /// The vector environment's own loop ([`BatchSim::reset_all`], [`BatchSim::step_all`]):
+    /// its seed, each simulation's episode count and last distance to its goal.
+    auto: Option<AutoReset>,
+}
+
+/// Bookkeeping of [`BatchSim::step_all`]: every simulation draws its k-th episode (world,
+/// trial) from a hash of (seed, index, k), so the draws are the same whatever the thread
+/// count and whichever simulations end first.
+struct AutoReset {
+    seed: u64,
+    run_seed: u64,
+    episodes: Vec<u64>,
+    dist: Vec<f64>,
+}
+
+/// Reward of a vector-environment step ended with `outcome` (none while running): the
+/// bonus added to the progress (the README's reward; `envs.py` uses the same numbers).
+fn terminal_reward(outcome: Option<Outcome>) -> f64 {
+    match outcome {
+        Some(Outcome::Success) => SUCCESS_REWARD,
+        Some(Outcome::Collision) => COLLISION_REWARD,
+        _ => 0.0,
+    }
+}
+
+/// Reward on reaching the goal.
+const SUCCESS_REWARD: f64 = 10.0;
+/// Reward on a collision.
+const COLLISION_REWARD: f64 = -10.0;
+
+impl Sim {
+    /// Starts the `k`-th episode of simulation `i` of a [`BatchSim`] loop seeded `seed`
+    /// (world and trial drawn by [`AutoReset`]'s rule) under the run seed `run_seed` (`eval
+    /// --seed`).
+    fn start_drawn(
+        &mut self,
+        (seed, run_seed): (u64, u64),
+        i: usize,
+        k: u64,
+    ) -> Result<(), String> {
+        let d = lflh_core::rng::derive_seed(seed, &[i as u64, k]);
+        let world = (d % self.suite.world_count() as u64) as usize;
+        let trial = ((d >> 32) % (1 << 31)) as usize;
+        self.start(world, trial, run_seed)
+            .map_err(|e| e.to_string())
+    }
+
+    /// Distance to the goal now (an episode exists).
+    fn dist_now(&self) -> f64 {
+        let ep = &self.ep.as_ref().expect("an episode").episode;
+        ep.robot().pose.position().dist(ep.world().task.goal)
+    }
+
+    /// Writes the observation of the episode now: the scan clipped at the range (as the
+    /// observation space bounds it), the local goal and the velocity.
+    fn observe_rows(&self, scan: &mut [f32], goal: &mut [f32], vel: &mut [f32]) {
+        let ep = &self.ep.as_ref().expect("an episode").episode;
+        let max = self.sim.lidar.range_max as f32;
+        for (d, &r) in scan.iter_mut().zip(&ep.observation().scan.ranges) {
+            *d = r.min(max);
+        }
+        let g = self.local_goal_vec().expect("an episode");
+        goal.copy_from_slice(&[g.x as f32, g.y as f32]);
+        let t = ep.robot().twist;
+        vel.copy_from_slice(&[t.v as f32, t.omega as f32]);
+    }
+}
+
+/// A C-contiguous writable view of `a` with `shape`, or an error naming `name`.
+fn rows_mut<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    a: &'a mut numpy::PyReadwriteArray<'_, T, D>,
+    name: &str,
+    shape: &[usize],
+) -> PyResult<&'a mut [T]> {
+    if a.shape() != shape {
+        return Err(value_err(format!(
+            "{name} must have shape {shape:?}, got {:?}",
+            a.shape()
+        )));
+    }
+    a.as_slice_mut()
+        .map_err(|e| value_err(format!("{name} must be C-contiguous: {e}")))
 }
 
 #[pymethods]
@@ -481,7 +564,7 @@ impl BatchSim {
             });
         }
         sims.insert(0, first);
-        Ok(BatchSim { sims })
+        Ok(BatchSim { sims, auto: None })
     }
 
     /// Number of simulations.
@@ -584,6 +667,154 @@ impl BatchSim {
         let g = PyArray1::from_vec(py, g).reshape([n, 2])?;
         let v = PyArray1::from_vec(py, v).reshape([n, 2])?;
         Ok((g, v))
+    }
+
+    /// Starts every simulation on its first episode of the loop `seed` (world and trial
+    /// drawn per simulation from (seed, index, episode number); `run_seed` is `eval --seed`) and
+    /// writes the first observations: `scans` (N, beams) float32 clipped at the range,
+    /// `goals` and `velocities` (N, 2) float32. The start of [`BatchSim::step_all`]'s loop.
+    fn reset_all(
+        &mut self,
+        py: Python<'_>,
+        seed: u64,
+        run_seed: u64,
+        scans: &Bound<'_, PyArray2<f32>>,
+        goals: &Bound<'_, PyArray2<f32>>,
+        velocities: &Bound<'_, PyArray2<f32>>,
+    ) -> PyResult<()> {
+        let (n, beams) = (self.sims.len(), self.sims[0].sim.lidar.beams);
+        let mut sc = scans.try_readwrite().map_err(value_err)?;
+        let mut go = goals.try_readwrite().map_err(value_err)?;
+        let mut ve = velocities.try_readwrite().map_err(value_err)?;
+        let sc = rows_mut(&mut sc, "scans", &[n, beams])?;
+        let go = rows_mut(&mut go, "goals", &[n, 2])?;
+        let ve = rows_mut(&mut ve, "velocities", &[n, 2])?;
+        let sims = &mut self.sims;
+        let dist: Vec<Result<f64, String>> = py.detach(|| {
+            sims.par_iter_mut()
+                .zip(sc.par_chunks_exact_mut(beams))
+                .zip(go.par_chunks_exact_mut(2).zip(ve.par_chunks_exact_mut(2)))
+                .enumerate()
+                .map(|(i, ((s, scan), (goal, vel)))| {
+                    s.start_drawn((seed, run_seed), i, 0)?;
+                    s.observe_rows(scan, goal, vel);
+                    Ok(s.dist_now())
+                })
+                .collect()
+        });
+        let dist = dist
+            .into_iter()
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(value_err)?;
+        self.auto = Some(AutoReset {
+            seed,
+            run_seed,
+            episodes: vec![0; n],
+            dist,
+        });
+        Ok(())
+    }
+
+    /// One step of the vector environment, all in Rust and in parallel: applies `actions`
+    /// ((N, 2) float64, v and ω), writes each reward (progress towards the goal in m, ±10 on
+    /// success or collision) into `rewards` (N,) float64 and the end flags into `terminated`
+    /// (success or collision) and `truncated` (time limit) (N,) bool, starts a new episode
+    /// wherever one ended (drawn as [`BatchSim::reset_all`] draws), and writes the
+    /// observations (of the new episode where one ended) as `reset_all` does. Returns the
+    /// ended episodes as (index, `episodes.csv` row as JSON).
+    #[allow(clippy::too_many_arguments)]
+    fn step_all(
+        &mut self,
+        py: Python<'_>,
+        actions: numpy::PyReadonlyArray2<'_, f64>,
+        scans: &Bound<'_, PyArray2<f32>>,
+        goals: &Bound<'_, PyArray2<f32>>,
+        velocities: &Bound<'_, PyArray2<f32>>,
+        rewards: &Bound<'_, PyArray1<f64>>,
+        terminated: &Bound<'_, PyArray1<bool>>,
+        truncated: &Bound<'_, PyArray1<bool>>,
+    ) -> PyResult<Vec<(usize, String)>> {
+        let (n, beams) = (self.sims.len(), self.sims[0].sim.lidar.beams);
+        let Some(auto) = self.auto.as_mut() else {
+            return Err(PyRuntimeError::new_err(
+                "call reset_all() before step_all()",
+            ));
+        };
+        if actions.shape() != [n, 2] {
+            return Err(value_err(format!(
+                "actions must have shape ({n}, 2), got {:?}",
+                actions.shape()
+            )));
+        }
+        let a: Vec<f64> = actions.as_array().iter().copied().collect();
+        if let Some(i) = a.iter().position(|x| !x.is_finite()) {
+            return Err(value_err(format!(
+                "the actions must be finite (row {} holds {})",
+                i / 2,
+                a[i]
+            )));
+        }
+        let mut sc = scans.try_readwrite().map_err(value_err)?;
+        let mut go = goals.try_readwrite().map_err(value_err)?;
+        let mut ve = velocities.try_readwrite().map_err(value_err)?;
+        let mut re = rewards.try_readwrite().map_err(value_err)?;
+        let mut te = terminated.try_readwrite().map_err(value_err)?;
+        let mut tr = truncated.try_readwrite().map_err(value_err)?;
+        let sc = rows_mut(&mut sc, "scans", &[n, beams])?;
+        let go = rows_mut(&mut go, "goals", &[n, 2])?;
+        let ve = rows_mut(&mut ve, "velocities", &[n, 2])?;
+        let re = rows_mut(&mut re, "rewards", &[n])?;
+        let te = rows_mut(&mut te, "terminated", &[n])?;
+        let tr = rows_mut(&mut tr, "truncated", &[n])?;
+        let seed = (auto.seed, auto.run_seed);
+        let sims = &mut self.sims;
+        let ended: Vec<Result<Option<(usize, String)>, String>> = py.detach(|| {
+            sims.par_iter_mut()
+                .zip(a.par_chunks_exact(2))
+                .zip(auto.episodes.par_iter_mut().zip(auto.dist.par_iter_mut()))
+                .zip(sc.par_chunks_exact_mut(beams))
+                .zip(go.par_chunks_exact_mut(2).zip(ve.par_chunks_exact_mut(2)))
+                .zip(
+                    re.par_iter_mut()
+                        .zip(te.par_iter_mut().zip(tr.par_iter_mut())),
+                )
+                .enumerate()
+                .map(
+                    |(i, (((((s, c), (k, dist)), scan), (goal, vel)), (rew, (term, trunc))))| {
+                        let ep = &mut s.ep.as_mut().expect("reset_all").episode;
+                        ep.command(Twist::new(c[0], c[1]));
+                        // No planner reads these scans: they are not kept.
+                        s.advance(false);
+                        let d = s.dist_now();
+                        let ep = &s.ep.as_ref().expect("reset_all");
+                        let done = ep.episode.is_done();
+                        let outcome = done.then(|| ep.episode.result().outcome);
+                        *rew = *dist - d + terminal_reward(outcome);
+                        *term = matches!(outcome, Some(Outcome::Success | Outcome::Collision));
+                        *trunc = matches!(outcome, Some(Outcome::Timeout));
+                        let row = if done {
+                            let row =
+                                serde_json::to_string(&ep.row()).map_err(|e| e.to_string())?;
+                            *k += 1;
+                            s.start_drawn(seed, i, *k)?;
+                            Some((i, row))
+                        } else {
+                            None
+                        };
+                        *dist = s.dist_now();
+                        s.observe_rows(scan, goal, vel);
+                        Ok(row)
+                    },
+                )
+                .collect()
+        });
+        let mut out = Vec::new();
+        for r in ended {
+            if let Some(row) = r.map_err(value_err)? {
+                out.push(row);
+            }
+        }
+        Ok(out)
     }
 
     /// Simulation `i`'s row as JSON.

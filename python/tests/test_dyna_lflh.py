@@ -263,6 +263,47 @@ def test_vector_env_steps_in_parallel():
     assert np.array_equal(a["scan"], b["scan"])
 
 
+def test_vector_env_episodes_are_the_single_envs():
+    # The native loop (rewards, end flags, resets, observations in Rust) against the Python
+    # environment driving the same (world, trial, run seed): every reward and observation of
+    # environment 0's first episode, and its outcome, equal.
+    n, run_seed = 3, 7
+    venv = dl.DynaLflhVectorEnv(n, suite="dynabarn", run_seed=run_seed)
+    obs, _ = venv.reset(seed=11)
+    first = {k: v[0].copy() for k, v in obs.items()}
+    rng = np.random.default_rng(0)
+    actions, rewards, final = [], [], None
+    for _ in range(2000):
+        a = np.column_stack([rng.uniform(0.2, 1.0, n), rng.uniform(-1.0, 1.0, n)])
+        obs, r, term, trunc, info = venv.step(a)
+        actions.append(a[0].copy())
+        rewards.append(r[0])
+        if term[0] or trunc[0]:
+            final = info["final_info"][0]
+            break
+        assert info == {} or info["final_info"][0] is None
+    assert final is not None, "environment 0's episode did not end"
+    row = final["row"]
+    env = dl.DynaLflhEnv(suite="dynabarn", world=row["world_index"], trial=row["trial"], run_seed=run_seed)
+    o, _ = env.reset()
+    assert all(np.array_equal(o[k], first[k]) for k in o)
+    got = []
+    for a in actions:
+        o, r, te, tr, inf = env.step(a)
+        got.append(r)
+    assert te or tr
+    assert inf["outcome"] == final["outcome"] and inf["row"] == row
+    assert np.allclose(got, rewards, rtol=0, atol=1e-9)
+    # Episodes differ between environments and seeds, and a seed repeats them.
+    a1, _ = dl.DynaLflhVectorEnv(n, suite="dynabarn").reset(seed=11)
+    a2, _ = dl.DynaLflhVectorEnv(n, suite="dynabarn").reset(seed=11)
+    a3, _ = dl.DynaLflhVectorEnv(n, suite="dynabarn").reset(seed=12)
+    assert np.array_equal(a1["scan"], a2["scan"]) and not np.array_equal(a1["scan"], a3["scan"])
+    with pytest.raises(RuntimeError, match="reset_all"):
+        dl.DynaLflhVectorEnv(2).batch.step_all(np.zeros((2, 2)), *(np.zeros(s, t) for s, t in [
+            ((2, 720), np.float32), ((2, 2), np.float32), ((2, 2), np.float32), (2, float), (2, bool), (2, bool)]))
+
+
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="unknown suite"):
         dl.DynaLflhEnv(suite="moon")
