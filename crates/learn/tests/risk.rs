@@ -598,7 +598,20 @@ fn deployed_risk_head(
     fallback: lflh_learn::planner::deploy::Fallback,
     scans: impl IntoIterator<Item = lflh_core::Scan>,
 ) -> lflh_learn::planner::deploy::LearnedPlanner {
-    use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner};
+    let deploy = lflh_learn::planner::deploy::DeployConfig {
+        fallback,
+        ..Default::default()
+    };
+    deployed_risk_head_with(seed, deploy, scans)
+}
+
+/// [`deployed_risk_head`] with a deployment configuration of its own.
+fn deployed_risk_head_with(
+    seed: u64,
+    deploy: lflh_learn::planner::deploy::DeployConfig,
+    scans: impl IntoIterator<Item = lflh_core::Scan>,
+) -> lflh_learn::planner::deploy::LearnedPlanner {
+    use lflh_learn::planner::deploy::LearnedPlanner;
     use lflh_planners::LocalPlanner;
     let mut cfg = PlannerTrainConfig {
         seed,
@@ -606,10 +619,6 @@ fn deployed_risk_head(
     };
     cfg.dataset.risk_bins = BINS;
     let t = PlannerTrainer::new(cfg, 720, Device::default().autodiff()).unwrap();
-    let deploy = DeployConfig {
-        fallback,
-        ..Default::default()
-    };
     let mut p = LearnedPlanner::new("t", std::sync::Arc::new(t.net.fast()), t.net_spec(), deploy);
     for s in scans {
         p.on_scan(&s);
@@ -893,4 +902,61 @@ fn the_risk_oracle_labels_the_world_in_the_robots_frame() {
             .unwrap()
             .contains("levels")
     );
+}
+
+#[test]
+fn mirror_average_is_the_mean_of_a_scene_and_its_mirror_image() {
+    use lflh_learn::planner::deploy::DeployConfig;
+    let spec_l = LidarSpec::default();
+    let mut rng = rng_for(3, &[]);
+    // Six scans of an asymmetric scene, 0.1 s apart, and the same scene in a mirror.
+    let scenes: Vec<Vec<f32>> = (0..6)
+        .map(|_| (0..720).map(|_| rng.random_range(0.3..6.0f32)).collect())
+        .collect();
+    let (spec_l, scenes) = (&spec_l, &scenes);
+    let scans = |mirror: bool| {
+        scenes.iter().enumerate().map(move |(k, r)| {
+            let mut s = lflh_core::Scan::empty(spec_l);
+            s.stamp = k as f64 * 0.1;
+            s.ranges = if mirror {
+                r.iter().rev().copied().collect()
+            } else {
+                r.clone()
+            };
+            s
+        })
+    };
+    let (goal, goal_m) = (Vec2::new(0.8, 0.6), Vec2::new(0.8, -0.6));
+    let outputs = |mirror_average: bool, mirror: bool| {
+        let deploy = DeployConfig {
+            mirror_average,
+            ..Default::default()
+        };
+        deployed_risk_head_with(0, deploy, scans(mirror))
+            .network_outputs(if mirror { goal_m } else { goal }, Twist::ZERO)
+            .unwrap()
+    };
+    let (plain, plain_m) = (outputs(false, false), outputs(false, true));
+    let (avg, avg_m) = (outputs(true, false), outputs(true, true));
+    let sig = |x: f32| 1.0 / (1.0 + (-x as f64).exp());
+    let nw = BINS[1];
+    let mirror_of = |k: usize| (k / nw) * nw + (nw - 1 - k % nw);
+    let mut asymmetry = 0f64;
+    for k in 0..BINS[0] * nw {
+        // The mean of the two probabilities, written out here.
+        let want = (sig(plain[k]) + sig(plain_m[mirror_of(k)])) / 2.0;
+        assert!(
+            (sig(avg[k]) - want).abs() < 1e-6,
+            "command {k}: {} vs {want}",
+            sig(avg[k])
+        );
+        // The averaged head sees the mirror image as the mirror image.
+        assert!(
+            (sig(avg[k]) - sig(avg_m[mirror_of(k)])).abs() < 1e-6,
+            "command {k}"
+        );
+        asymmetry = asymmetry.max((sig(plain[k]) - sig(plain_m[mirror_of(k)])).abs());
+    }
+    // The plain network is not symmetric, so the checks above can tell.
+    assert!(asymmetry > 1e-4, "{asymmetry}");
 }

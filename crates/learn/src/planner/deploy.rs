@@ -62,6 +62,12 @@ pub struct DeployConfig {
     /// probability): the command chosen minimises `risk_weight`·p − progress, the progress
     /// being how far the command's arc over the risk horizon goes towards the local goal.
     pub risk_weight: f64,
+    /// A risk head's predictions averaged with those for the scene seen in a mirror (not the
+    /// paper's; off by default): the scans' beam order reversed, the goal's y and the yaw
+    /// rates negated, as training mirrors half its data points; each command's probability is
+    /// the mean of its own and its mirror command's. The task is symmetric, so the two are
+    /// two estimates of the same risk. Doubles the network's cost per step.
+    pub mirror_average: bool,
 }
 
 impl Default for DeployConfig {
@@ -79,6 +85,7 @@ impl Default for DeployConfig {
             v_max: 1.0,
             omega_max: 1.57,
             risk_weight: 12.0,
+            mirror_average: false,
         }
     }
 }
@@ -341,21 +348,35 @@ impl LearnedPlanner {
         // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
         let pad = l.saturating_sub(self.history.len());
         let g = self.context(goal, velocity);
-        Some(
-            if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
-                let mut proj: Vec<&[f32]> = vec![first; pad];
-                proj.extend(
-                    self.history
-                        .iter()
-                        .map(|h| h.2.as_deref().expect("every entry is projected")),
-                );
-                self.net.outputs_projected(&proj, &g)
-            } else {
-                let mut scans: Vec<&[f32]> = vec![oldest; pad];
-                scans.extend(self.history.iter().map(|h| h.1.as_slice()));
-                self.net.outputs(&scans, &g)
-            },
-        )
+        let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
+            let mut proj: Vec<&[f32]> = vec![first; pad];
+            proj.extend(
+                self.history
+                    .iter()
+                    .map(|h| h.2.as_deref().expect("every entry is projected")),
+            );
+            self.net.outputs_projected(&proj, &g)
+        } else {
+            let mut scans: Vec<&[f32]> = vec![oldest; pad];
+            scans.extend(self.history.iter().map(|h| h.1.as_slice()));
+            self.net.outputs(&scans, &g)
+        };
+        match &self.spec.risk {
+            Some(risk) if self.cfg.mirror_average => {
+                let mirrored: Vec<Vec<f32>> = std::iter::repeat_n(oldest, pad)
+                    .chain(self.history.iter().map(|h| &h.1))
+                    .map(|s| s.iter().rev().copied().collect())
+                    .collect();
+                let scans: Vec<&[f32]> = mirrored.iter().map(Vec::as_slice).collect();
+                let mut gm = g.clone();
+                gm[1] = -gm[1];
+                if self.spec.velocity_input {
+                    gm[3] = -gm[3];
+                }
+                Some(mirror_average(risk, &y, &self.net.outputs(&scans, &gm)))
+            }
+            _ => Some(y),
+        }
     }
 
     /// The spec of the network it deploys.
@@ -640,6 +661,25 @@ impl LearnedPlanner {
         };
         (back, Choice::BackUp)
     }
+}
+
+/// The risk logits `y` averaged with `mirrored`, the logits the network gave for the scene
+/// seen in a mirror ([`DeployConfig::mirror_average`]): command (i, j) of each level takes the
+/// mean of its own probability and that of the mirror's (i, K_ω − 1 − j), returned as a
+/// logit.
+pub fn mirror_average(spec: &RiskSpec, y: &[f32], mirrored: &[f32]) -> Vec<f32> {
+    let [nv, nw] = spec.bins;
+    let sig = |x: f32| 1.0 / (1.0 + (-x as f64).exp());
+    let mut out = Vec::with_capacity(y.len());
+    for (k, &a) in y.iter().enumerate() {
+        let (level, rest) = (k / (nv * nw), k % (nv * nw));
+        let (i, j) = (rest / nw, rest % nw);
+        let b = mirrored[level * nv * nw + i * nw + (nw - 1 - j)];
+        // Clamped away from 0 and 1 so that the logit stays finite.
+        let p = ((sig(a) + sig(b)) / 2.0).clamp(1e-12, 1.0 - 1e-12);
+        out.push((p / (1.0 - p)).ln() as f32);
+    }
+    out
 }
 
 /// The unit vector, in the robot's frame, towards the point `goal_distance` along the global
