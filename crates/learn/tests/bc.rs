@@ -356,7 +356,9 @@ fn risk_labelled_demonstrations_are_the_states_true_labels() {
                     let q = integrate_unicycle(&pose, Twist::new(v, w), t).position();
                     let disc = |k: usize| {
                         let (c, u, r) = discs[k];
-                        (q - (c + u * t)).norm() < r + cfg.risk_radius
+                        // The disc grows with the labels' heading uncertainty.
+                        (q - (c + u * t)).norm()
+                            < r + cfg.risk_spread * u.norm() * t + cfg.risk_radius
                     };
                     let wall = world
                         .walls

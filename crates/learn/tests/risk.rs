@@ -249,7 +249,15 @@ fn the_risk_labels_reach_the_data_point_and_mirror_with_it() {
     let (mirror, _) = PlannerDataset::new(rec, sets, mirrored, spec).unwrap();
     let a = plain.render_one(0, 0, false);
     let b = mirror.render_one(0, 0, true);
-    let truth = risk_labels(&obstacles, &[], BINS, cfg.risk_horizon, cfg.risk_radius);
+    let truth = risk_labels_levels(
+        &obstacles,
+        &[],
+        BINS,
+        cfg.risk_horizon,
+        cfg.risk_radius,
+        1,
+        cfg.risk_spread,
+    );
     assert_eq!(a.risk, truth);
     assert!(truth.contains(&1.0) && truth.contains(&0.0), "{truth:?}");
     // The mirror image's labels are those of the obstacles mirrored across the x axis.
@@ -261,7 +269,15 @@ fn the_risk_labels_reach_the_data_point_and_mirror_with_it() {
             shape: o.shape,
         })
         .collect();
-    let mirror_truth = risk_labels(&reflected, &[], BINS, cfg.risk_horizon, cfg.risk_radius);
+    let mirror_truth = risk_labels_levels(
+        &reflected,
+        &[],
+        BINS,
+        cfg.risk_horizon,
+        cfg.risk_radius,
+        1,
+        cfg.risk_spread,
+    );
     assert_ne!(mirror_truth, truth, "the scene is not symmetric");
     assert_eq!(b.risk, mirror_truth);
     let batch = plain.render(&[0, 0], 0, false);
@@ -499,7 +515,15 @@ fn random_scenes_replace_the_hallucinated_obstacles_as_specified() {
         }
         // And it is what the data point is labelled (and rendered) with.
         let point = all.render_one(s, 0, false);
-        let truth = risk_labels(&got, &[], BINS, base.risk_horizon, base.risk_radius);
+        let truth = risk_labels_levels(
+            &got,
+            &[],
+            BINS,
+            base.risk_horizon,
+            base.risk_radius,
+            1,
+            base.risk_spread,
+        );
         assert_eq!(point.risk, truth, "set {s}");
     }
 }

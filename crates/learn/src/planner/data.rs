@@ -116,8 +116,8 @@ pub struct DatasetConfig {
     /// Radius of the robot's disc in the risk labels (m; the footprint's circumscribed
     /// 0.267 m plus a margin).
     pub risk_radius: f64,
-    /// Heading uncertainty of the moving obstacles in the risk labels (not the paper's; 0,
-    /// the default = each obstacle keeps its velocity, p0 + v·τ). With κ > 0 an obstacle of
+    /// Heading uncertainty of the moving obstacles in the risk labels (not the paper's; 0.25
+    /// by default; 0 = each obstacle keeps its velocity, p0 + v·τ). With κ > 0 an obstacle of
     /// speed s may be anywhere within κ·s·τ of that point after τ seconds (κ is the sine of
     /// a heading error: 0.5 ≈ ±30°), so its disc grows along the horizon: a Roomba that
     /// turns or bounces, or passes close beside a robot that stands still, counts as a
@@ -167,7 +167,8 @@ impl Default for DatasetConfig {
             risk_horizon: 1.5,
             risk_levels: 1,
             risk_radius: 0.3,
-            risk_spread: 0.0,
+            // Chosen on the validation suites (the eleventh round): ±14° of heading error.
+            risk_spread: 0.25,
             random_scenes: 1.0,
             seed: 0,
         }

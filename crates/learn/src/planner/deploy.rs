@@ -63,7 +63,7 @@ pub struct DeployConfig {
     /// being how far the command's arc over the risk horizon goes towards the local goal.
     pub risk_weight: f64,
     /// A risk head's predictions averaged with those for the scene seen in a mirror (not the
-    /// paper's; off by default): the scans' beam order reversed, the goal's y and the yaw
+    /// paper's; on by default since the eleventh round): the scans' beam order reversed, the goal's y and the yaw
     /// rates negated, as training mirrors half its data points; each command's probability is
     /// the mean of its own and its mirror command's. The task is symmetric, so the two are
     /// two estimates of the same risk. Doubles the network's cost per step.
@@ -85,7 +85,7 @@ impl Default for DeployConfig {
             v_max: 1.0,
             omega_max: 1.57,
             risk_weight: 12.0,
-            mirror_average: false,
+            mirror_average: true,
         }
     }
 }
