@@ -521,6 +521,78 @@ impl Sim {
     }
 }
 
+impl BatchSim {
+    /// The (N, 2) actions, flattened, or an error for a wrong shape or a non-finite value.
+    fn actions(&self, actions: &numpy::PyReadonlyArray2<'_, f64>) -> PyResult<Vec<f64>> {
+        let n = self.sims.len();
+        if actions.shape() != [n, 2] {
+            return Err(value_err(format!(
+                "actions must have shape ({n}, 2), got {:?}",
+                actions.shape()
+            )));
+        }
+        let a: Vec<f64> = actions.as_array().iter().copied().collect();
+        if let Some(i) = a.iter().position(|x| !x.is_finite()) {
+            return Err(value_err(format!(
+                "the actions must be finite (row {} holds {})",
+                i / 2,
+                a[i]
+            )));
+        }
+        Ok(a)
+    }
+
+    /// The (N, beams) and (N, 2) shapes of the observation buffers, or an error naming the
+    /// wrong one.
+    fn check_observation_shapes(
+        &self,
+        scans: &Bound<'_, PyArray2<f32>>,
+        goals: &Bound<'_, PyArray2<f32>>,
+        velocities: &Bound<'_, PyArray2<f32>>,
+    ) -> PyResult<()> {
+        let (n, beams) = (self.sims.len(), self.sims[0].sim.lidar.beams);
+        for (a, name, shape) in [
+            (scans, "scans", [n, beams]),
+            (goals, "goals", [n, 2]),
+            (velocities, "velocities", [n, 2]),
+        ] {
+            if a.shape() != shape {
+                return Err(value_err(format!(
+                    "{name} must have shape {shape:?}, got {:?}",
+                    a.shape()
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes every simulation's observation into the buffers, in parallel
+    /// ([`Sim::observe_rows`]).
+    fn write_observations(
+        &self,
+        py: Python<'_>,
+        scans: &Bound<'_, PyArray2<f32>>,
+        goals: &Bound<'_, PyArray2<f32>>,
+        velocities: &Bound<'_, PyArray2<f32>>,
+    ) -> PyResult<()> {
+        let (n, beams) = (self.sims.len(), self.sims[0].sim.lidar.beams);
+        let mut sc = scans.try_readwrite().map_err(value_err)?;
+        let mut go = goals.try_readwrite().map_err(value_err)?;
+        let mut ve = velocities.try_readwrite().map_err(value_err)?;
+        let sc = rows_mut(&mut sc, "scans", &[n, beams])?;
+        let go = rows_mut(&mut go, "goals", &[n, 2])?;
+        let ve = rows_mut(&mut ve, "velocities", &[n, 2])?;
+        let sims = &self.sims;
+        py.detach(|| {
+            sims.par_iter()
+                .zip(sc.par_chunks_exact_mut(beams))
+                .zip(go.par_chunks_exact_mut(2).zip(ve.par_chunks_exact_mut(2)))
+                .for_each(|((s, scan), (goal, vel))| s.observe_rows(scan, goal, vel))
+        });
+        Ok(())
+    }
+}
+
 /// A C-contiguous writable view of `a` with `shape`, or an error naming `name`.
 fn rows_mut<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     a: &'a mut numpy::PyReadwriteArray<'_, T, D>,
@@ -588,21 +660,7 @@ impl BatchSim {
         py: Python<'py>,
         actions: numpy::PyReadonlyArray2<'py, f64>,
     ) -> PyResult<Vec<bool>> {
-        let shape = actions.shape();
-        if shape != [self.sims.len(), 2] {
-            return Err(value_err(format!(
-                "actions must have shape ({}, 2), got {shape:?}",
-                self.sims.len()
-            )));
-        }
-        let a: Vec<f64> = actions.as_array().iter().copied().collect();
-        if let Some(i) = a.iter().position(|x| !x.is_finite()) {
-            return Err(value_err(format!(
-                "the actions must be finite (row {} holds {})",
-                i / 2,
-                a[i]
-            )));
-        }
+        let a = self.actions(&actions)?;
         if let Some(i) = self.sims.iter().position(|s| s.ep.is_none()) {
             return Err(PyRuntimeError::new_err(format!(
                 "simulation {i} has not been reset"
@@ -682,22 +740,13 @@ impl BatchSim {
         goals: &Bound<'_, PyArray2<f32>>,
         velocities: &Bound<'_, PyArray2<f32>>,
     ) -> PyResult<()> {
-        let (n, beams) = (self.sims.len(), self.sims[0].sim.lidar.beams);
-        let mut sc = scans.try_readwrite().map_err(value_err)?;
-        let mut go = goals.try_readwrite().map_err(value_err)?;
-        let mut ve = velocities.try_readwrite().map_err(value_err)?;
-        let sc = rows_mut(&mut sc, "scans", &[n, beams])?;
-        let go = rows_mut(&mut go, "goals", &[n, 2])?;
-        let ve = rows_mut(&mut ve, "velocities", &[n, 2])?;
+        self.check_observation_shapes(scans, goals, velocities)?;
         let sims = &mut self.sims;
         let dist: Vec<Result<f64, String>> = py.detach(|| {
             sims.par_iter_mut()
-                .zip(sc.par_chunks_exact_mut(beams))
-                .zip(go.par_chunks_exact_mut(2).zip(ve.par_chunks_exact_mut(2)))
                 .enumerate()
-                .map(|(i, ((s, scan), (goal, vel)))| {
+                .map(|(i, s)| {
                     s.start_drawn((seed, run_seed), i, 0)?;
-                    s.observe_rows(scan, goal, vel);
                     Ok(s.dist_now())
                 })
                 .collect()
@@ -709,10 +758,10 @@ impl BatchSim {
         self.auto = Some(AutoReset {
             seed,
             run_seed,
-            episodes: vec![0; n],
+            episodes: vec![0; self.sims.len()],
             dist,
         });
-        Ok(())
+        self.write_observations(py, scans, goals, velocities)
     }
 
     /// One step of the vector environment, all in Rust and in parallel: applies `actions`
@@ -734,78 +783,56 @@ impl BatchSim {
         terminated: &Bound<'_, PyArray1<bool>>,
         truncated: &Bound<'_, PyArray1<bool>>,
     ) -> PyResult<Vec<(usize, String)>> {
-        let (n, beams) = (self.sims.len(), self.sims[0].sim.lidar.beams);
-        let Some(auto) = self.auto.as_mut() else {
+        let n = self.sims.len();
+        if self.auto.is_none() {
             return Err(PyRuntimeError::new_err(
                 "call reset_all() before step_all()",
             ));
-        };
-        if actions.shape() != [n, 2] {
-            return Err(value_err(format!(
-                "actions must have shape ({n}, 2), got {:?}",
-                actions.shape()
-            )));
         }
-        let a: Vec<f64> = actions.as_array().iter().copied().collect();
-        if let Some(i) = a.iter().position(|x| !x.is_finite()) {
-            return Err(value_err(format!(
-                "the actions must be finite (row {} holds {})",
-                i / 2,
-                a[i]
-            )));
-        }
-        let mut sc = scans.try_readwrite().map_err(value_err)?;
-        let mut go = goals.try_readwrite().map_err(value_err)?;
-        let mut ve = velocities.try_readwrite().map_err(value_err)?;
+        let a = self.actions(&actions)?;
+        // Every shape is checked before anything is stepped.
+        self.check_observation_shapes(scans, goals, velocities)?;
         let mut re = rewards.try_readwrite().map_err(value_err)?;
         let mut te = terminated.try_readwrite().map_err(value_err)?;
         let mut tr = truncated.try_readwrite().map_err(value_err)?;
-        let sc = rows_mut(&mut sc, "scans", &[n, beams])?;
-        let go = rows_mut(&mut go, "goals", &[n, 2])?;
-        let ve = rows_mut(&mut ve, "velocities", &[n, 2])?;
         let re = rows_mut(&mut re, "rewards", &[n])?;
         let te = rows_mut(&mut te, "terminated", &[n])?;
         let tr = rows_mut(&mut tr, "truncated", &[n])?;
+        let auto = self.auto.as_mut().expect("checked above");
         let seed = (auto.seed, auto.run_seed);
         let sims = &mut self.sims;
         let ended: Vec<Result<Option<(usize, String)>, String>> = py.detach(|| {
             sims.par_iter_mut()
                 .zip(a.par_chunks_exact(2))
                 .zip(auto.episodes.par_iter_mut().zip(auto.dist.par_iter_mut()))
-                .zip(sc.par_chunks_exact_mut(beams))
-                .zip(go.par_chunks_exact_mut(2).zip(ve.par_chunks_exact_mut(2)))
                 .zip(
                     re.par_iter_mut()
                         .zip(te.par_iter_mut().zip(tr.par_iter_mut())),
                 )
                 .enumerate()
-                .map(
-                    |(i, (((((s, c), (k, dist)), scan), (goal, vel)), (rew, (term, trunc))))| {
-                        let ep = &mut s.ep.as_mut().expect("reset_all").episode;
-                        ep.command(Twist::new(c[0], c[1]));
-                        // No planner reads these scans: they are not kept.
-                        s.advance(false);
-                        let d = s.dist_now();
-                        let ep = &s.ep.as_ref().expect("reset_all");
-                        let done = ep.episode.is_done();
-                        let outcome = done.then(|| ep.episode.result().outcome);
-                        *rew = *dist - d + terminal_reward(outcome);
-                        *term = matches!(outcome, Some(Outcome::Success | Outcome::Collision));
-                        *trunc = matches!(outcome, Some(Outcome::Timeout));
-                        let row = if done {
-                            let row =
-                                serde_json::to_string(&ep.row()).map_err(|e| e.to_string())?;
-                            *k += 1;
-                            s.start_drawn(seed, i, *k)?;
-                            Some((i, row))
-                        } else {
-                            None
-                        };
-                        *dist = s.dist_now();
-                        s.observe_rows(scan, goal, vel);
-                        Ok(row)
-                    },
-                )
+                .map(|(i, (((s, c), (k, dist)), (rew, (term, trunc))))| {
+                    let ep = &mut s.ep.as_mut().expect("reset_all").episode;
+                    ep.command(Twist::new(c[0], c[1]));
+                    // No planner reads these scans: they are not kept.
+                    s.advance(false);
+                    let d = s.dist_now();
+                    let ep = &s.ep.as_ref().expect("reset_all");
+                    let done = ep.episode.is_done();
+                    let outcome = done.then(|| ep.episode.result().outcome);
+                    *rew = *dist - d + terminal_reward(outcome);
+                    *term = matches!(outcome, Some(Outcome::Success | Outcome::Collision));
+                    *trunc = matches!(outcome, Some(Outcome::Timeout));
+                    let row = if done {
+                        let row = serde_json::to_string(&ep.row()).map_err(|e| e.to_string())?;
+                        *k += 1;
+                        s.start_drawn(seed, i, *k)?;
+                        Some((i, row))
+                    } else {
+                        None
+                    };
+                    *dist = s.dist_now();
+                    Ok(row)
+                })
                 .collect()
         });
         let mut out = Vec::new();
@@ -814,6 +841,7 @@ impl BatchSim {
                 out.push(row);
             }
         }
+        self.write_observations(py, scans, goals, velocities)?;
         Ok(out)
     }
 
