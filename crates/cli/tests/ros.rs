@@ -294,20 +294,40 @@ fn lockstep_episodes_over_ros_equal_in_process_runs() {
     lockstep_matches_in_process(&m, "dwa", "0", None);
 
     // A small trained Dyna-LfLH planner, as `ros run --planner dyna-lflh:DIR` takes it. Its
-    // one-epoch risk head picks the same grid command, turning on the spot, at every step;
-    // with the default safety layer that stays safe, and the robot would travel 0.3 m in 95 s
-    // (ROS and in-process alike), too little for the comparison to say anything. The paper's
-    // (`stop-reverse`, the extrapolation unbounded) backs it up and about (3.9 m), on both
+    // one-epoch risk head picks nearly the same grid command at every step; with the default
+    // labels and safety layer the robot hardly moves (ROS and in-process alike), too little
+    // for the comparison to say anything. Trained on constant-velocity labels
+    // (`risk_spread = 0`) and deployed with the paper's layer (`stop-reverse`, the
+    // extrapolation unbounded, no mirror average), it backs up and about (3.9 m), on both
     // sides.
     let small = small_dyna_lflh(m.dir.path());
     ok(&small.train);
-    let p = small.planner;
     let cfg = m.dir.path().join("stop-reverse.toml");
     std::fs::write(
         &cfg,
-        "[planners.learned]\nfallback = \"stop-reverse\"\nclosing_speed_max = 0.0\n",
+        "[planner_train.dataset]\nrisk_spread = 0.0\n[planners.learned]\nfallback = \"stop-reverse\"\nclosing_speed_max = 0.0\nmirror_average = false\n",
     )
     .unwrap();
+    let p = m.dir.path().join("p-cv");
+    ok(&run(&[
+        "planner",
+        "train",
+        "--method",
+        "dyna-lflh",
+        "--history",
+        "3",
+        "--recording",
+        s(&small.recording),
+        "--samples",
+        s(&small.samples),
+        "--epochs",
+        "1",
+        "--config",
+        s(&cfg),
+        "--out",
+        s(&p),
+        "--quiet",
+    ]));
     lockstep_matches_in_process(&m, &format!("dyna-lflh:{}", s(&p)), "12", Some(&cfg));
 }
 

@@ -63,10 +63,11 @@ pub struct DeployConfig {
     /// being how far the command's arc over the risk horizon goes towards the local goal.
     pub risk_weight: f64,
     /// A risk head's predictions averaged with those for the scene seen in a mirror (not the
-    /// paper's; on by default since the eleventh round): the scans' beam order reversed, the goal's y and the yaw
-    /// rates negated, as training mirrors half its data points; each command's probability is
-    /// the mean of its own and its mirror command's. The task is symmetric, so the two are
-    /// two estimates of the same risk. Doubles the network's cost per step.
+    /// paper's; on by default since the eleventh round): the scans' beam order reversed, the
+    /// goal's y and the yaw rates negated, as training mirrors half its data points; each
+    /// command's probability is the mean of its own and its mirror command's. The task is
+    /// symmetric, so the two are two estimates of the same risk. Doubles the network's cost
+    /// per step.
     pub mirror_average: bool,
 }
 
