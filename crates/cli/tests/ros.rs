@@ -309,25 +309,12 @@ fn lockstep_episodes_over_ros_equal_in_process_runs() {
     )
     .unwrap();
     let p = m.dir.path().join("p-cv");
-    ok(&run(&[
-        "planner",
-        "train",
-        "--method",
-        "dyna-lflh",
-        "--history",
-        "3",
-        "--recording",
-        s(&small.recording),
-        "--samples",
-        s(&small.samples),
-        "--epochs",
-        "1",
-        "--config",
-        s(&cfg),
-        "--out",
-        s(&p),
-        "--quiet",
-    ]));
+    ok(&common::train_small_planner(
+        &small.recording,
+        &small.samples,
+        &p,
+        &["--config", s(&cfg)],
+    ));
     lockstep_matches_in_process(&m, &format!("dyna-lflh:{}", s(&p)), "12", Some(&cfg));
 }
 

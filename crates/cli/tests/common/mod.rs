@@ -89,7 +89,19 @@ pub fn small_dyna_lflh(dir: &Path) -> SmallPipeline {
         "--quiet",
     ]));
     let planner = dir.join("p");
-    let train = run(&[
+    let train = train_small_planner(&recording, &samples, &planner, &[]);
+    SmallPipeline {
+        recording,
+        samples,
+        planner,
+        train,
+    }
+}
+
+/// `planner train` of [`small_dyna_lflh`]'s planner (Dyna-LfLH, L = 3, one epoch) on a
+/// recording and its obstacle sets into `out`, with `extra` arguments (a `--config`, say).
+pub fn train_small_planner(recording: &Path, samples: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
         "planner",
         "train",
         "--method",
@@ -97,19 +109,15 @@ pub fn small_dyna_lflh(dir: &Path) -> SmallPipeline {
         "--history",
         "3",
         "--recording",
-        s(&recording),
+        s(recording),
         "--samples",
-        s(&samples),
+        s(samples),
         "--epochs",
         "1",
         "--out",
-        s(&planner),
+        s(out),
         "--quiet",
-    ]);
-    SmallPipeline {
-        recording,
-        samples,
-        planner,
-        train,
-    }
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
 }
