@@ -64,6 +64,9 @@ class LearnedPolicy:
         velocity: tuple[float, float] = (0.0, 0.0),
     ) -> tuple[float, float]: ...
 
+SUCCESS_REWARD: float
+COLLISION_REWARD: float
+
 class BatchSim:
     """N simulations of one suite, stepped in parallel."""
 

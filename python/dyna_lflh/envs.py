@@ -29,8 +29,9 @@ from gymnasium import spaces
 
 from . import _core
 
-COLLISION_REWARD = -10.0
-SUCCESS_REWARD = 10.0
+# The vector environment computes its rewards in Rust: one pair of constants for both.
+COLLISION_REWARD = _core.COLLISION_REWARD
+SUCCESS_REWARD = _core.SUCCESS_REWARD
 
 
 def _spaces(spec):

@@ -222,7 +222,7 @@ impl Sim {
         let r = ep.robot();
         Ok((
             ep.is_done(),
-            r.pose.position().dist(ep.world().task.goal),
+            self.dist_now(),
             g.x,
             g.y,
             r.twist.v,
@@ -273,8 +273,8 @@ impl Sim {
 
     /// Straight-line distance from the robot to the goal (m).
     fn goal_distance(&self) -> PyResult<f64> {
-        let ep = &self.episode()?.episode;
-        Ok(ep.robot().pose.position().dist(ep.world().task.goal))
+        self.episode()?;
+        Ok(self.dist_now())
     }
 
     /// Whether the episode has ended.
@@ -469,7 +469,7 @@ struct AutoReset {
 }
 
 /// Reward of a vector-environment step ended with `outcome` (none while running): the
-/// bonus added to the progress (the README's reward; `envs.py` uses the same numbers).
+/// bonus added to the progress (the README's reward; `envs.py` reads the same constants).
 fn terminal_reward(outcome: Option<Outcome>) -> f64 {
     match outcome {
         Some(Outcome::Success) => SUCCESS_REWARD,
@@ -524,13 +524,7 @@ impl Sim {
 impl BatchSim {
     /// The (N, 2) actions, flattened, or an error for a wrong shape or a non-finite value.
     fn actions(&self, actions: &numpy::PyReadonlyArray2<'_, f64>) -> PyResult<Vec<f64>> {
-        let n = self.sims.len();
-        if actions.shape() != [n, 2] {
-            return Err(value_err(format!(
-                "actions must have shape ({n}, 2), got {:?}",
-                actions.shape()
-            )));
-        }
+        check_shape(actions.shape(), "actions", &[self.sims.len(), 2])?;
         let a: Vec<f64> = actions.as_array().iter().copied().collect();
         if let Some(i) = a.iter().position(|x| !x.is_finite()) {
             return Err(value_err(format!(
@@ -551,19 +545,9 @@ impl BatchSim {
         velocities: &Bound<'_, PyArray2<f32>>,
     ) -> PyResult<()> {
         let (n, beams) = (self.sims.len(), self.sims[0].sim.lidar.beams);
-        for (a, name, shape) in [
-            (scans, "scans", [n, beams]),
-            (goals, "goals", [n, 2]),
-            (velocities, "velocities", [n, 2]),
-        ] {
-            if a.shape() != shape {
-                return Err(value_err(format!(
-                    "{name} must have shape {shape:?}, got {:?}",
-                    a.shape()
-                )));
-            }
-        }
-        Ok(())
+        check_shape(scans.shape(), "scans", &[n, beams])?;
+        check_shape(goals.shape(), "goals", &[n, 2])?;
+        check_shape(velocities.shape(), "velocities", &[n, 2])
     }
 
     /// Writes every simulation's observation into the buffers, in parallel
@@ -593,18 +577,24 @@ impl BatchSim {
     }
 }
 
+/// An error naming `name` unless an array's shape `got` is `want`.
+fn check_shape(got: &[usize], name: &str, want: &[usize]) -> PyResult<()> {
+    if got == want {
+        Ok(())
+    } else {
+        Err(value_err(format!(
+            "{name} must have shape {want:?}, got {got:?}"
+        )))
+    }
+}
+
 /// A C-contiguous writable view of `a` with `shape`, or an error naming `name`.
 fn rows_mut<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     a: &'a mut numpy::PyReadwriteArray<'_, T, D>,
     name: &str,
     shape: &[usize],
 ) -> PyResult<&'a mut [T]> {
-    if a.shape() != shape {
-        return Err(value_err(format!(
-            "{name} must have shape {shape:?}, got {:?}",
-            a.shape()
-        )));
-    }
+    check_shape(a.shape(), name, shape)?;
     a.as_slice_mut()
         .map_err(|e| value_err(format!("{name} must be C-contiguous: {e}")))
 }
@@ -885,6 +875,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Sim>()?;
     m.add_class::<Planner>()?;
     m.add_class::<BatchSim>()?;
+    m.add("SUCCESS_REWARD", SUCCESS_REWARD)?;
+    m.add("COLLISION_REWARD", COLLISION_REWARD)?;
     m.add_class::<LearnedPolicy>()?;
     m.add_function(wrap_pyfunction!(decode_json, m)?)?;
     m.add_function(wrap_pyfunction!(summarize, m)?)?;

@@ -209,7 +209,7 @@ pub fn risk_ranking_indexed(
         for j in 0..nw {
             let omega = bin_centre(BIN_OMEGA, nw, j) as f64;
             let p = (0..levels)
-                .map(|h| 1.0 / (1.0 + (-(logits[h * k + i * nw + j] as f64)).exp()))
+                .map(|h| sigmoid(logits[h * k + i * nw + j] as f64))
                 .sum::<f64>()
                 / levels as f64;
             let end = crate::planner::data::arc_position(v, omega, spec.horizon);
@@ -340,15 +340,20 @@ impl LearnedPlanner {
             .unwrap_or(Twist::ZERO)
     }
 
-    /// The network's raw outputs for the current history: a risk head's logits (level-major,
-    /// v-major within a level), a regression network's (v, ω) or a categorical head's
-    /// logits. `None` before the first scan.
+    /// The network's outputs for the current history: a risk head's logits (level-major,
+    /// v-major within a level; with [`DeployConfig::mirror_average`], averaged with the
+    /// mirrored scene's), a regression network's (v, ω) or a categorical head's logits.
+    /// `None` before the first scan.
     pub fn network_outputs(&self, goal: Vec2, velocity: Twist) -> Option<Vec<f32>> {
         let l = self.spec.history;
         let oldest = &self.history.front()?.1;
         // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
         let pad = l.saturating_sub(self.history.len());
         let g = self.context(goal, velocity);
+        // The scans oldest first, the history padded to L.
+        let scans: Vec<&[f32]> = std::iter::repeat_n(oldest.as_slice(), pad)
+            .chain(self.history.iter().map(|h| h.1.as_slice()))
+            .collect();
         let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
             let mut proj: Vec<&[f32]> = vec![first; pad];
             proj.extend(
@@ -358,14 +363,12 @@ impl LearnedPlanner {
             );
             self.net.outputs_projected(&proj, &g)
         } else {
-            let mut scans: Vec<&[f32]> = vec![oldest; pad];
-            scans.extend(self.history.iter().map(|h| h.1.as_slice()));
             self.net.outputs(&scans, &g)
         };
         match &self.spec.risk {
             Some(risk) if self.cfg.mirror_average => {
-                let mirrored: Vec<Vec<f32>> = std::iter::repeat_n(oldest, pad)
-                    .chain(self.history.iter().map(|h| &h.1))
+                let mirrored: Vec<Vec<f32>> = scans
+                    .iter()
                     .map(|s| s.iter().rev().copied().collect())
                     .collect();
                 let scans: Vec<&[f32]> = mirrored.iter().map(Vec::as_slice).collect();
@@ -664,13 +667,18 @@ impl LearnedPlanner {
     }
 }
 
+/// The logistic function: a risk logit's collision probability.
+pub fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
 /// The risk logits `y` averaged with `mirrored`, the logits the network gave for the scene
 /// seen in a mirror ([`DeployConfig::mirror_average`]): command (i, j) of each level takes the
 /// mean of its own probability and that of the mirror's (i, K_ω − 1 − j), returned as a
 /// logit.
 pub fn mirror_average(spec: &RiskSpec, y: &[f32], mirrored: &[f32]) -> Vec<f32> {
     let [nv, nw] = spec.bins;
-    let sig = |x: f32| 1.0 / (1.0 + (-x as f64).exp());
+    let sig = |x: f32| sigmoid(x as f64);
     let mut out = Vec::with_capacity(y.len());
     for (k, &a) in y.iter().enumerate() {
         let (level, rest) = (k / (nv * nw), k % (nv * nw));

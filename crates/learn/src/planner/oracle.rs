@@ -279,7 +279,7 @@ impl RiskAudit {
         for (&y, &t) in logits.iter().zip(labels) {
             let y = y as f64;
             let positive = t > 0.5;
-            let p = 1.0 / (1.0 + (-y).exp());
+            let p = crate::planner::deploy::sigmoid(y);
             self.labels += 1;
             // log(1 + e^y) − t·y, written to stay finite for large |y|.
             let softplus = y.max(0.0) + (-y.abs()).exp().ln_1p();
