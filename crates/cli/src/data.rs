@@ -51,7 +51,7 @@ pub struct BundleArgs {
 }
 
 /// Arguments of `data generate`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Args, serde::Serialize)]
 pub struct GenerateArgs {
     /// Length of the recording (minutes of simulated driving).
     #[arg(long, default_value_t = 10.0)]

@@ -24,7 +24,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;
 
 /// Which suite to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum SuiteArg {
     /// DynaBARN worlds (Gazebo files + keyframes).
     Dynabarn,
@@ -38,7 +39,8 @@ pub enum SuiteArg {
 }
 
 /// A switch.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum OnOff {
     /// Enabled.
     On,
@@ -47,7 +49,8 @@ pub enum OnOff {
 }
 
 /// A DynaBARN world set shipped with the program.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum WorldSetArg {
     /// Set A, `DynaBARN_worlds_60`: the 60 worlds of the DynaBARN and Dyna-LfLH papers.
     A,
@@ -65,7 +68,7 @@ impl From<WorldSetArg> for lflh_sim::bundle::WorldSet {
 }
 
 /// Arguments of `dyna-lflh eval`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Args, serde::Serialize)]
 pub struct EvalArgs {
     /// Suite to evaluate on.
     #[arg(long, value_enum, default_value = "dynabarn")]

@@ -63,7 +63,7 @@ macro_rules! render {
 }
 
 /// Arguments of `hallucinate plot`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Args, serde::Serialize)]
 pub struct PlotArgs {
     /// Training directories, one panel each (repeat the flag, e.g. models of 1 … 5 obstacles).
     #[arg(long = "model", value_name = "DIR", required = true)]

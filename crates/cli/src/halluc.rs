@@ -90,7 +90,8 @@ pub struct DecodeArgs {
 }
 
 /// Obstacle kind on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum KindArg {
     /// Dyna-LfLH: moving circles of fixed radius.
     Dynamic,
@@ -99,7 +100,7 @@ pub enum KindArg {
 }
 
 /// Arguments of `hallucinate train`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Args, serde::Serialize)]
 pub struct TrainArgs {
     /// The recording (canonical CSV, from `data generate` or `data import`).
     #[arg(long, value_name = "FILE", default_value = "runs/data/recording.csv")]
@@ -131,7 +132,7 @@ pub struct TrainArgs {
 }
 
 /// Arguments of `hallucinate sample`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Args, serde::Serialize)]
 pub struct SampleArgs {
     /// A training directory (its checkpoint/ is used) or a checkpoint directory.
     #[arg(long, value_name = "DIR")]

@@ -24,7 +24,13 @@ use std::process::ExitCode;
 /// Simulate DynaBARN and a Roomba arena, evaluate local planners on them, and (in later
 /// stages) learn a planner from open-space driving alone.
 #[derive(Debug, Parser)]
-#[command(name = "dyna-lflh", version, about, long_about = None, propagate_version = true)]
+#[command(
+    name = "dyna-lflh",
+    version = concat!(env!("CARGO_PKG_VERSION"), " (commit ", env!("DYNA_LFLH_COMMIT"), ")"),
+    about,
+    long_about = None,
+    propagate_version = true
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

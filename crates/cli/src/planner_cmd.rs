@@ -102,7 +102,7 @@ pub struct ProbeArgs {
 }
 
 /// Arguments of `planner expert-data`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Args, serde::Serialize)]
 pub struct ExpertDataArgs {
     /// Simulated hours of driving.
     #[arg(long, default_value_t = 8.7)]
@@ -135,7 +135,7 @@ pub struct ExpertDataArgs {
 }
 
 /// Arguments of `planner export`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Args, serde::Serialize)]
 pub struct ExportArgs {
     /// A training directory (its best/ checkpoint) or a checkpoint directory.
     #[arg(long, value_name = "DIR")]
@@ -147,7 +147,8 @@ pub struct ExportArgs {
 }
 
 /// The method on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum MethodArg {
     /// Dyna-LfLH: two-layer ReLU RNN over a scan history.
     DynaLflh,
@@ -159,7 +160,8 @@ pub enum MethodArg {
 }
 
 /// Checkpoint selection on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum SelectArg {
     /// The epoch with the lowest validation loss.
     Loss,
@@ -168,7 +170,7 @@ pub enum SelectArg {
 }
 
 /// Arguments of `planner train`.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, Args, serde::Serialize)]
 pub struct TrainArgs {
     /// Network.
     #[arg(long, value_enum, default_value = "dyna-lflh")]

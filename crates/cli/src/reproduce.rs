@@ -1,11 +1,15 @@
 //! `dyna-lflh reproduce` and `dyna-lflh demo`: the whole pipeline, stage by stage, with
 //! stages cached by content, and the report with the paper's Figure 3, Figure 4 and Table II.
 //!
-//! A stage's key is a hash of its name, its exact arguments, the configuration text and the
-//! contents of its input files. A stage whose key matches the one recorded after its last
-//! successful run is skipped; otherwise its outputs are removed and it runs again. So an
-//! interrupted run resumes at the first unfinished stage, and a config change redoes only the
-//! stages it reaches.
+//! The run is a list of typed stages ([`lflh_io::stages`]): each one's arguments (the same
+//! structs the subcommands take), its input files and its outputs. A stage's key is a SHA-256
+//! of the program's version (crate version and the code fingerprint of `build.rs`), its name,
+//! its arguments in canonical JSON, the configuration text and the bytes of its inputs. A
+//! stage whose key matches the one recorded after its last successful run is skipped;
+//! otherwise its outputs are removed and it runs again. So an interrupted run resumes at the
+//! first unfinished stage, a changed argument redoes that stage and what reads its outputs, a
+//! changed configuration every stage (any of them may read any section), and a new build of
+//! changed code everything.
 
 use crate::config::Config;
 use crate::data::{DataCommand, GenerateArgs};
@@ -16,6 +20,7 @@ use crate::output::write_atomic;
 use crate::planner_cmd::{ExpertDataArgs, ExportArgs, MethodArg, PlannerCommand, TrainArgs};
 use anyhow::{Context, Result, anyhow};
 use clap::Args;
+use lflh_io::stages::{Pipeline, PipelineError, StageRecord};
 use lflh_sim::Summary;
 use plotters::prelude::*;
 use std::fmt::Write as _;
@@ -67,78 +72,38 @@ pub struct DemoArgs {
     pub no_paper_row: bool,
 }
 
-/// FNV-1a over bytes.
-fn fnv(h: &mut u64, bytes: &[u8]) {
-    for b in bytes {
-        *h ^= *b as u64;
-        *h = h.wrapping_mul(0x100000001b3);
+/// The stage list of one run, and the records of the stages once run.
+type Stages<'a> = Pipeline<'a, anyhow::Error>;
+
+/// The program's identity in every stage key: a new build of changed code reruns every stage.
+pub fn program_version() -> String {
+    format!(
+        "dyna-lflh {} code {}",
+        env!("CARGO_PKG_VERSION"),
+        env!("DYNA_LFLH_CODE_FINGERPRINT")
+    )
+}
+
+/// A pipeline error as an `anyhow` error: a stage's own error keeps its chain, with the
+/// stage named on top.
+fn stage_error(e: PipelineError<anyhow::Error>) -> anyhow::Error {
+    match e {
+        PipelineError::Stage { stage, err } => err.context(format!("stage {stage}")),
+        other => anyhow!("{other}"),
     }
 }
 
-struct Runner {
-    out: PathBuf,
-    config_text: String,
-    stages: Vec<(String, f64, bool)>,
-    total: usize,
-}
-
-impl Runner {
-    /// Runs (or skips) one stage.
-    fn stage(
-        &mut self,
-        name: &str,
-        args: &dyn std::fmt::Debug,
-        inputs: &[PathBuf],
-        outputs: &[PathBuf],
-        f: impl FnOnce() -> Result<()>,
-    ) -> Result<()> {
-        let mut h = 0xcbf29ce484222325u64;
-        fnv(&mut h, name.as_bytes());
-        fnv(&mut h, format!("{args:?}").as_bytes());
-        fnv(&mut h, self.config_text.as_bytes());
-        for i in inputs {
-            let b = std::fs::read(i)
-                .with_context(|| format!("stage {name}: input {} is missing", i.display()))?;
-            fnv(&mut h, &b);
-        }
-        let key = format!("{h:016x}");
-        let marker = self.out.join("stages").join(format!("{name}.json"));
-        let n = self.stages.len() + 1;
-        let cached = std::fs::read_to_string(&marker)
-            .ok()
-            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-            .is_some_and(|v| v["key"] == key.as_str())
-            && outputs.iter().all(|o| o.exists());
-        if cached {
-            eprintln!("[{n}/{}] {name}: cached", self.total);
-            let secs = std::fs::read_to_string(&marker)
-                .ok()
-                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-                .and_then(|v| v["seconds"].as_f64())
-                .unwrap_or(0.0);
-            self.stages.push((name.to_string(), secs, true));
-            return Ok(());
-        }
-        eprintln!("[{n}/{}] {name}", self.total);
-        for o in outputs {
-            if o.is_dir() {
-                std::fs::remove_dir_all(o).ok();
-            } else if o.exists() {
-                std::fs::remove_file(o).ok();
-            }
-        }
-        let start = Instant::now();
-        f().with_context(|| format!("stage {name}"))?;
-        let secs = start.elapsed().as_secs_f64();
-        write_atomic(
-            &marker,
-            serde_json::json!({"key": key, "seconds": secs})
-                .to_string()
-                .as_bytes(),
-        )?;
-        self.stages.push((name.to_string(), secs, false));
-        Ok(())
-    }
+/// Appends a stage (the list's errors as `anyhow` errors).
+fn add<'a>(
+    run: &mut Stages<'a>,
+    name: &str,
+    params: &impl serde::Serialize,
+    inputs: &[PathBuf],
+    outputs: &[PathBuf],
+    f: impl FnOnce() -> Result<()> + 'a,
+) -> Result<()> {
+    run.add(name, params, inputs, outputs, f)
+        .map_err(stage_error)
 }
 
 /// The size of a pipeline run.
@@ -195,31 +160,12 @@ fn eval_args(
     }
 }
 
-fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
+/// Builds the run's stage list, runs it and writes the report; returns the stage records.
+fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     let cfg = Config::from_arg(r.config.as_deref())?;
     let out = r.out.clone();
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let k = plan.train_seeds.max(1);
-    let n_learned = plan.histories.len()
-        + plan.lflh as usize
-        + plan.bc_hours.is_some() as usize
-        + plan.paper_row as usize;
-    let n_evals = (n_learned * k + plan.baselines.len()) * 2;
-    let mut run = Runner {
-        out: out.clone(),
-        config_text: cfg.to_toml(),
-        stages: Vec::new(),
-        total: 1
-            + plan.figure_obstacles.len()
-            + 2 * plan.static_lflh as usize
-            + 2
-            + 1
-            + n_learned * k
-            + plan.paper_row as usize
-            + plan.bc_hours.is_some() as usize
-            + 1
-            + n_evals,
-    };
+    let mut run: Stages = Pipeline::new(&out, &program_version(), &cfg.to_toml());
     let rec = out.join("data/recording.csv");
     let g = GenerateArgs {
         minutes: plan.minutes,
@@ -229,9 +175,15 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
         config: r.config.clone(),
         quiet: false,
     };
-    run.stage("recording", &g, &[], std::slice::from_ref(&rec), || {
-        crate::data::run(&DataCommand::Generate(g.clone()))
-    })?;
+    let job = g.clone();
+    add(
+        &mut run,
+        "recording",
+        &g,
+        &[],
+        std::slice::from_ref(&rec),
+        move || crate::data::run(&DataCommand::Generate(job)),
+    )?;
     let hdir = |n: &str| out.join("halluc").join(n);
     let ckpt = |d: &Path| {
         vec![
@@ -253,21 +205,23 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             config: r.config.clone(),
             quiet: false,
         };
+        let dd = d.clone();
+        let job = a.clone();
         // A diverging larger model is reported, not fatal: its last good checkpoint is used.
-        let res = run.stage(
+        add(
+            &mut run,
             &format!("halluc-dynamic-{n}"),
             &a,
             std::slice::from_ref(&rec),
             std::slice::from_ref(&d),
-            || match crate::halluc::run(&HallucCommand::Train(a.clone())) {
-                Err(e) if n > 1 && d.join("checkpoint/state.json").exists() => {
+            move || match crate::halluc::run(&HallucCommand::Train(job)) {
+                Err(e) if n > 1 && dd.join("checkpoint/state.json").exists() => {
                     eprintln!("warning: {e:#}");
                     Ok(())
                 }
                 x => x,
             },
-        );
-        res?;
+        )?;
         models.push(d);
     }
     let dyn1 = hdir("dynamic-1");
@@ -284,12 +238,14 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             config: r.config.clone(),
             quiet: false,
         };
-        run.stage(
+        let job = a.clone();
+        add(
+            &mut run,
             "halluc-static",
             &a,
             std::slice::from_ref(&rec),
             std::slice::from_ref(&stat),
-            || crate::halluc::run(&HallucCommand::Train(a.clone())),
+            move || crate::halluc::run(&HallucCommand::Train(job)),
         )?;
     }
     let samples = |d: &Path| {
@@ -317,12 +273,14 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
         };
         let mut inputs = ckpt(d);
         inputs.push(rec.clone());
-        run.stage(
+        let job = a.clone();
+        add(
+            &mut run,
             &format!("sample-{}", d.file_name().unwrap().to_string_lossy()),
             &a,
             &inputs,
             &[s.clone(), s.with_extension("json")],
-            || crate::halluc::run(&HallucCommand::Sample(a.clone())),
+            move || crate::halluc::run(&HallucCommand::Sample(job)),
         )?;
     }
     let fig = out.join("report");
@@ -335,9 +293,17 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
     };
     let mut inputs: Vec<PathBuf> = models.iter().flat_map(|d| ckpt(d)).collect();
     inputs.push(rec.clone());
-    run.stage("figure3", &p, &inputs, &[fig.join("figure3.png")], || {
-        crate::figures::run(&p)
-    })?;
+    {
+        let p2 = p.clone();
+        add(
+            &mut run,
+            "figure3",
+            &p,
+            &inputs,
+            &[fig.join("figure3.png")],
+            move || crate::figures::run(&p2),
+        )?;
+    }
 
     let pdir = |n: &str| out.join("planner").join(n);
     let best = |d: &Path| vec![d.join("best/state.json"), d.join("best/model.bpk")];
@@ -346,7 +312,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
     let seeds: Vec<u64> = (0..plan.train_seeds.max(1) as u64)
         .map(|k| r.seed + k)
         .collect();
-    let train = |run: &mut Runner,
+    let train = |run: &mut Stages,
                  name: &str,
                  method: MethodArg,
                  history: Option<usize>,
@@ -379,12 +345,14 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
                 config: config.clone(),
                 quiet: false,
             };
-            run.stage(
+            let job = a.clone();
+            add(
+                run,
                 &format!("planner-{dname}"),
                 &a,
                 &extra,
                 std::slice::from_ref(&d),
-                || crate::planner_cmd::run(&PlannerCommand::Train(a.clone())),
+                move || crate::planner_cmd::run(&PlannerCommand::Train(job)),
             )?;
             dirs.push(d);
         }
@@ -422,12 +390,16 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
         };
         let mut inputs = ckpt(&dyn1);
         inputs.push(rec.clone());
-        run.stage(
+        // The preset file is an input: its text is what the stage's configuration is.
+        inputs.push(paper_cfg.clone());
+        let job = a.clone();
+        add(
+            &mut run,
             "sample-dynamic-1-paper",
             &a,
             &inputs,
             &[s.clone(), s.with_extension("json")],
-            || crate::halluc::run(&HallucCommand::Sample(a.clone())),
+            move || crate::halluc::run(&HallucCommand::Sample(job)),
         )?;
         let d = train(
             &mut run,
@@ -436,7 +408,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             Some(5),
             s.clone(),
             PathBuf::new(),
-            vec![rec.clone(), s.clone()],
+            vec![rec.clone(), s.clone(), paper_cfg.clone()],
             Some(paper_cfg),
         )?;
         learned.push((
@@ -470,9 +442,15 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             roombas: false,
             quiet: false,
         };
-        run.stage("expert-data", &a, &[], std::slice::from_ref(&demos), || {
-            crate::planner_cmd::run(&PlannerCommand::ExpertData(a.clone()))
-        })?;
+        let job = a.clone();
+        add(
+            &mut run,
+            "expert-data",
+            &a,
+            &[],
+            std::slice::from_ref(&demos),
+            move || crate::planner_cmd::run(&PlannerCommand::ExpertData(job)),
+        )?;
         let d = train(
             &mut run,
             "bc-5",
@@ -492,9 +470,15 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
             model: d.clone(),
             out: Some(onnx.clone()),
         };
-        run.stage("export", &a, &best(d), std::slice::from_ref(&onnx), || {
-            crate::planner_cmd::run(&PlannerCommand::Export(a.clone()))
-        })?;
+        let job = a.clone();
+        add(
+            &mut run,
+            "export",
+            &a,
+            &best(d),
+            std::slice::from_ref(&onnx),
+            move || crate::planner_cmd::run(&PlannerCommand::Export(job)),
+        )?;
     }
     // Per method: its label and (planner spec, inputs) per seed.
     type Entry = (String, Vec<(String, Vec<PathBuf>)>);
@@ -539,12 +523,14 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
                 plan.world_ids.clone(),
                 r,
             );
-            run.stage(
+            let job = a.clone();
+            add(
+                &mut run,
                 &format!("eval-dynabarn-{name}"),
                 &a,
                 inputs,
                 &[db.join("summary.json")],
-                || crate::eval::run(&a).map(|_| ()),
+                move || crate::eval::run(&job).map(|_| ()),
             )?;
             let ar = out.join("eval").join(format!("arena-{name}"));
             let a = eval_args(
@@ -556,19 +542,30 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Runner> {
                 None,
                 r,
             );
-            run.stage(
+            let job = a.clone();
+            add(
+                &mut run,
                 &format!("eval-arena-{name}"),
                 &a,
                 inputs,
                 &[ar.join("summary.json")],
-                || crate::eval::run(&a).map(|_| ()),
+                move || crate::eval::run(&job).map(|_| ()),
             )?;
             dirs.push((db, ar));
         }
         evals.push((label.clone(), dirs));
     }
-    report(&run, r, &cfg, &evals)?;
-    Ok(run)
+    let records = run
+        .run(|e| {
+            if e.cached {
+                eprintln!("[{}/{}] {}: cached", e.index, e.total, e.name);
+            } else {
+                eprintln!("[{}/{}] {}", e.index, e.total, e.name);
+            }
+        })
+        .map_err(stage_error)?;
+    report(&records, r, &cfg, &evals)?;
+    Ok(records)
 }
 
 /// Runs `dyna-lflh reproduce`.
@@ -700,7 +697,7 @@ impl Row {
 }
 
 fn report(
-    run: &Runner,
+    stages: &[StageRecord],
     r: &ReproduceArgs,
     cfg: &Config,
     evals: &[(String, Vec<(PathBuf, PathBuf)>)],
@@ -814,20 +811,17 @@ fn report(
     let comparison = format!("DynaBARN (success rate):\n{md4}\nRoomba arena:\n{md2}");
     write_atomic(&dir.join("comparison.txt"), comparison.as_bytes())?;
     write_atomic(&dir.join("config.toml"), cfg.to_toml().as_bytes())?;
-    let commit = std::process::Command::new("git")
-        .args(["rev-parse", "HEAD"])
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown (not run from a git checkout)".into());
+    // The commit and code fingerprint the program was built from (not the working
+    // directory's checkout, which may be another or none).
+    let commit = env!("DYNA_LFLH_COMMIT");
     let mut md = String::new();
     let _ = writeln!(md, "# Dyna-LfLH: reproduction report\n");
     let _ = writeln!(
         md,
-        "Commit `{commit}`, seed {}, dyna-lflh {}. Configuration: [config.toml](report/config.toml).\n",
+        "Commit `{commit}`, seed {}, dyna-lflh {} (code fingerprint `{}`, part of every stage's key). Configuration: [config.toml](report/config.toml).\n",
         r.seed,
-        env!("CARGO_PKG_VERSION")
+        env!("CARGO_PKG_VERSION"),
+        env!("DYNA_LFLH_CODE_FINGERPRINT")
     );
     let _ = writeln!(
         md,
@@ -842,17 +836,26 @@ fn report(
         "## Table II: Roomba arena\n\n{md2}\nData: [table2.csv](report/table2.csv). Learned planners with recovery.\n"
     );
     let _ = writeln!(md, "## Stages\n\n| stage | seconds | |\n|---|---|---|");
-    for (name, secs, cached) in &run.stages {
+    for st in stages {
         let _ = writeln!(
             md,
-            "| {name} | {secs:.1} | {} |",
-            if *cached {
+            "| {} | {:.1} | {} |",
+            st.name,
+            st.seconds,
+            if st.cached {
                 "cached (time of the run that made it)"
             } else {
                 ""
             }
         );
     }
+    let ran: f64 = stages.iter().filter(|s| !s.cached).map(|s| s.seconds).sum();
+    let all: f64 = stages.iter().map(|s| s.seconds).sum();
+    let _ = writeln!(
+        md,
+        "| **all {} stages** | {all:.1} | {ran:.1} s run now, the rest cached |",
+        stages.len()
+    );
     write_atomic(&r.out.join("report.md"), md.as_bytes())?;
     Ok(())
 }

@@ -6,7 +6,9 @@
 //!   messages) and CSV, with `nav_msgs/Odometry` and `geometry_msgs/Twist(Stamped)`, resampled
 //!   to 50 Hz; gaps, unordered stamps, NaN and missing topics are errors that name topic and
 //!   time;
-//! - [`msgs`]: the hand-written ROS 1 and CDR decoders for those messages.
+//! - [`msgs`]: the hand-written ROS 1 and CDR decoders for those messages;
+//! - [`stages`]: a pipeline of typed stages cached by a SHA-256 of their parameters, inputs
+//!   and the program's version (what `reproduce` and `demo` run on).
 //!
 //! It is not a ROS client: it reads log files offline and needs no ROS installation, and it
 //! reads no other message types (LiDAR scans, TF). The recording type itself, windows and
@@ -19,6 +21,7 @@ pub mod error;
 pub mod import;
 mod mcap_file;
 pub mod msgs;
+pub mod stages;
 
 pub use atomic::write_atomic;
 pub use csv::{read_recording, write_recording};
