@@ -411,6 +411,125 @@ fn untrained_planner(
     )
 }
 
+/// The default deployed network (the patch encoder with the risk head, untrained weights):
+/// its network alone, one pass (and its arithmetic rate: multiply–adds of its dense layers)
+/// and with the mirror average's second pass, and the whole control step with the mirror
+/// average.
+fn default_network(
+    figures: &mut serde_json::Map<String, serde_json::Value>,
+    reps: usize,
+    scans: &[lflh_core::Scan],
+    world: &lflh_sim::world::World,
+    global: &[lflh_core::Vec2],
+) -> Result<()> {
+    use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec, RiskSpec};
+    use lflh_learn::planner::net::PlannerNet;
+    use lflh_learn::planner::train::PlannerTrainConfig;
+    use lflh_planners::{Observation, Odometry};
+    let cfg = PlannerTrainConfig::default();
+    let d = &cfg.dataset;
+    let net = PlannerNet::seeded_with(
+        cfg.method,
+        720,
+        cfg.arch(),
+        0,
+        &lflh_learn::Device::default(),
+    )
+    .fast();
+    let scaled: Vec<Vec<f32>> = scans[scans.len() - d.history..]
+        .iter()
+        .map(|s| s.ranges.iter().map(|&r| r.min(5.0) / 5.0).collect())
+        .collect();
+    let mirrored: Vec<Vec<f32>> = scaled
+        .iter()
+        .map(|s| s.iter().rev().copied().collect())
+        .collect();
+    let a: Vec<&[f32]> = scaled.iter().map(Vec::as_slice).collect();
+    let b: Vec<&[f32]> = mirrored.iter().map(Vec::as_slice).collect();
+    let (ga, gb) = ([1.0f32, 0.0], [1.0f32, -0.0]);
+    let time = |f: &mut dyn FnMut()| {
+        let mut times = Vec::new();
+        for _ in 0..reps {
+            let n = 2000;
+            let start = Instant::now();
+            for _ in 0..n {
+                f();
+            }
+            times.push(start.elapsed().as_secs_f64() / n as f64);
+        }
+        median(times) * 1e6
+    };
+    let one = time(&mut || {
+        std::hint::black_box(net.outputs(&a, &ga));
+    });
+    let net_macs = net.multiply_adds(d.history, 720);
+    let two = time(&mut || {
+        std::hint::black_box((net.outputs(&a, &ga), net.outputs(&b, &gb)));
+    });
+    let spec = NetSpec {
+        history: d.history,
+        scan_rate_hz: d.scan_rate_hz,
+        clip: d.clip,
+        beams: 720,
+        velocity_input: d.velocity_input,
+        risk: Some(RiskSpec {
+            bins: d.risk_bins,
+            horizon: d.risk_horizon,
+            levels: d.risk_levels,
+        }),
+    };
+    let mut p = LearnedPlanner::new(
+        "bench",
+        std::sync::Arc::new(net),
+        spec,
+        DeployConfig::default(),
+    );
+    for s in scans {
+        p.on_scan(s);
+    }
+    let obs = Observation {
+        time: 0.2,
+        scan: &scans[scans.len() - 1],
+        odom: Odometry {
+            pose: world.task.start,
+            twist: Twist::ZERO,
+        },
+        global_path: global,
+        goal: world.task.goal,
+    };
+    let step = time(&mut || {
+        std::hint::black_box(p.plan(&obs));
+    });
+    println!(
+        "  default network (patch encoder, {}×{} risk head), network only: one pass {one:.1} µs ({:.1} GFLOP/s), with the mirror average's second pass {two:.1} µs",
+        d.risk_bins[0],
+        d.risk_bins[1],
+        2.0 * net_macs as f64 / one / 1e3
+    );
+    println!(
+        "  default planner (that network, mirror average, safety check): {step:8.1} µs per control step"
+    );
+    figures.insert("default_net_one_pass_us".into(), one.into());
+    figures.insert("default_net_mirror_two_passes_us".into(), two.into());
+    figures.insert(
+        "default_net_gflops".into(),
+        (2.0 * net_macs as f64 / one / 1e3).into(),
+    );
+    figures.insert("default_planner_step_us".into(), step.into());
+    // The machine's attainable rate, for comparison: the training backend's matrix product
+    // (FMA kernels, every core).
+    let gemm = lflh_learn::planner::train::backend_matmul_gflops(
+        1024,
+        reps.max(3),
+        &lflh_learn::Device::default(),
+    );
+    println!(
+        "  reference: the training backend's 1024 × 1024 f32 matrix product, all cores: {gemm:.1} GFLOP/s"
+    );
+    figures.insert("backend_matmul_gflops".into(), gemm.into());
+    Ok(())
+}
+
 /// Instructions executed by `bench --kernel k --calls n` under valgrind (one thread).
 fn count_instructions(exe: &std::path::Path, k: Kernel, n: usize) -> Result<u64> {
     let name = k
@@ -853,6 +972,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
             us.into(),
         );
     }
+    default_network(figures, reps, &scans, &world, &global)?;
     // Loader: rendering L = 5 data points from hallucinated obstacle sets.
     let rec = lflh_core::explore::explore(
         &Default::default(),

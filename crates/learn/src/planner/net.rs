@@ -390,12 +390,54 @@ fn matvec(w: &[f32], x: &[f32], y: &mut [f32]) {
     }
 }
 
-/// [`matvec`] compiled for AVX2: the same eight sums in one register instead of two, so the
-/// same result bit for bit (no fused multiply–add), at twice the lanes per instruction.
+/// [`matvec`] with AVX2: the same eight sums per row in one register (so the same result bit
+/// for bit: a multiply, then an add, no fused multiply–add), four rows at a time. One row's
+/// register is one chain of dependent additions, paced by the adder's latency; four rows give
+/// four independent chains over each load of x. Written with intrinsics because the
+/// compiler's own vectorisation of the four-row loop pairs the rows' lanes instead.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
-    matvec(w, x, y)
+    use std::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+    };
+    let n = x.len();
+    let chunks = n / 8;
+    let tail = chunks * 8;
+    let rows = y.len();
+    assert!(w.len() >= rows * n, "W has a row per output");
+    let finish = |a: __m256, row: &[f32]| {
+        let mut lanes = [0f32; 8];
+        // SAFETY: `lanes` holds eight f32.
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), a) };
+        // `dot`'s reduction and tail, in its order.
+        let mut s: f32 = lanes.iter().sum();
+        for k in tail..n {
+            s += row[k] * x[k];
+        }
+        s
+    };
+    let mut o = 0;
+    while o + 4 <= rows {
+        let r: [&[f32]; 4] = std::array::from_fn(|i| &w[(o + i) * n..(o + i + 1) * n]);
+        let mut acc = [_mm256_setzero_ps(); 4];
+        for c in 0..chunks {
+            // SAFETY: c·8 + 8 ≤ tail ≤ n, the length of x and of each row.
+            let xv = unsafe { _mm256_loadu_ps(x.as_ptr().add(c * 8)) };
+            for (a, row) in acc.iter_mut().zip(&r) {
+                // SAFETY: as above.
+                let wv = unsafe { _mm256_loadu_ps(row.as_ptr().add(c * 8)) };
+                *a = _mm256_add_ps(*a, _mm256_mul_ps(wv, xv));
+            }
+        }
+        for (i, (a, row)) in acc.into_iter().zip(r).enumerate() {
+            y[o + i] += finish(a, row);
+        }
+        o += 4;
+    }
+    for (yo, row) in y[o..].iter_mut().zip(w[o * n..].chunks_exact(n)) {
+        *yo += dot(row, x);
+    }
 }
 
 /// A dot product written so that the compiler vectorises it (eight independent sums).
@@ -472,6 +514,33 @@ pub enum FastNet {
 }
 
 impl FastNet {
+    /// Multiply–adds of one forward pass over `history` scans of `beams` beams: the dense
+    /// layers' weights times the times each is applied (the patch layers once per patch, the
+    /// RNN's layers once per scan), for arithmetic-rate figures.
+    pub fn multiply_adds(&self, history: usize, beams: usize) -> usize {
+        let size = |d: &Dense| d.inputs * d.outputs;
+        match self {
+            FastNet::Patches {
+                pool,
+                p1,
+                p2,
+                h1,
+                h2,
+                out,
+                ..
+            } => beams / pool * (size(p1) + size(p2)) + size(h1) + size(h2) + size(out),
+            FastNet::Rnn {
+                in1,
+                rec1,
+                in2,
+                rec2,
+                out,
+                ..
+            } => history * (size(in1) + size(rec1) + size(in2) + size(rec2)) + size(out),
+            FastNet::Mlp { l1, l2, out, .. } => size(l1) + size(l2) + size(out),
+        }
+    }
+
     /// The patch encoder's last-layer outputs for L scaled scans.
     fn patches_outputs(&self, scans: &[&[f32]], goal: &[f32]) -> Vec<f32> {
         let FastNet::Patches {
@@ -864,5 +933,22 @@ mod tests {
                     .sum::<f64>();
             assert!((got as f64 - want).abs() < 1e-3, "row {o}: {got} vs {want}");
         }
+    }
+
+    #[test]
+    fn multiply_adds_count_every_weight_as_often_as_it_is_applied() {
+        use super::{Arch, Encoder, Method, PlannerNet};
+        let arch = Arch {
+            encoder: Encoder::Patches,
+            pool: 8,
+            bins: [5, 9],
+            ..Arch::default()
+        };
+        let net =
+            PlannerNet::seeded_with(Method::DynaLflh, 720, arch, 0, &crate::Device::default())
+                .fast();
+        // 90 patches of 5 scans × 16 beams → 32 → 32; head 90·32 + 2 → 256 → 256; out 258 → 45.
+        let want = 90 * (80 * 32 + 32 * 32) + 2882 * 256 + 256 * 256 + 258 * 45;
+        assert_eq!(net.multiply_adds(5, 720), want);
     }
 }

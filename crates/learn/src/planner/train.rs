@@ -7,6 +7,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Device, Tensor, TensorData};
 use lflh_core::rng::rng_for;
+use rand::RngExt;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -455,4 +456,31 @@ pub fn checkpoint_dir(dir: &Path) -> Result<PathBuf, CheckpointError> {
         "not a trained planner (no checkpoint/state.json; train one with `dyna-lflh planner train`)"
             .into(),
     ))
+}
+
+/// The training backend's f32 product of two `n` × `n` matrices on `device`, in GFLOP/s
+/// (2n³ per product; median of `reps` timed products after one warm-up): the reference rate
+/// the network's own arithmetic is compared with (`bench learned`).
+pub fn backend_matmul_gflops(n: usize, reps: usize, device: &Device) -> f64 {
+    let data = |seed: u64| {
+        let mut r = rng_for(seed, &[]);
+        let v: Vec<f32> = (0..n * n).map(|_| r.random::<f32>() - 0.5).collect();
+        Tensor::<2>::from_data(TensorData::new(v, [n, n]), device)
+    };
+    let (a, b) = (data(1), data(2));
+    // The result is read back, so the timing includes the whole product.
+    let run = || {
+        let c = a.clone().matmul(b.clone());
+        std::hint::black_box(c.into_data());
+    };
+    run();
+    let mut times: Vec<f64> = (0..reps.max(1))
+        .map(|_| {
+            let t = std::time::Instant::now();
+            run();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    2.0 * (n as f64).powi(3) / times[times.len() / 2] / 1e9
 }
