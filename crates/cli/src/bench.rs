@@ -463,6 +463,9 @@ fn default_network(
         std::hint::black_box(net.outputs(&a, &ga));
     });
     let net_macs = net.multiply_adds(d.history, 720);
+    let pair = time(&mut || {
+        std::hint::black_box(net.outputs_pair((&a, &ga), (&b, &gb)));
+    });
     let two = time(&mut || {
         std::hint::black_box((net.outputs(&a, &ga), net.outputs(&b, &gb)));
     });
@@ -501,16 +504,18 @@ fn default_network(
         std::hint::black_box(p.plan(&obs));
     });
     println!(
-        "  default network (patch encoder, {}×{} risk head), network only: one pass {one:.1} µs ({:.1} GFLOP/s), with the mirror average's second pass {two:.1} µs",
+        "  default network (patch encoder, {}×{} risk head), network only: one pass {one:.1} µs ({:.1} GFLOP/s), with the mirror average's second pass {two:.1} µs as two passes, {pair:.1} µs in one sweep ({:.2}×)",
         d.risk_bins[0],
         d.risk_bins[1],
-        2.0 * net_macs as f64 / one / 1e3
+        2.0 * net_macs as f64 / one / 1e3,
+        two / pair
     );
     println!(
         "  default planner (that network, mirror average, safety check): {step:8.1} µs per control step"
     );
     figures.insert("default_net_one_pass_us".into(), one.into());
     figures.insert("default_net_mirror_two_passes_us".into(), two.into());
+    figures.insert("default_net_mirror_one_sweep_us".into(), pair.into());
     figures.insert(
         "default_net_gflops".into(),
         (2.0 * net_macs as f64 / one / 1e3).into(),

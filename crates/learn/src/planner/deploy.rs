@@ -354,6 +354,7 @@ impl LearnedPlanner {
         let scans: Vec<&[f32]> = std::iter::repeat_n(oldest.as_slice(), pad)
             .chain(self.history.iter().map(|h| h.1.as_slice()))
             .collect();
+        let mirror = self.cfg.mirror_average && self.spec.risk.is_some();
         let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
             let mut proj: Vec<&[f32]> = vec![first; pad];
             proj.extend(
@@ -361,25 +362,32 @@ impl LearnedPlanner {
                     .iter()
                     .map(|h| h.2.as_deref().expect("every entry is projected")),
             );
-            self.net.outputs_projected(&proj, &g)
+            Some(self.net.outputs_projected(&proj, &g))
+        } else if mirror {
+            // Computed with the mirrored pass below, in one sweep over the weights.
+            None
         } else {
-            self.net.outputs(&scans, &g)
+            Some(self.net.outputs(&scans, &g))
         };
         match &self.spec.risk {
-            Some(risk) if self.cfg.mirror_average => {
+            Some(risk) if mirror => {
                 let mirrored: Vec<Vec<f32>> = scans
                     .iter()
                     .map(|s| s.iter().rev().copied().collect())
                     .collect();
-                let scans: Vec<&[f32]> = mirrored.iter().map(Vec::as_slice).collect();
+                let mscans: Vec<&[f32]> = mirrored.iter().map(Vec::as_slice).collect();
                 let mut gm = g.clone();
                 gm[1] = -gm[1];
                 if self.spec.velocity_input {
                     gm[3] = -gm[3];
                 }
-                Some(mirror_average(risk, &y, &self.net.outputs(&scans, &gm)))
+                let [y, ym] = match y {
+                    Some(y) => [y, self.net.outputs(&mscans, &gm)],
+                    None => self.net.outputs_pair((&scans, &g), (&mscans, &gm)),
+                };
+                Some(mirror_average(risk, &y, &ym))
             }
-            _ => Some(y),
+            _ => y.or_else(|| Some(self.net.outputs(&scans, &g))),
         }
     }
 

@@ -380,6 +380,23 @@ impl Dense {
         y.copy_from_slice(&self.b);
         self.accumulate(x, y);
     }
+
+    /// y_k = W x_k + b for two inputs, bit for bit what [`Dense::apply`] gives each, with W
+    /// read once for both where the CPU has AVX2.
+    pub fn apply2(&self, x: [&[f32]; 2], y: [&mut [f32]; 2]) {
+        let [ya, yb] = y;
+        debug_assert!(x[0].len() == self.inputs && x[1].len() == self.inputs);
+        ya.copy_from_slice(&self.b);
+        yb.copy_from_slice(&self.b);
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU reports AVX2.
+            unsafe { matvec2_avx2(&self.w, x, [ya, yb]) };
+            return;
+        }
+        matvec(&self.w, x[0], ya);
+        matvec(&self.w, x[1], yb);
+    }
 }
 
 /// y += W x for row-major W (one row per output), eight independent sums per row.
@@ -437,6 +454,69 @@ fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
     }
     for (yo, row) in y[o..].iter_mut().zip(w[o * n..].chunks_exact(n)) {
         *yo += dot(row, x);
+    }
+}
+
+/// [`matvec_avx2`] for two inputs: four rows at a time, each row's two dots (eight sums
+/// each, [`dot`]'s order) from one load of the row, so W streams from memory once for both.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn matvec2_avx2(w: &[f32], x: [&[f32]; 2], y: [&mut [f32]; 2]) {
+    use std::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+    };
+    let n = x[0].len();
+    assert!(x[1].len() == n, "two inputs of one width");
+    let chunks = n / 8;
+    let tail = chunks * 8;
+    let [ya, yb] = y;
+    let rows = ya.len();
+    assert!(
+        yb.len() == rows && w.len() >= rows * n,
+        "W has a row per output"
+    );
+    let finish = |a: __m256, row: &[f32], x: &[f32]| {
+        let mut lanes = [0f32; 8];
+        // SAFETY: `lanes` holds eight f32.
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), a) };
+        let mut s: f32 = lanes.iter().sum();
+        for k in tail..n {
+            s += row[k] * x[k];
+        }
+        s
+    };
+    let mut o = 0;
+    while o + 4 <= rows {
+        let r: [&[f32]; 4] = std::array::from_fn(|i| &w[(o + i) * n..(o + i + 1) * n]);
+        let mut acc = [[_mm256_setzero_ps(); 4]; 2];
+        for c in 0..chunks {
+            // SAFETY: c·8 + 8 ≤ tail ≤ n, the length of both inputs and of each row.
+            let xv = unsafe {
+                [
+                    _mm256_loadu_ps(x[0].as_ptr().add(c * 8)),
+                    _mm256_loadu_ps(x[1].as_ptr().add(c * 8)),
+                ]
+            };
+            for i in 0..4 {
+                // SAFETY: as above.
+                let wv = unsafe { _mm256_loadu_ps(r[i].as_ptr().add(c * 8)) };
+                acc[0][i] = _mm256_add_ps(acc[0][i], _mm256_mul_ps(wv, xv[0]));
+                acc[1][i] = _mm256_add_ps(acc[1][i], _mm256_mul_ps(wv, xv[1]));
+            }
+        }
+        for i in 0..4 {
+            ya[o + i] += finish(acc[0][i], r[i], x[0]);
+            yb[o + i] += finish(acc[1][i], r[i], x[1]);
+        }
+        o += 4;
+    }
+    for ((oa, ob), row) in ya[o..]
+        .iter_mut()
+        .zip(yb[o..].iter_mut())
+        .zip(w[o * n..].chunks_exact(n))
+    {
+        *oa += dot(row, x[0]);
+        *ob += dot(row, x[1]);
     }
 }
 
@@ -543,16 +623,19 @@ impl FastNet {
 
     /// The patch encoder's last-layer outputs for L scaled scans.
     fn patches_outputs(&self, scans: &[&[f32]], goal: &[f32]) -> Vec<f32> {
-        let FastNet::Patches {
-            pool,
-            bins: _,
-            p1,
-            p2,
-            h1,
-            h2,
-            out,
-        } = self
-        else {
+        let f = self.patch_features(scans, goal);
+        let FastNet::Patches { h1, .. } = self else {
+            unreachable!("called on the patch encoder only");
+        };
+        let mut z1 = vec![0f32; HIDDEN];
+        h1.apply(&f, &mut z1);
+        self.patches_head(z1, goal)
+    }
+
+    /// The patch encoder's features of L scaled scans: every patch's, then the goal (head
+    /// layer 1's input).
+    fn patch_features(&self, scans: &[&[f32]], goal: &[f32]) -> Vec<f32> {
+        let FastNet::Patches { pool, p1, p2, .. } = self else {
             unreachable!("called on the patch encoder only");
         };
         let s = *pool;
@@ -576,8 +659,15 @@ impl FastNet {
             relu_in_place(fc);
         }
         f[cells * PATCH_FEATURES..].copy_from_slice(goal);
-        let mut z1 = vec![0f32; HIDDEN];
-        h1.apply(&f, &mut z1);
+        f
+    }
+
+    /// The patch encoder's head after layer 1 (`z1` = layer 1's W·f + b): the last layers'
+    /// outputs.
+    fn patches_head(&self, mut z1: Vec<f32>, goal: &[f32]) -> Vec<f32> {
+        let FastNet::Patches { h2, out, .. } = self else {
+            unreachable!("called on the patch encoder only");
+        };
         relu_in_place(&mut z1);
         let mut z2 = vec![0f32; HIDDEN + goal.len()];
         h2.apply(&z1, &mut z2[..HIDDEN]);
@@ -586,6 +676,20 @@ impl FastNet {
         let mut y = vec![0f32; out.outputs];
         out.apply(&z2, &mut y);
         y
+    }
+
+    /// The last layer's outputs of two inputs (scans and non-scan input each), bit for bit
+    /// what two calls of [`FastNet::outputs`] give. The patch encoder's largest layer (head
+    /// layer 1, 2.9 MB of weights, streamed from memory) is read once for both
+    /// ([`Dense::apply2`]): what the mirror average's two passes cost.
+    pub fn outputs_pair(&self, a: (&[&[f32]], &[f32]), b: (&[&[f32]], &[f32])) -> [Vec<f32>; 2] {
+        let FastNet::Patches { h1, .. } = self else {
+            return [self.outputs(a.0, a.1), self.outputs(b.0, b.1)];
+        };
+        let (fa, fb) = (self.patch_features(a.0, a.1), self.patch_features(b.0, b.1));
+        let (mut za, mut zb) = (vec![0f32; HIDDEN], vec![0f32; HIDDEN]);
+        h1.apply2([&fa, &fb], [&mut za, &mut zb]);
+        [self.patches_head(za, a.1), self.patches_head(zb, b.1)]
     }
 }
 
@@ -950,5 +1054,54 @@ mod tests {
         // 90 patches of 5 scans × 16 beams → 32 → 32; head 90·32 + 2 → 256 → 256; out 258 → 45.
         let want = 90 * (80 * 32 + 32 * 32) + 2882 * 256 + 256 * 256 + 258 * 45;
         assert_eq!(net.multiply_adds(5, 720), want);
+    }
+
+    #[test]
+    fn two_inputs_in_one_sweep_give_each_single_pass_bit_for_bit() {
+        use super::{Arch, Encoder, Method, PlannerNet};
+        let mut state = 7u32;
+        let mut r = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as f32 / 16_777_216.0
+        };
+        // A layer whose sizes are not multiples of four rows and eight columns.
+        let d = super::Dense {
+            inputs: 43,
+            outputs: 7,
+            w: (0..43 * 7).map(|_| r() - 0.5).collect(),
+            b: (0..7).map(|_| r()).collect(),
+        };
+        let xa: Vec<f32> = (0..43).map(|_| r()).collect();
+        let xb: Vec<f32> = (0..43).map(|_| r()).collect();
+        let (mut ya, mut yb) = (vec![0f32; 7], vec![0f32; 7]);
+        let (mut za, mut zb) = (vec![0f32; 7], vec![0f32; 7]);
+        d.apply(&xa, &mut ya);
+        d.apply(&xb, &mut yb);
+        d.apply2([&xa, &xb], [&mut za, &mut zb]);
+        assert_eq!((&ya, &yb), (&za, &zb));
+        assert_ne!(ya, yb);
+        // The whole patch encoder with a risk-sized head, as the mirror average runs it.
+        let arch = Arch {
+            encoder: Encoder::Patches,
+            pool: 8,
+            bins: [5, 9],
+            ..Arch::default()
+        };
+        let net =
+            PlannerNet::seeded_with(Method::DynaLflh, 720, arch, 3, &crate::Device::default())
+                .fast();
+        let scans: Vec<Vec<f32>> = (0..5).map(|_| (0..720).map(|_| r()).collect()).collect();
+        let mirrored: Vec<Vec<f32>> = scans
+            .iter()
+            .map(|s| s.iter().rev().copied().collect())
+            .collect();
+        let a: Vec<&[f32]> = scans.iter().map(Vec::as_slice).collect();
+        let b: Vec<&[f32]> = mirrored.iter().map(Vec::as_slice).collect();
+        let (ga, gb) = ([0.8f32, 0.6], [0.8f32, -0.6]);
+        let [pa, pb] = net.outputs_pair((&a, &ga), (&b, &gb));
+        let (sa, sb) = (net.outputs(&a, &ga), net.outputs(&b, &gb));
+        assert_eq!(pa.len(), 45);
+        assert_eq!((&pa, &pb), (&sa, &sb));
+        assert_ne!(sa, sb);
     }
 }
