@@ -10,7 +10,7 @@
 //!   cylinders) and the training curves.
 
 use crate::config::Config;
-use crate::output::{start_or_resume, write_atomic};
+use crate::output::write_atomic;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -26,6 +26,7 @@ use lflh_learn::halluc::sample::{
 };
 use lflh_learn::halluc::sets::{parse_sets_csv, sets_csv};
 use lflh_learn::halluc::train::{HallucConfig, LossTerms, TrainError, Trainer};
+use lflh_learn::rundir::start_or_resume;
 use serde_json::json;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

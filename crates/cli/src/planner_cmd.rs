@@ -2,7 +2,7 @@
 //! from a recording and its hallucinated obstacle sets.
 
 use crate::config::Config;
-use crate::output::{start_or_resume, write_atomic};
+use crate::output::write_atomic;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -11,15 +11,16 @@ use lflh_learn::halluc::sets::parse_sets_csv;
 use lflh_learn::planner::bc::{DemoDataset, Student, collect, demo_csv, parse_demo_csv};
 use lflh_learn::planner::data::{ConcatSource, DatasetConfig, PlannerDataset, PointSource};
 use lflh_learn::planner::deploy::{DeployConfig, LearnedFactory};
+use lflh_learn::planner::fit;
 use lflh_learn::planner::net::Method;
 use lflh_learn::planner::select::Validator;
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer, SelectOn, checkpoint_dir};
+use lflh_learn::rundir::start_or_resume;
 
 /// Run seed of the closed-loop checkpoint selection on the validation suite (the validation
 /// figures are reported with seed 100, other trials of the same worlds; the test reports use
 /// seed 0 on DynaBARN and the arena).
 pub const SELECT_SEED: u64 = 101;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -547,16 +548,6 @@ fn train(a: &TrainArgs) -> Result<()> {
         train_idx.len(),
         val_idx.len()
     );
-    // An empty side would train on nothing or select `best/` on a NaN loss.
-    if train_idx.is_empty() || val_idx.is_empty() {
-        bail!(
-            "{} data points split into {} training and {} validation ones: record longer, draw more sets, or change planner_train.dataset.validation_fraction ({})",
-            train_idx.len() + val_idx.len(),
-            train_idx.len(),
-            val_idx.len(),
-            cfg.dataset.validation_fraction
-        );
-    }
     let ckpt = a.out.join("checkpoint");
     let mut inputs: Vec<(&str, &Path)> = if cfg.method == Method::Bc {
         vec![("demonstrations", a.demos.as_path())]
@@ -570,27 +561,16 @@ fn train(a: &TrainArgs) -> Result<()> {
         inputs.push(("dagger", d.as_path()));
     }
     let resuming = start_or_resume(&a.out, &ckpt, a.resume, &inputs)?;
-    let device = Device::default().autodiff();
-    let mut t = if resuming {
-        let mut t = PlannerTrainer::load(&ckpt, device)?;
-        if t.cfg.method != cfg.method || t.cfg.dataset != cfg.dataset || t.cfg.seed != cfg.seed {
-            bail!(
-                "{}: the checkpoint was trained with other settings; train into another --out",
-                ckpt.display()
-            );
-        }
-        t.cfg.epochs = cfg.epochs;
+    let mut t = fit::open(
+        &cfg,
+        data.beams(),
+        &a.out,
+        resuming,
+        Device::default().autodiff(),
+    )?;
+    if resuming {
         eprintln!("resuming {} at epoch {}", ckpt.display(), t.epoch);
-        t
-    } else {
-        if ckpt.exists() {
-            bail!(
-                "{} already holds a checkpoint; pass --resume to continue it or choose another --out",
-                a.out.display()
-            );
-        }
-        PlannerTrainer::new(cfg.clone(), data.beams(), device)?
-    };
+    }
     let per_epoch = train_idx.len() as u64;
     let bar = if a.quiet {
         ProgressBar::hidden()
@@ -605,8 +585,6 @@ fn train(a: &TrainArgs) -> Result<()> {
         .progress_chars("=> "),
     );
     bar.set_position(per_epoch * t.epoch as u64);
-    let start = Instant::now();
-    let first = t.epoch;
     let validator = match t.cfg.select_on {
         SelectOn::Loss => None,
         SelectOn::Dynagen => {
@@ -629,76 +607,42 @@ fn train(a: &TrainArgs) -> Result<()> {
             ))
         }
     };
-    // The selection so far (kept beside the checkpoints, so that a resumed run goes on).
-    let sel_path = a.out.join("selection.json");
-    let mut selection: Vec<(usize, f64, f64)> = std::fs::read_to_string(&sel_path)
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default();
-    selection.retain(|s| s.0 < t.epoch);
-    while t.epoch < t.cfg.epochs {
-        let e = t.epoch;
-        let l = t.epoch(data, &train_idx, &val_idx, &mut |k, loss| {
-            bar.inc(k as u64);
-            bar.set_message(format!("epoch {e} loss {loss:.4}"));
-        });
-        if !(l.train.is_finite()) {
-            bar.abandon();
-            bail!(
-                "the training loss became non-finite in epoch {e}; the last good checkpoint in {} is kept",
-                ckpt.display()
-            );
+    /// The progress bar and the per-epoch line.
+    struct Bar<'b>(&'b ProgressBar);
+    impl fit::TrainObserver for Bar<'_> {
+        fn batch(&mut self, epoch: usize, points: usize, loss: f64) {
+            self.0.inc(points as u64);
+            self.0.set_message(format!("epoch {epoch} loss {loss:.4}"));
         }
-        // The deployed network is the one with the lowest validation loss (early stopping:
-        // the network overfits after a few epochs), or, with closed-loop selection, the one
-        // that succeeds most often on the validation suite.
-        let success = match &validator {
-            Some(v) => {
-                v.rates(t.net.fast(), t.net_spec())
-                    .map_err(|e| anyhow::anyhow!("closed-loop validation: {e}"))?
-                    .success_rate
-            }
-            None => f64::NAN,
-        };
-        bar.println(format!(
-            "epoch {e}: training loss {:.4}, validation loss {:.4}{}",
-            l.train,
-            l.validation,
-            if success.is_nan() {
-                String::new()
-            } else {
-                format!(", validation success {success:.3}")
-            }
-        ));
-        let better = match &validator {
-            None => {
-                let best = t
-                    .history
-                    .iter()
-                    .map(|h| h.validation)
-                    .fold(f64::INFINITY, f64::min);
-                l.validation <= best
-            }
-            Some(_) => selection
-                .iter()
-                .all(|&(_, s, v)| success > s || (success == s && l.validation <= v)),
-        };
-        selection.push((e, success, l.validation));
-        if better || !a.out.join("best").join("state.json").exists() {
-            t.save(&a.out.join("best"))?;
+        fn epoch(&mut self, r: &fit::EpochReport) {
+            self.0.println(format!(
+                "epoch {}: training loss {:.4}, validation loss {:.4}{}",
+                r.loss.epoch,
+                r.loss.train,
+                r.loss.validation,
+                if r.success.is_nan() {
+                    String::new()
+                } else {
+                    format!(", validation success {:.3}", r.success)
+                }
+            ));
         }
-        write_atomic(&sel_path, serde_json::to_string(&selection)?.as_bytes())?;
-        t.save(&ckpt)?;
-        write_atomic(&a.out.join("history.csv"), history_csv(&t).as_bytes())?;
     }
+    let done = fit::fit(&mut t, data, validator.as_ref(), &a.out, &mut Bar(&bar));
+    let done = match done {
+        Ok(d) => d,
+        Err(e) => {
+            bar.abandon();
+            return Err(e.into());
+        }
+    };
     bar.finish_and_clear();
-    let secs = start.elapsed().as_secs_f64();
-    let done = (t.epoch - first) as f64 * train_idx.len() as f64;
-    if done > 0.0 {
+    if done.points > 0 {
         eprintln!(
-            "trained {} epochs in {secs:.1} s: {:.0} data points/s (rendering included)",
-            t.epoch - first,
-            done / secs
+            "trained {} epochs in {:.1} s: {:.0} data points/s (rendering included)",
+            done.epochs,
+            done.seconds,
+            done.points as f64 / done.seconds
         );
     }
     println!("wrote {}", a.out.display());
@@ -812,14 +756,6 @@ fn export(a: &ExportArgs) -> Result<()> {
         wout.display()
     );
     Ok(())
-}
-
-fn history_csv(t: &PlannerTrainer) -> String {
-    let mut s = String::from("epoch,train,validation\n");
-    for h in &t.history {
-        let _ = writeln!(s, "{},{:.6},{:.6}", h.epoch, h.train, h.validation);
-    }
-    s
 }
 
 /// A DAgger file (`planner expert-data --student`) as a risk head's data, labelled at

@@ -10,10 +10,12 @@
 //! - [`recording`]: 50 Hz open-space recordings (pose, velocity, command) and their statistics;
 //! - [`explore`]: generated recordings, the Jackal driving under a smooth random command;
 //! - [`plan`]: body-frame plan windows and the cubic B-spline basis of the hallucination decoder;
-//! - [`fixture`]: for tests that need outside tools (a Python with some modules).
+//! - [`fixture`]: for tests that need outside tools (a Python with some modules);
+//! - [`atomic`]: atomic file writes (temporary file, fsync, rename), for every crate's results.
 //!
 //! It is not a simulator (that is `lflh-sim`) and knows nothing of planners or learning.
 
+pub mod atomic;
 pub mod explore;
 pub mod field;
 pub mod fixture;

@@ -1,33 +1,12 @@
-//! Atomic file writes.
+//! Atomic file writes ([`lflh_core::atomic`]) with this crate's error type.
 
 use crate::error::{Error, Result};
-use std::io::Write;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, flushed to
-/// disk, then renamed over the target. A crash or a full disk leaves the old file (or none),
-/// never a half-written one under the final name.
+/// Writes `bytes` to `path` atomically ([`lflh_core::atomic::write_atomic`]): a crash or a
+/// full disk leaves the old file (or none), never a half-written one under the final name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let res = (|| -> std::io::Result<()> {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if res.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    res.map_err(|e| Error::io(path, e))
+    lflh_core::atomic::write_atomic(path, bytes).map_err(|e| Error::io(&e.path, e.err))
 }
 
 #[cfg(test)]

@@ -4,7 +4,9 @@
 //!   ([`decode_file`]: its JSON interface);
 //! - [`recon`]: the reconstruction loss of a re-plan against the recording, with its gradient;
 //! - [`halluc`]: the hallucination encoder, its training, and sampling;
-//! - [`planner`]: the learned planner: its data set, networks, training and deployment.
+//! - [`planner`]: the learned planner: its data set, networks, training (the whole run:
+//!   [`planner::fit`]) and deployment;
+//! - [`rundir`]: a training run's directory: start or resume, and the record of its inputs.
 //!
 //! Tensors run on burn; the CPU backend (`flex`) is the default, and the `cuda` feature adds
 //! NVIDIA GPUs with no change to the code (select with `BURN_DEVICE=cuda`).
@@ -18,6 +20,7 @@ pub mod decoder;
 pub mod halluc;
 pub mod planner;
 pub mod recon;
+pub mod rundir;
 
 /// The device tensors run on (burn's; `Device::default()` is the CPU unless `BURN_DEVICE`
 /// names another).

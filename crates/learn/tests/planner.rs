@@ -706,3 +706,78 @@ fn a_trainer_is_never_built_from_settings_that_cannot_train() {
     }
     assert!(PlannerTrainer::new(PlannerTrainConfig::default(), 32, Device::default()).is_ok());
 }
+
+#[test]
+fn a_run_stopped_after_an_epoch_and_resumed_writes_what_the_whole_run_writes() {
+    use lflh_learn::planner::fit::{self, EpochReport, FitError, TrainObserver};
+    use lflh_learn::planner::train::SelectOn;
+    let rec = recording(120.0);
+    let windows: Vec<usize> = (40..rec.len() - 130).step_by(11).collect();
+    let mut sets = sets_at(&windows);
+    for (k, s) in sets.iter_mut().enumerate() {
+        s.obstacles[0].p0[1] = if k % 2 == 0 { 0.9 } else { -0.9 };
+    }
+    let cfg = PlannerTrainConfig {
+        epochs: 2,
+        batch_size: 64,
+        select_on: SelectOn::Loss,
+        ..Default::default()
+    };
+    let (data, _) =
+        PlannerDataset::new(rec.clone(), sets, cfg.dataset.clone(), LidarSpec::default()).unwrap();
+    struct Count(usize, Vec<EpochReport>);
+    impl TrainObserver for Count {
+        fn batch(&mut self, _: usize, points: usize, _: f64) {
+            self.0 += points;
+        }
+        fn epoch(&mut self, r: &EpochReport) {
+            self.1.push(*r);
+        }
+    }
+    let device = Device::default().autodiff();
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, part) = (dir.path().join("whole"), dir.path().join("part"));
+    // The whole run in one call.
+    let mut t = fit::open(&cfg, 720, &whole, false, device.clone()).unwrap();
+    let mut seen = Count(0, Vec::new());
+    let s = fit::fit(&mut t, &data, None, &whole, &mut seen).unwrap();
+    let (train, _) = data.split();
+    assert_eq!((s.epochs, s.points), (2, 2 * train.len()));
+    assert_eq!(seen.0, 2 * train.len());
+    assert_eq!(seen.1.len(), 2);
+    assert!(seen.1[0].best && seen.1.iter().all(|r| r.success.is_nan()));
+    // The same run stopped after one epoch, then resumed from its directory.
+    let one = PlannerTrainConfig {
+        epochs: 1,
+        ..cfg.clone()
+    };
+    let mut t = fit::open(&one, 720, &part, false, device.clone()).unwrap();
+    fit::fit(&mut t, &data, None, &part, &mut ()).unwrap();
+    // A fresh run where a checkpoint is, and a resume with another seed, are refused.
+    assert!(matches!(
+        fit::open(&cfg, 720, &part, false, device.clone()),
+        Err(FitError::Exists { .. })
+    ));
+    let other = PlannerTrainConfig {
+        seed: 9,
+        ..cfg.clone()
+    };
+    assert!(matches!(
+        fit::open(&other, 720, &part, true, device.clone()),
+        Err(FitError::OtherSettings { .. })
+    ));
+    let mut t = fit::open(&cfg, 720, &part, true, device).unwrap();
+    assert_eq!(t.epoch, 1);
+    let s = fit::fit(&mut t, &data, None, &part, &mut ()).unwrap();
+    assert_eq!(s.epochs, 1);
+    for sub in ["checkpoint", "best"] {
+        common::assert_same_files(&whole.join(sub), &part.join(sub), sub);
+    }
+    for f in ["selection.json", "history.csv"] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(part.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+}

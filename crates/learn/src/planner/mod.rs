@@ -4,6 +4,7 @@
 pub mod bc;
 pub mod data;
 pub mod deploy;
+pub mod fit;
 pub mod net;
 pub mod onnx;
 pub mod oracle;
