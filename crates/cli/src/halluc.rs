@@ -20,12 +20,13 @@ use lflh_learn::decode_file::solve_file;
 use lflh_learn::decoder::Decoder;
 use lflh_learn::halluc::broad::{Proposal, sample_proposed};
 use lflh_learn::halluc::data::Prepared;
+use lflh_learn::halluc::fit;
 use lflh_learn::halluc::model::Kind;
 use lflh_learn::halluc::sample::{
     ObstacleSet, Quality, SampleCounts, model_draws, quality, sample,
 };
 use lflh_learn::halluc::sets::{parse_sets_csv, sets_csv};
-use lflh_learn::halluc::train::{HallucConfig, LossTerms, TrainError, Trainer};
+use lflh_learn::halluc::train::{HallucConfig, LossTerms, Trainer};
 use lflh_learn::rundir::start_or_resume;
 use serde_json::json;
 use std::fmt::Write as _;
@@ -230,33 +231,6 @@ fn train_device() -> Device {
     Device::default().autodiff()
 }
 
-fn history_csv(h: &[LossTerms]) -> String {
-    let mut s = String::from("epoch,total,recon,loc,size,vel,coll,mutual,max_pos_err,failed\n");
-    for t in h {
-        let _ = writeln!(
-            s,
-            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
-            t.epoch,
-            t.total,
-            t.recon,
-            t.loc,
-            t.size,
-            t.vel,
-            t.coll,
-            t.mutual,
-            t.max_pos_err,
-            t.failed
-        );
-    }
-    s
-}
-
-fn checkpoint(t: &Trainer, out: &Path) -> Result<()> {
-    t.save(&out.join("checkpoint"))?;
-    write_atomic(&out.join("history.csv"), history_csv(&t.history).as_bytes())?;
-    Ok(())
-}
-
 fn train(a: &TrainArgs) -> Result<()> {
     let file_cfg = Config::from_arg(a.config.as_deref())?;
     let mut cfg: HallucConfig = file_cfg.hallucinate.clone();
@@ -279,34 +253,10 @@ fn train(a: &TrainArgs) -> Result<()> {
     let data = prepared_windows(&a.recording, cfg.loc_var_floor)?;
     let ckpt = a.out.join("checkpoint");
     let resuming = start_or_resume(&a.out, &ckpt, a.resume, &[("recording", &a.recording)])?;
-    let mut t = if resuming {
-        let t = Trainer::load(&ckpt, train_device())?;
-        if t.cfg.kind != cfg.kind || t.cfg.obstacles != cfg.obstacles || t.cfg.seed != cfg.seed {
-            bail!(
-                "{}: the checkpoint is a {:?} model with {} obstacles (seed {}); the command asks for {:?} with {} (seed {})",
-                ckpt.display(),
-                t.cfg.kind,
-                t.cfg.obstacles,
-                t.cfg.seed,
-                cfg.kind,
-                cfg.obstacles,
-                cfg.seed
-            );
-        }
-        let mut t = t;
-        // Only the length of the run may change on resume.
-        t.cfg.epochs = cfg.epochs;
+    let mut t = fit::open(&cfg, &a.out, resuming, train_device())?;
+    if resuming {
         eprintln!("resuming {} at epoch {}", ckpt.display(), t.epoch);
-        t
-    } else {
-        if ckpt.exists() {
-            bail!(
-                "{} already holds a checkpoint; pass --resume to continue it or choose another --out",
-                a.out.display()
-            );
-        }
-        Trainer::new(cfg.clone(), train_device())?
-    };
+    }
     let total = t.cfg.epochs;
     let bar = if a.quiet {
         ProgressBar::hidden()
@@ -328,56 +278,36 @@ fn train(a: &TrainArgs) -> Result<()> {
         data.len(),
         a.recording.display()
     );
-    let start = Instant::now();
-    let first = t.epoch;
-    while t.epoch < total {
-        let terms = t.epoch(&data);
-        if !terms_finite(&terms) {
-            bar.abandon();
-            // The model in memory took steps inside the failed epoch; the checkpoint on disk
-            // is the last good state.
-            if ckpt.join("state.json").exists() {
-                return Err(TrainError::NonFinite {
-                    epoch: t.epoch,
-                    terms,
-                    dir: ckpt.clone(),
-                }
-                .into());
-            }
-            bail!(
-                "the loss became non-finite at epoch {} ({terms:?}) before the first checkpoint; nothing was saved (lower the learning rate?)",
-                t.epoch
-            );
-        }
-        bar.set_position(t.epoch as u64);
-        bar.set_message(format!(
-            "recon {:.2} loc {:.2} {} {:.2} coll {:.3}",
-            terms.recon,
-            terms.loc,
-            if t.cfg.kind == Kind::Dynamic {
-                "vel"
-            } else {
-                "size"
-            },
-            if t.cfg.kind == Kind::Dynamic {
-                terms.vel
-            } else {
-                terms.size
-            },
-            terms.coll
-        ));
-        if t.epoch % t.cfg.checkpoint_every.max(1) == 0 || t.epoch == total {
-            checkpoint(&t, &a.out)?;
+    /// The progress bar with the main loss terms.
+    struct Bar<'b>(&'b ProgressBar, Kind);
+    impl fit::EpochObserver for Bar<'_> {
+        fn epoch(&mut self, epoch: usize, terms: &LossTerms) {
+            let dynamic = self.1 == Kind::Dynamic;
+            self.0.set_position(epoch as u64);
+            self.0.set_message(format!(
+                "recon {:.2} loc {:.2} {} {:.2} coll {:.3}",
+                terms.recon,
+                terms.loc,
+                if dynamic { "vel" } else { "size" },
+                if dynamic { terms.vel } else { terms.size },
+                terms.coll
+            ));
         }
     }
+    let kind = t.cfg.kind;
+    let done = match fit::fit(&mut t, &data, &a.out, &mut Bar(&bar, kind)) {
+        Ok(d) => d,
+        Err(e) => {
+            bar.abandon();
+            return Err(e.into());
+        }
+    };
     bar.finish_and_clear();
-    checkpoint(&t, &a.out)?;
-    let secs = start.elapsed().as_secs_f64();
-    let trained = (t.epoch - first) * t.cfg.batches_per_epoch * t.cfg.batch_size;
+    let (secs, trained) = (done.seconds, done.windows);
     if trained > 0 {
         eprintln!(
             "trained {} epochs in {:.1} s: {:.0} windows/s",
-            t.epoch - first,
+            done.epochs,
             secs,
             trained as f64 / secs
         );
@@ -417,12 +347,6 @@ fn train(a: &TrainArgs) -> Result<()> {
     )?;
     println!("wrote {}", a.out.display());
     Ok(())
-}
-
-fn terms_finite(t: &LossTerms) -> bool {
-    [t.total, t.recon, t.loc, t.size, t.vel, t.coll, t.mutual]
-        .iter()
-        .all(|v| v.is_finite())
 }
 
 /// Scores a model's sets on their windows and prints the metrics.

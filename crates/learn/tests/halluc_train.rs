@@ -454,3 +454,58 @@ fn relabelled_sets_take_a_clear_motion_from_a_similar_start_that_gets_further() 
     // Sets without a goal keep their own label.
     assert!(sets.iter().all(|s| s.goal.is_some() || s.label.is_none()));
 }
+
+#[test]
+fn a_run_stopped_at_a_checkpoint_and_resumed_writes_what_the_whole_run_writes() {
+    use lflh_learn::halluc::fit;
+    let d = data(30.0, 4);
+    let cfg = HallucConfig {
+        epochs: 4,
+        checkpoint_every: 2,
+        ..HallucConfig::default()
+    };
+    let device = Device::default().autodiff();
+    let dir = tempfile::tempdir().unwrap();
+    let (whole, part) = (dir.path().join("whole"), dir.path().join("part"));
+    struct Seen(Vec<usize>);
+    impl fit::EpochObserver for Seen {
+        fn epoch(&mut self, epoch: usize, _: &lflh_learn::halluc::train::LossTerms) {
+            self.0.push(epoch);
+        }
+    }
+    let mut t = fit::open(&cfg, &whole, false, device.clone()).unwrap();
+    let mut seen = Seen(Vec::new());
+    let s = fit::fit(&mut t, &d, &whole, &mut seen).unwrap();
+    assert_eq!(seen.0, [1, 2, 3, 4]);
+    assert_eq!(s.windows, 4 * cfg.batches_per_epoch * cfg.batch_size);
+    let two = HallucConfig {
+        epochs: 2,
+        ..cfg.clone()
+    };
+    let mut t = fit::open(&two, &part, false, device.clone()).unwrap();
+    fit::fit(&mut t, &d, &part, &mut ()).unwrap();
+    assert!(
+        fit::open(&cfg, &part, false, device.clone())
+            .err()
+            .expect("a checkpoint is there")
+            .to_string()
+            .contains("--resume")
+    );
+    let other = HallucConfig {
+        seed: cfg.seed + 1,
+        ..cfg.clone()
+    };
+    assert!(fit::open(&other, &part, true, device.clone()).is_err());
+    let mut t = fit::open(&cfg, &part, true, device).unwrap();
+    assert_eq!(t.epoch, 2);
+    assert_eq!(fit::fit(&mut t, &d, &part, &mut ()).unwrap().epochs, 2);
+    common::assert_same_files(
+        &whole.join("checkpoint"),
+        &part.join("checkpoint"),
+        "resumed",
+    );
+    assert_eq!(
+        std::fs::read(whole.join("history.csv")).unwrap(),
+        std::fs::read(part.join("history.csv")).unwrap()
+    );
+}

@@ -3,6 +3,7 @@
 
 pub mod broad;
 pub mod data;
+pub mod fit;
 pub mod model;
 pub mod sample;
 pub mod sets;
