@@ -1,4 +1,6 @@
-//! `dyna-lflh eval`: run a planner on a suite and write `episodes.csv` and `summary.json`.
+//! `dyna-lflh eval`: run a planner on a suite and write `episodes.csv` and `summary.json`
+//! (the flags, the suite and planner they name, and a progress bar, around
+//! [`lflh_sim::runner`], which does the run).
 //!
 //! Finished episodes are appended to `DIR/episodes.partial.jsonl` as they complete, so an
 //! interrupted run loses nothing and `--resume` carries on where it stopped. The final files
@@ -6,22 +8,18 @@
 //! `summary.json` always holds a complete run.
 
 use crate::config::Config;
-use crate::output::{episodes_csv, summary_table, write_atomic};
+use crate::output::{summary_table, write_atomic};
 use crate::planners::planner_factory;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
-use lflh_core::rng::hash_str;
 use lflh_sim::dynabarn::KeyframeLibrary;
 use lflh_sim::episode::EpisodeObserver;
+use lflh_sim::runner::{self, RunOutcome, RunPlan, RunProgress, ShardRecord, episodes_csv};
 use lflh_sim::{EpisodeRow, EpisodeSpec, Outcome, Suite, Summary};
-use serde::{Deserialize, Serialize};
-use std::collections::{BTreeSet, HashMap};
-use std::io::{BufRead, Write};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Instant;
 
 /// Which suite to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
@@ -159,14 +157,6 @@ impl EvalArgs {
     }
 }
 
-/// First line of `episodes.partial.jsonl`: what run the rows belong to.
-#[derive(Debug, Serialize, Deserialize, PartialEq)]
-struct PartialHeader {
-    fingerprint: String,
-    suite: String,
-    planner: String,
-}
-
 /// Most world ids one `--world-ids` may name, most `--fields`, most trials per world, most
 /// worker threads: limits on the work one command may ask for.
 pub const MAX_WORLD_IDS: i64 = 100_000;
@@ -298,45 +288,7 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             bail!("--world-ids {list} selects no world of the suite");
         }
     }
-    // The whole run's identity (before sharding): `merge` checks that its shards are all of
-    // one run, and all of it.
-    // Everything that determines the rows of `specs` goes into a fingerprint, so --resume
-    // can refuse to mix rows of different runs.
-    let config_toml = cfg.to_toml();
-    let fingerprint = |specs: &[EpisodeSpec]| {
-        let mut fp = format!(
-            "{}|{}|{}|{}|{}",
-            suite.name,
-            factory.name(),
-            args.seed,
-            trials,
-            config_toml
-        );
-        for s in specs {
-            fp.push_str(&format!("|{}:{}", suite.world_name(s.world), s.trial));
-        }
-        format!("{:016x}", hash_str(&fp))
-    };
-    let run_episodes = specs.len();
-    let mut shard = None;
-    if let Some(sh) = &args.shard {
-        let (i, n) = parse_shard(sh)?;
-        shard = Some(ShardRecord {
-            shard: i,
-            of: n,
-            run: fingerprint(&specs),
-            run_episodes,
-        });
-        specs = specs
-            .into_iter()
-            .enumerate()
-            .filter(|(k, _)| k % n == i)
-            .map(|(_, s)| s)
-            .collect();
-        if specs.is_empty() {
-            bail!("--shard {sh} selects no episode");
-        }
-    }
+    let shard = args.shard.as_deref().map(parse_shard).transpose()?;
     let planner_name = factory.name();
     let out = args.out.clone().unwrap_or_else(|| {
         PathBuf::from(format!(
@@ -345,69 +297,30 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             planner_name.replace([':', '/'], "_")
         ))
     });
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create output directory {}", out.display()))?;
-
-    let header = PartialHeader {
-        fingerprint: fingerprint(&specs),
-        suite: suite.name.clone(),
-        planner: planner_name.clone(),
-    };
-    let partial_path = out.join("episodes.partial.jsonl");
-    let mut done_rows: HashMap<(String, usize), EpisodeRow> = HashMap::new();
-    if partial_path.exists() {
-        if !args.resume {
-            bail!(
-                "{} holds an unfinished run; pass --resume to continue it, or delete the file to start over",
-                partial_path.display()
-            );
-        }
-        done_rows = read_partial(&partial_path, &header)?;
-    }
-    // Before the partial file exists: a recording directory that cannot be made must not
-    // leave a partial run behind that blocks the next attempt.
+    // Before the run's partial file exists: a recording directory that cannot be made must
+    // not leave a partial run behind that blocks the next attempt.
     if let Some(dir) = &args.record {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create recording directory {}", dir.display()))?;
     }
-    // Rewrite the partial file with the valid rows only (a torn last line is dropped).
-    {
-        let mut text = serde_json::to_string(&header)? + "\n";
-        for r in done_rows.values() {
-            text += &(serde_json::to_string(r)? + "\n");
-        }
-        write_atomic(&partial_path, text.as_bytes())?;
-    }
-    let mut todo: Vec<EpisodeSpec> = specs
-        .iter()
-        .copied()
-        .filter(|s| !done_rows.contains_key(&(suite.world_name(s.world), s.trial)))
-        .collect();
-    let stopping_early = args.max_episodes.is_some_and(|m| m < todo.len());
-    if let Some(m) = args.max_episodes {
-        todo.truncate(m);
-    }
-
-    let worlds_run: BTreeSet<usize> = specs.iter().map(|s| s.world).collect();
-    eprintln!(
-        "eval: suite {} · planner {} · {} worlds × {} trials = {} episodes · seed {}{}",
-        suite.name,
-        planner_name,
-        worlds_run.len(),
+    let config_toml = cfg.to_toml();
+    let plan = RunPlan {
+        suite: &suite,
+        specs,
         trials,
-        specs.len(),
-        args.seed,
-        if done_rows.is_empty() {
-            String::new()
-        } else {
-            format!(" · resuming with {} done", done_rows.len())
-        }
-    );
-
+        factory: factory.as_ref(),
+        sim: &cfg.sim,
+        seed: args.seed,
+        config_text: &config_toml,
+        shard,
+        resume: args.resume,
+        max_episodes: args.max_episodes,
+        jobs: args.jobs,
+    };
     let bar = if args.quiet {
         ProgressBar::hidden()
     } else {
-        ProgressBar::new(specs.len() as u64)
+        ProgressBar::new(0)
     };
     bar.set_style(
         ProgressStyle::with_template(
@@ -416,23 +329,54 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         .expect("valid template")
         .progress_chars("=> "),
     );
-    bar.set_position(done_rows.len() as u64);
-    let successes = AtomicUsize::new(
-        done_rows
-            .values()
-            .filter(|r| r.outcome == Outcome::Success)
-            .count(),
-    );
-    let finished = AtomicUsize::new(done_rows.len());
-    let planner_seconds = Mutex::new((0.0f64, 0u64));
-    let file = Mutex::new(
-        std::fs::OpenOptions::new()
-            .append(true)
-            .open(&partial_path)
-            .with_context(|| format!("cannot append to {}", partial_path.display()))?,
-    );
-    let write_error: Mutex<Option<String>> = Mutex::new(None);
-    let started = Instant::now();
+    /// The progress bar with the running success rate, and the run's first line.
+    struct Progress<'b> {
+        bar: &'b ProgressBar,
+        line: String,
+        successes: AtomicUsize,
+        finished: AtomicUsize,
+    }
+    impl RunProgress for Progress<'_> {
+        fn started(&self, total: usize, done: usize, done_successes: usize) {
+            eprintln!(
+                "{} = {total} episodes · seed{}",
+                self.line,
+                if done == 0 {
+                    String::new()
+                } else {
+                    format!(" · resuming with {done} done")
+                }
+            );
+            self.bar.set_length(total as u64);
+            self.bar.set_position(done as u64);
+            self.finished.store(done, Ordering::Relaxed);
+            self.successes.store(done_successes, Ordering::Relaxed);
+        }
+        fn episode(&self, row: &EpisodeRow) {
+            if row.outcome == Outcome::Success {
+                self.successes.fetch_add(1, Ordering::Relaxed);
+            }
+            let n = self.finished.fetch_add(1, Ordering::Relaxed) + 1;
+            self.bar.set_message(format!(
+                "success {:.2}",
+                self.successes.load(Ordering::Relaxed) as f64 / n as f64
+            ));
+            self.bar.inc(1);
+        }
+    }
+    let worlds_run: BTreeSet<usize> = plan.specs.iter().map(|s| s.world).collect();
+    let progress = Progress {
+        bar: &bar,
+        line: format!(
+            "eval: suite {} · planner {} · {} worlds × {} trials",
+            suite.name,
+            planner_name,
+            worlds_run.len(),
+            trials
+        ),
+        successes: AtomicUsize::new(0),
+        finished: AtomicUsize::new(0),
+    };
     let observe = |spec: EpisodeSpec| -> Result<Option<Box<dyn EpisodeObserver + Send>>, String> {
         let Some(dir) = &args.record else {
             return Ok(None);
@@ -446,163 +390,28 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         let r = lflh_ros::record::McapRecorder::create(&dir.join(name), &cfg.sim)?;
         Ok(Some(Box::new(r)))
     };
-    let run = || {
-        suite.run_many_observed(
-            &todo,
-            factory.as_ref(),
-            &cfg.sim,
-            args.seed,
-            &observe,
-            &|row, res| {
-                let line = serde_json::to_string(row).expect("row serialises") + "\n";
-                {
-                    let mut f = file.lock().expect("partial file lock");
-                    if let Err(e) = f.write_all(line.as_bytes()).and_then(|_| f.flush()) {
-                        *write_error.lock().expect("lock") =
-                            Some(format!("cannot append to {}: {e}", partial_path.display()));
-                    }
-                }
-                {
-                    let mut p = planner_seconds.lock().expect("lock");
-                    p.0 += res.planner_seconds;
-                    p.1 += res.planner_calls as u64;
-                }
-                if row.outcome == Outcome::Success {
-                    successes.fetch_add(1, Ordering::Relaxed);
-                }
-                let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
-                bar.set_message(format!(
-                    "success {:.2}",
-                    successes.load(Ordering::Relaxed) as f64 / n as f64
-                ));
-                bar.inc(1);
-            },
-        )
-    };
-    let new_rows = match args.jobs {
-        Some(j) => rayon::ThreadPoolBuilder::new()
-            .num_threads(j.max(1))
-            .build()
-            .context("cannot start worker threads")?
-            .install(run),
-        None => run(),
-    }
-    .map_err(anyhow::Error::msg)?;
+    let outcome = runner::run(&plan, &out, &observe, &progress);
     bar.finish_and_clear();
-    if let Some(e) = write_error.into_inner().expect("lock") {
-        bail!(e);
-    }
-    let wall = started.elapsed().as_secs_f64();
-    if stopping_early {
-        eprintln!(
-            "eval: stopped after {} episodes as asked; {} of {} are done; continue with --resume",
-            todo.len(),
-            done_rows.len() + new_rows.len(),
-            specs.len()
-        );
-        return Ok(None);
-    }
-
-    for r in new_rows {
-        done_rows.insert((r.world.clone(), r.trial), r);
-    }
-    let rows: Vec<EpisodeRow> = specs
-        .iter()
-        .map(|s| {
-            done_rows
-                .remove(&(suite.world_name(s.world), s.trial))
-                .expect("every episode has a row")
-        })
-        .collect();
-    let summary = Summary::new(&suite.name, &planner_name, args.seed, trials, &rows);
-    write_atomic(&out.join("episodes.csv"), episodes_csv(&rows).as_bytes())?;
-    // The same rows, machine-readable, for `dyna-lflh merge`.
-    let mut jsonl = String::new();
-    for r in &rows {
-        jsonl += &(serde_json::to_string(r)? + "\n");
-    }
-    write_atomic(&out.join("episodes.jsonl"), jsonl.as_bytes())?;
-    write_atomic(&out.join("config.toml"), cfg.to_toml().as_bytes())?;
-    let (ps, calls) = planner_seconds.into_inner().expect("lock");
-    let timing = serde_json::json!({
-        "wall_seconds": wall,
-        "episodes_run": todo.len(),
-        "planner_calls": calls,
-        "planner_ms_per_call": if calls > 0 { 1e3 * ps / calls as f64 } else { 0.0 },
-    });
-    write_atomic(
-        &out.join("timing.json"),
-        serde_json::to_string_pretty(&timing)?.as_bytes(),
-    )?;
-    let shard_path = out.join("shard.json");
-    match &shard {
-        Some(r) => write_atomic(&shard_path, serde_json::to_string_pretty(r)?.as_bytes())?,
-        // A whole run in a directory that once held a shard.
-        None if shard_path.exists() => std::fs::remove_file(&shard_path)
-            .with_context(|| format!("cannot remove {}", shard_path.display()))?,
-        None => {}
-    }
-    // The summary goes last: its presence marks the run complete.
-    write_atomic(
-        &out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
-    std::fs::remove_file(&partial_path)
-        .with_context(|| format!("cannot remove {}", partial_path.display()))?;
-
-    println!("{}", summary_table(&summary));
-    let sim_seconds: f64 = rows.iter().map(|r| r.time_s).sum();
+    let report = match outcome? {
+        RunOutcome::Stopped { ran, done, total } => {
+            eprintln!(
+                "eval: stopped after {ran} episodes as asked; {done} of {total} are done; continue with --resume"
+            );
+            return Ok(None);
+        }
+        RunOutcome::Complete(r) => r,
+    };
+    println!("{}", summary_table(&report.summary));
+    let sim_seconds: f64 = report.rows.iter().map(|r| r.time_s).sum();
     eprintln!(
-        "{} episodes in {wall:.1} s wall ({:.0} simulated s per wall s); planner {:.3} ms per call; results in {}",
-        todo.len(),
-        sim_seconds / wall.max(1e-9),
-        if calls > 0 {
-            1e3 * ps / calls as f64
-        } else {
-            0.0
-        },
+        "{} episodes in {:.1} s wall ({:.0} simulated s per wall s); planner {:.3} ms per call; results in {}",
+        report.ran,
+        report.wall_seconds,
+        sim_seconds / report.wall_seconds.max(1e-9),
+        report.planner_ms_per_call,
         out.display()
     );
-    Ok(Some(summary))
-}
-
-/// Rows of an unfinished run, after checking that it is the same run. A torn last line (the
-/// process died mid-write) is dropped; any other bad line is an error.
-fn read_partial(
-    path: &Path,
-    header: &PartialHeader,
-) -> Result<HashMap<(String, usize), EpisodeRow>> {
-    let f = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let lines: Vec<String> = std::io::BufReader::new(f)
-        .lines()
-        .collect::<std::io::Result<_>>()?;
-    let Some(first) = lines.first() else {
-        return Ok(HashMap::new());
-    };
-    let h: PartialHeader = serde_json::from_str(first)
-        .with_context(|| format!("{}: bad header line", path.display()))?;
-    if h != *header {
-        bail!(
-            "{} belongs to a different run (suite {}, planner {}, or other settings differ); delete it to start over",
-            path.display(),
-            h.suite,
-            h.planner
-        );
-    }
-    let mut rows = HashMap::new();
-    let n = lines.len();
-    for (i, l) in lines.iter().enumerate().skip(1) {
-        match serde_json::from_str::<EpisodeRow>(l) {
-            Ok(r) => {
-                rows.insert((r.world.clone(), r.trial), r);
-            }
-            Err(_) if i == n - 1 => {
-                eprintln!("eval: dropping a torn last line of {}", path.display())
-            }
-            Err(e) => bail!("{}:{}: not an episode row: {e}", path.display(), i + 1),
-        }
-    }
-    Ok(rows)
+    Ok(Some(report.summary))
 }
 
 #[cfg(test)]
@@ -681,19 +490,6 @@ pub fn parse_shard(s: &str) -> Result<(usize, usize)> {
         return Err(bad());
     }
     Ok((i, n))
-}
-
-/// `shard.json` of a run made with `--shard I/N`: which shard it is and of which run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct ShardRecord {
-    /// I.
-    shard: usize,
-    /// N.
-    of: usize,
-    /// Fingerprint of the whole (unsharded) run.
-    run: String,
-    /// Episodes of the whole run.
-    run_episodes: usize,
 }
 
 /// Arguments of `dyna-lflh merge`.

@@ -1,7 +1,7 @@
 //! Writing results: atomic file writes, `episodes.csv`, and the summary table.
 
 use anyhow::Result;
-use lflh_sim::{EpisodeRow, Rates, Summary};
+use lflh_sim::{Rates, Summary};
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -9,36 +9,6 @@ use std::path::Path;
 /// the old file or the new one, never a half-written file under the final name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(lflh_io::write_atomic(path, bytes)?)
-}
-
-/// Column names of `episodes.csv`.
-pub const EPISODE_COLUMNS: &str = "suite,world,world_index,tier,trial,obstacles,outcome,time_s,path_length_m,min_clearance_m,invalid_commands,phase_offset_s,contact";
-
-/// `episodes.csv` text.
-pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
-    let mut s = String::with_capacity(80 * (rows.len() + 1));
-    s.push_str(EPISODE_COLUMNS);
-    s.push('\n');
-    for r in rows {
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{:.2},{:.4},{:.4},{},{:.4},{}",
-            r.suite,
-            r.world,
-            r.world_index,
-            r.tier.name(),
-            r.trial,
-            r.obstacles,
-            r.outcome.name(),
-            r.time_s,
-            r.path_length_m,
-            r.min_clearance_m,
-            r.invalid_commands,
-            r.phase_offset_s,
-            r.contact.map_or("", |c| c.name())
-        );
-    }
-    s
 }
 
 fn rate_line(label: &str, r: &Rates) -> String {

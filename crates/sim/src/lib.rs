@@ -7,7 +7,9 @@
 //! - [`random_field`]: seeded random dynamic fields for training;
 //! - [`world`]: a world instance (walls, moving obstacles, task) and exact clearance;
 //! - [`episode`]: the 100 Hz episode loop with 50 Hz LiDAR and a 20 Hz planner;
-//! - [`suite`]: suites, the parallel runner, and outcome statistics with Wilson intervals.
+//! - [`suite`]: suites, the parallel runner, and outcome statistics with Wilson intervals;
+//! - [`runner`]: an evaluation run into a directory: resumable, shardable, never mixed with
+//!   another run (what `dyna-lflh eval` runs).
 //!
 //! Planners plug in through `lflh_planners::LocalPlanner` and see only what a robot sees.
 
@@ -19,6 +21,7 @@ pub mod dynagen;
 pub mod episode;
 pub mod error;
 pub mod random_field;
+pub mod runner;
 pub mod sdf;
 pub mod suite;
 pub mod world;

@@ -1,0 +1,474 @@
+//! The evaluation runner behind `dyna-lflh eval`: a planner on a suite's episodes, written
+//! into a directory so that no work is lost and no run is mixed with another.
+//!
+//! Finished episodes are appended to `episodes.partial.jsonl` as they complete (its first
+//! line names the run: a fingerprint of the suite, planner, seed, trials, configuration and
+//! episode list), so an interrupted run resumes where it stopped and a different run is
+//! refused. At the end `episodes.csv`, `episodes.jsonl`, `config.toml`, `timing.json`,
+//! `shard.json` (for a shard of a larger run, which `merge` checks) and last `summary.json`
+//! are written atomically and the partial file is removed: a directory with a
+//! `summary.json` always holds a complete run.
+
+use crate::episode::{Outcome, SimConfig};
+use crate::suite::{EpisodeRow, EpisodeSpec, ObserverFactory, Suite, Summary};
+use lflh_core::atomic::{WriteError, write_atomic};
+use lflh_core::rng::hash_str;
+use lflh_planners::PlannerFactory;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::fmt::Write as _;
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// Column names of `episodes.csv`.
+pub const EPISODE_COLUMNS: &str = "suite,world,world_index,tier,trial,obstacles,outcome,time_s,path_length_m,min_clearance_m,invalid_commands,phase_offset_s,contact";
+
+/// `episodes.csv` text.
+pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
+    let mut s = String::with_capacity(80 * (rows.len() + 1));
+    s.push_str(EPISODE_COLUMNS);
+    s.push('\n');
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{:.2},{:.4},{:.4},{},{:.4},{}",
+            r.suite,
+            r.world,
+            r.world_index,
+            r.tier.name(),
+            r.trial,
+            r.obstacles,
+            r.outcome.name(),
+            r.time_s,
+            r.path_length_m,
+            r.min_clearance_m,
+            r.invalid_commands,
+            r.phase_offset_s,
+            r.contact.map_or("", |c| c.name())
+        );
+    }
+    s
+}
+
+/// `shard.json` of a run made as shard I of N: which shard it is and of which run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShardRecord {
+    /// I.
+    pub shard: usize,
+    /// N.
+    pub of: usize,
+    /// Fingerprint of the whole (unsharded) run.
+    pub run: String,
+    /// Episodes of the whole run.
+    pub run_episodes: usize,
+}
+
+/// First line of `episodes.partial.jsonl`: what run the rows belong to.
+#[derive(Debug, Serialize, Deserialize, PartialEq)]
+struct PartialHeader {
+    fingerprint: String,
+    suite: String,
+    planner: String,
+}
+
+/// One evaluation run.
+pub struct RunPlan<'a> {
+    /// The suite.
+    pub suite: &'a Suite,
+    /// The run's episodes (all of them, before sharding).
+    pub specs: Vec<EpisodeSpec>,
+    /// Trials per world (for the summary and the fingerprint).
+    pub trials: usize,
+    /// The planner.
+    pub factory: &'a dyn PlannerFactory,
+    /// Simulation settings.
+    pub sim: &'a SimConfig,
+    /// Run seed.
+    pub seed: u64,
+    /// The configuration's text: part of the run's identity, and written as `config.toml`.
+    pub config_text: &'a str,
+    /// Only shard I of N (every N-th episode from the I-th).
+    pub shard: Option<(usize, usize)>,
+    /// Continue an unfinished run in the directory (without it, one is refused).
+    pub resume: bool,
+    /// Run at most this many episodes now and stop, resumable.
+    pub max_episodes: Option<usize>,
+    /// Worker threads (all cores when `None`).
+    pub jobs: Option<usize>,
+}
+
+/// What a run tells the program that drives it (progress bars).
+pub trait RunProgress: Sync {
+    /// Before the first episode: episodes of this run (this shard), those already done and
+    /// their successes.
+    fn started(&self, _total: usize, _done: usize, _done_successes: usize) {}
+    /// After each episode (from worker threads).
+    fn episode(&self, _row: &EpisodeRow) {}
+}
+
+/// A progress observer that ignores everything.
+impl RunProgress for () {}
+
+/// A completed run.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    /// The summary (also in `summary.json`).
+    pub summary: Summary,
+    /// Every episode's row, in the run's order.
+    pub rows: Vec<EpisodeRow>,
+    /// Episodes run by this call (not counting resumed ones).
+    pub ran: usize,
+    /// Wall time of this call (s).
+    pub wall_seconds: f64,
+    /// Planner time per control call (ms), over this call's episodes.
+    pub planner_ms_per_call: f64,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone)]
+pub enum RunOutcome {
+    /// All episodes done; the files are written.
+    Complete(Box<RunReport>),
+    /// Stopped after `max_episodes` as asked; resumable.
+    Stopped {
+        /// Episodes run by this call.
+        ran: usize,
+        /// Episodes done in all.
+        done: usize,
+        /// Episodes of the run.
+        total: usize,
+    },
+}
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// No episode to run.
+    #[error("{0}")]
+    Empty(String),
+    /// An unfinished run is there and `resume` was not asked.
+    #[error(
+        "{} holds an unfinished run; pass --resume to continue it, or delete the file to start over",
+        path.display()
+    )]
+    Unfinished {
+        /// The partial file.
+        path: PathBuf,
+    },
+    /// The unfinished run there is another one.
+    #[error(
+        "{} belongs to a different run (suite {suite}, planner {planner}, or other settings differ); delete it to start over",
+        path.display()
+    )]
+    OtherRun {
+        /// The partial file.
+        path: PathBuf,
+        /// Its suite.
+        suite: String,
+        /// Its planner.
+        planner: String,
+    },
+    /// A line of the partial file that is not a row (other than a torn last line).
+    #[error("{}:{line}: {msg}", path.display())]
+    BadLine {
+        /// The partial file.
+        path: PathBuf,
+        /// Line number, from 1.
+        line: usize,
+        /// What is wrong.
+        msg: String,
+    },
+    /// Reading or appending to a file.
+    #[error("{}: {err}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the system said.
+        err: std::io::Error,
+    },
+    /// Writing a result.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    /// An episode could not run (a planner or world that fails).
+    #[error("{0}")]
+    Episode(String),
+}
+
+/// Runs `plan` into `out` (see the module); `observe` makes each episode's observer (e.g.
+/// an MCAP recorder).
+pub fn run(
+    plan: &RunPlan<'_>,
+    out: &Path,
+    observe: &ObserverFactory<'_>,
+    progress: &dyn RunProgress,
+) -> Result<RunOutcome, RunError> {
+    let suite = plan.suite;
+    let planner_name = plan.factory.name();
+    // Everything that determines the rows of `specs` goes into a fingerprint, so a resume
+    // can refuse to mix rows of different runs, and `merge` can check that its shards are
+    // all of one run, and all of it.
+    let fingerprint = |specs: &[EpisodeSpec]| {
+        let mut fp = format!(
+            "{}|{}|{}|{}|{}",
+            suite.name, planner_name, plan.seed, plan.trials, plan.config_text
+        );
+        for s in specs {
+            let _ = write!(fp, "|{}:{}", suite.world_name(s.world), s.trial);
+        }
+        format!("{:016x}", hash_str(&fp))
+    };
+    let mut specs = plan.specs.clone();
+    if specs.is_empty() {
+        return Err(RunError::Empty("the run has no episode".into()));
+    }
+    let run_episodes = specs.len();
+    let mut shard = None;
+    if let Some((i, n)) = plan.shard {
+        shard = Some(ShardRecord {
+            shard: i,
+            of: n,
+            run: fingerprint(&specs),
+            run_episodes,
+        });
+        specs = specs
+            .into_iter()
+            .enumerate()
+            .filter(|(k, _)| k % n == i)
+            .map(|(_, s)| s)
+            .collect();
+        if specs.is_empty() {
+            return Err(RunError::Empty(format!(
+                "--shard {i}/{n} selects no episode"
+            )));
+        }
+    }
+    std::fs::create_dir_all(out).map_err(|err| RunError::Io {
+        path: out.to_path_buf(),
+        err,
+    })?;
+    let header = PartialHeader {
+        fingerprint: fingerprint(&specs),
+        suite: suite.name.clone(),
+        planner: planner_name.clone(),
+    };
+    let partial_path = out.join("episodes.partial.jsonl");
+    let mut done_rows: HashMap<(String, usize), EpisodeRow> = HashMap::new();
+    if partial_path.exists() {
+        if !plan.resume {
+            return Err(RunError::Unfinished { path: partial_path });
+        }
+        done_rows = read_partial(&partial_path, &header)?;
+    }
+    // Rewrite the partial file with the valid rows only (a torn last line is dropped).
+    {
+        let mut text = serde_json::to_string(&header).expect("header serialises") + "\n";
+        for r in done_rows.values() {
+            text += &(serde_json::to_string(r).expect("row serialises") + "\n");
+        }
+        write_atomic(&partial_path, text.as_bytes())?;
+    }
+    let mut todo: Vec<EpisodeSpec> = specs
+        .iter()
+        .copied()
+        .filter(|s| !done_rows.contains_key(&(suite.world_name(s.world), s.trial)))
+        .collect();
+    let stopping_early = plan.max_episodes.is_some_and(|m| m < todo.len());
+    if let Some(m) = plan.max_episodes {
+        todo.truncate(m);
+    }
+    progress.started(
+        specs.len(),
+        done_rows.len(),
+        done_rows
+            .values()
+            .filter(|r| r.outcome == Outcome::Success)
+            .count(),
+    );
+    let planner_seconds = Mutex::new((0.0f64, 0u64));
+    let file = Mutex::new(
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&partial_path)
+            .map_err(|err| RunError::Io {
+                path: partial_path.clone(),
+                err,
+            })?,
+    );
+    let write_error: Mutex<Option<std::io::Error>> = Mutex::new(None);
+    let started = Instant::now();
+    let go = || {
+        suite.run_many_observed(
+            &todo,
+            plan.factory,
+            plan.sim,
+            plan.seed,
+            observe,
+            &|row, res| {
+                let line = serde_json::to_string(row).expect("row serialises") + "\n";
+                {
+                    let mut f = file.lock().expect("partial file lock");
+                    if let Err(e) = f.write_all(line.as_bytes()).and_then(|_| f.flush()) {
+                        *write_error.lock().expect("lock") = Some(e);
+                    }
+                }
+                {
+                    let mut p = planner_seconds.lock().expect("lock");
+                    p.0 += res.planner_seconds;
+                    p.1 += res.planner_calls as u64;
+                }
+                progress.episode(row);
+            },
+        )
+    };
+    let new_rows = match plan.jobs {
+        Some(j) => rayon::ThreadPoolBuilder::new()
+            .num_threads(j.max(1))
+            .build()
+            .map_err(|e| RunError::Episode(format!("cannot start worker threads: {e}")))?
+            .install(go),
+        None => go(),
+    }
+    .map_err(RunError::Episode)?;
+    if let Some(err) = write_error.into_inner().expect("lock") {
+        return Err(RunError::Io {
+            path: partial_path,
+            err,
+        });
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let ran = todo.len();
+    if stopping_early {
+        return Ok(RunOutcome::Stopped {
+            ran,
+            done: done_rows.len() + new_rows.len(),
+            total: specs.len(),
+        });
+    }
+    for r in new_rows {
+        done_rows.insert((r.world.clone(), r.trial), r);
+    }
+    let rows: Vec<EpisodeRow> = specs
+        .iter()
+        .map(|s| {
+            done_rows
+                .remove(&(suite.world_name(s.world), s.trial))
+                .expect("every episode has a row")
+        })
+        .collect();
+    let summary = Summary::new(&suite.name, &planner_name, plan.seed, plan.trials, &rows);
+    write_atomic(&out.join("episodes.csv"), episodes_csv(&rows).as_bytes())?;
+    // The same rows, machine-readable, for `dyna-lflh merge`.
+    let mut jsonl = String::new();
+    for r in &rows {
+        jsonl += &(serde_json::to_string(r).expect("row serialises") + "\n");
+    }
+    write_atomic(&out.join("episodes.jsonl"), jsonl.as_bytes())?;
+    write_atomic(&out.join("config.toml"), plan.config_text.as_bytes())?;
+    let (ps, calls) = planner_seconds.into_inner().expect("lock");
+    let per_call = if calls > 0 {
+        1e3 * ps / calls as f64
+    } else {
+        0.0
+    };
+    let timing = serde_json::json!({
+        "wall_seconds": wall,
+        "episodes_run": ran,
+        "planner_calls": calls,
+        "planner_ms_per_call": per_call,
+    });
+    write_atomic(
+        &out.join("timing.json"),
+        serde_json::to_string_pretty(&timing)
+            .expect("numbers serialise")
+            .as_bytes(),
+    )?;
+    let shard_path = out.join("shard.json");
+    match &shard {
+        Some(r) => write_atomic(
+            &shard_path,
+            serde_json::to_string_pretty(r)
+                .expect("record serialises")
+                .as_bytes(),
+        )?,
+        // A whole run in a directory that once held a shard.
+        None if shard_path.exists() => {
+            std::fs::remove_file(&shard_path).map_err(|err| RunError::Io {
+                path: shard_path.clone(),
+                err,
+            })?
+        }
+        None => {}
+    }
+    // The summary goes last: its presence marks the run complete.
+    write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)
+            .expect("summary serialises")
+            .as_bytes(),
+    )?;
+    std::fs::remove_file(&partial_path).map_err(|err| RunError::Io {
+        path: partial_path.clone(),
+        err,
+    })?;
+    Ok(RunOutcome::Complete(Box::new(RunReport {
+        summary,
+        rows,
+        ran,
+        wall_seconds: wall,
+        planner_ms_per_call: per_call,
+    })))
+}
+
+/// Rows of an unfinished run, after checking that it is the same run. A torn last line (the
+/// process died mid-write) is dropped; any other bad line is an error.
+fn read_partial(
+    path: &Path,
+    header: &PartialHeader,
+) -> Result<HashMap<(String, usize), EpisodeRow>, RunError> {
+    let io = |err| RunError::Io {
+        path: path.to_path_buf(),
+        err,
+    };
+    let f = std::fs::File::open(path).map_err(io)?;
+    let lines: Vec<String> = std::io::BufReader::new(f)
+        .lines()
+        .collect::<std::io::Result<_>>()
+        .map_err(io)?;
+    let Some(first) = lines.first() else {
+        return Ok(HashMap::new());
+    };
+    let h: PartialHeader = serde_json::from_str(first).map_err(|e| RunError::BadLine {
+        path: path.to_path_buf(),
+        line: 1,
+        msg: format!("bad header line: {e}"),
+    })?;
+    if h != *header {
+        return Err(RunError::OtherRun {
+            path: path.to_path_buf(),
+            suite: h.suite,
+            planner: h.planner,
+        });
+    }
+    let mut rows = HashMap::new();
+    let n = lines.len();
+    for (i, l) in lines.iter().enumerate().skip(1) {
+        match serde_json::from_str::<EpisodeRow>(l) {
+            Ok(r) => {
+                rows.insert((r.world.clone(), r.trial), r);
+            }
+            Err(_) if i == n - 1 => {
+                eprintln!("eval: dropping a torn last line of {}", path.display())
+            }
+            Err(e) => {
+                return Err(RunError::BadLine {
+                    path: path.to_path_buf(),
+                    line: i + 1,
+                    msg: format!("not an episode row: {e}"),
+                });
+            }
+        }
+    }
+    Ok(rows)
+}
