@@ -411,6 +411,24 @@ fn untrained_planner(
     )
 }
 
+/// What a robot at the start of `world` is handed after `scans` (the last one current).
+fn start_observation<'a>(
+    world: &lflh_sim::world::World,
+    scans: &'a [lflh_core::Scan],
+    global: &'a [Vec2],
+) -> Observation<'a> {
+    Observation {
+        time: 0.2,
+        scan: &scans[scans.len() - 1],
+        odom: lflh_planners::Odometry {
+            pose: world.task.start,
+            twist: Twist::ZERO,
+        },
+        global_path: global,
+        goal: world.task.goal,
+    }
+}
+
 /// The default deployed network (the patch encoder with the risk head, untrained weights):
 /// its network alone, one pass (and its arithmetic rate: multiply–adds of its dense layers)
 /// and with the mirror average's second pass, and the whole control step with the mirror
@@ -425,7 +443,6 @@ fn default_network(
     use lflh_learn::planner::deploy::{DeployConfig, LearnedPlanner, NetSpec, RiskSpec};
     use lflh_learn::planner::net::PlannerNet;
     use lflh_learn::planner::train::PlannerTrainConfig;
-    use lflh_planners::{Observation, Odometry};
     let cfg = PlannerTrainConfig::default();
     let d = &cfg.dataset;
     let net = PlannerNet::seeded_with(
@@ -490,16 +507,7 @@ fn default_network(
     for s in scans {
         p.on_scan(s);
     }
-    let obs = Observation {
-        time: 0.2,
-        scan: &scans[scans.len() - 1],
-        odom: Odometry {
-            pose: world.task.start,
-            twist: Twist::ZERO,
-        },
-        global_path: global,
-        goal: world.task.goal,
-    };
+    let obs = start_observation(world, scans, global);
     let step = time(&mut || {
         std::hint::black_box(p.plan(&obs));
     });
@@ -915,7 +923,6 @@ fn halluc(figures: &mut serde_json::Map<String, serde_json::Value>) -> Result<()
 fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize) -> Result<()> {
     use lflh_learn::planner::data::{DatasetConfig, PlannerDataset, PointSource};
     use lflh_learn::planner::net::Method;
-    use lflh_planners::{Observation, Odometry};
     println!("Learned planner, one control step (network + safety check), one core:");
     let (wf, global) = world_45()?;
     let mut rng = rng_for(1, &[]);
@@ -946,16 +953,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
         for s in &scans {
             p.on_scan(s);
         }
-        let obs = Observation {
-            time: 0.2,
-            scan: &scans[scans.len() - 1],
-            odom: Odometry {
-                pose: world.task.start,
-                twist: Twist::ZERO,
-            },
-            global_path: &global,
-            goal: world.task.goal,
-        };
+        let obs = start_observation(&world, &scans, &global);
         let mut times = Vec::new();
         for _ in 0..reps {
             let n = 2000;

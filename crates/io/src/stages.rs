@@ -20,8 +20,8 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// One step of a [`Pipeline`].
-pub struct Stage<'a, E> {
+/// One step of a [`Pipeline`] (added with [`Pipeline::add`]).
+struct Stage<'a, E> {
     /// Unique name; the marker `stages/<name>.json` under the pipeline's directory.
     pub name: String,
     /// The stage's parameters, canonical JSON.

@@ -415,25 +415,12 @@ fn matvec(w: &[f32], x: &[f32], y: &mut [f32]) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
-    use std::arch::x86_64::{
-        __m256, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps,
-    };
+    use std::arch::x86_64::{_mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps};
     let n = x.len();
     let chunks = n / 8;
     let tail = chunks * 8;
     let rows = y.len();
     assert!(w.len() >= rows * n, "W has a row per output");
-    let finish = |a: __m256, row: &[f32]| {
-        let mut lanes = [0f32; 8];
-        // SAFETY: `lanes` holds eight f32.
-        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), a) };
-        // `dot`'s reduction and tail, in its order.
-        let mut s: f32 = lanes.iter().sum();
-        for k in tail..n {
-            s += row[k] * x[k];
-        }
-        s
-    };
     let mut o = 0;
     while o + 4 <= rows {
         let r: [&[f32]; 4] = std::array::from_fn(|i| &w[(o + i) * n..(o + i + 1) * n]);
@@ -448,7 +435,7 @@ fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
             }
         }
         for (i, (a, row)) in acc.into_iter().zip(r).enumerate() {
-            y[o + i] += finish(a, row);
+            y[o + i] += finish_row(a, row, x, tail);
         }
         o += 4;
     }
@@ -457,14 +444,28 @@ fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
     }
 }
 
+/// A row's dot product from its eight partial sums `a` (columns before `tail`): [`dot`]'s
+/// reduction and tail, in its order.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn finish_row(a: std::arch::x86_64::__m256, row: &[f32], x: &[f32], tail: usize) -> f32 {
+    let mut lanes = [0f32; 8];
+    // SAFETY: `lanes` holds eight f32.
+    unsafe { std::arch::x86_64::_mm256_storeu_ps(lanes.as_mut_ptr(), a) };
+    let mut s: f32 = lanes.iter().sum();
+    for k in tail..row.len() {
+        s += row[k] * x[k];
+    }
+    s
+}
+
 /// [`matvec_avx2`] for two inputs: four rows at a time, each row's two dots (eight sums
 /// each, [`dot`]'s order) from one load of the row, so W streams from memory once for both.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn matvec2_avx2(w: &[f32], x: [&[f32]; 2], y: [&mut [f32]; 2]) {
-    use std::arch::x86_64::{
-        __m256, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps,
-    };
+    use std::arch::x86_64::{_mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps};
     let n = x[0].len();
     assert!(x[1].len() == n, "two inputs of one width");
     let chunks = n / 8;
@@ -475,16 +476,6 @@ fn matvec2_avx2(w: &[f32], x: [&[f32]; 2], y: [&mut [f32]; 2]) {
         yb.len() == rows && w.len() >= rows * n,
         "W has a row per output"
     );
-    let finish = |a: __m256, row: &[f32], x: &[f32]| {
-        let mut lanes = [0f32; 8];
-        // SAFETY: `lanes` holds eight f32.
-        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), a) };
-        let mut s: f32 = lanes.iter().sum();
-        for k in tail..n {
-            s += row[k] * x[k];
-        }
-        s
-    };
     let mut o = 0;
     while o + 4 <= rows {
         let r: [&[f32]; 4] = std::array::from_fn(|i| &w[(o + i) * n..(o + i + 1) * n]);
@@ -505,8 +496,8 @@ fn matvec2_avx2(w: &[f32], x: [&[f32]; 2], y: [&mut [f32]; 2]) {
             }
         }
         for i in 0..4 {
-            ya[o + i] += finish(acc[0][i], r[i], x[0]);
-            yb[o + i] += finish(acc[1][i], r[i], x[1]);
+            ya[o + i] += finish_row(acc[0][i], r[i], x[0], tail);
+            yb[o + i] += finish_row(acc[1][i], r[i], x[1], tail);
         }
         o += 4;
     }
