@@ -139,7 +139,7 @@ pub fn fit(
             )));
         }
         observer.epoch(t.epoch, &terms);
-        if t.epoch % t.cfg.checkpoint_every.max(1) == 0 || t.epoch == total {
+        if t.epoch.is_multiple_of(t.cfg.checkpoint_every.max(1)) || t.epoch == total {
             checkpoint(t, out)?;
         }
     }
