@@ -1030,8 +1030,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn multiply_adds_count_every_weight_as_often_as_it_is_applied() {
+    /// The default network's shape (patch encoder, pool 8, a 5 × 9 head over 720 beams, L = 5)
+    /// with seeded weights.
+    fn patch_net(seed: u64) -> super::FastNet {
         use super::{Arch, Encoder, Method, PlannerNet};
         let arch = Arch {
             encoder: Encoder::Patches,
@@ -1039,9 +1040,12 @@ mod tests {
             bins: [5, 9],
             ..Arch::default()
         };
-        let net =
-            PlannerNet::seeded_with(Method::DynaLflh, 720, arch, 0, &crate::Device::default())
-                .fast();
+        PlannerNet::seeded_with(Method::DynaLflh, 720, arch, seed, &crate::Device::default()).fast()
+    }
+
+    #[test]
+    fn multiply_adds_count_every_weight_as_often_as_it_is_applied() {
+        let net = patch_net(0);
         // 90 patches of 5 scans × 16 beams → 32 → 32; head 90·32 + 2 → 256 → 256; out 258 → 45.
         let want = 90 * (80 * 32 + 32 * 32) + 2882 * 256 + 256 * 256 + 258 * 45;
         assert_eq!(net.multiply_adds(5, 720), want);
@@ -1049,7 +1053,6 @@ mod tests {
 
     #[test]
     fn two_inputs_in_one_sweep_give_each_single_pass_bit_for_bit() {
-        use super::{Arch, Encoder, Method, PlannerNet};
         let mut state = 7u32;
         let mut r = || {
             state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
@@ -1072,15 +1075,7 @@ mod tests {
         assert_eq!((&ya, &yb), (&za, &zb));
         assert_ne!(ya, yb);
         // The whole patch encoder with a risk-sized head, as the mirror average runs it.
-        let arch = Arch {
-            encoder: Encoder::Patches,
-            pool: 8,
-            bins: [5, 9],
-            ..Arch::default()
-        };
-        let net =
-            PlannerNet::seeded_with(Method::DynaLflh, 720, arch, 3, &crate::Device::default())
-                .fast();
+        let net = patch_net(3);
         let scans: Vec<Vec<f32>> = (0..5).map(|_| (0..720).map(|_| r()).collect()).collect();
         let mirrored: Vec<Vec<f32>> = scans
             .iter()
