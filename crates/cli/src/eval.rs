@@ -352,6 +352,13 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             self.finished.store(done, Ordering::Relaxed);
             self.successes.store(done_successes, Ordering::Relaxed);
         }
+        fn notice(&self, message: &str) {
+            if self.bar.is_hidden() {
+                eprintln!("{message}");
+            } else {
+                self.bar.println(message);
+            }
+        }
         fn episode(&self, row: &EpisodeRow) {
             if row.outcome == Outcome::Success {
                 self.successes.fetch_add(1, Ordering::Relaxed);

@@ -252,7 +252,13 @@ fn train(a: &TrainArgs) -> Result<()> {
     cfg.validate().map_err(anyhow::Error::msg)?;
     let data = prepared_windows(&a.recording, cfg.loc_var_floor)?;
     let ckpt = a.out.join("checkpoint");
-    let resuming = start_or_resume(&a.out, &ckpt, a.resume, &[("recording", &a.recording)])?;
+    let resuming = start_or_resume(
+        &a.out,
+        &ckpt,
+        a.resume,
+        &[("recording", &a.recording)],
+        &mut |m| eprintln!("{m}"),
+    )?;
     let mut t = fit::open(&cfg, &a.out, resuming, train_device())?;
     if resuming {
         eprintln!("resuming {} at epoch {}", ckpt.display(), t.epoch);

@@ -560,7 +560,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     if let Some(d) = &a.dagger {
         inputs.push(("dagger", d.as_path()));
     }
-    let resuming = start_or_resume(&a.out, &ckpt, a.resume, &inputs)?;
+    let resuming = start_or_resume(&a.out, &ckpt, a.resume, &inputs, &mut |m| eprintln!("{m}"))?;
     let mut t = fit::open(
         &cfg,
         data.beams(),

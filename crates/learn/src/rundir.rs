@@ -53,24 +53,25 @@ pub enum RunDirError {
 }
 
 /// Whether a training run into `out` (checkpoint directory `ckpt`) resumes: `resume` asked
-/// and a checkpoint there. Says so when `resume` finds nothing to resume, and records or
-/// checks the run's input files ([`check_inputs`]) unless a fresh run would be refused for
+/// and a checkpoint there. Tells `notice` when `resume` finds nothing to resume, and records
+/// or checks the run's input files ([`check_inputs`]) unless a fresh run would be refused for
 /// the checkpoint already there.
 pub fn start_or_resume(
     out: &Path,
     ckpt: &Path,
     resume: bool,
     inputs: &[(&str, &Path)],
+    notice: &mut dyn FnMut(&str),
 ) -> Result<bool, RunDirError> {
     let resuming = resume && ckpt.join("state.json").exists();
     if resume && !resuming {
-        eprintln!(
+        notice(&format!(
             "--resume: no checkpoint in {}; starting a new run",
             out.display()
-        );
+        ));
     }
     if resuming || !ckpt.exists() {
-        check_inputs(out, inputs, resuming)?;
+        check_inputs(out, inputs, resuming, notice)?;
     }
     Ok(resuming)
 }
@@ -78,11 +79,12 @@ pub fn start_or_resume(
 /// The input files a training run in `out` learns from, recorded in `out/inputs.json` when
 /// it starts and checked when it resumes. `inputs` are (role, file) pairs. A fresh run
 /// (`resuming` false) records them; a resumed run whose record differs is refused, naming
-/// the file; a run started before inputs were recorded resumes with a printed warning.
+/// the file; a run started before inputs were recorded resumes, with a warning to `notice`.
 pub fn check_inputs(
     out: &Path,
     inputs: &[(&str, &Path)],
     resuming: bool,
+    notice: &mut dyn FnMut(&str),
 ) -> Result<(), RunDirError> {
     let mut now = serde_json::Map::new();
     for (role, p) in inputs {
@@ -103,10 +105,10 @@ pub fn check_inputs(
         return Ok(write_atomic(&record, text.as_bytes())?);
     }
     let Ok(text) = std::fs::read_to_string(&record) else {
-        eprintln!(
+        notice(&format!(
             "warning: {} has no inputs.json (made before inputs were recorded): cannot check that the resumed run learns from the same files",
             out.display()
-        );
+        ));
         return Ok(());
     };
     let was: serde_json::Value =

@@ -106,6 +106,8 @@ pub trait RunProgress: Sync {
     fn started(&self, _total: usize, _done: usize, _done_successes: usize) {}
     /// After each episode (from worker threads).
     fn episode(&self, _row: &EpisodeRow) {}
+    /// Something the user should know that is not an error (a torn last line dropped).
+    fn notice(&self, _message: &str) {}
 }
 
 /// A progress observer that ignores everything.
@@ -259,7 +261,7 @@ pub fn run(
         if !plan.resume {
             return Err(RunError::Unfinished { path: partial_path });
         }
-        done_rows = read_partial(&partial_path, &header)?;
+        done_rows = read_partial(&partial_path, &header, progress)?;
     }
     // Rewrite the partial file with the valid rows only (a torn last line is dropped).
     {
@@ -426,6 +428,7 @@ pub fn run(
 fn read_partial(
     path: &Path,
     header: &PartialHeader,
+    progress: &dyn RunProgress,
 ) -> Result<HashMap<(String, usize), EpisodeRow>, RunError> {
     let io = |err| RunError::Io {
         path: path.to_path_buf(),
@@ -458,9 +461,10 @@ fn read_partial(
             Ok(r) => {
                 rows.insert((r.world.clone(), r.trial), r);
             }
-            Err(_) if i == n - 1 => {
-                eprintln!("eval: dropping a torn last line of {}", path.display())
-            }
+            Err(_) if i == n - 1 => progress.notice(&format!(
+                "eval: dropping a torn last line of {}",
+                path.display()
+            )),
             Err(e) => {
                 return Err(RunError::BadLine {
                     path: path.to_path_buf(),
