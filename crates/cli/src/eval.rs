@@ -15,7 +15,9 @@ use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use lflh_sim::dynabarn::KeyframeLibrary;
 use lflh_sim::episode::EpisodeObserver;
-use lflh_sim::runner::{self, RunOutcome, RunPlan, RunProgress, ShardRecord, episodes_csv};
+use lflh_sim::runner::{
+    self, RunOutcome, RunPlan, RunProgress, RunStart, ShardRecord, episodes_csv,
+};
 use lflh_sim::{EpisodeRow, EpisodeSpec, Outcome, Suite, Summary};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -333,24 +335,30 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
     struct Progress<'b> {
         bar: &'b ProgressBar,
         line: String,
+        trials: usize,
+        seed: u64,
         successes: AtomicUsize,
         finished: AtomicUsize,
     }
     impl RunProgress for Progress<'_> {
-        fn started(&self, total: usize, done: usize, done_successes: usize) {
+        fn started(&self, s: RunStart) {
             eprintln!(
-                "{} = {total} episodes · seed{}",
+                "{} · {} worlds × {} trials = {} episodes · seed {}{}",
                 self.line,
-                if done == 0 {
+                s.worlds,
+                self.trials,
+                s.episodes,
+                self.seed,
+                if s.done == 0 {
                     String::new()
                 } else {
-                    format!(" · resuming with {done} done")
+                    format!(" · resuming with {} done", s.done)
                 }
             );
-            self.bar.set_length(total as u64);
-            self.bar.set_position(done as u64);
-            self.finished.store(done, Ordering::Relaxed);
-            self.successes.store(done_successes, Ordering::Relaxed);
+            self.bar.set_length(s.episodes as u64);
+            self.bar.set_position(s.done as u64);
+            self.finished.store(s.done, Ordering::Relaxed);
+            self.successes.store(s.done_successes, Ordering::Relaxed);
         }
         fn notice(&self, message: &str) {
             if self.bar.is_hidden() {
@@ -371,16 +379,11 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             self.bar.inc(1);
         }
     }
-    let worlds_run: BTreeSet<usize> = plan.specs.iter().map(|s| s.world).collect();
     let progress = Progress {
         bar: &bar,
-        line: format!(
-            "eval: suite {} · planner {} · {} worlds × {} trials",
-            suite.name,
-            planner_name,
-            worlds_run.len(),
-            trials
-        ),
+        line: format!("eval: suite {} · planner {}", suite.name, planner_name),
+        trials,
+        seed: args.seed,
         successes: AtomicUsize::new(0),
         finished: AtomicUsize::new(0),
     };

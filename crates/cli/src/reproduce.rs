@@ -93,14 +93,15 @@ fn stage_error(e: PipelineError<anyhow::Error>) -> anyhow::Error {
     }
 }
 
-/// Appends a stage (the list's errors as `anyhow` errors).
-fn add<'a>(
+/// Appends a stage whose work `f` gets its parameters (their JSON is the stage's key; the list's
+/// errors as `anyhow` errors).
+fn add<'a, T: serde::Serialize + 'a>(
     run: &mut Stages<'a>,
     name: &str,
-    params: &impl serde::Serialize,
+    params: T,
     inputs: &[PathBuf],
     outputs: &[PathBuf],
-    f: impl FnOnce() -> Result<()> + 'a,
+    f: impl FnOnce(T) -> Result<()> + 'a,
 ) -> Result<()> {
     run.add(name, params, inputs, outputs, f)
         .map_err(stage_error)
@@ -175,14 +176,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         config: r.config.clone(),
         quiet: false,
     };
-    let job = g.clone();
     add(
         &mut run,
         "recording",
-        &g,
+        g,
         &[],
         std::slice::from_ref(&rec),
-        move || crate::data::run(&DataCommand::Generate(job)),
+        |g| crate::data::run(&DataCommand::Generate(g)),
     )?;
     let hdir = |n: &str| out.join("halluc").join(n);
     let ckpt = |d: &Path| {
@@ -206,15 +206,14 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             quiet: false,
         };
         let dd = d.clone();
-        let job = a.clone();
         // A diverging larger model is reported, not fatal: its last good checkpoint is used.
         add(
             &mut run,
             &format!("halluc-dynamic-{n}"),
-            &a,
+            a,
             std::slice::from_ref(&rec),
             std::slice::from_ref(&d),
-            move || match crate::halluc::run(&HallucCommand::Train(job)) {
+            move |a| match crate::halluc::run(&HallucCommand::Train(a)) {
                 Err(e) if n > 1 && dd.join("checkpoint/state.json").exists() => {
                     eprintln!("warning: {e:#}");
                     Ok(())
@@ -238,14 +237,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             config: r.config.clone(),
             quiet: false,
         };
-        let job = a.clone();
         add(
             &mut run,
             "halluc-static",
-            &a,
+            a,
             std::slice::from_ref(&rec),
             std::slice::from_ref(&stat),
-            move || crate::halluc::run(&HallucCommand::Train(job)),
+            |a| crate::halluc::run(&HallucCommand::Train(a)),
         )?;
     }
     let samples = |d: &Path| {
@@ -273,14 +271,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         };
         let mut inputs = ckpt(d);
         inputs.push(rec.clone());
-        let job = a.clone();
         add(
             &mut run,
             &format!("sample-{}", d.file_name().unwrap().to_string_lossy()),
-            &a,
+            a,
             &inputs,
             &[s.clone(), s.with_extension("json")],
-            move || crate::halluc::run(&HallucCommand::Sample(job)),
+            |a| crate::halluc::run(&HallucCommand::Sample(a)),
         )?;
     }
     let fig = out.join("report");
@@ -294,14 +291,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     let mut inputs: Vec<PathBuf> = models.iter().flat_map(|d| ckpt(d)).collect();
     inputs.push(rec.clone());
     {
-        let p2 = p.clone();
         add(
             &mut run,
             "figure3",
-            &p,
+            p,
             &inputs,
             &[fig.join("figure3.png")],
-            move || crate::figures::run(&p2),
+            |p| crate::figures::run(&p),
         )?;
     }
 
@@ -345,14 +341,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 config: config.clone(),
                 quiet: false,
             };
-            let job = a.clone();
             add(
                 run,
                 &format!("planner-{dname}"),
-                &a,
+                a,
                 &extra,
                 std::slice::from_ref(&d),
-                move || crate::planner_cmd::run(&PlannerCommand::Train(job)),
+                |a| crate::planner_cmd::run(&PlannerCommand::Train(a)),
             )?;
             dirs.push(d);
         }
@@ -392,14 +387,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         inputs.push(rec.clone());
         // The preset file is an input: its text is what the stage's configuration is.
         inputs.push(paper_cfg.clone());
-        let job = a.clone();
         add(
             &mut run,
             "sample-dynamic-1-paper",
-            &a,
+            a,
             &inputs,
             &[s.clone(), s.with_extension("json")],
-            move || crate::halluc::run(&HallucCommand::Sample(job)),
+            |a| crate::halluc::run(&HallucCommand::Sample(a)),
         )?;
         let d = train(
             &mut run,
@@ -442,14 +436,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             roombas: false,
             quiet: false,
         };
-        let job = a.clone();
         add(
             &mut run,
             "expert-data",
-            &a,
+            a,
             &[],
             std::slice::from_ref(&demos),
-            move || crate::planner_cmd::run(&PlannerCommand::ExpertData(job)),
+            |a| crate::planner_cmd::run(&PlannerCommand::ExpertData(a)),
         )?;
         let d = train(
             &mut run,
@@ -470,14 +463,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             model: d.clone(),
             out: Some(onnx.clone()),
         };
-        let job = a.clone();
         add(
             &mut run,
             "export",
-            &a,
+            a,
             &best(d),
             std::slice::from_ref(&onnx),
-            move || crate::planner_cmd::run(&PlannerCommand::Export(job)),
+            |a| crate::planner_cmd::run(&PlannerCommand::Export(a)),
         )?;
     }
     // Per method: its label and (planner spec, inputs) per seed.
@@ -523,14 +515,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 plan.world_ids.clone(),
                 r,
             );
-            let job = a.clone();
             add(
                 &mut run,
                 &format!("eval-dynabarn-{name}"),
-                &a,
+                a,
                 inputs,
                 &[db.join("summary.json")],
-                move || crate::eval::run(&job).map(|_| ()),
+                |a| crate::eval::run(&a).map(|_| ()),
             )?;
             let ar = out.join("eval").join(format!("arena-{name}"));
             let a = eval_args(
@@ -542,14 +533,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 None,
                 r,
             );
-            let job = a.clone();
             add(
                 &mut run,
                 &format!("eval-arena-{name}"),
-                &a,
+                a,
                 inputs,
                 &[ar.join("summary.json")],
-                move || crate::eval::run(&job).map(|_| ()),
+                |a| crate::eval::run(&a).map(|_| ()),
             )?;
             dirs.push((db, ar));
         }

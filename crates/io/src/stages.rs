@@ -179,15 +179,16 @@ impl<'a, E> Pipeline<'a, E> {
         }
     }
 
-    /// Appends a stage. Refuses a name used before and an input that is neither under an
-    /// earlier stage's output nor an existing file.
-    pub fn add(
+    /// Appends a stage whose work `run` gets its parameters (their canonical JSON is part of
+    /// the key). Refuses a name used before and an input that is neither under an earlier
+    /// stage's output nor an existing file.
+    pub fn add<T: Serialize + 'a>(
         &mut self,
         name: &str,
-        params: &impl Serialize,
+        params: T,
         inputs: &[PathBuf],
         outputs: &[PathBuf],
-        run: impl FnOnce() -> Result<(), E> + 'a,
+        run: impl FnOnce(T) -> Result<(), E> + 'a,
     ) -> Result<(), PipelineError<E>> {
         if self.stages.iter().any(|s| s.name == name) {
             return Err(PipelineError::Duplicate(name.to_string()));
@@ -200,7 +201,7 @@ impl<'a, E> Pipeline<'a, E> {
                 });
             }
         }
-        let value = serde_json::to_value(params).map_err(|e| PipelineError::Params {
+        let value = serde_json::to_value(&params).map_err(|e| PipelineError::Params {
             stage: name.to_string(),
             msg: e.to_string(),
         })?;
@@ -209,7 +210,7 @@ impl<'a, E> Pipeline<'a, E> {
             params: canonical(&value),
             inputs: inputs.to_vec(),
             outputs: outputs.to_vec(),
-            run: Box::new(run),
+            run: Box::new(move || run(params)),
         });
         Ok(())
     }
@@ -365,17 +366,17 @@ mod tests {
             dir.join("d.txt"),
         );
         let mut p = Pipeline::<String>::new(dir, version, "config text");
-        p.add("a", &a_param, &[], std::slice::from_ref(&a), || {
+        p.add("a", a_param, &[], std::slice::from_ref(&a), |_| {
             ran.borrow_mut().push("a".to_string());
             std::fs::write(&a, format!("a{a_param}")).map_err(|e| e.to_string())
         })
         .unwrap();
         p.add(
             "b",
-            &("double", 2),
+            ("double", 2),
             std::slice::from_ref(&a),
             std::slice::from_ref(&b),
-            || {
+            |_| {
                 ran.borrow_mut().push("b".to_string());
                 let t = std::fs::read_to_string(&a).map_err(|e| e.to_string())?;
                 std::fs::write(&b, format!("{t}{t}")).map_err(|e| e.to_string())
@@ -384,17 +385,17 @@ mod tests {
         .unwrap();
         p.add(
             "c",
-            &serde_json::json!({"x": 1, "y": [1, 2]}),
+            serde_json::json!({"x": 1, "y": [1, 2]}),
             std::slice::from_ref(&b),
             &[dir.join("c")],
-            || {
+            |_| {
                 ran.borrow_mut().push("c".to_string());
                 std::fs::create_dir_all(dir.join("c")).map_err(|e| e.to_string())?;
                 std::fs::write(&c, "c").map_err(|e| e.to_string())
             },
         )
         .unwrap();
-        p.add("d", &d_param, &[], std::slice::from_ref(&d), || {
+        p.add("d", d_param, &[], std::slice::from_ref(&d), |_| {
             ran.borrow_mut().push("d".to_string());
             std::fs::write(&d, format!("d{d_param}")).map_err(|e| e.to_string())
         })
@@ -436,12 +437,12 @@ mod tests {
         let build = |fail: bool, ran: &RefCell<Vec<&'static str>>| {
             let mut p = Pipeline::<String>::new(dir, "v", "");
             let o = out.clone();
-            p.add("one", &0, &[], std::slice::from_ref(&out), move || {
+            p.add("one", 0, &[], std::slice::from_ref(&out), move |_| {
                 ran.borrow_mut().push("one");
                 std::fs::write(&o, "1").map_err(|e| e.to_string())
             })
             .unwrap();
-            p.add("two", &0, std::slice::from_ref(&out), &[], move || {
+            p.add("two", 0, std::slice::from_ref(&out), &[], move |_| {
                 ran.borrow_mut().push("two");
                 if fail {
                     Err("out of luck".to_string())
@@ -472,7 +473,7 @@ mod tests {
         std::fs::write(&input, "x").unwrap();
         let key = |params: serde_json::Value, context: &str| {
             let mut p = Pipeline::<String>::new(dir, "v", context);
-            p.add("s", &params, std::slice::from_ref(&input), &[], || Ok(()))
+            p.add("s", params, std::slice::from_ref(&input), &[], |_| Ok(()))
                 .unwrap();
             stage_key(&p.version, &p.context, &p.stages[0]).unwrap()
         };
@@ -507,7 +508,7 @@ mod tests {
         let mut p = Pipeline::<String>::new(t.path(), "v", "");
         let ghost = t.path().join("nobody/writes.this");
         let e = p
-            .add("s", &0, std::slice::from_ref(&ghost), &[], || Ok(()))
+            .add("s", 0, std::slice::from_ref(&ghost), &[], |_| Ok(()))
             .unwrap_err()
             .to_string();
         assert!(
@@ -515,11 +516,11 @@ mod tests {
             "{e}"
         );
         // Under an earlier stage's output directory is declared.
-        p.add("w", &0, &[], &[t.path().join("nobody")], || Ok(()))
+        p.add("w", 0, &[], &[t.path().join("nobody")], |_| Ok(()))
             .unwrap();
-        p.add("s", &0, std::slice::from_ref(&ghost), &[], || Ok(()))
+        p.add("s", 0, std::slice::from_ref(&ghost), &[], |_| Ok(()))
             .unwrap();
-        let e = p.add("w", &1, &[], &[], || Ok(())).unwrap_err().to_string();
+        let e = p.add("w", 1, &[], &[], |_| Ok(())).unwrap_err().to_string();
         assert_eq!(e, "stage w is listed twice");
         assert_eq!(p.names(), ["w", "s"]);
     }

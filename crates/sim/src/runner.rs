@@ -99,11 +99,23 @@ pub struct RunPlan<'a> {
     pub jobs: Option<usize>,
 }
 
+/// Where a run starts (of this shard, for a shard).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RunStart {
+    /// Episodes of the run.
+    pub episodes: usize,
+    /// Worlds they are in.
+    pub worlds: usize,
+    /// Episodes already done (a resumed run).
+    pub done: usize,
+    /// Successes among them.
+    pub done_successes: usize,
+}
+
 /// What a run tells the program that drives it (progress bars).
 pub trait RunProgress: Sync {
-    /// Before the first episode: episodes of this run (this shard), those already done and
-    /// their successes.
-    fn started(&self, _total: usize, _done: usize, _done_successes: usize) {}
+    /// Before the first episode.
+    fn started(&self, _start: RunStart) {}
     /// After each episode (from worker threads).
     fn episode(&self, _row: &EpisodeRow) {}
     /// Something the user should know that is not an error (a torn last line dropped).
@@ -198,6 +210,14 @@ pub enum RunError {
     Episode(String),
 }
 
+/// The error of an I/O call on `path`.
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
+    move |err| RunError::Io {
+        path: path.to_path_buf(),
+        err,
+    }
+}
+
 /// Runs `plan` into `out` (see the module); `observe` makes each episode's observer (e.g.
 /// an MCAP recorder).
 pub fn run(
@@ -246,10 +266,7 @@ pub fn run(
             )));
         }
     }
-    std::fs::create_dir_all(out).map_err(|err| RunError::Io {
-        path: out.to_path_buf(),
-        err,
-    })?;
+    std::fs::create_dir_all(out).map_err(io(out))?;
     let header = PartialHeader {
         fingerprint: fingerprint(&specs),
         suite: suite.name.clone(),
@@ -280,23 +297,25 @@ pub fn run(
     if let Some(m) = plan.max_episodes {
         todo.truncate(m);
     }
-    progress.started(
-        specs.len(),
-        done_rows.len(),
-        done_rows
+    progress.started(RunStart {
+        episodes: specs.len(),
+        worlds: specs
+            .iter()
+            .map(|s| s.world)
+            .collect::<std::collections::BTreeSet<_>>()
+            .len(),
+        done: done_rows.len(),
+        done_successes: done_rows
             .values()
             .filter(|r| r.outcome == Outcome::Success)
             .count(),
-    );
+    });
     let planner_seconds = Mutex::new((0.0f64, 0u64));
     let file = Mutex::new(
         std::fs::OpenOptions::new()
             .append(true)
             .open(&partial_path)
-            .map_err(|err| RunError::Io {
-                path: partial_path.clone(),
-                err,
-            })?,
+            .map_err(io(&partial_path))?,
     );
     let write_error: Mutex<Option<std::io::Error>> = Mutex::new(None);
     let started = Instant::now();
@@ -334,10 +353,7 @@ pub fn run(
     }
     .map_err(RunError::Episode)?;
     if let Some(err) = write_error.into_inner().expect("lock") {
-        return Err(RunError::Io {
-            path: partial_path,
-            err,
-        });
+        return Err(io(&partial_path)(err));
     }
     let wall = started.elapsed().as_secs_f64();
     let ran = todo.len();
@@ -396,10 +412,7 @@ pub fn run(
         )?,
         // A whole run in a directory that once held a shard.
         None if shard_path.exists() => {
-            std::fs::remove_file(&shard_path).map_err(|err| RunError::Io {
-                path: shard_path.clone(),
-                err,
-            })?
+            std::fs::remove_file(&shard_path).map_err(io(&shard_path))?
         }
         None => {}
     }
@@ -410,10 +423,7 @@ pub fn run(
             .expect("summary serialises")
             .as_bytes(),
     )?;
-    std::fs::remove_file(&partial_path).map_err(|err| RunError::Io {
-        path: partial_path.clone(),
-        err,
-    })?;
+    std::fs::remove_file(&partial_path).map_err(io(&partial_path))?;
     Ok(RunOutcome::Complete(Box::new(RunReport {
         summary,
         rows,
@@ -430,15 +440,11 @@ fn read_partial(
     header: &PartialHeader,
     progress: &dyn RunProgress,
 ) -> Result<HashMap<(String, usize), EpisodeRow>, RunError> {
-    let io = |err| RunError::Io {
-        path: path.to_path_buf(),
-        err,
-    };
-    let f = std::fs::File::open(path).map_err(io)?;
+    let f = std::fs::File::open(path).map_err(io(path))?;
     let lines: Vec<String> = std::io::BufReader::new(f)
         .lines()
         .collect::<std::io::Result<_>>()
-        .map_err(io)?;
+        .map_err(io(path))?;
     let Some(first) = lines.first() else {
         return Ok(HashMap::new());
     };

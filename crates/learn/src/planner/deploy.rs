@@ -387,7 +387,8 @@ impl LearnedPlanner {
                 };
                 Some(mirror_average(risk, &y, &ym))
             }
-            _ => y.or_else(|| Some(self.net.outputs(&scans, &g))),
+            // Without the mirror average `y` is always computed above.
+            _ => y,
         }
     }
 

@@ -365,14 +365,22 @@ impl Dense {
     /// y += W x (y must hold the bias or a running sum).
     #[inline]
     fn accumulate(&self, x: &[f32], y: &mut [f32]) {
-        debug_assert_eq!(x.len(), self.inputs);
+        self.accumulate_n([x], [y]);
+    }
+
+    /// y_k += W x_k for N inputs, W read once for all of them where the CPU has AVX2.
+    #[inline]
+    fn accumulate_n<const N: usize>(&self, x: [&[f32]; N], y: [&mut [f32]; N]) {
+        debug_assert!(x.iter().all(|x| x.len() == self.inputs));
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU reports AVX2.
             unsafe { matvec_avx2(&self.w, x, y) };
             return;
         }
-        matvec(&self.w, x, y);
+        for (x, y) in x.into_iter().zip(y) {
+            matvec(&self.w, x, y);
+        }
     }
 
     /// y = W x + b.
@@ -383,19 +391,11 @@ impl Dense {
 
     /// y_k = W x_k + b for two inputs, bit for bit what [`Dense::apply`] gives each, with W
     /// read once for both where the CPU has AVX2.
-    pub fn apply2(&self, x: [&[f32]; 2], y: [&mut [f32]; 2]) {
-        let [ya, yb] = y;
-        debug_assert!(x[0].len() == self.inputs && x[1].len() == self.inputs);
-        ya.copy_from_slice(&self.b);
-        yb.copy_from_slice(&self.b);
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU reports AVX2.
-            unsafe { matvec2_avx2(&self.w, x, [ya, yb]) };
-            return;
+    pub fn apply2(&self, x: [&[f32]; 2], mut y: [&mut [f32]; 2]) {
+        for y in y.iter_mut() {
+            y.copy_from_slice(&self.b);
         }
-        matvec(&self.w, x[0], ya);
-        matvec(&self.w, x[1], yb);
+        self.accumulate_n(x, y);
     }
 }
 
@@ -407,40 +407,53 @@ fn matvec(w: &[f32], x: &[f32], y: &mut [f32]) {
     }
 }
 
-/// [`matvec`] with AVX2: the same eight sums per row in one register (so the same result bit
-/// for bit: a multiply, then an add, no fused multiply–add), four rows at a time. One row's
-/// register is one chain of dependent additions, paced by the adder's latency; four rows give
-/// four independent chains over each load of x. Written with intrinsics because the
-/// compiler's own vectorisation of the four-row loop pairs the rows' lanes instead.
+/// [`matvec`] with AVX2 for N inputs at once (y_k += W x_k): the same eight sums per row in
+/// one register (so the same result bit for bit: a multiply, then an add, no fused
+/// multiply–add), four rows at a time. One row's register is one chain of dependent additions,
+/// paced by the adder's latency; four rows give four independent chains over each load of x,
+/// and every input reuses each load of a row, so W streams from memory once for all N.
+/// Written with intrinsics because the compiler's own vectorisation of the four-row loop
+/// pairs the rows' lanes instead.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn matvec_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
+fn matvec_avx2<const N: usize>(w: &[f32], x: [&[f32]; N], y: [&mut [f32]; N]) {
     use std::arch::x86_64::{_mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps};
-    let n = x.len();
+    let n = if N == 0 { 0 } else { x[0].len() };
+    let rows = if N == 0 { 0 } else { y[0].len() };
+    assert!(
+        x.iter().all(|x| x.len() == n) && y.iter().all(|y| y.len() == rows),
+        "inputs of one width, outputs of one length"
+    );
+    assert!(w.len() >= rows * n, "W has a row per output");
     let chunks = n / 8;
     let tail = chunks * 8;
-    let rows = y.len();
-    assert!(w.len() >= rows * n, "W has a row per output");
     let mut o = 0;
     while o + 4 <= rows {
         let r: [&[f32]; 4] = std::array::from_fn(|i| &w[(o + i) * n..(o + i + 1) * n]);
-        let mut acc = [_mm256_setzero_ps(); 4];
+        let mut acc = [[_mm256_setzero_ps(); 4]; N];
         for c in 0..chunks {
-            // SAFETY: c·8 + 8 ≤ tail ≤ n, the length of x and of each row.
-            let xv = unsafe { _mm256_loadu_ps(x.as_ptr().add(c * 8)) };
-            for (a, row) in acc.iter_mut().zip(&r) {
+            // SAFETY: c·8 + 8 ≤ tail ≤ n, the length of every input and of each row.
+            let xv: [_; N] =
+                std::array::from_fn(|v| unsafe { _mm256_loadu_ps(x[v].as_ptr().add(c * 8)) });
+            for i in 0..4 {
                 // SAFETY: as above.
-                let wv = unsafe { _mm256_loadu_ps(row.as_ptr().add(c * 8)) };
-                *a = _mm256_add_ps(*a, _mm256_mul_ps(wv, xv));
+                let wv = unsafe { _mm256_loadu_ps(r[i].as_ptr().add(c * 8)) };
+                for v in 0..N {
+                    acc[v][i] = _mm256_add_ps(acc[v][i], _mm256_mul_ps(wv, xv[v]));
+                }
             }
         }
-        for (i, (a, row)) in acc.into_iter().zip(r).enumerate() {
-            y[o + i] += finish_row(a, row, x, tail);
+        for v in 0..N {
+            for i in 0..4 {
+                y[v][o + i] += finish_row(acc[v][i], r[i], x[v], tail);
+            }
         }
         o += 4;
     }
-    for (yo, row) in y[o..].iter_mut().zip(w[o * n..].chunks_exact(n)) {
-        *yo += dot(row, x);
+    for (k, row) in w[o * n..rows * n].chunks_exact(n.max(1)).enumerate() {
+        for v in 0..N {
+            y[v][o + k] += dot(row, x[v]);
+        }
     }
 }
 
@@ -458,57 +471,6 @@ fn finish_row(a: std::arch::x86_64::__m256, row: &[f32], x: &[f32], tail: usize)
         s += row[k] * x[k];
     }
     s
-}
-
-/// [`matvec_avx2`] for two inputs: four rows at a time, each row's two dots (eight sums
-/// each, [`dot`]'s order) from one load of the row, so W streams from memory once for both.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn matvec2_avx2(w: &[f32], x: [&[f32]; 2], y: [&mut [f32]; 2]) {
-    use std::arch::x86_64::{_mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps};
-    let n = x[0].len();
-    assert!(x[1].len() == n, "two inputs of one width");
-    let chunks = n / 8;
-    let tail = chunks * 8;
-    let [ya, yb] = y;
-    let rows = ya.len();
-    assert!(
-        yb.len() == rows && w.len() >= rows * n,
-        "W has a row per output"
-    );
-    let mut o = 0;
-    while o + 4 <= rows {
-        let r: [&[f32]; 4] = std::array::from_fn(|i| &w[(o + i) * n..(o + i + 1) * n]);
-        let mut acc = [[_mm256_setzero_ps(); 4]; 2];
-        for c in 0..chunks {
-            // SAFETY: c·8 + 8 ≤ tail ≤ n, the length of both inputs and of each row.
-            let xv = unsafe {
-                [
-                    _mm256_loadu_ps(x[0].as_ptr().add(c * 8)),
-                    _mm256_loadu_ps(x[1].as_ptr().add(c * 8)),
-                ]
-            };
-            for i in 0..4 {
-                // SAFETY: as above.
-                let wv = unsafe { _mm256_loadu_ps(r[i].as_ptr().add(c * 8)) };
-                acc[0][i] = _mm256_add_ps(acc[0][i], _mm256_mul_ps(wv, xv[0]));
-                acc[1][i] = _mm256_add_ps(acc[1][i], _mm256_mul_ps(wv, xv[1]));
-            }
-        }
-        for i in 0..4 {
-            ya[o + i] += finish_row(acc[0][i], r[i], x[0], tail);
-            yb[o + i] += finish_row(acc[1][i], r[i], x[1], tail);
-        }
-        o += 4;
-    }
-    for ((oa, ob), row) in ya[o..]
-        .iter_mut()
-        .zip(yb[o..].iter_mut())
-        .zip(w[o * n..].chunks_exact(n))
-    {
-        *oa += dot(row, x[0]);
-        *ob += dot(row, x[1]);
-    }
 }
 
 /// A dot product written so that the compiler vectorises it (eight independent sums).
@@ -1013,7 +975,7 @@ mod tests {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU reports AVX2.
-            unsafe { super::matvec_avx2(&w, &x, &mut b) };
+            unsafe { super::matvec_avx2(&w, [&x], [&mut b]) };
         } else {
             super::matvec(&w, &x, &mut b);
         }
