@@ -77,9 +77,10 @@ pub struct BenchArgs {
     pub calls: usize,
 }
 
+/// The median of repeated measurements (`lflh_core::stats`: the upper middle value; NaN for
+/// none).
 fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
+    lflh_core::stats::median(&mut v).unwrap_or(f64::NAN)
 }
 
 /// Random scenes of `n` discs of radius 0.5 m in a 12 × 12 m square around the sensor (none

@@ -6,6 +6,7 @@
 //! and [`Config::parse`] validates every section with the library's own checks, so a run never
 //! starts on a value that cannot work. A library user builds the same [`Config`] from text and
 //! hands its sections to the constructors (which check them again).
+#![warn(missing_docs)]
 
 pub mod planners;
 

@@ -11,9 +11,11 @@
 //! - [`explore`]: generated recordings, the Jackal driving under a smooth random command;
 //! - [`plan`]: body-frame plan windows and the cubic B-spline basis of the hallucination decoder;
 //! - [`fixture`]: for tests that need outside tools (a Python with some modules);
-//! - [`atomic`]: atomic file writes (temporary file, fsync, rename), for every crate's results.
+//! - [`atomic`]: atomic file writes (temporary file, fsync, rename), for every crate's results;
+//! - [`stats`]: the one median and quantile of every reported figure.
 //!
 //! It is not a simulator (that is `lflh-sim`) and knows nothing of planners or learning.
+#![warn(missing_docs)]
 
 pub mod atomic;
 pub mod explore;
@@ -27,6 +29,7 @@ pub mod recording;
 pub mod rng;
 pub mod robot;
 pub mod roomba;
+pub mod stats;
 
 pub use geom::{Aabb, Circle, Ellipse, OrientedRect, Pose2, Segment, Twist, Vec2, wrap_angle};
 pub use lidar::{Lidar, LidarSpec, Scan, Scene};

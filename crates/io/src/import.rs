@@ -612,11 +612,7 @@ struct Built {
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    Some(v[v.len() / 2])
+    lflh_core::stats::median(&mut v)
 }
 
 impl Streams<'_> {

@@ -13,6 +13,7 @@
 //! It is not a ROS client: it reads log files offline and needs no ROS installation, and it
 //! reads no other message types (LiDAR scans, TF). The recording type itself, windows and
 //! splines live in `lflh-core`.
+#![warn(missing_docs)]
 
 pub mod atomic;
 mod bag;

@@ -10,7 +10,7 @@
 //!
 //! Tensors run on burn; the CPU backend (`flex`) is the default, and the `cuda` feature adds
 //! NVIDIA GPUs with no change to the code (select with `BURN_DEVICE=cuda`).
-
+#![warn(missing_docs)]
 // Numerical kernels index several parallel arrays by the same counter; iterators would hide that.
 #![allow(clippy::needless_range_loop)]
 

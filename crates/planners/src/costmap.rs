@@ -13,8 +13,10 @@
 //! (cells that scroll in are free, as with `track_unknown_space: false`).
 
 use crate::Observation;
+use crate::mapgrid::walk_line;
 use lflh_core::{Pose2, Scan, Vec2};
 use serde::{Deserialize, Serialize};
+use std::ops::ControlFlow;
 
 /// Cost of a free cell.
 pub const FREE: u8 = 0;
@@ -361,33 +363,19 @@ impl Costmap {
     /// itself (Bresenham over cells, clipped to the window).
     fn raytrace_clear(&mut self, a: Vec2, b: Vec2, keep: Option<(usize, usize)>) {
         let res = self.cfg.resolution;
-        let (mut x, mut y) = ((a.x / res).floor() as i64, (a.y / res).floor() as i64);
-        let (x1, y1) = ((b.x / res).floor() as i64, (b.y / res).floor() as i64);
-        let (dx, dy) = ((x1 - x).abs(), -(y1 - y).abs());
-        let (sx, sy) = (if x < x1 { 1 } else { -1 }, if y < y1 { 1 } else { -1 });
-        let mut err = dx + dy;
-        let n = self.n as i64;
-        loop {
-            let (cx, cy) = (x - self.origin_cell.0, y - self.origin_cell.1);
-            if (0..n).contains(&cx) && (0..n).contains(&cy) {
+        let cell = |p: Vec2| ((p.x / res).floor() as i64, (p.y / res).floor() as i64);
+        let (n, origin) = (self.n, self.origin_cell);
+        let obstacles = &mut self.obstacles;
+        let _ = walk_line(cell(a), cell(b), |x, y| {
+            let (cx, cy) = (x - origin.0, y - origin.1);
+            if (0..n as i64).contains(&cx) && (0..n as i64).contains(&cy) {
                 let c = (cx as usize, cy as usize);
                 if Some(c) != keep {
-                    self.obstacles[c.1 * self.n + c.0] = FREE;
+                    obstacles[c.1 * n + c.0] = FREE;
                 }
             }
-            if x == x1 && y == y1 {
-                break;
-            }
-            let e2 = 2 * err;
-            if e2 >= dy {
-                err += dy;
-                x += sx;
-            }
-            if e2 <= dx {
-                err += dx;
-                y += sy;
-            }
-        }
+            ControlFlow::<()>::Continue(())
+        });
     }
 
     /// Frees the cells whose centres lie inside the padded footprint at `base`.

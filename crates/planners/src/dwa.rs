@@ -21,10 +21,11 @@
 //! resolution (`meter_scoring`), while the occupancy term is the raw 0–252 cell cost.
 
 use crate::costmap::{Costmap, CostmapConfig, LETHAL, NO_INFORMATION};
-use crate::mapgrid::{MapGrid, Passable, path_cells};
+use crate::mapgrid::{GridIndex, MapGrid, Passable, path_cells, walk_line_with};
 use crate::{LocalPlanner, Observation};
 use lflh_core::{Pose2, Twist, Vec2, wrap_angle};
 use serde::{Deserialize, Serialize};
+use std::ops::ControlFlow;
 
 // The outline checks test `cost >= LETHAL` for "lethal or unknown".
 const _: () = assert!(NO_INFORMATION > LETHAL);
@@ -415,35 +416,24 @@ impl<'a> Scorer<'a> {
     fn line_cost(&self, ca: (usize, usize), cb: (usize, usize)) -> f64 {
         let costs = self.costmap.costs();
         let n = self.costmap.size_cells() as i64;
-        let (x0, y0) = (ca.0 as i64, ca.1 as i64);
-        let (x1, y1) = (cb.0 as i64, cb.1 as i64);
-        let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-        // Walk the cell index itself: both ends are on the map, so every cell between is, and
-        // the index is the cell.
-        let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { n } else { -n });
-        let (mut i, end) = (y0 * n + x0, y1 * n + x1);
-        let mut err = dx + dy;
         let mut worst = 0u8;
-        loop {
-            let c = costs[i as usize];
+        // Walk the cell index itself: both ends are on the map, so every cell between is,
+        // and the index is the cell.
+        let (a, b) = ((ca.0 as i64, ca.1 as i64), (cb.0 as i64, cb.1 as i64));
+        let start = GridIndex {
+            index: a.1 * n + a.0,
+            row: n,
+        };
+        let walk = walk_line_with(a, b, start, |at| {
+            let c = costs[at.index as usize];
             // LETHAL and NO_INFORMATION are the two largest costs.
             if c >= LETHAL {
-                return -1.0;
+                return ControlFlow::Break(());
             }
             worst = worst.max(c);
-            if i == end {
-                return worst as f64;
-            }
-            let e2 = 2 * err;
-            if e2 >= dy {
-                err += dy;
-                i += sx;
-            }
-            if e2 <= dx {
-                err += dx;
-                i += sy;
-            }
-        }
+            ControlFlow::Continue(())
+        });
+        if walk.is_break() { -1.0 } else { worst as f64 }
     }
 
     /// `generateTrajectory`: rolls the sample out from `pose` at velocity `vel` and scores it.
@@ -1218,32 +1208,23 @@ mod tests {
     fn edge_cost_is_the_largest_cost_on_the_bresenham_line() {
         let (p, mut draw) = scattered_obstacles(200, 3);
         let n = p.costmap.size_cells();
+        // The plain computation: every cell of the line (the walk itself is checked against
+        // the line's geometry in `mapgrid`), read through the costmap's own accessor, the
+        // largest cost kept, any lethal or unknown cell making the edge −1.
         let plain = |a: (usize, usize), b: (usize, usize)| -> f64 {
-            let (mut x, mut y) = (a.0 as i64, a.1 as i64);
-            let (dx, dy) = ((b.0 as i64 - x).abs(), -(b.1 as i64 - y).abs());
-            let (sx, sy) = (
-                if x < b.0 as i64 { 1 } else { -1 },
-                if y < b.1 as i64 { 1 } else { -1 },
+            let mut cells = Vec::new();
+            let _ = crate::mapgrid::walk_line(
+                (a.0 as i64, a.1 as i64),
+                (b.0 as i64, b.1 as i64),
+                |x, y| {
+                    cells.push(p.costmap.cost(x as usize, y as usize));
+                    ControlFlow::<()>::Continue(())
+                },
             );
-            let (mut err, mut worst) = (dx + dy, 0.0f64);
-            loop {
-                let c = p.costmap.cost(x as usize, y as usize);
-                if c == LETHAL || c == NO_INFORMATION {
-                    return -1.0;
-                }
-                worst = worst.max(c as f64);
-                if (x, y) == (b.0 as i64, b.1 as i64) {
-                    return worst;
-                }
-                let e2 = 2 * err;
-                if e2 >= dy {
-                    err += dy;
-                    x += sx;
-                }
-                if e2 <= dx {
-                    err += dx;
-                    y += sy;
-                }
+            if cells.iter().any(|&c| c == LETHAL || c == NO_INFORMATION) {
+                -1.0
+            } else {
+                cells.iter().fold(0.0f64, |m, &c| m.max(c as f64))
             }
         };
         let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.near);

@@ -13,6 +13,7 @@
 //! - [`expert`]: the privileged expert of the behaviour-cloning baseline (sees the future);
 //! - [`mppi`]: Log-MPPI and plain MPPI; [`savgol`]: the Savitzky–Golay filter it smooths with;
 //!   [`fastmath`]: the branch-free f32 random numbers and functions its rollouts vectorise with.
+#![warn(missing_docs)]
 
 pub mod costmap;
 pub mod dwa;

@@ -8,9 +8,104 @@
 
 use crate::costmap::{Costmap, INSCRIBED, LETHAL, NO_INFORMATION};
 use lflh_core::Vec2;
+use std::ops::ControlFlow;
 
 /// Distance value of a border cell of the padded grid (never read, never entered).
 const BORDER: u32 = u32::MAX;
+
+/// Walks the cells of the Bresenham line from cell `a` to cell `b`, both included, in order,
+/// handing each `(x, y)` to `visit`, which stops the walk by returning
+/// [`ControlFlow::Break`]. The one line walk of the planners: the costmap's ray clearing and
+/// DWA's footprint edges (costmap_2d's `raytraceLine` and `base_local_planner`'s line cost
+/// walk the same cells). Each step moves one cell along the major axis, and along the minor
+/// axis when the ideal line is nearer the next row: every cell is within half a cell of it.
+#[inline]
+pub fn walk_line<B>(
+    a: (i64, i64),
+    b: (i64, i64),
+    mut visit: impl FnMut(i64, i64) -> ControlFlow<B>,
+) -> ControlFlow<B> {
+    walk_line_with(a, b, a, |(x, y)| visit(x, y))
+}
+
+/// What a line walk carries from cell to cell: the cell's coordinates, or its index in a
+/// row-major grid ([`GridIndex`]), so that a walk over one grid reads its cells without a
+/// multiplication per cell.
+pub trait LineCursor: Copy {
+    /// One cell along x (`s` = ±1).
+    fn step_x(&mut self, s: i64);
+    /// One cell along y (`s` = ±1).
+    fn step_y(&mut self, s: i64);
+}
+
+impl LineCursor for (i64, i64) {
+    #[inline]
+    fn step_x(&mut self, s: i64) {
+        self.0 += s;
+    }
+    #[inline]
+    fn step_y(&mut self, s: i64) {
+        self.1 += s;
+    }
+}
+
+/// A cell as its index `y · row + x` in a row-major grid with `row` cells per row.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GridIndex {
+    /// The cell's index.
+    pub index: i64,
+    /// Cells per row.
+    pub row: i64,
+}
+
+impl LineCursor for GridIndex {
+    #[inline]
+    fn step_x(&mut self, s: i64) {
+        self.index += s;
+    }
+    #[inline]
+    fn step_y(&mut self, s: i64) {
+        self.index += s * self.row;
+    }
+}
+
+/// [`walk_line`] with the cursor `start` (the cursor of cell `a`) moved along the line and
+/// handed to `visit` at every cell.
+#[inline]
+pub fn walk_line_with<C: LineCursor, B>(
+    a: (i64, i64),
+    b: (i64, i64),
+    start: C,
+    mut visit: impl FnMut(C) -> ControlFlow<B>,
+) -> ControlFlow<B> {
+    let mut at = start;
+    let (dx, dy) = ((b.0 - a.0).abs(), -(b.1 - a.1).abs());
+    let (sx, sy) = (
+        if a.0 < b.0 { 1 } else { -1 },
+        if a.1 < b.1 { 1 } else { -1 },
+    );
+    let mut err = dx + dy;
+    // The line has one cell per step of its major axis: counting them bounds the walk.
+    // (A plain countdown: an inclusive range's iterator costs a flag test per cell.)
+    let mut left = dx.max(-dy);
+    loop {
+        visit(at)?;
+        if left == 0 {
+            break;
+        }
+        left -= 1;
+        let e2 = 2 * err;
+        if e2 >= dy {
+            err += dy;
+            at.step_x(sx);
+        }
+        if e2 <= dx {
+            err += dx;
+            at.step_y(sy);
+        }
+    }
+    ControlFlow::Continue(())
+}
 
 /// Which cells a distance search may enter: not lethal, inscribed or unknown, or under the
 /// robot. Padded like [`MapGrid`]'s grid; one mask serves every map of a control cycle.
@@ -162,6 +257,84 @@ pub fn path_cells(costmap: &Costmap, path: &[Vec2]) -> Vec<(usize, usize)> {
 mod tests {
     use super::*;
     use crate::costmap::CostmapConfig;
+
+    #[test]
+    fn line_walks_are_the_cells_nearest_the_ideal_line() {
+        // Independent truth, Bresenham's defining property: one cell per step of the major
+        // axis, 8-connected, from a to b, each cell within half a cell (ties allowed) of the
+        // ideal line measured along the minor axis.
+        // Every pair of cells in a 13 × 13 square: all octants, both directions, the
+        // degenerate lines.
+        let square: Vec<(i64, i64)> = (-6..=6)
+            .flat_map(|x| (-6..=6).map(move |y| (x, y)))
+            .collect();
+        for (a, b) in square
+            .iter()
+            .flat_map(|&a| square.iter().map(move |&b| (a, b)))
+        {
+            let mut cells = Vec::new();
+            let done = walk_line(a, b, |x, y| {
+                cells.push((x, y));
+                ControlFlow::<()>::Continue(())
+            });
+            assert!(done.is_continue());
+            let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+            assert_eq!(
+                cells.len() as i64,
+                dx.abs().max(dy.abs()) + 1,
+                "{a:?} → {b:?}"
+            );
+            assert_eq!((cells[0], *cells.last().unwrap()), (a, b));
+            for w in cells.windows(2) {
+                let step = ((w[1].0 - w[0].0).abs(), (w[1].1 - w[0].1).abs());
+                assert!(
+                    step.0 <= 1 && step.1 <= 1 && step != (0, 0),
+                    "{a:?} → {b:?}: {w:?}"
+                );
+            }
+            for &(x, y) in &cells {
+                // Distance from the line, in minor-axis cells: |cross| / |major|.
+                let cross = (dx * (y - a.1) - dy * (x - a.0)).abs() as f64;
+                let major = dx.abs().max(dy.abs()).max(1) as f64;
+                assert!(cross / major <= 0.5 + 1e-12, "{a:?} → {b:?}: ({x}, {y})");
+            }
+            // The index walk visits the same cells.
+            let row = 100;
+            let index = |(x, y): (i64, i64)| (y + 50) * row + x + 50;
+            let mut indices = Vec::new();
+            let _ = walk_line_with(
+                a,
+                b,
+                GridIndex {
+                    index: index(a),
+                    row,
+                },
+                |c| {
+                    indices.push(c.index);
+                    ControlFlow::<()>::Continue(())
+                },
+            );
+            assert_eq!(indices, cells.iter().map(|&c| index(c)).collect::<Vec<_>>());
+            // A break stops the walk at the cell that asked for it.
+            let mut seen = 0;
+            let stop = walk_line(a, b, |_, _| {
+                seen += 1;
+                if seen == 2 {
+                    ControlFlow::Break(seen)
+                } else {
+                    ControlFlow::Continue(())
+                }
+            });
+            assert_eq!(
+                stop,
+                if cells.len() >= 2 {
+                    ControlFlow::Break(2)
+                } else {
+                    ControlFlow::Continue(())
+                }
+            );
+        }
+    }
 
     #[test]
     fn bfs_counts_four_connected_steps_around_obstacles() {

@@ -12,6 +12,7 @@
 //! It comes with the `network` feature (the bridge and [`node::run_node`]), which links
 //! OpenSSL through the backend's HTTP client; without it the messages, conversions, the
 //! node's logic and the MCAP logs build with nothing outside Rust.
+#![warn(missing_docs)]
 
 #[cfg(feature = "network")]
 pub mod bridge;

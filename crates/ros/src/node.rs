@@ -425,14 +425,9 @@ pub struct LatencyStats {
 impl LatencyStats {
     /// Figures of `samples` (s).
     pub fn of(samples: &mut [f64], stops: usize) -> LatencyStats {
-        samples.sort_by(f64::total_cmp);
-        let q = |p: f64| -> f64 {
-            if samples.is_empty() {
-                return f64::NAN;
-            }
-            let i = ((samples.len() as f64 - 1.0) * p).round() as usize;
-            samples[i] * 1e3
-        };
+        lflh_core::stats::sort(samples);
+        let q =
+            |p: f64| lflh_core::stats::quantile_sorted(samples, p).map_or(f64::NAN, |s| s * 1e3);
         LatencyStats {
             planned: samples.len(),
             stops,

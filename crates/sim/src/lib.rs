@@ -12,6 +12,7 @@
 //!   another run (what `dyna-lflh eval` runs).
 //!
 //! Planners plug in through `lflh_planners::LocalPlanner` and see only what a robot sees.
+#![warn(missing_docs)]
 
 pub mod arena;
 pub mod bundle;

@@ -52,11 +52,9 @@ pub struct EncounterStats {
 }
 
 fn quantiles(mut v: Vec<f64>) -> [f64; 5] {
-    if v.is_empty() {
-        return [f64::NAN; 5];
-    }
-    v.sort_by(f64::total_cmp);
-    [0.05, 0.25, 0.5, 0.75, 0.95].map(|q| v[((v.len() - 1) as f64 * q).round() as usize])
+    lflh_core::stats::sort(&mut v);
+    [0.05, 0.25, 0.5, 0.75, 0.95]
+        .map(|q| lflh_core::stats::quantile_sorted(&v, q).unwrap_or(f64::NAN))
 }
 
 impl EncounterStats {

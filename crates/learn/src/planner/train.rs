@@ -481,6 +481,6 @@ pub fn backend_matmul_gflops(n: usize, reps: usize, device: &Device) -> f64 {
             t.elapsed().as_secs_f64()
         })
         .collect();
-    times.sort_by(f64::total_cmp);
-    2.0 * (n as f64).powi(3) / times[times.len() / 2] / 1e9
+    let median = lflh_core::stats::median(&mut times).unwrap_or(f64::NAN);
+    2.0 * (n as f64).powi(3) / median / 1e9
 }
