@@ -389,8 +389,8 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
     p.on_scan(&scan_with(vec![30.0; 720], 0.0));
     p.on_scan(&scan_with(vec![30.0; 720], 0.02));
     assert!(p.is_safe(Twist { v: 1.0, omega: 0.0 }));
-    // A wall 0.45 m ahead of the sensor: driving at 1 m/s for 0.2 s puts the padded front
-    // (0.31 m ahead of the centre) into it; standing still does not.
+    // A wall 0.45 m ahead of the sensor: driving at 1 m/s for the rollout's 0.35 s puts the
+    // padded front (0.31 m ahead of the centre) into it; standing still does not.
     let spec_l = LidarSpec::default();
     let wall: Vec<f32> = (0..720)
         .map(|k| {
@@ -413,7 +413,7 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
         omega: 0.0
     }));
     // The same wall approaching at 2 m/s (0.04 m per 0.02 s scan): standing still is unsafe
-    // too, since in 0.2 s it will have come 0.4 m closer.
+    // too, since in the rollout's 0.35 s it will have come 0.7 m closer.
     let mut p = mk();
     let near: Vec<f32> = wall
         .iter()
@@ -446,7 +446,8 @@ fn the_margin_is_the_room_the_scan_leaves_the_footprint() {
     // Every beam reads 0.8 m and nothing moves: the margin of a command is 0.8 m less the
     // distance from the sensor (0.055 m ahead of the centre) of the farthest of the padded
     // footprint's outline points (±0.31 × ±0.265 m, ten per side from each corner) that lie
-    // in the scan's field of view, where the 0.2 s arc ends (in closed form).
+    // in the scan's field of view, where the rollout's arc ends (in closed form; the
+    // rollout is the default's 0.35 s, 35 steps of 0.01 s).
     p.on_scan(&scan_with(vec![0.8; 720], 0.0));
     p.on_scan(&scan_with(vec![0.8; 720], 0.02));
     let lidar = LidarSpec::default();
@@ -473,7 +474,7 @@ fn the_margin_is_the_room_the_scan_leaves_the_footprint() {
         (1.0, 1.2),
         (0.3, -1.5),
     ] {
-        let t = 0.2;
+        let t = DeployConfig::default().rollout_time;
         let (x, y, yaw) = if omega == 0.0 {
             (v * t, 0.0, 0.0)
         } else {

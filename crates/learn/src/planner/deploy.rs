@@ -2,12 +2,13 @@
 //! local goal 2.5 m along the global path, the safety check, and the recovery.
 //!
 //! Safety check (Dyna-LfLH's, two details fixed knowingly): the command is rolled out as a
-//! unicycle for 20 steps of 0.01 s; the padded footprint (40 points on its outline) at the
+//! unicycle in steps of 0.01 s for the rollout time T (the paper's 0.2 s, 20 steps; 0.35 s by
+//! default, not the paper's); the padded footprint (40 points on its outline) at the
 //! final pose is compared beam by beam with the scan extrapolated from the two most recent
-//! scans, ŝ = s_k + (s_k − s_{k−1})·(0.2 s / (t_k − t_{k−1})). A point farther from the sensor
+//! scans, ŝ = s_k + (s_k − s_{k−1})·(T / (t_k − t_{k−1})). A point farther from the sensor
 //! than its beam's extrapolated range is a predicted collision. The original multiplies the
 //! difference by the rollout's steps times the scan period (0.4 at 50 Hz, not 10) and measures
-//! the footprint points with |x| + |y|; here the extrapolation is over the rollout's 0.2 s and
+//! the footprint points with |x| + |y|; here the extrapolation is over the rollout's time and
 //! distances are Euclidean. Recovery (the paper's, [`Fallback::StopReverse`]): if the command
 //! is unsafe, stop (v = ω = 0) if standing still is predicted safe, otherwise back up at
 //! −0.2 m/s. A risk head ranks every command of its grid and takes the best-ranked one that
@@ -37,7 +38,8 @@ pub struct DeployConfig {
     /// default, which only a risk head uses: every other network gets the paper's
     /// `stop-reverse`).
     pub fallback: Fallback,
-    /// Rollout of the safety check (s) and its step (s).
+    /// Rollout of the safety check (s): 0.35 by default, the paper's 0.2 in the `paper`
+    /// preset.
     pub rollout_time: f64,
     /// Step of the rollout (s).
     pub rollout_dt: f64,
@@ -77,7 +79,10 @@ impl Default for DeployConfig {
             goal_distance: 2.5,
             recovery: true,
             fallback: Fallback::Escape,
-            rollout_time: 0.2,
+            // Not the paper's 0.2 s (the `paper` preset keeps it): chosen on the validation
+            // rooms in the twelfth round (README), where half the collisions came while the
+            // fallback stood or backed up on a 0.2 s view.
+            rollout_time: 0.35,
             rollout_dt: 0.01,
             footprint_half: [0.21, 0.165],
             padding: 0.1,
