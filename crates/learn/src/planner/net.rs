@@ -418,8 +418,8 @@ fn matvec(w: &[f32], x: &[f32], y: &mut [f32]) {
 #[target_feature(enable = "avx2")]
 fn matvec_avx2<const N: usize>(w: &[f32], x: [&[f32]; N], y: [&mut [f32]; N]) {
     use std::arch::x86_64::{_mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps};
-    let n = if N == 0 { 0 } else { x[0].len() };
-    let rows = if N == 0 { 0 } else { y[0].len() };
+    const { assert!(N > 0, "at least one input") };
+    let (n, rows) = (x[0].len(), y[0].len());
     assert!(
         x.iter().all(|x| x.len() == n) && y.iter().all(|y| y.len() == rows),
         "inputs of one width, outputs of one length"
