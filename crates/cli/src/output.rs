@@ -61,6 +61,14 @@ pub fn summary_table(s: &Summary) -> String {
             a.beside,
             a.behind,
         );
+        if !a.by_source.is_empty() {
+            let parts: Vec<String> = a
+                .by_source
+                .iter()
+                .map(|s| format!("{} {} ({} standing)", s.source.name(), s.count, s.standing))
+                .collect();
+            let _ = writeln!(out, "  command in force: {}", parts.join(", "));
+        }
     }
     if s.overall.episodes_with_invalid_commands > 0 {
         let _ = writeln!(

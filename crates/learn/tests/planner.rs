@@ -369,6 +369,11 @@ fn scan_with(ranges: Vec<f32>, stamp: f64) -> Scan {
 
 /// A deployed planner on a seeded Dyna-LfLH network (no risk head), default settings.
 fn plain_planner() -> LearnedPlanner {
+    planner_with(DeployConfig::default())
+}
+
+/// [`plain_planner`] with deployment settings `cfg`.
+fn planner_with(cfg: DeployConfig) -> LearnedPlanner {
     let net = PlannerNet::seeded(Method::DynaLflh, 720, 2, &Device::default()).fast();
     let spec = NetSpec {
         history: 5,
@@ -378,7 +383,7 @@ fn plain_planner() -> LearnedPlanner {
         velocity_input: false,
         risk: None,
     };
-    LearnedPlanner::new("t", Arc::new(net), spec, DeployConfig::default())
+    LearnedPlanner::new("t", Arc::new(net), spec, cfg)
 }
 
 #[test]
@@ -433,7 +438,7 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
         assert_eq!(
             cmd,
             Twist {
-                v: -0.2,
+                v: DeployConfig::default().backup_speed,
                 omega: 0.0
             }
         );
@@ -528,10 +533,186 @@ fn the_margin_is_the_room_the_scan_leaves_the_footprint() {
     assert_eq!(
         p.plan(&obs),
         Twist {
-            v: -0.2,
+            v: DeployConfig::default().backup_speed,
             omega: 0.0
         }
     );
+}
+
+#[test]
+fn the_sweep_check_takes_the_smallest_margin_along_the_rollout() {
+    // Brute force: for each pose checked (every 0.05 s of the 0.35 s rollout, and its end),
+    // the arc in closed form, every outline point's beam, its range extrapolated to the
+    // pose's time (bounded at 2 m/s) and the smallest difference; against the planner's.
+    let cfg = DeployConfig {
+        sweep_every: 0.05,
+        ..DeployConfig::default()
+    };
+    let mut p = planner_with(cfg.clone());
+    let lidar = LidarSpec::default();
+    // A still post 0.35 m away on the left (beams between 25° and 35°), something on the
+    // right closing faster than the bound, open elsewhere.
+    let ranges = |t: f32| -> Vec<f32> {
+        (0..720)
+            .map(|k| {
+                let a = lidar.beam_angle(k).to_degrees();
+                if (25.0..35.0).contains(&a) {
+                    0.35
+                } else if (-60.0..-45.0).contains(&a) {
+                    1.5 - 5.0 * t
+                } else {
+                    8.0
+                }
+            })
+            .collect()
+    };
+    p.on_scan(&scan_with(ranges(0.0), 0.0));
+    p.on_scan(&scan_with(ranges(0.02), 0.02));
+    let (s0, s1) = (ranges(0.0), ranges(0.02));
+    let (hx, hy) = (0.31, 0.265);
+    let mut outline = vec![];
+    for k in 0..10 {
+        let f = k as f64 / 10.0;
+        outline.extend([
+            (-hx + 2.0 * hx * f, -hy),
+            (hx, -hy + 2.0 * hy * f),
+            (hx - 2.0 * hx * f, hy),
+            (-hx, hy - 2.0 * hy * f),
+        ]);
+    }
+    let inc = lidar.angle_increment();
+    let margin_at = |v: f64, omega: f64, t: f64| -> f64 {
+        let (x, y, yaw) = if omega == 0.0 {
+            (v * t, 0.0, 0.0)
+        } else {
+            let r = v / omega;
+            (
+                r * (omega * t).sin(),
+                r * (1.0 - (omega * t).cos()),
+                omega * t,
+            )
+        };
+        outline
+            .iter()
+            .filter_map(|&(cx, cy)| {
+                let wx = x + cx * yaw.cos() - cy * yaw.sin() - 0.055;
+                let wy = y + cx * yaw.sin() + cy * yaw.cos();
+                let b = ((wy.atan2(wx) - lidar.angle_min) / inc).floor();
+                if b < 0.0 || b >= 720.0 {
+                    return None;
+                }
+                let b = b as usize;
+                let change = (s1[b] - s0[b]).clamp(-0.04, 0.04) as f64;
+                let pred = (s1[b] as f64 + change * t / 0.02).max(0.0);
+                Some(pred - wx.hypot(wy))
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut crossed = 0;
+    for (v, omega) in [
+        (0.0f64, 0.0f64),
+        (1.0, 0.0),
+        (1.0, 1.5),
+        (0.8, -1.2),
+        (0.5, 0.7),
+        (-0.2, 0.4),
+        (1.0, 3.0),
+        // Turning right away from the post: its rear corner passes through the post's beams
+        // on the way and is clear of them at the end.
+        (0.3, -1.57),
+    ] {
+        let times = [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35];
+        let want = times
+            .iter()
+            .map(|&t| margin_at(v, omega, t))
+            .fold(f64::INFINITY, f64::min);
+        let m = p.margin(Twist { v, omega }) as f64;
+        assert!((m - want).abs() < 1e-4, "({v}, {omega}): {m} vs {want}");
+        // The end-only check (the default) sees the last pose alone.
+        let end = margin_at(v, omega, 0.35);
+        let mut q = planner_with(DeployConfig::default());
+        q.on_scan(&scan_with(ranges(0.0), 0.0));
+        q.on_scan(&scan_with(ranges(0.02), 0.02));
+        let m_end = q.margin(Twist { v, omega }) as f64;
+        assert!(
+            (m_end - end).abs() < 1e-4,
+            "({v}, {omega}): {m_end} vs {end}"
+        );
+        if end >= 0.0 && want < 0.0 {
+            crossed += 1;
+        }
+    }
+    // At least one arc clears the post at its end and passes through it on the way.
+    assert!(crossed >= 1, "no arc tells the two checks apart");
+    // The setting is checked.
+    let bad = DeployConfig {
+        sweep_every: -0.1,
+        ..cfg
+    };
+    assert!(bad.validate().unwrap_err().contains("sweep_every"));
+}
+
+#[test]
+fn ego_motion_takes_the_robots_own_motion_out_of_the_extrapolation() {
+    use lflh_core::Pose2;
+    use lflh_planners::LocalPlanner;
+    // A round room (radius 2 m, centre off the robot's) seen from two poses 0.02 s apart as
+    // the robot drives at (0.9 m/s, 0.6 rad/s): every range in closed form, the ray from the
+    // sensor meeting the circle. Nothing in the room moves, so with ego motion the check's
+    // extrapolation must leave the latest scan as it is (up to the re-binning of the older
+    // one): every command's margin as against that scan held still; without, the room is
+    // predicted to close in ahead.
+    let lidar = LidarSpec::default();
+    let (c, radius) = (Vec2::new(0.4, 0.3), 2.0f64);
+    let render = |pose: Pose2, stamp: f64| -> Scan {
+        let mut s = Scan::empty(&lidar);
+        s.stamp = stamp;
+        let sensor = pose.transform_point(s.mount.position());
+        let d = sensor - c;
+        s.ranges = (0..720)
+            .map(|k| {
+                let a = pose.yaw + s.mount.yaw + lidar.beam_angle(k);
+                let u = Vec2::new(a.cos(), a.sin());
+                let b = d.dot(u);
+                (-b + (b * b - (d.dot(d) - radius * radius)).sqrt()) as f32
+            })
+            .collect();
+        s
+    };
+    let velocity = Twist::new(0.9, 0.6);
+    let later = lflh_core::geom::integrate_unicycle(&Pose2::default(), velocity, 0.02);
+    let (s0, s1) = (render(Pose2::default(), 0.0), render(later, 0.02));
+    let feed = |cfg: DeployConfig, first: &Scan| {
+        let mut p = planner_with(cfg);
+        p.on_scan(first);
+        p.on_scan(&s1);
+        let mut obs = common::at_rest_at_origin(0.02, &s1);
+        obs.odom.twist = velocity;
+        p.plan(&obs);
+        p
+    };
+    let ego = DeployConfig {
+        ego_motion: true,
+        ..DeployConfig::default()
+    };
+    let with = feed(ego.clone(), &s0);
+    let paper = DeployConfig {
+        ego_motion: false,
+        ..DeployConfig::default()
+    };
+    let without = feed(paper, &s0);
+    // The truth: the latest scan twice (no change to extrapolate).
+    let still = feed(ego, &s1);
+    let mut apart = 0;
+    for (v, omega) in [(0.0, 0.0), (1.0, 0.0), (0.5, 1.2), (0.8, -1.0), (-0.2, 0.0)] {
+        let cmd = Twist::new(v, omega);
+        let (m, truth, paper) = (with.margin(cmd), still.margin(cmd), without.margin(cmd));
+        assert!((m - truth).abs() < 0.01, "({v}, {omega}): {m} vs {truth}");
+        if (paper - truth).abs() > 0.1 {
+            apart += 1;
+        }
+    }
+    assert!(apart >= 3, "the paper's extrapolation hardly differs here");
 }
 
 #[test]

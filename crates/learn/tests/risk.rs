@@ -731,10 +731,8 @@ fn escape_takes_the_command_the_scan_invades_least_when_none_passes() {
     let mut esc = mk(Fallback::Escape);
     let ranking = esc.network_candidates(Vec2::new(1.0, 0.0), Twist::ZERO);
     assert!(ranking.iter().all(|&c| !esc.is_safe(c)), "a command passes");
-    let back = Twist {
-        v: -0.2,
-        omega: 0.0,
-    };
+    let b = lflh_learn::planner::deploy::DeployConfig::default().backup_speed;
+    let back = Twist { v: b, omega: 0.0 };
     assert!(!esc.is_safe(Twist::ZERO) && !esc.is_safe(back));
     // Brute force: the largest margin over the ranking, standing still and the three
     // back-ups, the first on a tie.
@@ -742,7 +740,7 @@ fn escape_takes_the_command_the_scan_invades_least_when_none_passes() {
     let pool: Vec<Twist> = ranking
         .iter()
         .copied()
-        .chain([Twist::ZERO, back, Twist::new(-0.2, w), Twist::new(-0.2, -w)])
+        .chain([Twist::ZERO, back, Twist::new(b, w), Twist::new(b, -w)])
         .collect();
     let mut best = pool[0];
     for &c in &pool {
@@ -757,6 +755,117 @@ fn escape_takes_the_command_the_scan_invades_least_when_none_passes() {
     let mut sr = mk(Fallback::StopReverse);
     assert_eq!(sr.plan(&obs), back);
     assert!(esc.margin(cmd) > esc.margin(back));
+    // Without the back-ups in its pool: the largest margin over the ranking and standing
+    // still, never a back-up (with them, a back-up it takes leaves at least as much room).
+    let scans = || (0..6).map(|k| scan(k as f64 * 0.02, 0.45 - 0.02 * k as f32));
+    let with = |escape_backups| lflh_learn::planner::deploy::DeployConfig {
+        escape_backups,
+        ..Default::default()
+    };
+    for seed in 0..6u64 {
+        let mut a = deployed_risk_head_with(seed, with(true), scans());
+        let mut b = deployed_risk_head_with(seed, with(false), scans());
+        let ranking = b.network_candidates(Vec2::new(1.0, 0.0), Twist::ZERO);
+        let mut best = ranking[0];
+        for &c in ranking.iter().chain(&[Twist::ZERO]) {
+            if b.margin(c) > b.margin(best) {
+                best = c;
+            }
+        }
+        let (ca, cb) = (a.plan(&obs), b.plan(&obs));
+        assert_eq!(cb, best, "seed {seed}");
+        assert!(cb.v >= 0.0, "seed {seed}: {cb:?}");
+        if ca.v < 0.0 {
+            assert!(a.margin(ca) >= b.margin(cb), "seed {seed}");
+        }
+    }
+}
+
+#[test]
+fn an_escape_horizon_takes_the_command_that_stays_clear_longest() {
+    use lflh_learn::planner::deploy::DeployConfig;
+    use lflh_planners::LocalPlanner;
+    let spec_l = LidarSpec::default();
+    // Closing in on the left and, slower, ahead on the right: no command passes the 0.35 s
+    // check, and the commands differ in how long their rollouts stay clear.
+    let ranges = |t: f32| -> Vec<f32> {
+        (0..720)
+            .map(|k| {
+                let a = spec_l.beam_angle(k);
+                if a > 1.0 && a < 2.36 {
+                    0.6 - t
+                } else if a > -0.9 && a < -0.2 {
+                    1.2 - 0.5 * t
+                } else {
+                    30.0
+                }
+            })
+            .collect()
+    };
+    let scan = |stamp: f64| {
+        let mut s = lflh_core::Scan::empty(&spec_l);
+        s.stamp = stamp;
+        s.ranges = ranges(stamp as f32);
+        s
+    };
+    let history = || (0..6).map(|k| scan(k as f64 * 0.02));
+    let horizon = DeployConfig {
+        escape_horizon: 1.0,
+        ..Default::default()
+    };
+    let mut differs = 0;
+    for seed in 0..4u64 {
+        let mut esc = deployed_risk_head_with(seed, horizon.clone(), history());
+        let plain = deployed_risk_head_with(seed, DeployConfig::default(), history());
+        let ranking = esc.network_candidates(Vec2::new(1.0, 0.0), Twist::ZERO);
+        assert!(ranking.iter().all(|&c| !esc.is_safe(c)), "a command passes");
+        // Brute force: how many of the poses every 0.05 s up to 1 s each command keeps the
+        // bare footprint clear at from the first, by the end-only check of a rollout that
+        // long without padding; the most first, then the largest margin of the 0.35 s
+        // check, the first on a tie.
+        let at: Vec<_> = (1..=20)
+            .map(|j| {
+                let cfg = DeployConfig {
+                    rollout_time: 0.05 * j as f64,
+                    padding: 0.0,
+                    ..Default::default()
+                };
+                deployed_risk_head_with(seed, cfg, history())
+            })
+            .collect();
+        let clear = |c: Twist| at.iter().take_while(|p| p.is_safe(c)).count();
+        let (b, w) = (horizon.backup_speed, 0.5 * 1.57);
+        let pool: Vec<Twist> = ranking
+            .iter()
+            .copied()
+            .chain([
+                Twist::ZERO,
+                Twist::new(b, 0.0),
+                Twist::new(b, w),
+                Twist::new(b, -w),
+            ])
+            .collect();
+        let mut best = pool[0];
+        for &c in &pool {
+            let (a, b) = ((clear(c), esc.margin(c)), (clear(best), esc.margin(best)));
+            if a.0 > b.0 || (a.0 == b.0 && a.1 > b.1) {
+                best = c;
+            }
+        }
+        let last = scan(0.1);
+        let obs = common::at_rest_at_origin(0.1, &last);
+        let cmd = esc.plan(&obs);
+        assert_eq!(cmd, best, "seed {seed}");
+        assert!(clear(cmd) > 0, "seed {seed}: {cmd:?}");
+        // The plain escape's largest margin, for comparison.
+        let mut plain = plain;
+        let p = plain.plan(&obs);
+        if p != cmd {
+            assert!(clear(cmd) > clear(p), "seed {seed}: {cmd:?} vs {p:?}");
+            differs += 1;
+        }
+    }
+    assert!(differs > 0, "the horizon never changed the escape");
 }
 
 #[test]

@@ -70,6 +70,55 @@ pub trait LocalPlanner: Send {
 
     /// The command to apply until the next control step.
     fn plan(&mut self, obs: &Observation) -> Twist;
+
+    /// What produced the last command [`LocalPlanner::plan`] returned, for diagnostics: a
+    /// planner with a safety layer names whether the command is its own or the layer's
+    /// replacement; `None` (the default) for a planner with one source.
+    fn command_source(&self) -> Option<CommandSource> {
+        None
+    }
+}
+
+/// What produced a command ([`LocalPlanner::command_source`]): the planner's own choice or
+/// what its safety layer put in its place (the learned planner's `next-best`, stop,
+/// back-up and `escape`).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum CommandSource {
+    /// The planner's own command (for a learned planner: the network's first choice).
+    Planner,
+    /// A later command of the planner's own ranking that passed the safety check.
+    NextBest,
+    /// Standing still, because it passed the check.
+    Stop,
+    /// Backing up straight, because nothing passed.
+    BackUp,
+    /// The command the check predicted least unsafe, because nothing passed.
+    Escape,
+}
+
+impl CommandSource {
+    /// Every source, in the order reports list them.
+    pub const ALL: [CommandSource; 5] = [
+        CommandSource::Planner,
+        CommandSource::NextBest,
+        CommandSource::Stop,
+        CommandSource::BackUp,
+        CommandSource::Escape,
+    ];
+
+    /// The name in reports (`planner`, `next-best`, `stop`, `back-up`, `escape`).
+    pub fn name(self) -> &'static str {
+        match self {
+            CommandSource::Planner => "planner",
+            CommandSource::NextBest => "next-best",
+            CommandSource::Stop => "stop",
+            CommandSource::BackUp => "back-up",
+            CommandSource::Escape => "escape",
+        }
+    }
 }
 
 /// Something that makes fresh planners, one per episode (episodes run in parallel).

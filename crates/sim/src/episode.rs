@@ -11,7 +11,7 @@ use lflh_core::geom::{OrientedRect, wrap_angle};
 use lflh_core::lidar::{Lidar, LidarSpec, Scan, Scene};
 use lflh_core::rng::Rng;
 use lflh_core::{RobotConfig, RobotState, Twist};
-use lflh_planners::{LocalPlanner, Observation, Odometry};
+use lflh_planners::{CommandSource, LocalPlanner, Observation, Odometry};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -125,6 +125,10 @@ pub struct ContactDetail {
     pub obstacle_closing: f64,
     /// Where the obstacle was, in the robot's frame (degrees; 0 ahead, ±180 behind).
     pub bearing_deg: f64,
+    /// What produced the command in force ([`LocalPlanner::command_source`]; none for a
+    /// planner that does not say, and in rows written before this field existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command_source: Option<CommandSource>,
 }
 
 impl ContactDetail {
@@ -142,6 +146,7 @@ impl ContactDetail {
             robot_closing: (robot.pose.heading() * robot.twist.v).dot(n),
             obstacle_closing: -vel.dot(n),
             bearing_deg: wrap_angle(d.y.atan2(d.x) - robot.pose.yaw).to_degrees(),
+            command_source: None,
         })
     }
 
@@ -414,6 +419,10 @@ pub fn run_episode(
         let c = planner.plan(&ep.observation());
         ep.res.planner_seconds += started.elapsed().as_secs_f64();
         ep.command(c);
+    }
+    // The command in force at the contact is the last one planned.
+    if let Some(d) = ep.res.contact_detail.as_mut() {
+        d.command_source = planner.command_source();
     }
     Ok(ep.res)
 }

@@ -31,5 +31,5 @@ pub use episode::{
     Contact, ContactDetail, Episode, EpisodeResult, Outcome, SimConfig, run_episode,
 };
 pub use error::LoadError;
-pub use suite::{ContactAnatomy, EpisodeRow, EpisodeSpec, Rates, Suite, Summary};
+pub use suite::{ContactAnatomy, EpisodeRow, EpisodeSpec, Rates, SourceCount, Suite, Summary};
 pub use world::{Task, Tier, World};

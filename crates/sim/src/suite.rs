@@ -606,6 +606,22 @@ pub struct ContactAnatomy {
     pub robot_speed_mean: f64,
     /// Mean speed of the disc at contact (m/s).
     pub obstacle_speed_mean: f64,
+    /// The collisions by what produced the command in force, and of those how many with the
+    /// robot standing ([`ContactDetail::command_source`]; only the sources that occur; empty
+    /// for planners that do not say).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub by_source: Vec<SourceCount>,
+}
+
+/// One line of [`ContactAnatomy::by_source`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SourceCount {
+    /// What produced the command in force.
+    pub source: lflh_planners::CommandSource,
+    /// Collisions with it.
+    pub count: usize,
+    /// Those with the robot standing (|v| < 0.05 m/s).
+    pub standing: usize,
 }
 
 impl ContactAnatomy {
@@ -632,6 +648,15 @@ impl ContactAnatomy {
             behind: count(&|c| c.bearing_deg.abs() > 135.0),
             robot_speed_mean: mean(&|c| c.robot_speed),
             obstacle_speed_mean: mean(&|c| c.obstacle_speed),
+            by_source: lflh_planners::CommandSource::ALL
+                .into_iter()
+                .map(|s| SourceCount {
+                    source: s,
+                    count: count(&|c| c.command_source == Some(s)),
+                    standing: count(&|c| c.command_source == Some(s) && c.robot_speed.abs() < 0.05),
+                })
+                .filter(|s| s.count > 0)
+                .collect(),
         })
     }
 }
@@ -680,6 +705,7 @@ mod tests {
 
     #[test]
     fn contact_anatomy_counts_the_details() {
+        use lflh_planners::CommandSource;
         let row = |v: f64, closing: [f64; 2], bearing: f64| EpisodeRow {
             suite: "s".into(),
             world: "w".into(),
@@ -700,6 +726,12 @@ mod tests {
                 robot_closing: closing[0],
                 obstacle_closing: closing[1],
                 bearing_deg: bearing,
+                // Standing: the safety layer's stop; moving: the planner's own command.
+                command_source: Some(if v.abs() < 0.05 {
+                    CommandSource::Stop
+                } else {
+                    CommandSource::Planner
+                }),
             }),
         };
         let mut wall = row(0.0, [0.0; 2], 0.0);
@@ -725,6 +757,15 @@ mod tests {
         assert_eq!((a.ahead, a.beside, a.behind), (1, 1, 2));
         assert!((a.robot_speed_mean - 0.3).abs() < 1e-12);
         assert!((a.obstacle_speed_mean - 0.4).abs() < 1e-12);
+        let by: Vec<_> = a
+            .by_source
+            .iter()
+            .map(|s| (s.source, s.count, s.standing))
+            .collect();
+        assert_eq!(
+            by,
+            [(CommandSource::Planner, 3, 0), (CommandSource::Stop, 1, 1)]
+        );
         assert_eq!(ContactAnatomy::of(&rows[4..]), None);
         // In the summary, and absent from its JSON when there is none.
         let s = Summary::new("s", "p", 0, 1, &rows);

@@ -4,7 +4,7 @@ use lflh_core::field::{ObstacleField, ScriptedDisc};
 use lflh_core::motion::Motion;
 use lflh_core::{Aabb, Pose2, Scan, Twist, Vec2};
 use lflh_planners::straight::StraightPlanner;
-use lflh_planners::{FnFactory, LocalPlanner, Observation};
+use lflh_planners::{CommandSource, FnFactory, LocalPlanner, Observation};
 use lflh_sim::arena::ArenaConfig;
 use lflh_sim::dynabarn::DynaBarnTask;
 use lflh_sim::world::straight_path;
@@ -126,6 +126,9 @@ impl LocalPlanner for StandStill {
     fn plan(&mut self, _: &Observation) -> Twist {
         Twist::ZERO
     }
+    fn command_source(&self) -> Option<CommandSource> {
+        Some(CommandSource::Stop)
+    }
 }
 
 fn disc(p0: Vec2, v: Vec2, radius: f64) -> ScriptedDisc {
@@ -155,6 +158,8 @@ fn a_collision_says_who_closed_the_gap_and_from_where() {
     assert!((d.obstacle_closing - 0.5).abs() < 1e-6, "{d:?}");
     assert!((d.bearing_deg.abs() - 180.0).abs() < 1e-6, "{d:?}");
     assert!(d.obstacle_closed());
+    // The planner's word on its command in force is kept.
+    assert_eq!(d.command_source, Some(CommandSource::Stop));
 
     // The robot driving at 1 m/s into a still disc ahead.
     let mut p = StraightPlanner::default();
@@ -168,6 +173,7 @@ fn a_collision_says_who_closed_the_gap_and_from_where() {
     assert_eq!((d.obstacle_speed, d.obstacle_closing), (0.0, 0.0));
     assert!(d.bearing_deg.abs() < 1.0, "{d:?}");
     assert!(!d.obstacle_closed());
+    assert_eq!(d.command_source, None, "straight does not say");
 
     // A disc crossing from the robot's right, square to its path, meets it beside.
     let r = run(

@@ -1,7 +1,7 @@
 //! The learned local planner: the trained network at 20 Hz with a 10 Hz scan history, a
 //! local goal 2.5 m along the global path, the safety check, and the recovery.
 //!
-//! Safety check (Dyna-LfLH's, two details fixed knowingly): the command is rolled out as a
+//! Safety check (Dyna-LfLH's, with details changed knowingly): the command is rolled out as a
 //! unicycle in steps of 0.01 s for the rollout time T (the paper's 0.2 s, 20 steps; 0.35 s by
 //! default, not the paper's); the padded footprint (40 points on its outline) at the
 //! final pose is compared beam by beam with the scan extrapolated from the two most recent
@@ -9,9 +9,12 @@
 //! than its beam's extrapolated range is a predicted collision. The original multiplies the
 //! difference by the rollout's steps times the scan period (0.4 at 50 Hz, not 10) and measures
 //! the footprint points with |x| + |y|; here the extrapolation is over the rollout's time and
-//! distances are Euclidean. Recovery (the paper's, [`Fallback::StopReverse`]): if the command
-//! is unsafe, stop (v = ω = 0) if standing still is predicted safe, otherwise back up at
-//! −0.2 m/s. A risk head ranks every command of its grid and takes the best-ranked one that
+//! distances are Euclidean. By default (not the paper's, [`DeployConfig::ego_motion`]) the
+//! older scan is first seen from the robot's pose now, so that the difference holds what
+//! moved in the world and not the robot's own motion, which the rollout adds. Recovery (the
+//! paper's, [`Fallback::StopReverse`]): if the command is unsafe, stop (v = ω = 0) if
+//! standing still is predicted safe, otherwise back up (the paper's −0.2 m/s; −0.5 m/s by
+//! default). A risk head ranks every command of its grid and takes the best-ranked one that
 //! passes the check ([`Fallback::NextBest`], not the paper's); when none does, by default
 //! ([`Fallback::Escape`], not the paper's either) it takes the command the extrapolated scan
 //! invades least instead of stopping or backing up. With recovery off the network's command
@@ -21,7 +24,7 @@ use crate::planner::net::FastNet;
 use lflh_core::geom::integrate_unicycle;
 use lflh_core::{LidarSpec, Pose2, Scan, Twist, Vec2};
 use lflh_planners::path::local_goal;
-use lflh_planners::{LocalPlanner, Observation, PlannerFactory};
+use lflh_planners::{CommandSource, LocalPlanner, Observation, PlannerFactory};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -43,11 +46,41 @@ pub struct DeployConfig {
     pub rollout_time: f64,
     /// Step of the rollout (s).
     pub rollout_dt: f64,
+    /// Where along the rollout the check looks (not the paper's when > 0): 0 (the paper's,
+    /// the default) checks the footprint at the rollout's end only, against the scan
+    /// extrapolated over the whole rollout; a positive interval (s) checks it every
+    /// `sweep_every` seconds along the rollout too, each pose against the scan extrapolated
+    /// to its own time, and the margin is the smallest of them. The end-only check passes a
+    /// command whose arc crosses an obstacle's path and clears it by the end.
+    pub sweep_every: f64,
+    /// How [`Fallback::Escape`] ranks its commands when none passes the check (not the
+    /// paper's when > 0): 0 (the default) takes the largest margin; a positive horizon (s)
+    /// takes the command whose first predicted contact of the bare footprint (no padding)
+    /// along its rollout over this horizon (checked every 0.05 s, each pose against the scan
+    /// extrapolated to its time) comes latest, the larger margin on a tie. When no command
+    /// passes, every padded footprint is predicted inside the padding by the check's end;
+    /// what then matters is how long each keeps clear of the contact itself.
+    pub escape_horizon: f64,
+    /// The check extrapolates what moves in the world only (not the paper's when true): the
+    /// older of the two scans is first seen from where the robot is now (its points moved by
+    /// the robot's measured velocity over the time between the scans and re-binned by
+    /// bearing), so that each beam's change is the world's own. The paper's extrapolation
+    /// (false; the `paper` preset) keeps the robot's own motion in it, and the rollout then
+    /// moves the footprint by the command once more: at 1 m/s a wall ahead is predicted
+    /// nearer by the rollout's length than it will be. On by default since the thirteenth
+    /// round.
+    pub ego_motion: bool,
+    /// [`Fallback::Escape`]'s pool holds the three back-ups (straight, and turning either
+    /// way) beside the network's commands and standing still (true, the default); false
+    /// leaves them out (not the paper's): the scan sees nothing behind the robot, and backing
+    /// at `backup_speed` does not outrun a Roomba.
+    pub escape_backups: bool,
     /// Half length and half width of the footprint (m).
     pub footprint_half: [f64; 2],
     /// Padding added on every side (m).
     pub padding: f64,
-    /// Back-up speed of the recovery (m/s).
+    /// Back-up speed of the recovery (m/s): −0.5 by default since the thirteenth round, as
+    /// fast as the fastest Roomba; the paper's −0.2 in the `paper` preset.
     pub backup_speed: f64,
     /// The safety check's extrapolation takes no beam closer (or farther) than this speed
     /// allows (m/s; 0 = unbounded, the paper's; 2 by default, above every obstacle speed of
@@ -84,9 +117,17 @@ impl Default for DeployConfig {
             // fallback stood or backed up on a 0.2 s view.
             rollout_time: 0.35,
             rollout_dt: 0.01,
+            sweep_every: 0.0,
+            escape_horizon: 0.0,
+            // Not the paper's (the `paper` preset keeps its extrapolation and its 0.2 m/s
+            // back-up): chosen on the validation rooms in the thirteenth round (README), with
+            // the faster back-up below, where a third of the collisions came while the
+            // escape backed up at 0.2 m/s, slower than the Roomba it backed from.
+            ego_motion: true,
+            escape_backups: true,
             footprint_half: [0.21, 0.165],
             padding: 0.1,
-            backup_speed: -0.2,
+            backup_speed: -0.5,
             closing_speed_max: 2.0,
             v_max: 1.0,
             omega_max: 1.57,
@@ -107,6 +148,14 @@ impl DeployConfig {
         r("goal_distance", self.goal_distance, 1e-3, 1e3)?;
         r("rollout_time", self.rollout_time, 0.0, 60.0)?;
         r("rollout_dt", self.rollout_dt, 1e-4, 60.0)?;
+        r("sweep_every", self.sweep_every, 0.0, 60.0)?;
+        r("escape_horizon", self.escape_horizon, 0.0, 60.0)?;
+        if self.escape_horizon / 0.05 > 10_000.0 {
+            return Err(format!(
+                "planners.learned: escape_horizon / 0.05 s gives {:.0} poses (at most 10000)",
+                self.escape_horizon / 0.05
+            ));
+        }
         if self.rollout_time / self.rollout_dt > 10_000.0 {
             return Err(format!(
                 "planners.learned: rollout_time / rollout_dt gives {:.0} steps (at most 10000)",
@@ -250,6 +299,8 @@ pub struct LearnedPlanner {
     last: VecDeque<(f64, Vec<f32>)>,
     scan_geometry: Option<(f64, f64, Pose2)>,
     footprint: Vec<Vec2>,
+    /// The same outline without the padding ([`DeployConfig::escape_horizon`]).
+    bare: Vec<Vec2>,
     /// What the safety layer did in this episode.
     pub counts: SafetyCounts,
     /// When set, every control step keeps the network's input here (scaled scans [L × beams],
@@ -257,6 +308,11 @@ pub struct LearnedPlanner {
     /// takes it): for checking deployment against training.
     pub last_input: Option<(Vec<f32>, Vec<f32>)>,
     record: bool,
+    /// What produced the last command ([`LocalPlanner::command_source`]).
+    last_source: Option<CommandSource>,
+    /// The robot's measured velocity at the last control step
+    /// ([`DeployConfig::ego_motion`]).
+    velocity: Twist,
 }
 
 impl LearnedPlanner {
@@ -280,18 +336,19 @@ impl LearnedPlanner {
         cfg: DeployConfig,
     ) -> Result<Self, String> {
         cfg.validate()?;
-        let [hx, hy] = [
-            cfg.footprint_half[0] + cfg.padding,
-            cfg.footprint_half[1] + cfg.padding,
-        ];
-        let mut footprint = Vec::with_capacity(40);
-        for k in 0..10 {
-            let f = k as f64 / 10.0;
-            footprint.push(Vec2::new(-hx + 2.0 * hx * f, -hy));
-            footprint.push(Vec2::new(hx, -hy + 2.0 * hy * f));
-            footprint.push(Vec2::new(hx - 2.0 * hx * f, hy));
-            footprint.push(Vec2::new(-hx, hy - 2.0 * hy * f));
-        }
+        let outline = |pad: f64| {
+            let [hx, hy] = [cfg.footprint_half[0] + pad, cfg.footprint_half[1] + pad];
+            let mut points = Vec::with_capacity(40);
+            for k in 0..10 {
+                let f = k as f64 / 10.0;
+                points.push(Vec2::new(-hx + 2.0 * hx * f, -hy));
+                points.push(Vec2::new(hx, -hy + 2.0 * hy * f));
+                points.push(Vec2::new(hx - 2.0 * hx * f, hy));
+                points.push(Vec2::new(-hx, hy - 2.0 * hy * f));
+            }
+            points
+        };
+        let (footprint, bare) = (outline(cfg.padding), outline(0.0));
         Ok(LearnedPlanner {
             name: name.into(),
             net,
@@ -301,9 +358,12 @@ impl LearnedPlanner {
             last: VecDeque::new(),
             scan_geometry: None,
             footprint,
+            bare,
             counts: SafetyCounts::default(),
             last_input: None,
             record: false,
+            last_source: None,
+            velocity: Twist::ZERO,
         })
     }
 
@@ -430,34 +490,121 @@ impl LearnedPlanner {
         }
     }
 
-    /// The scan extrapolated `rollout_time` ahead from the two most recent ones.
-    fn predicted_scan(&self) -> Option<Vec<f32>> {
+    /// The two most recent scans as the check extrapolates them: the latest ranges, each
+    /// beam's change since the scan before (less the robot's own part with
+    /// [`DeployConfig::ego_motion`], at the velocity of the last control step; bounded by
+    /// `closing_speed_max`; 0 where either range is not finite, or with one scan) and the
+    /// time between the two (s).
+    fn extrapolation(&self) -> Option<(Vec<f32>, Vec<f32>, f64)> {
         let (t1, s1) = self.last.back()?;
+        let still = || Some((s1.clone(), vec![0.0; s1.len()], 1.0));
         let Some((t0, s0)) = self.last.iter().rev().nth(1) else {
-            return Some(s1.clone());
+            return still();
         };
         let dt = t1 - t0;
         if dt <= 1e-6 {
-            return Some(s1.clone());
+            return still();
         }
-        let k = (self.cfg.rollout_time / dt) as f32;
         let bound = if self.cfg.closing_speed_max > 0.0 {
             (self.cfg.closing_speed_max * dt) as f32
         } else {
             f32::INFINITY
         };
-        Some(
-            s1.iter()
-                .zip(s0)
-                .map(|(&a, &b)| {
-                    if a.is_finite() && b.is_finite() {
-                        (a + (a - b).clamp(-bound, bound) * k).max(0.0)
-                    } else {
-                        a
-                    }
-                })
-                .collect(),
-        )
+        // With ego motion: the older scan as the robot would see it from where it is now
+        // (each of its points moved into the current frame and binned by its new bearing,
+        // the nearest per beam), so that the difference is what moved in the world. A beam
+        // that no moved point falls on keeps the latest range (no change).
+        let before: Option<Vec<f32>> = match self.scan_geometry {
+            Some((angle_min, inc, mount)) if self.cfg.ego_motion => {
+                Some(self.seen_from_here(s0, s1, dt, angle_min, inc, mount))
+            }
+            _ => None,
+        };
+        let s0 = before.as_deref().unwrap_or(s0);
+        let change = s1
+            .iter()
+            .zip(s0)
+            .map(|(&a, &b)| {
+                if a.is_finite() && b.is_finite() {
+                    (a - b).clamp(-bound, bound)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        Some((s1.clone(), change, dt))
+    }
+
+    /// The scan `older`, taken `dt` seconds before `latest`, as seen from the robot's pose
+    /// now: it moved by the last control step's measured velocity since. Each pair of
+    /// neighbouring older points on one surface (ranges within [`SAME_SURFACE`]) is a
+    /// segment, and a beam's range is the nearest segment its ray meets; a beam that no
+    /// segment spans takes the nearest single point binned to it, and one with neither
+    /// `latest`'s range.
+    fn seen_from_here(
+        &self,
+        older: &[f32],
+        latest: &[f32],
+        dt: f64,
+        angle_min: f64,
+        inc: f64,
+        mount: Pose2,
+    ) -> Vec<f32> {
+        // Where the robot is now, in its frame of `dt` ago.
+        let moved = integrate_unicycle(&Pose2::default(), self.velocity, dt);
+        let n = latest.len();
+        let points: Vec<Vec2> = older
+            .iter()
+            .enumerate()
+            .map(|(j, &r)| {
+                let a = angle_min + j as f64 * inc;
+                let p = Vec2::new(r as f64 * a.cos(), r as f64 * a.sin());
+                mount.inverse_transform_point(
+                    moved.inverse_transform_point(mount.transform_point(p)),
+                )
+            })
+            .collect();
+        let beam_of = |a: f64| (a - angle_min) / inc;
+        let mut out = vec![f32::INFINITY; n];
+        for (j, pair) in points.windows(2).enumerate() {
+            let (a, b) = (pair[0], pair[1]);
+            if (older[j] - older[j + 1]).abs() > SAME_SURFACE {
+                continue;
+            }
+            let (fa, fb) = (beam_of(a.y.atan2(a.x)), beam_of(b.y.atan2(b.x)));
+            let (lo, hi) = (fa.min(fb).ceil(), fa.max(fb).floor());
+            if hi < 0.0 || lo >= n as f64 || hi - lo > 8.0 {
+                continue;
+            }
+            let e = b - a;
+            for k in (lo.max(0.0) as usize)..=(hi.min(n as f64 - 1.0) as usize) {
+                let al = angle_min + k as f64 * inc;
+                let u = Vec2::new(al.cos(), al.sin());
+                let den = u.x * e.y - u.y * e.x;
+                if den.abs() < 1e-12 {
+                    continue;
+                }
+                // A + t·e on the ray: u × (A + t·e) = 0.
+                let t = -(u.x * a.y - u.y * a.x) / den;
+                let r = (a + e * t).dot(u);
+                if r > 0.0 {
+                    out[k] = out[k].min(r as f32);
+                }
+            }
+        }
+        let mut single = vec![f32::INFINITY; n];
+        for q in &points {
+            let k = beam_of(q.y.atan2(q.x)).round();
+            if k >= 0.0 && (k as usize) < n {
+                single[k as usize] = single[k as usize].min(q.norm() as f32);
+            }
+        }
+        for ((o, &p), &l) in out.iter_mut().zip(&single).zip(latest) {
+            if !o.is_finite() {
+                *o = if p.is_finite() { p } else { l };
+            }
+        }
+        out
     }
 
     /// Whether `cmd` is predicted collision-free.
@@ -477,64 +624,113 @@ impl LearnedPlanner {
     /// The check against the current scans (extrapolated once, for every command checked in
     /// a step); `None` before the first scan: nothing to check against.
     fn safety_check(&self) -> Option<SafetyCheck> {
+        self.check_over(self.cfg.rollout_time, self.cfg.sweep_every)
+    }
+
+    /// The check of a rollout of `time` seconds at the poses every `every` seconds along it
+    /// (none with 0) and at its end.
+    fn check_over(&self, time: f64, every: f64) -> Option<SafetyCheck> {
         let (angle_min, inc, mount) = self.scan_geometry?;
+        let (now, change, scan_dt) = self.extrapolation()?;
+        let steps = (time / self.cfg.rollout_dt).round() as usize;
+        let every = if every > 0.0 {
+            ((every / self.cfg.rollout_dt).round() as usize).max(1)
+        } else {
+            usize::MAX
+        };
+        let mut at: Vec<(usize, f32)> = (1..steps)
+            .filter(|i| i % every == 0)
+            .map(|i| (i, (i as f64 * self.cfg.rollout_dt / scan_dt) as f32))
+            .collect();
+        at.push((steps, (time / scan_dt) as f32));
         Some(SafetyCheck {
-            pred: self.predicted_scan()?,
+            now,
+            change,
+            at,
             angle_min,
             inc,
             mount,
-            steps: (self.cfg.rollout_time / self.cfg.rollout_dt).round() as usize,
             dt: self.cfg.rollout_dt,
         })
     }
 }
 
-/// The safety check of one control step: the extrapolated scan and the rollout.
+/// Neighbouring beams whose ranges differ by more than this (m) see different surfaces:
+/// [`DeployConfig::ego_motion`] does not join them.
+const SAME_SURFACE: f32 = 0.2;
+
+/// Interval of the poses [`DeployConfig::escape_horizon`]'s ranking checks (s).
+const ESCAPE_EVERY: f64 = 0.05;
+
+/// The safety check of one control step: the scans it extrapolates and the rollout's poses
+/// it checks.
 struct SafetyCheck {
-    pred: Vec<f32>,
+    /// The latest ranges.
+    now: Vec<f32>,
+    /// Each beam's bounded change since the scan before.
+    change: Vec<f32>,
+    /// The rollout steps checked, ascending (the last is the rollout's end), each with its
+    /// time in scan periods (the extrapolation's factor).
+    at: Vec<(usize, f32)>,
     angle_min: f64,
     inc: f64,
     mount: Pose2,
-    steps: usize,
     dt: f64,
 }
 
 impl SafetyCheck {
-    /// [`LearnedPlanner::margin`] of `cmd` for the outline points `footprint`.
+    /// [`LearnedPlanner::margin`] of `cmd` for the outline points `footprint`: the smallest
+    /// over the poses checked.
     fn margin(&self, footprint: &[Vec2], cmd: Twist) -> f32 {
         let mut pose = Pose2::default();
-        for _ in 0..self.steps {
-            pose = integrate_unicycle(&pose, cmd, self.dt);
+        let mut step = 0;
+        let mut margin = f32::INFINITY;
+        for &(i, k) in &self.at {
+            while step < i {
+                pose = integrate_unicycle(&pose, cmd, self.dt);
+                step += 1;
+            }
+            margin = margin.min(self.margin_at(footprint, &pose, k));
         }
+        margin
+    }
+
+    /// How many of the poses checked, from the first, `cmd` keeps the footprint clear at
+    /// (all of them when it never touches): the later its first predicted contact, the more.
+    fn clear_poses(&self, footprint: &[Vec2], cmd: Twist) -> usize {
+        let mut pose = Pose2::default();
+        let mut step = 0;
+        for (n, &(i, k)) in self.at.iter().enumerate() {
+            while step < i {
+                pose = integrate_unicycle(&pose, cmd, self.dt);
+                step += 1;
+            }
+            if self.margin_at(footprint, &pose, k) < 0.0 {
+                return n;
+            }
+        }
+        self.at.len()
+    }
+
+    /// The margin of the footprint at `pose` against the scan extrapolated `k` scan periods
+    /// ahead.
+    fn margin_at(&self, footprint: &[Vec2], pose: &Pose2, k: f32) -> f32 {
         footprint
             .iter()
             .map(|p| {
                 let q = self.mount.inverse_transform_point(pose.transform_point(*p));
-                let k = ((q.y.atan2(q.x) - self.angle_min) / self.inc).floor();
-                if k < 0.0 || k as usize >= self.pred.len() {
+                let b = ((q.y.atan2(q.x) - self.angle_min) / self.inc).floor();
+                if b < 0.0 || b as usize >= self.now.len() {
                     return f32::INFINITY;
                 }
-                // Scans hold no NaN (non-finite ranges read as the range limit), so the
-                // difference is ≥ 0 exactly when the point is within its beam's range.
-                self.pred[k as usize] - q.norm() as f32
+                let b = b as usize;
+                // ŝ = s_k + (s_k − s_{k−1})·(t / Δt), never below the sensor. Scans hold no
+                // NaN (non-finite ranges read as the range limit), so the difference is ≥ 0
+                // exactly when the point is within its beam's extrapolated range.
+                (self.now[b] + self.change[b] * k).max(0.0) - q.norm() as f32
             })
             .fold(f32::INFINITY, f32::min)
     }
-}
-
-/// What the safety layer did with a step's command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Choice {
-    /// The network's first command passed the check (or recovery is off).
-    Network,
-    /// A later command of the risk head's ranking passed it.
-    NextBest,
-    /// Standing still passed it.
-    Stop,
-    /// Nothing passed: backed up.
-    BackUp,
-    /// Nothing passed: [`Fallback::Escape`]'s largest margin.
-    Escape,
 }
 
 impl LocalPlanner for LearnedPlanner {
@@ -547,6 +743,8 @@ impl LocalPlanner for LearnedPlanner {
         self.last.clear();
         self.scan_geometry = None;
         self.counts = SafetyCounts::default();
+        self.last_source = None;
+        self.velocity = Twist::ZERO;
     }
 
     fn on_scan(&mut self, scan: &Scan) {
@@ -596,6 +794,10 @@ impl LocalPlanner for LearnedPlanner {
     fn plan(&mut self, obs: &Observation) -> Twist {
         self.plan_traced(obs).0
     }
+
+    fn command_source(&self) -> Option<CommandSource> {
+        self.last_source
+    }
 }
 
 impl LearnedPlanner {
@@ -603,6 +805,7 @@ impl LearnedPlanner {
     /// its raw outputs (`None` before the first scan), for a diagnostic that watches it.
     pub fn plan_traced(&mut self, obs: &Observation) -> (Twist, Option<(Vec2, Vec<f32>)>) {
         self.counts.steps += 1;
+        self.velocity = obs.odom.twist;
         let goal = goal_direction(obs, self.cfg.goal_distance);
         if self.record {
             self.last_input = self.network_input(goal, obs.odom.twist);
@@ -619,13 +822,14 @@ impl LearnedPlanner {
     /// The safety layer's choice among the network's candidates, best first.
     fn choose(&mut self, candidates: &[Twist]) -> Twist {
         let (cmd, how) = self.decide(candidates);
-        if how != Choice::Network {
+        self.last_source = Some(how);
+        if how != CommandSource::Planner {
             self.counts.unsafe_commands += 1;
         }
         match how {
-            Choice::NextBest => self.counts.next_best += 1,
-            Choice::BackUp => self.counts.backups += 1,
-            Choice::Escape if cmd.v < 0.0 => self.counts.backups += 1,
+            CommandSource::NextBest => self.counts.next_best += 1,
+            CommandSource::BackUp => self.counts.backups += 1,
+            CommandSource::Escape if cmd.v < 0.0 => self.counts.backups += 1,
             _ => {}
         }
         cmd
@@ -633,20 +837,20 @@ impl LearnedPlanner {
 
     /// [`LearnedPlanner::choose`]'s decision, the scans extrapolated once for every command
     /// it checks.
-    fn decide(&self, candidates: &[Twist]) -> (Twist, Choice) {
+    fn decide(&self, candidates: &[Twist]) -> (Twist, CommandSource) {
         let first = candidates[0];
         let check = match self.safety_check() {
             Some(c) if self.cfg.recovery => c,
-            _ => return (first, Choice::Network),
+            _ => return (first, CommandSource::Planner),
         };
         let margin = |c: Twist| check.margin(&self.footprint, c);
         if margin(first) >= 0.0 {
-            return (first, Choice::Network);
+            return (first, CommandSource::Planner);
         }
         if self.cfg.fallback != Fallback::StopReverse
             && let Some(&c) = candidates[1..].iter().find(|&&c| margin(c) >= 0.0)
         {
-            return (c, Choice::NextBest);
+            return (c, CommandSource::NextBest);
         }
         // Only a risk head's grid is a choice to escape by; other networks recover as the
         // paper does.
@@ -655,29 +859,39 @@ impl LearnedPlanner {
             // (straight, or turning at half the yaw-rate limit either way); the earlier in
             // that order on a tie.
             let (b, w) = (self.cfg.backup_speed, 0.5 * self.cfg.omega_max);
-            let extra = [
+            let all = [
                 Twist::ZERO,
                 Twist::new(b, 0.0),
                 Twist::new(b, w),
                 Twist::new(b, -w),
             ];
-            let mut best = (f32::NEG_INFINITY, Twist::ZERO);
-            for &c in candidates.iter().chain(&extra) {
-                let m = margin(c);
-                if m > best.0 {
-                    best = (m, c);
+            let extra = if self.cfg.escape_backups {
+                &all[..]
+            } else {
+                &all[..1]
+            };
+            // With an escape horizon, the latest first contact first, then the margin.
+            let long = (self.cfg.escape_horizon > 0.0)
+                .then(|| self.check_over(self.cfg.escape_horizon, ESCAPE_EVERY))
+                .flatten();
+            let mut best = ((0, f32::NEG_INFINITY), Twist::ZERO);
+            for &c in candidates.iter().chain(extra) {
+                let clear = long.as_ref().map_or(0, |l| l.clear_poses(&self.bare, c));
+                let key = (clear, margin(c));
+                if key.0 > best.0.0 || (key.0 == best.0.0 && key.1 > best.0.1) {
+                    best = (key, c);
                 }
             }
-            return (best.1, Choice::Escape);
+            return (best.1, CommandSource::Escape);
         }
         if margin(Twist::ZERO) >= 0.0 {
-            return (Twist::ZERO, Choice::Stop);
+            return (Twist::ZERO, CommandSource::Stop);
         }
         let back = Twist {
             v: self.cfg.backup_speed,
             omega: 0.0,
         };
-        (back, Choice::BackUp)
+        (back, CommandSource::BackUp)
     }
 }
 

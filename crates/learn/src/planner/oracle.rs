@@ -426,6 +426,10 @@ impl LocalPlanner for AuditPlanner {
         self.inner.name()
     }
 
+    fn command_source(&self) -> Option<lflh_planners::CommandSource> {
+        self.inner.command_source()
+    }
+
     fn reset(&mut self) {
         self.inner.reset();
     }
