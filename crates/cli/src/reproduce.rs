@@ -366,11 +366,14 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         )?;
         learned.push((format!("Dyna-LfLH (L = {l})"), "dyna-lflh".into(), d));
     }
+    // The paper row's training directories and its configuration (its evaluations use it).
+    let mut paper_eval: Option<(Vec<PathBuf>, PathBuf)> = None;
     if plan.paper_row {
         // The paper-faithful pipeline beside the default one: the model's own draws and the
         // paper's training settings (the `paper` preset), from the same recording and model.
         let paper_cfg = out.join("config-paper.toml");
         write_atomic(&paper_cfg, b"preset = \"paper\"\n")?;
+        let paper_cfg_eval = paper_cfg.clone();
         let s = hdir("dynamic-1-samples-paper.csv");
         let a = SampleArgs {
             model: dyn1.clone(),
@@ -405,6 +408,8 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             vec![rec.clone(), s.clone(), paper_cfg.clone()],
             Some(paper_cfg),
         )?;
+        // Its evaluations deploy it as the paper does too (the preset's `planners.learned`).
+        paper_eval = Some((d.clone(), paper_cfg_eval));
         learned.push((
             "Dyna-LfLH (L = 5), paper preset".into(),
             "dyna-lflh".into(),
@@ -505,8 +510,24 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 short.to_string()
             };
             let learned_planner = spec.contains(':');
+            // The paper row's evaluations read the paper preset (its safety layer).
+            let paper = paper_eval
+                .as_ref()
+                .filter(|(dirs, _)| {
+                    dirs.iter()
+                        .any(|d| *spec == format!("dyna-lflh:{}", d.display()))
+                })
+                .map(|(_, c)| c.clone());
+            let mut inputs = inputs.clone();
+            inputs.extend(paper.clone());
+            let with_config = |mut a: EvalArgs| {
+                if let Some(c) = &paper {
+                    a.config = Some(c.clone());
+                }
+                a
+            };
             let db = out.join("eval").join(format!("dynabarn-{name}"));
-            let a = eval_args(
+            let a = with_config(eval_args(
                 SuiteArg::Dynabarn,
                 spec.clone(),
                 db.clone(),
@@ -514,17 +535,17 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 plan.dynabarn_trials,
                 plan.world_ids.clone(),
                 r,
-            );
+            ));
             add(
                 &mut run,
                 &format!("eval-dynabarn-{name}"),
                 a,
-                inputs,
+                &inputs,
                 &[db.join("summary.json")],
                 |a| crate::eval::run(&a).map(|_| ()),
             )?;
             let ar = out.join("eval").join(format!("arena-{name}"));
-            let a = eval_args(
+            let a = with_config(eval_args(
                 SuiteArg::Arena,
                 spec.clone(),
                 ar.clone(),
@@ -532,12 +553,12 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 plan.arena_trials,
                 None,
                 r,
-            );
+            ));
             add(
                 &mut run,
                 &format!("eval-arena-{name}"),
                 a,
-                inputs,
+                &inputs,
                 &[ar.join("summary.json")],
                 |a| crate::eval::run(&a).map(|_| ()),
             )?;

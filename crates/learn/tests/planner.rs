@@ -598,7 +598,7 @@ fn the_sweep_check_takes_the_smallest_margin_along_the_rollout() {
                 let wx = x + cx * yaw.cos() - cy * yaw.sin() - 0.055;
                 let wy = y + cx * yaw.sin() + cy * yaw.cos();
                 let b = ((wy.atan2(wx) - lidar.angle_min) / inc).floor();
-                if b < 0.0 || b >= 720.0 {
+                if !(0.0..720.0).contains(&b) {
                     return None;
                 }
                 let b = b as usize;
