@@ -367,6 +367,38 @@ fn scan_with(ranges: Vec<f32>, stamp: f64) -> Scan {
     s
 }
 
+/// The default padded footprint's outline (±0.31 × ±0.265 m, ten points per side from each
+/// corner), as the deployed check places it.
+fn padded_outline() -> Vec<(f64, f64)> {
+    let (hx, hy) = (0.31, 0.265);
+    let mut outline = vec![];
+    for k in 0..10 {
+        let f = k as f64 / 10.0;
+        outline.extend([
+            (-hx + 2.0 * hx * f, -hy),
+            (hx, -hy + 2.0 * hy * f),
+            (hx - 2.0 * hx * f, hy),
+            (-hx, hy - 2.0 * hy * f),
+        ]);
+    }
+    outline
+}
+
+/// Where the unicycle arc of (v, ω) from the origin ends after `t` seconds, in closed form:
+/// (x, y, yaw).
+fn arc_end(v: f64, omega: f64, t: f64) -> (f64, f64, f64) {
+    if omega == 0.0 {
+        (v * t, 0.0, 0.0)
+    } else {
+        let r = v / omega;
+        (
+            r * (omega * t).sin(),
+            r * (1.0 - (omega * t).cos()),
+            omega * t,
+        )
+    }
+}
+
 /// A deployed planner on a seeded Dyna-LfLH network (no risk head), default settings.
 fn plain_planner() -> LearnedPlanner {
     planner_with(DeployConfig::default())
@@ -461,17 +493,7 @@ fn the_margin_is_the_room_the_scan_leaves_the_footprint() {
         lidar.angle_min,
         lidar.angle_min + 720.0 * lidar.angle_increment(),
     );
-    let (hx, hy) = (0.31, 0.265);
-    let mut outline = vec![];
-    for k in 0..10 {
-        let f = k as f64 / 10.0;
-        outline.extend([
-            (-hx + 2.0 * hx * f, -hy),
-            (hx, -hy + 2.0 * hy * f),
-            (hx - 2.0 * hx * f, hy),
-            (-hx, hy - 2.0 * hy * f),
-        ]);
-    }
+    let outline = padded_outline();
     for (v, omega) in [
         (0.0f64, 0.0f64),
         (0.5, 0.0),
@@ -480,16 +502,7 @@ fn the_margin_is_the_room_the_scan_leaves_the_footprint() {
         (0.3, -1.5),
     ] {
         let t = DeployConfig::default().rollout_time;
-        let (x, y, yaw) = if omega == 0.0 {
-            (v * t, 0.0, 0.0)
-        } else {
-            let r = v / omega;
-            (
-                r * (omega * t).sin(),
-                r * (1.0 - (omega * t).cos()),
-                omega * t,
-            )
-        };
+        let (x, y, yaw) = arc_end(v, omega, t);
         let far = outline
             .iter()
             .map(|&(cx, cy)| {
@@ -569,29 +582,10 @@ fn the_sweep_check_takes_the_smallest_margin_along_the_rollout() {
     p.on_scan(&scan_with(ranges(0.0), 0.0));
     p.on_scan(&scan_with(ranges(0.02), 0.02));
     let (s0, s1) = (ranges(0.0), ranges(0.02));
-    let (hx, hy) = (0.31, 0.265);
-    let mut outline = vec![];
-    for k in 0..10 {
-        let f = k as f64 / 10.0;
-        outline.extend([
-            (-hx + 2.0 * hx * f, -hy),
-            (hx, -hy + 2.0 * hy * f),
-            (hx - 2.0 * hx * f, hy),
-            (-hx, hy - 2.0 * hy * f),
-        ]);
-    }
+    let outline = padded_outline();
     let inc = lidar.angle_increment();
     let margin_at = |v: f64, omega: f64, t: f64| -> f64 {
-        let (x, y, yaw) = if omega == 0.0 {
-            (v * t, 0.0, 0.0)
-        } else {
-            let r = v / omega;
-            (
-                r * (omega * t).sin(),
-                r * (1.0 - (omega * t).cos()),
-                omega * t,
-            )
-        };
+        let (x, y, yaw) = arc_end(v, omega, t);
         outline
             .iter()
             .filter_map(|&(cx, cy)| {
