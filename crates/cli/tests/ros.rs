@@ -298,14 +298,14 @@ fn lockstep_episodes_over_ros_equal_in_process_runs() {
     // labels and safety layer the robot hardly moves (ROS and in-process alike), too little
     // for the comparison to say anything. Trained on constant-velocity labels
     // (`risk_spread = 0`) and deployed with the paper's layer (`stop-reverse`, the
-    // extrapolation unbounded, no mirror average), it backs up and about (3.9 m), on both
-    // sides.
+    // extrapolation unbounded and with the robot's own motion in it, the 0.2 m/s back-up, no
+    // mirror average), it backs up and about (3.9 m), on both sides.
     let small = small_dyna_lflh(m.dir.path());
     ok(&small.train);
     let cfg = m.dir.path().join("stop-reverse.toml");
     std::fs::write(
         &cfg,
-        "[planner_train.dataset]\nrisk_spread = 0.0\n[planners.learned]\nfallback = \"stop-reverse\"\nclosing_speed_max = 0.0\nmirror_average = false\n",
+        "[planner_train.dataset]\nrisk_spread = 0.0\n[planners.learned]\nfallback = \"stop-reverse\"\nclosing_speed_max = 0.0\nmirror_average = false\nego_motion = false\nbackup_speed = -0.2\n",
     )
     .unwrap();
     let p = m.dir.path().join("p-cv");

@@ -615,7 +615,9 @@ impl LearnedPlanner {
     /// The safety check's margin of `cmd` (m): the smallest, over the padded footprint's
     /// outline at the rollout's end, of the extrapolated range of the point's beam less the
     /// point's distance from the sensor; negative where the check predicts a collision, +∞
-    /// before the first scan or when no point lies within the scan's field of view.
+    /// before the first scan or when no point lies within the scan's field of view. With
+    /// [`DeployConfig::ego_motion`] the robot's velocity is the one of the last control step
+    /// (zero before the first).
     pub fn margin(&self, cmd: Twist) -> f32 {
         self.safety_check()
             .map_or(f32::INFINITY, |c| c.margin(&self.footprint, cmd))
