@@ -51,7 +51,8 @@ pub struct DeployConfig {
     /// extrapolated over the whole rollout; a positive interval (s) checks it every
     /// `sweep_every` seconds along the rollout too, each pose against the scan extrapolated
     /// to its own time, and the margin is the smallest of them. The end-only check passes a
-    /// command whose arc crosses an obstacle's path and clears it by the end.
+    /// command whose arc crosses an obstacle's path and clears it by the end. Measured in the
+    /// thirteenth round (0.05 s) and left off: worse in every validation room.
     pub sweep_every: f64,
     /// How [`Fallback::Escape`] ranks its commands when none passes the check (not the
     /// paper's when > 0): 0 (the default) takes the largest margin; a positive horizon (s)
@@ -59,12 +60,13 @@ pub struct DeployConfig {
     /// along its rollout over this horizon (checked every 0.05 s, each pose against the scan
     /// extrapolated to its time) comes latest, the larger margin on a tie. When no command
     /// passes, every padded footprint is predicted inside the padding by the check's end;
-    /// what then matters is how long each keeps clear of the contact itself.
+    /// what then matters is how long each keeps clear of the contact itself. Measured in the
+    /// thirteenth round (1 s) and left off: worse in the validation rooms.
     pub escape_horizon: f64,
     /// The check extrapolates what moves in the world only (not the paper's when true): the
     /// older of the two scans is first seen from where the robot is now (its points moved by
-    /// the robot's measured velocity over the time between the scans and re-binned by
-    /// bearing), so that each beam's change is the world's own. The paper's extrapolation
+    /// the robot's measured velocity over the time between the scans and joined into surface
+    /// segments that each beam's ray meets), so that each beam's change is the world's own. The paper's extrapolation
     /// (false; the `paper` preset) keeps the robot's own motion in it, and the rollout then
     /// moves the footprint by the command once more: at 1 m/s a wall ahead is predicted
     /// nearer by the rollout's length than it will be. On by default since the thirteenth
@@ -73,7 +75,8 @@ pub struct DeployConfig {
     /// [`Fallback::Escape`]'s pool holds the three back-ups (straight, and turning either
     /// way) beside the network's commands and standing still (true, the default); false
     /// leaves them out (not the paper's): the scan sees nothing behind the robot, and backing
-    /// at `backup_speed` does not outrun a Roomba.
+    /// at `backup_speed` does not outrun a Roomba. Measured in the thirteenth round and left
+    /// on: without them the validation rooms were worse.
     pub escape_backups: bool,
     /// Half length and half width of the footprint (m).
     pub footprint_half: [f64; 2],
