@@ -304,7 +304,9 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     let pdir = |n: &str| out.join("planner").join(n);
     let best = |d: &Path| vec![d.join("best/state.json"), d.join("best/model.bpk")];
     // Per learned method: its label, planner kind and one training directory per seed.
-    let mut learned: Vec<(String, String, Vec<PathBuf>)> = Vec::new();
+    // Per method: its label, planner kind, training directories (one per seed) and the
+    // configuration its evaluations read instead of the run's (the paper row's preset).
+    let mut learned: Vec<(String, String, Vec<PathBuf>, Option<PathBuf>)> = Vec::new();
     let seeds: Vec<u64> = (0..plan.train_seeds.max(1) as u64)
         .map(|k| r.seed + k)
         .collect();
@@ -364,10 +366,8 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             vec![rec.clone(), samples(&dyn1)],
             r.config.clone(),
         )?;
-        learned.push((format!("Dyna-LfLH (L = {l})"), "dyna-lflh".into(), d));
+        learned.push((format!("Dyna-LfLH (L = {l})"), "dyna-lflh".into(), d, None));
     }
-    // The paper row's training directories and its configuration (its evaluations use it).
-    let mut paper_eval: Option<(Vec<PathBuf>, PathBuf)> = None;
     if plan.paper_row {
         // The paper-faithful pipeline beside the default one: the model's own draws and the
         // paper's training settings (the `paper` preset), from the same recording and model.
@@ -409,11 +409,11 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             Some(paper_cfg),
         )?;
         // Its evaluations deploy it as the paper does too (the preset's `planners.learned`).
-        paper_eval = Some((d.clone(), paper_cfg_eval));
         learned.push((
             "Dyna-LfLH (L = 5), paper preset".into(),
             "dyna-lflh".into(),
             d,
+            Some(paper_cfg_eval),
         ));
     }
     if plan.lflh {
@@ -427,7 +427,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             vec![rec.clone(), samples(&stat)],
             r.config.clone(),
         )?;
-        learned.push(("LfLH".into(), "lflh".into(), d));
+        learned.push(("LfLH".into(), "lflh".into(), d, None));
     }
     if let Some(hours) = plan.bc_hours {
         let demos = out.join("bc/demos.csv");
@@ -459,10 +459,10 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             vec![demos.clone()],
             r.config.clone(),
         )?;
-        learned.push(("BC (L = 5)".into(), "bc".into(), d));
+        learned.push(("BC (L = 5)".into(), "bc".into(), d, None));
     }
     // The deployed checkpoint of the main method, exported.
-    if let Some(d) = learned.first().and_then(|(_, _, d)| d.first()) {
+    if let Some(d) = learned.first().and_then(|(_, _, d, _)| d.first()) {
         let onnx = d.join("planner.onnx");
         let a = ExportArgs {
             model: d.clone(),
@@ -477,16 +477,21 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             |a| crate::planner_cmd::run(&PlannerCommand::Export(a)),
         )?;
     }
-    // Per method: its label and (planner spec, inputs) per seed.
-    type Entry = (String, Vec<(String, Vec<PathBuf>)>);
+    // Per method: its label, its evaluations' own configuration, and (planner spec, inputs)
+    // per seed (the configuration is one of the inputs).
+    type Entry = (String, Option<PathBuf>, Vec<(String, Vec<PathBuf>)>);
     let mut entries: Vec<Entry> = learned
         .iter()
-        .map(|(label, kind, dirs)| {
+        .map(|(label, kind, dirs, config)| {
             let runs = dirs
                 .iter()
-                .map(|d| (format!("{kind}:{}", d.display()), best(d)))
+                .map(|d| {
+                    let mut inputs = best(d);
+                    inputs.extend(config.clone());
+                    (format!("{kind}:{}", d.display()), inputs)
+                })
                 .collect();
-            (label.clone(), runs)
+            (label.clone(), config.clone(), runs)
         })
         .collect();
     for b in &plan.baselines {
@@ -496,10 +501,10 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             "mppi" => "MPPI",
             other => other,
         };
-        entries.push((label.to_string(), vec![(b.to_string(), Vec::new())]));
+        entries.push((label.to_string(), None, vec![(b.to_string(), Vec::new())]));
     }
     let mut evals: Vec<(String, Vec<(PathBuf, PathBuf)>)> = Vec::new();
-    for (label, runs) in &entries {
+    for (label, config, runs) in &entries {
         let mut dirs = Vec::new();
         for (spec, inputs) in runs {
             let short = spec.split(':').next().unwrap_or(spec);
@@ -510,19 +515,9 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 short.to_string()
             };
             let learned_planner = spec.contains(':');
-            // The paper row's evaluations read the paper preset (its safety layer).
-            let paper = paper_eval
-                .as_ref()
-                .filter(|(dirs, _)| {
-                    dirs.iter()
-                        .any(|d| *spec == format!("dyna-lflh:{}", d.display()))
-                })
-                .map(|(_, c)| c.clone());
-            let mut inputs = inputs.clone();
-            inputs.extend(paper.clone());
             let with_config = |mut a: EvalArgs| {
-                if let Some(c) = &paper {
-                    a.config = Some(c.clone());
+                if config.is_some() {
+                    a.config = config.clone();
                 }
                 a
             };
@@ -540,7 +535,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 &mut run,
                 &format!("eval-dynabarn-{name}"),
                 a,
-                &inputs,
+                inputs,
                 &[db.join("summary.json")],
                 |a| crate::eval::run(&a).map(|_| ()),
             )?;
@@ -558,7 +553,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 &mut run,
                 &format!("eval-arena-{name}"),
                 a,
-                &inputs,
+                inputs,
                 &[ar.join("summary.json")],
                 |a| crate::eval::run(&a).map(|_| ()),
             )?;

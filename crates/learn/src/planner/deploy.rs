@@ -153,10 +153,10 @@ impl DeployConfig {
         r("rollout_dt", self.rollout_dt, 1e-4, 60.0)?;
         r("sweep_every", self.sweep_every, 0.0, 60.0)?;
         r("escape_horizon", self.escape_horizon, 0.0, 60.0)?;
-        if self.escape_horizon / 0.05 > 10_000.0 {
+        if self.escape_horizon / ESCAPE_EVERY > 10_000.0 {
             return Err(format!(
-                "planners.learned: escape_horizon / 0.05 s gives {:.0} poses (at most 10000)",
-                self.escape_horizon / 0.05
+                "planners.learned: escape_horizon / {ESCAPE_EVERY} s gives {:.0} poses (at most 10000)",
+                self.escape_horizon / ESCAPE_EVERY
             ));
         }
         if self.rollout_time / self.rollout_dt > 10_000.0 {
@@ -301,6 +301,9 @@ pub struct LearnedPlanner {
     history: VecDeque<(f64, Vec<f32>, Option<Vec<f32>>)>,
     last: VecDeque<(f64, Vec<f32>)>,
     scan_geometry: Option<(f64, f64, Pose2)>,
+    /// Each beam's direction in the sensor frame, for the scan geometry above
+    /// ([`DeployConfig::ego_motion`]; kept while the geometry stays).
+    rays: Vec<Vec2>,
     footprint: Vec<Vec2>,
     /// The same outline without the padding ([`DeployConfig::escape_horizon`]).
     bare: Vec<Vec2>,
@@ -360,6 +363,7 @@ impl LearnedPlanner {
             history: VecDeque::new(),
             last: VecDeque::new(),
             scan_geometry: None,
+            rays: Vec::new(),
             footprint,
             bare,
             counts: SafetyCounts::default(),
@@ -513,10 +517,8 @@ impl LearnedPlanner {
         } else {
             f32::INFINITY
         };
-        // With ego motion: the older scan as the robot would see it from where it is now
-        // (each of its points moved into the current frame and binned by its new bearing,
-        // the nearest per beam), so that the difference is what moved in the world. A beam
-        // that no moved point falls on keeps the latest range (no change).
+        // With ego motion: the older scan as the robot would see it from where it is now, so
+        // that the difference is what moved in the world.
         let before: Option<Vec<f32>> = match self.scan_geometry {
             Some((angle_min, inc, mount)) if self.cfg.ego_motion => {
                 Some(self.seen_from_here(s0, s1, dt, angle_min, inc, mount))
@@ -558,31 +560,33 @@ impl LearnedPlanner {
         let n = latest.len();
         let points: Vec<Vec2> = older
             .iter()
-            .enumerate()
-            .map(|(j, &r)| {
-                let a = angle_min + j as f64 * inc;
-                let p = Vec2::new(r as f64 * a.cos(), r as f64 * a.sin());
+            .zip(&self.rays)
+            .map(|(&r, u)| {
+                let p = Vec2::new(r as f64 * u.x, r as f64 * u.y);
                 mount.inverse_transform_point(
                     moved.inverse_transform_point(mount.transform_point(p)),
                 )
             })
             .collect();
-        let beam_of = |a: f64| (a - angle_min) / inc;
+        // Each moved point's bearing, in beams (fractional).
+        let beam: Vec<f64> = points
+            .iter()
+            .map(|q| (q.y.atan2(q.x) - angle_min) / inc)
+            .collect();
         let mut out = vec![f32::INFINITY; n];
         for (j, pair) in points.windows(2).enumerate() {
             let (a, b) = (pair[0], pair[1]);
             if (older[j] - older[j + 1]).abs() > SAME_SURFACE {
                 continue;
             }
-            let (fa, fb) = (beam_of(a.y.atan2(a.x)), beam_of(b.y.atan2(b.x)));
+            let (fa, fb) = (beam[j], beam[j + 1]);
             let (lo, hi) = (fa.min(fb).ceil(), fa.max(fb).floor());
             if hi < 0.0 || lo >= n as f64 || hi - lo > 8.0 {
                 continue;
             }
             let e = b - a;
             for k in (lo.max(0.0) as usize)..=(hi.min(n as f64 - 1.0) as usize) {
-                let al = angle_min + k as f64 * inc;
-                let u = Vec2::new(al.cos(), al.sin());
+                let u = self.rays[k];
                 let den = u.x * e.y - u.y * e.x;
                 if den.abs() < 1e-12 {
                     continue;
@@ -596,8 +600,8 @@ impl LearnedPlanner {
             }
         }
         let mut single = vec![f32::INFINITY; n];
-        for q in &points {
-            let k = beam_of(q.y.atan2(q.x)).round();
+        for (q, &f) in points.iter().zip(&beam) {
+            let k = f.round();
             if k >= 0.0 && (k as usize) < n {
                 single[k as usize] = single[k as usize].min(q.norm() as f32);
             }
@@ -629,34 +633,20 @@ impl LearnedPlanner {
     /// The check against the current scans (extrapolated once, for every command checked in
     /// a step); `None` before the first scan: nothing to check against.
     fn safety_check(&self) -> Option<SafetyCheck> {
-        self.check_over(self.cfg.rollout_time, self.cfg.sweep_every)
-    }
-
-    /// The check of a rollout of `time` seconds at the poses every `every` seconds along it
-    /// (none with 0) and at its end.
-    fn check_over(&self, time: f64, every: f64) -> Option<SafetyCheck> {
         let (angle_min, inc, mount) = self.scan_geometry?;
         let (now, change, scan_dt) = self.extrapolation()?;
-        let steps = (time / self.cfg.rollout_dt).round() as usize;
-        let every = if every > 0.0 {
-            ((every / self.cfg.rollout_dt).round() as usize).max(1)
-        } else {
-            usize::MAX
-        };
-        let mut at: Vec<(usize, f32)> = (1..steps)
-            .filter(|i| i % every == 0)
-            .map(|i| (i, (i as f64 * self.cfg.rollout_dt / scan_dt) as f32))
-            .collect();
-        at.push((steps, (time / scan_dt) as f32));
-        Some(SafetyCheck {
+        let mut check = SafetyCheck {
             now,
             change,
-            at,
+            scan_dt,
+            at: Vec::new(),
             angle_min,
             inc,
             mount,
             dt: self.cfg.rollout_dt,
-        })
+        };
+        check.at = check.poses(self.cfg.rollout_time, self.cfg.sweep_every);
+        Some(check)
     }
 }
 
@@ -669,11 +659,14 @@ const ESCAPE_EVERY: f64 = 0.05;
 
 /// The safety check of one control step: the scans it extrapolates and the rollout's poses
 /// it checks.
+#[derive(Clone)]
 struct SafetyCheck {
     /// The latest ranges.
     now: Vec<f32>,
     /// Each beam's bounded change since the scan before.
     change: Vec<f32>,
+    /// The time between the two scans (s).
+    scan_dt: f64,
     /// The rollout steps checked, ascending (the last is the rollout's end), each with its
     /// time in scan periods (the extrapolation's factor).
     at: Vec<(usize, f32)>,
@@ -687,34 +680,44 @@ impl SafetyCheck {
     /// [`LearnedPlanner::margin`] of `cmd` for the outline points `footprint`: the smallest
     /// over the poses checked.
     fn margin(&self, footprint: &[Vec2], cmd: Twist) -> f32 {
-        let mut pose = Pose2::default();
-        let mut step = 0;
-        let mut margin = f32::INFINITY;
-        for &(i, k) in &self.at {
-            while step < i {
-                pose = integrate_unicycle(&pose, cmd, self.dt);
-                step += 1;
-            }
-            margin = margin.min(self.margin_at(footprint, &pose, k));
-        }
-        margin
+        self.margins(footprint, cmd).fold(f32::INFINITY, f32::min)
     }
 
     /// How many of the poses checked, from the first, `cmd` keeps the footprint clear at
     /// (all of them when it never touches): the later its first predicted contact, the more.
     fn clear_poses(&self, footprint: &[Vec2], cmd: Twist) -> usize {
-        let mut pose = Pose2::default();
-        let mut step = 0;
-        for (n, &(i, k)) in self.at.iter().enumerate() {
+        self.margins(footprint, cmd)
+            .take_while(|&m| m >= 0.0)
+            .count()
+    }
+
+    /// The footprint's margin at each pose checked, in order, along `cmd`'s rollout.
+    fn margins<'a>(&'a self, footprint: &'a [Vec2], cmd: Twist) -> impl Iterator<Item = f32> + 'a {
+        let (mut pose, mut step) = (Pose2::default(), 0);
+        self.at.iter().map(move |&(i, k)| {
             while step < i {
                 pose = integrate_unicycle(&pose, cmd, self.dt);
                 step += 1;
             }
-            if self.margin_at(footprint, &pose, k) < 0.0 {
-                return n;
-            }
-        }
-        self.at.len()
+            self.margin_at(footprint, &pose, k)
+        })
+    }
+
+    /// The rollout steps to check for a rollout of `time` seconds: every `every` seconds
+    /// along it (none with 0) and its end, each with its time in scan periods.
+    fn poses(&self, time: f64, every: f64) -> Vec<(usize, f32)> {
+        let steps = (time / self.dt).round() as usize;
+        let every = if every > 0.0 {
+            ((every / self.dt).round() as usize).max(1)
+        } else {
+            usize::MAX
+        };
+        let mut at: Vec<(usize, f32)> = (1..steps)
+            .filter(|i| i % every == 0)
+            .map(|i| (i, (i as f64 * self.dt / self.scan_dt) as f32))
+            .collect();
+        at.push((steps, (time / self.scan_dt) as f32));
+        at
     }
 
     /// The margin of the footprint at `pose` against the scan extrapolated `k` scan periods
@@ -765,7 +768,16 @@ impl LocalPlanner for LearnedPlanner {
                 }
             })
             .collect();
-        self.scan_geometry = Some((scan.angle_min, scan.angle_increment, scan.mount));
+        let geometry = Some((scan.angle_min, scan.angle_increment, scan.mount));
+        if self.cfg.ego_motion && (geometry != self.scan_geometry || self.rays.len() != raw.len()) {
+            self.rays = (0..raw.len())
+                .map(|k| {
+                    let a = scan.angle_min + k as f64 * scan.angle_increment;
+                    Vec2::new(a.cos(), a.sin())
+                })
+                .collect();
+        }
+        self.scan_geometry = geometry;
         self.last.push_back((scan.stamp, raw.clone()));
         while self.last.len() > 2 {
             self.last.pop_front();
@@ -876,9 +888,10 @@ impl LearnedPlanner {
                 &all[..1]
             };
             // With an escape horizon, the latest first contact first, then the margin.
-            let long = (self.cfg.escape_horizon > 0.0)
-                .then(|| self.check_over(self.cfg.escape_horizon, ESCAPE_EVERY))
-                .flatten();
+            let long = (self.cfg.escape_horizon > 0.0).then(|| SafetyCheck {
+                at: check.poses(self.cfg.escape_horizon, ESCAPE_EVERY),
+                ..check.clone()
+            });
             let mut best = ((0, f32::NEG_INFINITY), Twist::ZERO);
             for &c in candidates.iter().chain(extra) {
                 let clear = long.as_ref().map_or(0, |l| l.clear_poses(&self.bare, c));
