@@ -509,3 +509,50 @@ fn a_run_stopped_at_a_checkpoint_and_resumed_writes_what_the_whole_run_writes() 
         std::fs::read(part.join("history.csv")).unwrap()
     );
 }
+
+#[test]
+fn the_ellipse_radius_is_the_boundary_and_stays_differentiable_at_a_zero_semi_axis() {
+    use burn::tensor::{Tensor, TensorData};
+    use lflh_learn::halluc::train::ellipse_radius;
+    let dev = Device::default().autodiff();
+    let dirs = [(1.0f64, 0.0f64), (0.0, 1.0), (0.6, 0.8), (-0.28, 0.96)];
+    let flat: Vec<f32> = dirs.iter().flat_map(|d| [d.0 as f32, d.1 as f32]).collect();
+    let dir = || Tensor::<3>::from_data(TensorData::new(flat.clone(), [1, dirs.len(), 2]), &dev);
+    // The value: the boundary along each direction, found by bisection on the ellipse's
+    // equation (x/a)² + (y/b)² = 1 (an independent computation).
+    for (a, b) in [(0.3f64, 0.3f64), (0.5, 0.1), (0.05, 1.2)] {
+        let ab = Tensor::<3>::from_data(TensorData::new(vec![a as f32, b as f32], [1, 1, 2]), &dev);
+        let r: Vec<f32> = ellipse_radius(dir(), ab)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        for (k, d) in dirs.iter().enumerate() {
+            let inside = |t: f64| (t * d.0 / a).powi(2) + (t * d.1 / b).powi(2) <= 1.0;
+            let (mut lo, mut hi) = (0.0, 10.0);
+            for _ in 0..100 {
+                let m = 0.5 * (lo + hi);
+                if inside(m) { lo = m } else { hi = m }
+            }
+            assert!(
+                (r[k] as f64 - lo).abs() < 1e-5 * lo.max(1.0),
+                "a {a} b {b} d {d:?}: {} vs {lo}",
+                r[k]
+            );
+        }
+    }
+    // A semi-axis that underflowed to 0: a finite radius of at most the other semi-axis,
+    // and a finite gradient (1/a here gave a NaN that Adam spread to every weight).
+    let ab =
+        Tensor::<3>::from_data(TensorData::new(vec![0.0f32, 0.4], [1, 1, 2]), &dev).require_grad();
+    let r = ellipse_radius(dir(), ab.clone());
+    let v: Vec<f32> = r.clone().into_data().try_to_vec::<f32>().unwrap();
+    assert!(v.iter().all(|x| x.is_finite() && *x <= 0.4 + 1e-6), "{v:?}");
+    let grads = r.sum().backward();
+    let g: Vec<f32> = ab
+        .grad(&grads)
+        .unwrap()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap();
+    assert!(g.iter().all(|x| x.is_finite()), "gradient {g:?}");
+}

@@ -71,11 +71,12 @@ pub fn open(
 
 /// `history.csv`: the loss terms per epoch.
 pub fn history_csv(h: &[LossTerms]) -> String {
-    let mut s = String::from("epoch,total,recon,loc,size,vel,coll,mutual,max_pos_err,failed\n");
+    let mut s =
+        String::from("epoch,total,recon,loc,size,vel,coll,mutual,max_pos_err,failed,skipped\n");
     for t in h {
         let _ = writeln!(
             s,
-            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{}",
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{}",
             t.epoch,
             t.total,
             t.recon,
@@ -85,7 +86,8 @@ pub fn history_csv(h: &[LossTerms]) -> String {
             t.coll,
             t.mutual,
             t.max_pos_err,
-            t.failed
+            t.failed,
+            t.skipped
         );
     }
     s

@@ -199,6 +199,11 @@ pub struct LossTerms {
     pub max_pos_err: f64,
     /// Windows whose decode failed and were skipped.
     pub failed: usize,
+    /// Batches of the epoch skipped because a loss term was not a number (their draw
+    /// overflowed); the averages are over the others. The original skips a batch whose
+    /// loss raises in the same way.
+    #[serde(default)]
+    pub skipped: usize,
 }
 
 impl LossTerms {
@@ -212,6 +217,7 @@ impl LossTerms {
         self.mutual += o.mutual;
         self.max_pos_err = self.max_pos_err.max(o.max_pos_err);
         self.failed += o.failed;
+        self.skipped += o.skipped;
     }
 
     fn scale(&mut self, s: f64) {
@@ -475,13 +481,10 @@ impl Trainer {
                     .mul_scalar(cfg.radius),
                 Kind::Static => {
                     let dir = diff / dist.clone();
-                    let ab = params.clone().slice([0..b, 2..4]).unsqueeze_dim::<3>(1);
-                    (dir / ab)
-                        .square()
-                        .sum_dim(2)
-                        .add_scalar(1e-12)
-                        .sqrt()
-                        .recip()
+                    ellipse_radius(
+                        dir,
+                        params.clone().slice([0..b, 2..4]).unsqueeze_dim::<3>(1),
+                    )
                 }
             };
             let pen = (dist - rho)
@@ -572,12 +575,18 @@ impl Trainer {
                 })
                 .collect();
             let t = self.step(&batch, &eps);
+            // A batch whose loss is not a number took no step (see `step`): it is skipped
+            // and the epoch goes on; an epoch in which every batch fails stops the run.
             if !t.is_finite() {
-                return t;
+                if acc.skipped + 1 == cfg.batches_per_epoch {
+                    return t;
+                }
+                acc.skipped += 1;
+                continue;
             }
             acc.add(&t);
         }
-        acc.scale(1.0 / cfg.batches_per_epoch as f64);
+        acc.scale(1.0 / (cfg.batches_per_epoch - acc.skipped) as f64);
         acc.epoch = self.epoch;
         self.history.push(acc);
         self.epoch += 1;
@@ -667,4 +676,21 @@ pub fn flip_prepared(p: &Prepared) -> Prepared {
     }
     q.prior_mean[1] = -q.prior_mean[1];
     q
+}
+
+/// The radius of axis-aligned ellipses with semi-axes `ab` ([B, 1, 2]) along the unit
+/// directions `dir` ([B, K, 2]): 1/√(d₁²/a² + d₂²/b²), as [B, K, 1]. Written as
+/// ab/√(d₁²b² + d₂²a²), the same value with no division by a semi-axis: a semi-axis that
+/// underflows to 0 (softplus far below zero, in f32) then gives a radius of 0 and a finite
+/// gradient, where 1/a gives ∞ and a NaN gradient that Adam spreads to every weight.
+pub fn ellipse_radius(dir: Tensor<3>, ab: Tensor<3>) -> Tensor<3> {
+    let [b, k, _] = dir.dims();
+    let sa = ab.clone().slice([0..b, 0..1, 0..1]);
+    let sb = ab.slice([0..b, 0..1, 1..2]);
+    let dx = dir.clone().slice([0..b, 0..k, 0..1]);
+    let dy = dir.slice([0..b, 0..k, 1..2]);
+    let den = (dx.square() * sb.clone().square() + dy.square() * sa.clone().square())
+        .add_scalar(1e-12)
+        .sqrt();
+    (sa * sb) / den
 }
