@@ -556,3 +556,25 @@ fn the_ellipse_radius_is_the_boundary_and_stays_differentiable_at_a_zero_semi_ax
         .unwrap();
     assert!(g.iter().all(|x| x.is_finite()), "gradient {g:?}");
 }
+
+#[test]
+fn the_static_model_trains_on_past_the_epoch_where_a_semi_axis_underflowed() {
+    // reproduce's recording (10 minutes, seed 0; `data generate` writes these samples) and
+    // the static model's settings: in epoch 33 one drawn semi-axis underflowed to 0, the
+    // collision regulariser's 1/a gave a NaN gradient, Adam spread it to every weight and the
+    // run stopped (every later decode failed).
+    let data = data(600.0, 0);
+    assert_eq!(data.len(), 29_881, "the recording reproduce trains on");
+    let cfg = HallucConfig {
+        seed: 0,
+        ..HallucConfig::static_lflh()
+    };
+    let mut t = Trainer::new(cfg, Device::default().autodiff()).unwrap();
+    for e in 0..40 {
+        let terms = t.epoch(&data);
+        assert!(
+            lflh_learn::halluc::fit::terms_finite(&terms) && terms.failed < 32,
+            "epoch {e}: {terms:?}"
+        );
+    }
+}
