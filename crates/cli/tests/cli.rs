@@ -164,8 +164,27 @@ fn config_show_round_trips() {
     let d = tempfile::tempdir().unwrap();
     let p = d.path().join("c.toml");
     std::fs::write(&p, &o.stdout).unwrap();
-    let o = run(&["config", "check", p.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let o2 = run(&["config", "check", p.to_str().unwrap()]);
+    assert!(o2.status.success(), "{}", stderr(&o2));
+    // Read back, the printed configuration prints as itself: every setting survives the
+    // round trip, none is dropped or changed (the defaults are not simply re-filled).
+    let again = run(&["config", "show", "--config", p.to_str().unwrap()]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert_eq!(
+        String::from_utf8_lossy(&again.stdout),
+        String::from_utf8_lossy(&o.stdout)
+    );
+    // A changed setting is carried, not reset to its default.
+    let text = String::from_utf8_lossy(&o.stdout).replace("batch_size = 256", "batch_size = 77");
+    assert_ne!(
+        text,
+        String::from_utf8_lossy(&o.stdout),
+        "the planner's batch size is printed"
+    );
+    std::fs::write(&p, &text).unwrap();
+    let changed = run(&["config", "show", "--config", p.to_str().unwrap()]);
+    assert!(changed.status.success(), "{}", stderr(&changed));
+    assert_eq!(String::from_utf8_lossy(&changed.stdout), text);
 }
 
 #[test]

@@ -609,6 +609,27 @@ mod tests {
         };
         let mut a = vec![0f64; 720];
         l.cast(&Pose2::new(0.0, 0.0, 0.0), &scene, &mut a);
+        // The scan of the disc and the box together is, beam by beam, the nearer of the two
+        // alone, and the box is seen (the beams towards −y).
+        let alone = |s: Scene| {
+            let mut r = vec![0f64; 720];
+            l.cast(&Pose2::default(), &s, &mut r);
+            r
+        };
+        let disc = alone(Scene {
+            circles: scene.circles.clone(),
+            ..Default::default()
+        });
+        let wall = alone(Scene {
+            boxes: scene.boxes.clone(),
+            ..Default::default()
+        });
+        for k in 0..720 {
+            assert_eq!(a[k], disc[k].min(wall[k]), "beam {k}");
+        }
+        let max = l.spec.range_max;
+        assert!(wall.iter().filter(|&&r| r < max).count() > 100);
+        assert!(a.iter().zip(&disc).any(|(x, d)| x < d));
         // Rotating the world and the sensor together changes nothing.
         let rot = 0.9;
         let rc = |p: Vec2| p.rotated(rot);

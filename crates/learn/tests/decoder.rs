@@ -443,7 +443,19 @@ fn an_obstacle_pushes_the_plan_away() {
     let sol = dec.solve(&r, &[ob]).unwrap();
     let mid = sol.control_points[9];
     assert!(mid[1] < -0.05, "{mid:?}");
-    // And it stays at the obstacle's side: never closer to the centre than the plan was.
+    // It moves away from the obstacle: no control point comes closer to the disc's centre
+    // than the recorded plan's point was, and the middle ones (where the disc is within
+    // clearance) move clearly away.
+    let o = [1.2, 0.6];
+    let dist = |p: [f64; 2]| (p[0] - o[0]).hypot(p[1] - o[1]);
+    for (j, (c, rj)) in sol.control_points.iter().zip(&r).enumerate() {
+        assert!(
+            dist(*c) >= dist(*rj) - 1e-9,
+            "control point {j}: {c:?} vs {rj:?}"
+        );
+    }
+    assert!(dist(mid) > dist(r[9]) + 0.05, "{mid:?}");
+    // Without it the re-plan is the straight plan itself.
     let free = dec.solve(&r, &[]).unwrap();
     assert!(free.control_points.iter().all(|c| c[1].abs() < 1e-12));
 }

@@ -15,7 +15,7 @@ use lflh_learn::planner::data::{
 use lflh_learn::planner::deploy::{DeployConfig, Fallback, LearnedPlanner, NetSpec};
 use lflh_learn::planner::net::{Arch, Encoder, Method, PlannerNet, scans_tensor};
 use lflh_learn::planner::train::{PlannerTrainConfig, PlannerTrainer};
-use lflh_planners::LocalPlanner;
+use lflh_planners::{CommandSource, LocalPlanner};
 use std::sync::Arc;
 
 fn sets_at(windows: &[usize]) -> Vec<ObstacleSet> {
@@ -459,22 +459,27 @@ fn the_safety_check_sees_walls_and_approaching_obstacles() {
     p.on_scan(&scan_with(near, 0.0));
     p.on_scan(&scan_with(wall, 0.02));
     assert!(!p.is_safe(Twist::ZERO));
-    // In plan(): unsafe command and unsafe stop → back up.
+    // In plan(): the wall coming at 2 m/s reaches the footprint within the rollout whatever
+    // the robot does (it cannot back away at 2 m/s), so the network's command and standing
+    // still are both unsafe, and the planner backs up (the paper's recovery: a regression
+    // network has no grid to escape by).
     let scan = scan_with(vec![30.0; 720], 0.04);
     let obs = common::at_rest_at_origin(0.0, &scan);
     let cmd = p.plan(&obs);
     let raw = p.network_command(Vec2::new(1.0, 0.0), Twist::ZERO);
-    if p.is_safe(raw) {
-        assert_eq!(cmd, raw);
-    } else {
-        assert_eq!(
-            cmd,
-            Twist {
-                v: DeployConfig::default().backup_speed,
-                omega: 0.0
-            }
-        );
-    }
+    assert!(
+        !p.is_safe(raw),
+        "the network's command {raw:?} is unsafe here"
+    );
+    assert_ne!(raw, cmd);
+    assert_eq!(
+        cmd,
+        Twist {
+            v: DeployConfig::default().backup_speed,
+            omega: 0.0
+        }
+    );
+    assert_eq!(p.command_source(), Some(CommandSource::BackUp));
 }
 
 #[test]
