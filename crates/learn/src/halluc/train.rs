@@ -365,6 +365,109 @@ impl Trainer {
         }
     }
 
+    /// The location prior: the negative log-likelihood of one obstacle's centre (at
+    /// `prior_time` for a moving one) under each window's Gaussian, summed over the axes and
+    /// averaged over the batch. `params` is the obstacle's [B, 4] parameters.
+    fn location_prior(&self, params: &Tensor<2>, c: &BatchConsts, b: usize) -> Tensor<1> {
+        let centre = match self.cfg.kind {
+            Kind::Dynamic => {
+                params.clone().slice([0..b, 0..2])
+                    + params
+                        .clone()
+                        .slice([0..b, 2..4])
+                        .mul_scalar(self.cfg.prior_time)
+            }
+            Kind::Static => params.clone().slice([0..b, 0..2]),
+        };
+        let z = (centre - c.prior_mean.clone()).square() / c.prior_var.clone();
+        let nll = (z + c
+            .prior_var
+            .clone()
+            .mul_scalar(2.0 * std::f64::consts::PI)
+            .log())
+        .mul_scalar(0.5);
+        nll.sum_dim(1).mean()
+    }
+
+    /// The velocity prior of a moving obstacle (ours; the paper gives none): ‖v‖²/(2σ²),
+    /// averaged over the batch.
+    fn velocity_prior(&self, params: &Tensor<2>, b: usize) -> Tensor<1> {
+        let v2 = params.clone().slice([0..b, 2..4]).square().sum_dim(1);
+        v2.mean()
+            .div_scalar(2.0 * self.cfg.vel_std * self.cfg.vel_std)
+    }
+
+    /// The size prior of static obstacle `i`: KL(N(μ, σ²) ‖ N(m, w)) per axis in
+    /// pre-softplus space (LfLH's, its quirk kept), summed over the axes and averaged over
+    /// the batch.
+    fn size_prior(&self, draw: &Draw, i: usize, b: usize) -> Tensor<1> {
+        let inv_softplus = |y: f64| (y.exp() - 1.0).ln();
+        let sp = self.cfg.size_prior;
+        let m = inv_softplus(sp[0]);
+        let w = inv_softplus(sp[0] + sp[1]).powi(2);
+        let mu = draw.mean[i].clone().slice([0..b, 2..4]);
+        let lv = draw.logvar[i].clone().slice([0..b, 2..4]);
+        let kl = (lv.clone().neg().add_scalar(w.ln())
+            + (lv.exp() + mu.sub_scalar(m).square()).div_scalar(w))
+        .sub_scalar(1.0)
+        .mul_scalar(0.5);
+        kl.sum_dim(1).mean()
+    }
+
+    /// The collision regulariser against the recorded plan at the same instants:
+    /// Σ max(0, clearance − (distance − radius))² over the 17 reference points, per window of
+    /// the batch; with the obstacle's centres at those instants ([B, 17, 2]).
+    fn plan_clearance(
+        &self,
+        params: &Tensor<2>,
+        c: &BatchConsts,
+        b: usize,
+    ) -> (Tensor<1>, Tensor<3>) {
+        let o = self.centres(params, b);
+        let diff = c.refs.clone() - o.clone();
+        let dist = diff.clone().square().sum_dim(2).add_scalar(1e-12).sqrt();
+        let rho = match self.cfg.kind {
+            Kind::Dynamic => Tensor::<3>::ones([b, NUM_CONTROL_POINTS, 1], &self.device)
+                .mul_scalar(self.cfg.radius),
+            Kind::Static => {
+                let dir = diff / dist.clone();
+                ellipse_radius(
+                    dir,
+                    params.clone().slice([0..b, 2..4]).unsqueeze_dim::<3>(1),
+                )
+            }
+        };
+        let pen = (dist - rho)
+            .neg()
+            .add_scalar(self.cfg.ref_clearance)
+            .clamp_min(0.0)
+            .square();
+        (pen.sum().div_scalar(b as f64), o)
+    }
+
+    /// The collision regulariser between moving obstacles: max(0, clearance − gap)² between
+    /// every pair's discs at the reference instants, per window of the batch.
+    fn mutual_clearance(&self, centres: &[Tensor<3>], b: usize) -> Tensor<1> {
+        let mut mutual = Tensor::<1>::zeros([1], &self.device);
+        for i in 0..centres.len() {
+            for k in i + 1..centres.len() {
+                let d = (centres[i].clone() - centres[k].clone())
+                    .square()
+                    .sum_dim(2)
+                    .add_scalar(1e-12)
+                    .sqrt();
+                let pen = d
+                    .sub_scalar(2.0 * self.cfg.radius)
+                    .neg()
+                    .add_scalar(self.cfg.mutual_clearance)
+                    .clamp_min(0.0)
+                    .square();
+                mutual = mutual + pen.sum().div_scalar(b as f64);
+            }
+        }
+        mutual
+    }
+
     /// One optimisation step on `batch`; returns the loss terms of the batch.
     pub fn step(&mut self, batch: &[&Prepared], eps: &[f32]) -> LossTerms {
         let cfg = &self.cfg;
@@ -434,84 +537,17 @@ impl Trainer {
                 &self.device,
             );
             surrogate = surrogate + (params.clone() * g).sum();
-            // Location prior.
-            let centre = match cfg.kind {
-                Kind::Dynamic => {
-                    params.clone().slice([0..b, 0..2])
-                        + params
-                            .clone()
-                            .slice([0..b, 2..4])
-                            .mul_scalar(cfg.prior_time)
-                }
-                Kind::Static => params.clone().slice([0..b, 0..2]),
-            };
-            let z = (centre - c.prior_mean.clone()).square() / c.prior_var.clone();
-            let nll = (z + c
-                .prior_var
-                .clone()
-                .mul_scalar(2.0 * std::f64::consts::PI)
-                .log())
-            .mul_scalar(0.5);
-            loc = loc + nll.sum_dim(1).mean();
+            loc = loc + self.location_prior(&params, &c, b);
             match cfg.kind {
-                Kind::Dynamic => {
-                    let v2 = params.clone().slice([0..b, 2..4]).square().sum_dim(1);
-                    vel = vel + v2.mean().div_scalar(2.0 * cfg.vel_std * cfg.vel_std);
-                }
-                Kind::Static => {
-                    // KL(N(μ, σ²) ‖ N(m, w)) per axis in pre-softplus space, LfLH's prior.
-                    let inv_softplus = |y: f64| (y.exp() - 1.0).ln();
-                    let m = inv_softplus(cfg.size_prior[0]);
-                    let w = inv_softplus(cfg.size_prior[0] + cfg.size_prior[1]).powi(2);
-                    let mu = draw.mean[i].clone().slice([0..b, 2..4]);
-                    let lv = draw.logvar[i].clone().slice([0..b, 2..4]);
-                    let kl = (lv.clone().neg().add_scalar(w.ln())
-                        + (lv.exp() + mu.sub_scalar(m).square()).div_scalar(w))
-                    .sub_scalar(1.0)
-                    .mul_scalar(0.5);
-                    size = size + kl.sum_dim(1).mean();
-                }
+                Kind::Dynamic => vel = vel + self.velocity_prior(&params, b),
+                Kind::Static => size = size + self.size_prior(&draw, i, b),
             }
-            // Collision regulariser against the plan at the same instants.
-            let o = self.centres(&params, b);
-            let diff = c.refs.clone() - o.clone();
-            let dist = diff.clone().square().sum_dim(2).add_scalar(1e-12).sqrt();
-            let rho = match cfg.kind {
-                Kind::Dynamic => Tensor::<3>::ones([b, NUM_CONTROL_POINTS, 1], &self.device)
-                    .mul_scalar(cfg.radius),
-                Kind::Static => {
-                    let dir = diff / dist.clone();
-                    ellipse_radius(
-                        dir,
-                        params.clone().slice([0..b, 2..4]).unsqueeze_dim::<3>(1),
-                    )
-                }
-            };
-            let pen = (dist - rho)
-                .neg()
-                .add_scalar(cfg.ref_clearance)
-                .clamp_min(0.0)
-                .square();
-            coll = coll + pen.sum().div_scalar(b as f64);
+            let (pen, o) = self.plan_clearance(&params, &c, b);
+            coll = coll + pen;
             centres.push(o);
         }
         if cfg.kind == Kind::Dynamic {
-            for i in 0..n {
-                for k in i + 1..n {
-                    let d = (centres[i].clone() - centres[k].clone())
-                        .square()
-                        .sum_dim(2)
-                        .add_scalar(1e-12)
-                        .sqrt();
-                    let pen = d
-                        .sub_scalar(2.0 * cfg.radius)
-                        .neg()
-                        .add_scalar(cfg.mutual_clearance)
-                        .clamp_min(0.0)
-                        .square();
-                    mutual = mutual + pen.sum().div_scalar(b as f64);
-                }
-            }
+            mutual = mutual + self.mutual_clearance(&centres, b);
         }
         let (l_loc, l_size, l_ref) = (cfg.loc_lambda(e), cfg.size_lambda(e), cfg.ref_lambda(e));
         let total = surrogate
