@@ -736,7 +736,11 @@ fn report(
                     let _ = writeln!(
                         f4,
                         "{},{t},{k},{},{:.4},{:.4},{:.4}",
-                        row.label, v.episodes, v.success_rate, v.success_ci95[0], v.success_ci95[1]
+                        csv_field(&row.label),
+                        v.episodes,
+                        v.success_rate,
+                        v.success_ci95[0],
+                        v.success_ci95[1]
                     );
                 }
             }
@@ -744,7 +748,11 @@ fn report(
             let _ = writeln!(
                 f4,
                 "{},overall,{k},{},{:.4},{:.4},{:.4}",
-                row.label, o.episodes, o.success_rate, o.success_ci95[0], o.success_ci95[1]
+                csv_field(&row.label),
+                o.episodes,
+                o.success_rate,
+                o.success_ci95[0],
+                o.success_ci95[1]
             );
         }
         let cells: Vec<String> = tiers.iter().map(|t| rate_cell(&row.rates(t))).collect();
@@ -779,7 +787,7 @@ fn report(
             let _ = writeln!(
                 t2,
                 "{},{k},{},{:.4},{},{}",
-                row.label,
+                csv_field(&row.label),
                 o.episodes,
                 o.success_rate,
                 fmt(o.time_success_mean),
@@ -981,4 +989,30 @@ fn figure4(dir: &Path, rows: &[Row]) -> Result<()> {
     draw!(SVGBackend::with_string(&mut svg, size).into_drawing_area());
     write_atomic(&dir.join("figure4.svg"), svg.as_bytes())?;
     Ok(())
+}
+
+/// A CSV field as RFC 4180 writes it: quoted (with inner quotes doubled) when it holds a
+/// comma, a quote or a line break, as the paper preset's label does.
+fn csv_field(s: &str) -> std::borrow::Cow<'_, str> {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\"")).into()
+    } else {
+        s.into()
+    }
+}
+
+#[cfg(test)]
+mod csv_tests {
+    use super::csv_field;
+
+    #[test]
+    fn labels_with_commas_or_quotes_are_quoted() {
+        assert_eq!(csv_field("DWA"), "DWA");
+        assert_eq!(
+            csv_field("Dyna-LfLH (L = 5), paper preset"),
+            "\"Dyna-LfLH (L = 5), paper preset\""
+        );
+        assert_eq!(csv_field("a \"b\""), "\"a \"\"b\"\"\"");
+        assert_eq!(csv_field("two\nlines"), "\"two\nlines\"");
+    }
 }
