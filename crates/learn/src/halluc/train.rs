@@ -528,7 +528,6 @@ impl Trainer {
         let mut size = Tensor::<1>::zeros([1], &self.device);
         let mut vel = Tensor::<1>::zeros([1], &self.device);
         let mut coll = Tensor::<1>::zeros([1], &self.device);
-        let mut mutual = Tensor::<1>::zeros([1], &self.device);
         let mut centres = Vec::with_capacity(n);
         for i in 0..n {
             let params = draw.params[i].clone();
@@ -546,9 +545,10 @@ impl Trainer {
             coll = coll + pen;
             centres.push(o);
         }
-        if cfg.kind == Kind::Dynamic {
-            mutual = mutual + self.mutual_clearance(&centres, b);
-        }
+        let mutual = match cfg.kind {
+            Kind::Dynamic => self.mutual_clearance(&centres, b),
+            Kind::Static => Tensor::<1>::zeros([1], &self.device),
+        };
         let (l_loc, l_size, l_ref) = (cfg.loc_lambda(e), cfg.size_lambda(e), cfg.ref_lambda(e));
         let total = surrogate
             + loc.clone().mul_scalar(l_loc)
