@@ -154,8 +154,7 @@ fn cycle_time(
         let (mut world, _) = wf.instantiate(&DynaBarnTask::default(), &global, &mut rng);
         world.task.time_limit = seconds;
         let mut p = make();
-        let r = run_episode(world, p.as_mut(), &SimConfig::default(), &mut rng, None)
-            .map_err(anyhow::Error::msg)?;
+        let r = run_episode(world, p.as_mut(), &SimConfig::default(), &mut rng, None)?;
         Ok((
             r.planner_seconds / r.planner_calls.max(1) as f64,
             r.planner_calls,
@@ -381,8 +380,7 @@ fn dwa_episode_observations() -> Result<(
         dwa: DwaPlanner::new(DwaConfig::default()),
         seen: Vec::new(),
     };
-    run_episode(world, &mut rec, &SimConfig::default(), &mut rng, None)
-        .map_err(anyhow::Error::msg)?;
+    run_episode(world, &mut rec, &SimConfig::default(), &mut rng, None)?;
     anyhow::ensure!(!rec.seen.is_empty(), "DWA saw nothing in world 45");
     Ok((rec.seen, global, goal))
 }
@@ -712,8 +710,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                     Box::new(Still)
                 };
                 let start = Instant::now();
-                let r = run_episode(world, p.as_mut(), &sim, &mut rng, None)
-                    .map_err(anyhow::Error::msg)?;
+                let r = run_episode(world, p.as_mut(), &sim, &mut rng, None)?;
                 rates.push(r.time / start.elapsed().as_secs_f64());
                 sim_time = r.time;
             }
@@ -739,16 +736,14 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             })
             .collect();
         let arena = lflh_sim::arena::ArenaConfig::default();
-        let path = arena
-            .global_path(&Default::default())
-            .map_err(anyhow::Error::msg)?;
-        let mut world = arena.instantiate(0, &path).map_err(anyhow::Error::msg)?;
+        let path = arena.global_path(&Default::default())?;
+        let mut world = arena.instantiate(0, &path)?;
         world.walls.clear();
         world.field = ObstacleField::new(discs, None);
         world.task.start = Pose2::new(11.5, 0.0, std::f64::consts::PI);
         world.task.time_limit = 20.0;
         let start = Instant::now();
-        let r = run_episode(world, &mut Still, &sim, &mut rng, None).map_err(anyhow::Error::msg)?;
+        let r = run_episode(world, &mut Still, &sim, &mut rng, None)?;
         let m = r.time / start.elapsed().as_secs_f64();
         println!("  50 moving discs, planner still: {m:>10.0} simulated s per wall s");
         figures.insert("episode_sim_s_per_wall_s_50_discs".into(), m.into());
@@ -782,8 +777,7 @@ fn bench_windows() -> Result<Vec<lflh_learn::halluc::data::Prepared>> {
         120.0,
         0,
         &mut |_| {},
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     Ok(lflh_core::plan::windows(&rec)
         .map(|w| lflh_learn::halluc::data::Prepared::new(&w, 0.1))
         .collect())
@@ -860,7 +854,7 @@ fn decoder(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
             fwd.push(start.elapsed().as_secs_f64() / problems.len() as f64);
             let start = Instant::now();
             for ((_, o, up), s) in problems.iter().zip(&sols) {
-                std::hint::black_box(dec.backward(o, s, up).map_err(anyhow::Error::msg)?);
+                std::hint::black_box(dec.backward(o, s, up)?);
             }
             bwd.push(start.elapsed().as_secs_f64() / problems.len() as f64);
             if rep == 0 {
@@ -984,8 +978,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
         120.0,
         0,
         &mut |_| {},
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     let sets: Vec<_> = (40..rec.len() - 130)
         .step_by(2)
         .map(|w| lflh_learn::halluc::sample::ObstacleSet {
@@ -1000,8 +993,7 @@ fn learned(figures: &mut serde_json::Map<String, serde_json::Value>, reps: usize
             label: None,
         })
         .collect();
-    let (data, _) = PlannerDataset::new(rec, sets, DatasetConfig::default(), LidarSpec::default())
-        .map_err(anyhow::Error::msg)?;
+    let (data, _) = PlannerDataset::new(rec, sets, DatasetConfig::default(), LidarSpec::default())?;
     let idx: Vec<usize> = (0..data.len()).collect();
     let start = Instant::now();
     for &i in idx.iter().take(2000) {

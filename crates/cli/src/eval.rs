@@ -18,7 +18,7 @@ use lflh_sim::episode::EpisodeObserver;
 use lflh_sim::runner::{
     self, RunOutcome, RunPlan, RunProgress, RunStart, ShardRecord, episodes_csv,
 };
-use lflh_sim::{EpisodeRow, EpisodeSpec, Outcome, Suite, Summary};
+use lflh_sim::{EpisodeRow, EpisodeSpec, Outcome, SimError, Suite, Summary};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -255,14 +255,12 @@ pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
                 Suite::dynabarn_lib(worlds, &lib, cfg.dynabarn.clone(), &cfg.global_planner)?
             }
         },
-        SuiteArg::Arena => {
-            Suite::arena(cfg.arena.clone(), &cfg.global_planner).map_err(anyhow::Error::msg)?
-        }
+        SuiteArg::Arena => Suite::arena(cfg.arena.clone(), &cfg.global_planner)?,
         SuiteArg::Field => {
             Suite::random_fields(cfg.field.clone(), args.fields, &cfg.global_planner)
         }
         SuiteArg::Dynagen => {
-            cfg.dynagen.validate().map_err(anyhow::Error::msg)?;
+            cfg.dynagen.validate()?;
             Suite::dynagen(&cfg.dynagen, cfg.dynabarn.clone(), &cfg.global_planner)?
         }
     })
@@ -387,7 +385,7 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         successes: AtomicUsize::new(0),
         finished: AtomicUsize::new(0),
     };
-    let observe = |spec: EpisodeSpec| -> Result<Option<Box<dyn EpisodeObserver + Send>>, String> {
+    let observe = |spec: EpisodeSpec| -> Result<Option<Box<dyn EpisodeObserver + Send>>, SimError> {
         let Some(dir) = &args.record else {
             return Ok(None);
         };
@@ -397,7 +395,8 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             suite.world_name(spec.world),
             spec.trial
         );
-        let r = lflh_ros::record::McapRecorder::create(&dir.join(name), &cfg.sim)?;
+        let r = lflh_ros::record::McapRecorder::create(&dir.join(name), &cfg.sim)
+            .map_err(|e| SimError::Observer(e.to_string()))?;
         Ok(Some(Box::new(r)))
     };
     let outcome = runner::run(&plan, &out, &observe, &progress);

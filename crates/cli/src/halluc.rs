@@ -249,7 +249,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     if let Some(s) = a.seed {
         cfg.seed = s;
     }
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate()?;
     let data = prepared_windows(&a.recording, cfg.loc_var_floor)?;
     let ckpt = a.out.join("checkpoint");
     let resuming = start_or_resume(
@@ -448,7 +448,7 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
     if scfg.samples_per_window == 0 || scfg.stride == 0 {
         bail!("--samples and --stride must be positive");
     }
-    scfg.broad.validate().map_err(anyhow::Error::msg)?;
+    scfg.broad.validate()?;
     let device = Device::default();
     let model = load_model(&a.model, device.clone())?;
     let rec = lflh_io::read_recording(&a.recording)?;

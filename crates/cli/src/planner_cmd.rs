@@ -259,8 +259,7 @@ fn audit(a: &AuditArgs) -> Result<()> {
         labels.spread
     );
     let report =
-        lflh_learn::planner::oracle::audit(&suite, &specs, factory, &labels, &cfg.sim, a.seed)
-            .map_err(anyhow::Error::msg)?;
+        lflh_learn::planner::oracle::audit(&suite, &specs, factory, &labels, &cfg.sim, a.seed)?;
     let (rows, audit, in_view) = (&report.rows, &report.all, &report.in_view);
     let rates = lflh_sim::suite::Rates::of(rows);
     // The same figures on held-out data points, where asked: the training's own, or a
@@ -294,16 +293,13 @@ fn audit(a: &AuditArgs) -> Result<()> {
                 .expect("audit checked it is a risk head");
             let (_, val_idx) = ds.split();
             eprintln!("scoring {} {what}", val_idx.len());
-            Some(
-                lflh_learn::planner::oracle::audit_points(
-                    &trainer.net.fast(),
-                    &spec,
-                    ds.as_ref(),
-                    &val_idx,
-                    cfg.planners.learned.risk_weight,
-                )
-                .map_err(anyhow::Error::msg)?,
-            )
+            Some(lflh_learn::planner::oracle::audit_points(
+                &trainer.net.fast(),
+                &spec,
+                ds.as_ref(),
+                &val_idx,
+                cfg.planners.learned.risk_weight,
+            )?)
         }
         None => None,
     };
@@ -488,7 +484,7 @@ fn train(a: &TrainArgs) -> Result<()> {
             SelectArg::Dynagen => SelectOn::Dynagen,
         };
     }
-    cfg.validate().map_err(anyhow::Error::msg)?;
+    cfg.validate()?;
     if a.dagger.is_some() && cfg.method == Method::Bc {
         bail!(
             "--dagger adds risk-labelled states to a risk head's data; --method bc learns the expert's commands from --demos"
@@ -501,7 +497,7 @@ fn train(a: &TrainArgs) -> Result<()> {
                 a.demos.display()
             )
         })?;
-        let points = parse_demo_csv(&text, &a.demos).map_err(anyhow::Error::msg)?;
+        let points = parse_demo_csv(&text, &a.demos)?;
         let ds = DemoDataset::new(
             points,
             &file_cfg.field,
@@ -538,7 +534,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     let data: &dyn PointSource = match &dagger {
         None => data.as_ref(),
         Some(d) => {
-            joined = ConcatSource::new(vec![data.as_ref(), d]).map_err(anyhow::Error::msg)?;
+            joined = ConcatSource::new(vec![data.as_ref(), d])?;
             &joined
         }
     };
@@ -588,7 +584,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     let validator = match t.cfg.select_on {
         SelectOn::Loss => None,
         SelectOn::Dynagen => {
-            file_cfg.dynagen.validate().map_err(anyhow::Error::msg)?;
+            file_cfg.dynagen.validate()?;
             let suite = lflh_sim::suite::Suite::dynagen(
                 &file_cfg.dynagen,
                 file_cfg.dynabarn.clone(),
@@ -693,8 +689,7 @@ fn expert_data(a: &ExpertDataArgs) -> Result<()> {
         cfg.planners.learned.goal_distance,
         student.as_ref(),
         &mut |f| bar.set_position((f * 1000.0) as u64),
-    )
-    .map_err(anyhow::Error::msg)?;
+    )?;
     bar.finish_and_clear();
     write_atomic(&a.out, demo_csv(&points).as_bytes())?;
     println!(
@@ -767,7 +762,7 @@ fn load_dagger(path: &Path, cfg: &Config, dataset: DatasetConfig) -> Result<Demo
             path.display()
         )
     })?;
-    let points = parse_demo_csv(&text, path).map_err(anyhow::Error::msg)?;
+    let points = parse_demo_csv(&text, path)?;
     DemoDataset::with_risk_labels(points, &cfg.field, &cfg.global_planner, dataset, &cfg.sim)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }

@@ -279,9 +279,7 @@ fn run_sim_cmd(a: &SimArgs) -> Result<()> {
         ..BridgeConfig::default()
     };
     let mut recorder = match &a.record {
-        Some(p) => {
-            Some(lflh_ros::record::McapRecorder::create(p, &cfg.sim).map_err(anyhow::Error::msg)?)
-        }
+        Some(p) => Some(lflh_ros::record::McapRecorder::create(p, &cfg.sim)?),
         None => None,
     };
     let run = run_bridge(

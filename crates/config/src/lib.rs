@@ -29,9 +29,9 @@ use std::path::Path;
 #[error("{0}")]
 pub struct ConfigError(pub String);
 
-impl ConfigError {
-    fn msg(m: impl std::fmt::Display) -> Self {
-        ConfigError(m.to_string())
+impl From<lflh_core::InvalidSetting> for ConfigError {
+    fn from(e: lflh_core::InvalidSetting) -> Self {
+        ConfigError(e.to_string())
     }
 }
 
@@ -55,13 +55,16 @@ pub struct RecordingConfig {
 
 impl RecordingConfig {
     /// Checks the values (the generator's against the robot's limits).
-    pub fn validate(&self, robot: &RobotConfig) -> std::result::Result<(), String> {
+    pub fn validate(
+        &self,
+        robot: &RobotConfig,
+    ) -> std::result::Result<(), lflh_core::InvalidSetting> {
         self.generate
             .validate(robot)
-            .map_err(|e| format!("recording.generate.{e}"))?;
+            .map_err(|e| e.within("recording.generate"))?;
         self.import
             .validate()
-            .map_err(|e| format!("recording.import.{e}"))?;
+            .map_err(|e| e.within("recording.import"))?;
         Ok(())
     }
 }
@@ -171,7 +174,7 @@ impl Config {
         if let Some(p) = table.remove("preset") {
             let name = p
                 .as_str()
-                .ok_or_else(|| ConfigError::msg("`preset` must be a string (a preset's name)"))?;
+                .ok_or_else(|| ConfigError("`preset` must be a string (a preset's name)".into()))?;
             let mut base: toml::Table = toml::from_str(Self::preset_text(name)?).map_err(terr)?;
             if base.contains_key("preset") {
                 bail!("preset {name} names another preset");
@@ -198,13 +201,11 @@ impl Config {
 
     /// Checks the values that the types cannot.
     pub fn validate(&self) -> Result<()> {
-        self.recording
-            .validate(&self.sim.robot)
-            .map_err(ConfigError)?;
-        self.hallucinate.validate().map_err(ConfigError)?;
-        self.planner_train.validate().map_err(ConfigError)?;
-        self.sample.broad.validate().map_err(ConfigError)?;
-        self.sim.step_ratios().map_err(ConfigError::msg)?;
+        self.recording.validate(&self.sim.robot)?;
+        self.hallucinate.validate()?;
+        self.planner_train.validate()?;
+        self.sample.broad.validate()?;
+        self.sim.step_ratios()?;
         let r = &self.sim.robot;
         for (name, v) in [
             ("sim.robot.max_accel", r.max_accel),
@@ -237,7 +238,7 @@ impl Config {
             self.global_planner.validate(),
             self.field.validate(),
         ] {
-            check.map_err(ConfigError)?;
+            check?;
         }
         let s = &self.arena.roomba;
         if !(s.speed_min >= 0.0 && s.speed_max >= s.speed_min) {

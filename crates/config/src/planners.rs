@@ -51,8 +51,8 @@ pub enum PlannerError {
     #[error("unknown learned planner kind `{0}`; use dyna-lflh:DIR, lflh:DIR or bc:DIR")]
     UnknownKind(String),
     /// The planner's settings are invalid.
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] lflh_core::InvalidSetting),
     /// The trained planner's directory does not load.
     #[error(transparent)]
     Load(#[from] lflh_learn::planner::train::CheckpointError),

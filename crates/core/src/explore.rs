@@ -25,6 +25,7 @@ use crate::geom::{Pose2, Twist};
 use crate::recording::{DT, Recording, Sample};
 use crate::rng::{Rng, hash_str, rng_for};
 use crate::robot::{RobotConfig, RobotState};
+use crate::setting::InvalidSetting;
 use rand::RngExt;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -69,7 +70,7 @@ impl Default for ExploreConfig {
 
 impl ExploreConfig {
     /// Checks the values against each other and against the robot's limits.
-    pub fn validate(&self, robot: &RobotConfig) -> Result<(), String> {
+    pub fn validate(&self, robot: &RobotConfig) -> Result<(), InvalidSetting> {
         let pos = |name: &str, v: f64| {
             if v > 0.0 && v.is_finite() {
                 Ok(())
@@ -87,48 +88,53 @@ impl ExploreConfig {
             return Err(format!(
                 "v_min must satisfy 0 <= v_min < v_max (got v_min {}, v_max {})",
                 self.v_min, self.v_max
-            ));
+            )
+            .into());
         }
         if self.v_max > robot.max_speed {
             return Err(format!(
                 "v_max {} m/s exceeds the robot's hardware limit {} m/s",
                 self.v_max, robot.max_speed
-            ));
+            )
+            .into());
         }
         if self.omega_max > robot.max_yaw_rate {
             return Err(format!(
                 "omega_max {} rad/s exceeds the robot's hardware limit {} rad/s",
                 self.omega_max, robot.max_yaw_rate
-            ));
+            )
+            .into());
         }
         let [lo, hi] = self.hold_s;
         if !(lo > 0.0 && hi >= lo && hi.is_finite()) {
             return Err(format!(
                 "hold_s must be [low, high] with 0 < low <= high (got [{lo}, {hi}])"
-            ));
+            )
+            .into());
         }
         self.steps_per_sample()?;
         self.steps_per_command()?;
         Ok(())
     }
 
-    fn ratio(&self, period: f64, what: &str) -> Result<usize, String> {
+    fn ratio(&self, period: f64, what: &str) -> Result<usize, InvalidSetting> {
         let r = period / self.physics_dt;
         let n = r.round();
         if n < 1.0 || (r - n).abs() > 1e-9 {
             return Err(format!(
                 "the {what} period {period} s must be a whole number of physics steps ({} s)",
                 self.physics_dt
-            ));
+            )
+            .into());
         }
         Ok(n as usize)
     }
 
-    fn steps_per_sample(&self) -> Result<usize, String> {
+    fn steps_per_sample(&self) -> Result<usize, InvalidSetting> {
         self.ratio(DT, "recording")
     }
 
-    fn steps_per_command(&self) -> Result<usize, String> {
+    fn steps_per_command(&self) -> Result<usize, InvalidSetting> {
         self.ratio(1.0 / self.command_rate_hz, "command")
     }
 }
@@ -199,12 +205,13 @@ pub fn explore(
     duration_s: f64,
     seed: u64,
     progress: &mut dyn FnMut(f64),
-) -> Result<Recording, String> {
+) -> Result<Recording, InvalidSetting> {
     cfg.validate(robot)?;
     if !(duration_s > 0.0 && duration_s.is_finite()) {
         return Err(format!(
             "the duration must be a positive number of seconds (got {duration_s})"
-        ));
+        )
+        .into());
     }
     let per_sample = cfg.steps_per_sample()?;
     let per_command = cfg.steps_per_command()?;
@@ -236,7 +243,8 @@ pub fn explore(
         step += 1;
     }
     progress(1.0);
-    Recording::new(samples).map_err(|e| format!("generated recording is invalid: {e}"))
+    Recording::new(samples)
+        .map_err(|e| InvalidSetting::new(format!("generated recording is invalid: {e}")))
 }
 
 #[cfg(test)]
@@ -307,12 +315,22 @@ mod tests {
             v_max: 3.0,
             ..Default::default()
         };
-        assert!(cfg.validate(&robot).unwrap_err().contains("v_max"));
+        assert!(
+            cfg.validate(&robot)
+                .unwrap_err()
+                .to_string()
+                .contains("v_max")
+        );
         let cfg = ExploreConfig {
             command_rate_hz: 30.0,
             ..Default::default()
         };
-        assert!(cfg.validate(&robot).unwrap_err().contains("command"));
+        assert!(
+            cfg.validate(&robot)
+                .unwrap_err()
+                .to_string()
+                .contains("command")
+        );
         assert!(explore(&ExploreConfig::default(), &robot, -1.0, 0, &mut |_| {}).is_err());
     }
 }

@@ -12,7 +12,8 @@
 //! - [`plan`]: body-frame plan windows and the cubic B-spline basis of the hallucination decoder;
 //! - [`fixture`]: for tests that need outside tools (a Python with some modules);
 //! - [`atomic`]: atomic file writes (temporary file, fsync, rename), for every crate's results;
-//! - [`stats`]: the one median and quantile of every reported figure.
+//! - [`stats`]: the one median and quantile of every reported figure;
+//! - [`setting`]: [`InvalidSetting`], the error of every configuration check, and its range checks.
 //!
 //! It is not a simulator (that is `lflh-sim`) and knows nothing of planners or learning.
 #![warn(missing_docs)]
@@ -29,8 +30,10 @@ pub mod recording;
 pub mod rng;
 pub mod robot;
 pub mod roomba;
+pub mod setting;
 pub mod stats;
 
 pub use geom::{Aabb, Circle, Ellipse, OrientedRect, Pose2, Segment, Twist, Vec2, wrap_angle};
 pub use lidar::{Lidar, LidarSpec, Scan, Scene};
 pub use robot::{RobotConfig, RobotState};
+pub use setting::InvalidSetting;

@@ -11,6 +11,7 @@
 //! a solid reads `range_min`; a beam that hits nothing reads `range_max`.
 
 use crate::geom::{Aabb, Circle, Ellipse, Pose2, Segment, Vec2, wrap_angle};
+use crate::setting::InvalidSetting;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -77,12 +78,9 @@ impl LidarSpec {
     }
 
     /// Checks that the spec describes a real scanner; the message names the bad field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         if !(2..=MAX_BEAMS).contains(&self.beams) {
-            return Err(format!(
-                "lidar.beams must be 2 … {MAX_BEAMS} (got {})",
-                self.beams
-            ));
+            return Err(format!("lidar.beams must be 2 … {MAX_BEAMS} (got {})", self.beams).into());
         }
         if !(self.angle_min.is_finite()
             && self.angle_max.is_finite()
@@ -98,7 +96,8 @@ impl LidarSpec {
             return Err(format!(
                 "lidar ranges must satisfy 0 <= range_min < range_max (got {} and {})",
                 self.range_min, self.range_max
-            ));
+            )
+            .into());
         }
         if self.rate_hz.is_nan()
             || self.rate_hz <= 0.0

@@ -123,7 +123,7 @@ impl RoombaSwarm {
         keep_out: &[Vec2],
         keep_out_radius: f64,
         seed: u64,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, crate::InvalidSetting> {
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
         let r = cfg.radius;
         let lo = Vec2::new(
@@ -142,9 +142,9 @@ impl RoombaSwarm {
         while discs.len() < n {
             attempts += 1;
             if attempts > 100_000 {
-                return Err(format!(
-                    "could not place {n} discs without overlap in the spawn area"
-                ));
+                return Err(
+                    format!("could not place {n} discs without overlap in the spawn area").into(),
+                );
             }
             let p = Vec2::new(rng.random_range(lo.x..hi.x), rng.random_range(lo.y..hi.y));
             if discs.iter().any(|d| d.pos.dist(p) < 2.0 * r + 0.05) {

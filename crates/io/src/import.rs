@@ -71,18 +71,20 @@ impl Default for ImportConfig {
 
 impl ImportConfig {
     /// Checks the values.
-    pub fn validate(&self) -> std::result::Result<(), String> {
+    pub fn validate(&self) -> std::result::Result<(), lflh_core::InvalidSetting> {
         if !(self.max_gap_s >= DT && self.max_gap_s.is_finite()) {
             return Err(format!(
                 "max_gap_s must be at least one 50 Hz step, 0.02 s (got {})",
                 self.max_gap_s
-            ));
+            )
+            .into());
         }
         if self.max_clock_offset_s.is_nan() || self.max_clock_offset_s <= 0.0 {
             return Err(format!(
                 "max_clock_offset_s must be positive (got {})",
                 self.max_clock_offset_s
-            ));
+            )
+            .into());
         }
         if self.odom_topic.is_empty() || self.cmd_topic.is_empty() {
             return Err("the topic names must not be empty".into());
@@ -499,7 +501,8 @@ pub struct Imported {
 
 /// Imports a log (see the [module docs](self)). `progress` is called with the fraction read.
 pub fn import(path: &Path, cfg: &ImportConfig, progress: &mut dyn FnMut(f64)) -> Result<Imported> {
-    cfg.validate().map_err(|e| Error::invalid(path, e))?;
+    cfg.validate()
+        .map_err(|e| Error::invalid(path, e.to_string()))?;
     let (file, format) = detect_format(path)?;
     let mut col = Collector::new(cfg, &file);
     let (odom_label, cmd_label) = match format {

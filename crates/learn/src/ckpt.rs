@@ -3,34 +3,55 @@
 
 use std::path::{Path, PathBuf};
 
-/// Writes `dir` through `fill` (which gets the temporary directory). On error, returns the
-/// path concerned and the message; the previous checkpoint, if any, is untouched.
+/// A checkpoint problem: the file or directory, and what went wrong.
+#[derive(Debug, thiserror::Error)]
+#[error("checkpoint {path}: {message}")]
+pub struct CheckpointError {
+    /// File or directory.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub message: String,
+}
+
+impl CheckpointError {
+    /// The problem `message` with `path`.
+    pub fn new(path: &Path, message: impl Into<String>) -> Self {
+        CheckpointError {
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
+    }
+}
+
+/// Writes `dir` through `fill` (which gets the temporary directory). On error, the previous
+/// checkpoint, if any, is untouched.
 pub fn write_dir(
     dir: &Path,
-    fill: impl FnOnce(&Path) -> Result<(), String>,
-) -> Result<(), (PathBuf, String)> {
+    fill: impl FnOnce(&Path) -> Result<(), CheckpointError>,
+) -> Result<(), CheckpointError> {
+    let io = |p: &Path, e: std::io::Error| CheckpointError::new(p, e.to_string());
     let parent = dir
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(|e| (parent.to_path_buf(), e.to_string()))?;
+    std::fs::create_dir_all(parent).map_err(|e| io(parent, e))?;
     let name = dir
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    std::fs::create_dir_all(&tmp).map_err(|e| (tmp.clone(), e.to_string()))?;
-    if let Err(m) = fill(&tmp) {
+    std::fs::create_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+    if let Err(e) = fill(&tmp) {
         let _ = std::fs::remove_dir_all(&tmp);
-        return Err((tmp, m));
+        return Err(e);
     }
     // Swap: the old checkpoint is removed only after the new one is in place.
     let old = parent.join(format!(".{name}.old-{}", std::process::id()));
     if dir.exists() {
-        std::fs::rename(dir, &old).map_err(|e| (dir.to_path_buf(), e.to_string()))?;
+        std::fs::rename(dir, &old).map_err(|e| io(dir, e))?;
     }
-    std::fs::rename(&tmp, dir).map_err(|e| (dir.to_path_buf(), e.to_string()))?;
+    std::fs::rename(&tmp, dir).map_err(|e| io(dir, e))?;
     let _ = std::fs::remove_dir_all(&old);
     Ok(())
 }
@@ -40,10 +61,11 @@ pub fn write_dir(
 /// bytes, the tensor data unchanged, as a new file with the process's default mode. The
 /// writer keeps its metadata in a hash map (a different order on every run) and creates the
 /// file private to its owner; after this, two identical runs write identical bytes.
-pub fn canonical_safetensors(path: &Path) -> Result<(), String> {
+pub fn canonical_safetensors(path: &Path) -> Result<(), CheckpointError> {
     use std::collections::BTreeMap;
-    let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let bad = |m: &str| format!("{}: not a safetensors file ({m})", path.display());
+    let io = |e: std::io::Error| CheckpointError::new(path, e.to_string());
+    let bytes = std::fs::read(path).map_err(io)?;
+    let bad = |m: &str| CheckpointError::new(path, format!("not a safetensors file ({m})"));
     let n = bytes
         .get(..8)
         .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")) as usize)
@@ -76,8 +98,8 @@ pub fn canonical_safetensors(path: &Path) -> Result<(), String> {
     out.extend_from_slice(text.as_bytes());
     out.extend_from_slice(&bytes[end..]);
     // A new file (not the writer's, with its mode) in the checkpoint's temporary directory.
-    std::fs::remove_file(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    std::fs::write(path, out).map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::remove_file(path).map_err(io)?;
+    std::fs::write(path, out).map_err(io)
 }
 
 /// Gives a module's parameters the ids 1, 2, 3, … in traversal order.
@@ -122,12 +144,16 @@ pub fn sequential_param_ids<M: burn::module::Module>(module: M) -> M {
 /// burn collects the per-parameter state from a hash map, so the order of the tensors in
 /// `ModuleOptimizer::save`'s file changes from run to run; reading it back does not depend on
 /// the order, so a sorted file loads the same and two identical runs write the same bytes.
-pub fn save_optimizer(optim: &burn::optim::ModuleOptimizer, path: &Path) -> Result<(), String> {
-    let bytes = optim.into_bytes().map_err(|e| format!("{e:?}"))?;
-    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| format!("{e:?}"))?;
+pub fn save_optimizer(
+    optim: &burn::optim::ModuleOptimizer,
+    path: &Path,
+) -> Result<(), CheckpointError> {
+    let err = |e: &dyn std::fmt::Debug| CheckpointError::new(path, format!("{e:?}"));
+    let bytes = optim.into_bytes().map_err(|e| err(&e))?;
+    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| err(&e))?;
     let scalars = reader.scalars().clone();
     let metadata = reader.metadata().clone();
-    let mut tensors = reader.into_tensors().map_err(|e| format!("{e:?}"))?;
+    let mut tensors = reader.into_tensors().map_err(|e| err(&e))?;
     tensors.sort_by(|a, b| a.name.cmp(&b.name));
     let mut writer = burn_pack::Writer::new(tensors);
     for (key, value) in &scalars {
@@ -136,8 +162,8 @@ pub fn save_optimizer(optim: &burn::optim::ModuleOptimizer, path: &Path) -> Resu
     for (key, value) in &metadata {
         writer = writer.with_metadata(key, value);
     }
-    let out = writer.into_bytes().map_err(|e| format!("{e:?}"))?;
-    std::fs::write(path, &out[..]).map_err(|e| e.to_string())
+    let out = writer.into_bytes().map_err(|e| err(&e))?;
+    std::fs::write(path, &out[..]).map_err(|e| CheckpointError::new(path, e.to_string()))
 }
 
 #[cfg(test)]
@@ -192,7 +218,7 @@ mod tests {
         assert_eq!(&ca[8 + n..], &data);
         std::fs::write(d.join("bad.safetensors"), [0xff; 12]).unwrap();
         let e = canonical_safetensors(&d.join("bad.safetensors")).unwrap_err();
-        assert!(e.contains("not a safetensors file"), "{e}");
+        assert!(e.to_string().contains("not a safetensors file"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
 }

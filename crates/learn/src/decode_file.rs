@@ -109,12 +109,23 @@ pub fn solve_problem(dec: &Decoder, v: &Value) -> Value {
     out
 }
 
+/// Why a decode file cannot be solved at all (a problem of it that fails gets its own
+/// `error` entry instead).
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeFileError {
+    /// The text is not a decode file.
+    #[error("not a decoder problem file: {0}")]
+    Format(#[from] serde_json::Error),
+    /// The decoder's parameters are refused.
+    #[error("params: {0}")]
+    Params(#[from] lflh_core::InvalidSetting),
+}
+
 /// Solves every problem of a decode file's text, in parallel, in order. Errors only for a file
 /// that is not a decode file or whose parameters are invalid.
-pub fn solve_file(text: &str) -> Result<Vec<Value>, String> {
-    let input: DecodeInput =
-        serde_json::from_str(text).map_err(|e| format!("not a decoder problem file: {e}"))?;
-    let dec = Decoder::try_new(input.params).map_err(|e| format!("params: {e}"))?;
+pub fn solve_file(text: &str) -> Result<Vec<Value>, DecodeFileError> {
+    let input: DecodeInput = serde_json::from_str(text)?;
+    let dec = Decoder::try_new(input.params)?;
     Ok(input
         .problems
         .par_iter()

@@ -68,25 +68,26 @@ impl DecoderParams {
     /// positive speed and acceleration limits, a clearance ≥ 0, and weights ≥ 0 no larger
     /// than 1e6 (beyond that the Newton system overflows and the solution is no number);
     /// the smoothness weight must be positive (it keeps the system definite).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), lflh_core::InvalidSetting> {
         let p = self;
         if !(p.knot_dt > 0.0 && p.knot_dt <= 10.0) {
-            return Err(format!(
-                "decoder.knot_dt must be in (0, 10] s (got {:?})",
-                p.knot_dt
-            ));
+            return Err(
+                format!("decoder.knot_dt must be in (0, 10] s (got {:?})", p.knot_dt).into(),
+            );
         }
         if !(p.v_max > 0.0 && p.v_max.is_finite() && p.a_max > 0.0 && p.a_max.is_finite()) {
             return Err(format!(
                 "decoder.v_max and a_max must be positive (got {:?}, {:?})",
                 p.v_max, p.a_max
-            ));
+            )
+            .into());
         }
         if !(p.clearance >= 0.0 && p.clearance <= 10.0) {
             return Err(format!(
                 "decoder.clearance must be in [0, 10] m (got {:?})",
                 p.clearance
-            ));
+            )
+            .into());
         }
         let weights = [
             ("lambda_smooth", p.lambda_smooth),
@@ -95,7 +96,7 @@ impl DecoderParams {
         ];
         for (name, w) in weights {
             if !(0.0..=1e6).contains(&w) {
-                return Err(format!("decoder.{name} must be in [0, 1e6] (got {w:?})"));
+                return Err(format!("decoder.{name} must be in [0, 1e6] (got {w:?})").into());
             }
         }
         if p.lambda_smooth <= 0.0 {
@@ -255,7 +256,7 @@ impl Decoder {
     }
 
     /// [`Decoder::new`], with invalid constants returned as their validation message.
-    pub fn try_new(params: DecoderParams) -> Result<Self, String> {
+    pub fn try_new(params: DecoderParams) -> Result<Self, lflh_core::InvalidSetting> {
         params.validate()?;
         Ok(Decoder { params })
     }

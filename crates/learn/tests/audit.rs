@@ -264,5 +264,5 @@ fn the_held_out_cross_entropy_is_the_trainers_validation_loss_and_the_audit_driv
         5,
     )
     .unwrap_err();
-    assert!(err.contains("not a risk head"), "{err}");
+    assert!(err.to_string().contains("not a risk head"), "{err}");
 }

@@ -93,6 +93,7 @@ fn demonstrations_render_what_the_simulator_saw() {
     assert!(
         parse_demo_csv(&bad_flag, &f)
             .unwrap_err()
+            .to_string()
             .contains("roombas column"),
     );
     let vcfg = DatasetConfig {
@@ -102,10 +103,11 @@ fn demonstrations_render_what_the_simulator_saw() {
     let err = DemoDataset::new(back, &fields, &global, vcfg, &sim)
         .err()
         .expect("refused");
-    assert!(err.contains("velocity"), "{err}");
+    assert!(err.to_string().contains("velocity"), "{err}");
     assert!(
         parse_demo_csv("field,t0\n1,2\n", &f)
             .unwrap_err()
+            .to_string()
             .contains("d.csv")
     );
 
@@ -277,7 +279,7 @@ fn bad_input_is_refused(
         Some(&st),
         &mut |_| {},
     )
-    .is_err_and(|e| e.contains("β"))
+    .is_err_and(|e| e.to_string().contains("β"))
 }
 
 /// DAgger for the risk head: a demonstration point labelled with the true risk labels of its

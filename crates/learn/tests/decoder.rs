@@ -468,6 +468,6 @@ fn try_new_refuses_constants_that_cannot_solve() {
         ..Default::default()
     };
     let e = Decoder::try_new(bad).expect_err("refused");
-    assert!(e.contains("knot_dt"), "{e}");
+    assert!(e.to_string().contains("knot_dt"), "{e}");
     assert!(Decoder::try_new(DecoderParams::default()).is_ok());
 }

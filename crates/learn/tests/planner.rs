@@ -648,7 +648,12 @@ fn the_sweep_check_takes_the_smallest_margin_along_the_rollout() {
         sweep_every: -0.1,
         ..cfg
     };
-    assert!(bad.validate().unwrap_err().contains("sweep_every"));
+    assert!(
+        bad.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("sweep_every")
+    );
 }
 
 #[test]

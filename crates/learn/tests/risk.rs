@@ -377,7 +377,13 @@ fn a_risk_head_learns_its_labels() {
     // The head and the command grid are one setting, not two.
     let mut clash = cfg.clone();
     clash.bins = [3, 3];
-    assert!(clash.validate().unwrap_err().contains("risk_bins"));
+    assert!(
+        clash
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("risk_bins")
+    );
 }
 
 #[test]
@@ -433,7 +439,7 @@ fn risk_and_extra_obstacle_settings_are_checked() {
         ),
     ] {
         let e = bad.validate().unwrap_err();
-        assert!(e.contains(key), "{e}");
+        assert!(e.to_string().contains(key), "{e}");
     }
 }
 
@@ -1033,6 +1039,7 @@ fn the_risk_oracle_labels_the_world_in_the_robots_frame() {
         RiskOracleFactory::new(bad)
             .err()
             .unwrap()
+            .to_string()
             .contains("levels")
     );
 }

@@ -54,7 +54,7 @@ pub struct CostmapConfig {
 impl CostmapConfig {
     /// Checks the values (`name` is the config section, for the message); the window is at
     /// most 4,000 cells per side.
-    pub fn validate(&self, name: &str) -> Result<(), String> {
+    pub fn validate(&self, name: &str) -> Result<(), crate::InvalidSetting> {
         use crate::check_range as r;
         r(&format!("{name}.size"), self.size, 1e-3, 1e3)?;
         r(&format!("{name}.resolution"), self.resolution, 1e-3, 10.0)?;
@@ -62,7 +62,8 @@ impl CostmapConfig {
             return Err(format!(
                 "{name}: size / resolution must be at most 4000 cells per side (got {:.0})",
                 self.size / self.resolution
-            ));
+            )
+            .into());
         }
         r(
             &format!("{name}.footprint_half_x"),
@@ -196,7 +197,7 @@ impl Costmap {
     }
 
     /// [`Costmap::new`], with an invalid config returned as its validation message.
-    pub fn try_new(cfg: CostmapConfig) -> Result<Self, String> {
+    pub fn try_new(cfg: CostmapConfig) -> Result<Self, crate::InvalidSetting> {
         cfg.validate("costmap")?;
         let n = (cfg.size / cfg.resolution).round().max(1.0) as usize;
         let r = (cfg.inflation_radius / cfg.resolution).ceil() as i32;

@@ -86,7 +86,7 @@ impl DwaConfig {
     /// Checks the values (`planners.dwa` in messages): signs, non-zero steps, and at most
     /// 10,000 rollout steps per sample and 1,000 samples per axis, so that a control cycle's
     /// work is bounded.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::InvalidSetting> {
         use crate::{check_count as n, check_range as r};
         r("planners.dwa.max_vel_x", self.max_vel_x, 1e-6, 100.0)?;
         r("planners.dwa.min_vel_x", self.min_vel_x, 0.0, 100.0)?;
@@ -94,7 +94,8 @@ impl DwaConfig {
             return Err(format!(
                 "planners.dwa.min_vel_x ({}) must not exceed max_vel_x ({})",
                 self.min_vel_x, self.max_vel_x
-            ));
+            )
+            .into());
         }
         r(
             "planners.dwa.max_vel_theta",
@@ -131,7 +132,7 @@ impl DwaConfig {
         if steps > 10_000.0 {
             return Err(format!(
                 "planners.dwa: sim_time / sim_granularity gives {steps:.0} rollout steps per sample (at most 10000)"
-            ));
+            ).into());
         }
         r(
             "planners.dwa.controller_frequency",
@@ -625,7 +626,7 @@ impl DwaPlanner {
     }
 
     /// [`DwaPlanner::new`], with an invalid config returned as its validation message.
-    pub fn try_new(cfg: DwaConfig) -> Result<Self, String> {
+    pub fn try_new(cfg: DwaConfig) -> Result<Self, crate::InvalidSetting> {
         cfg.validate()?;
         Ok(DwaPlanner {
             costmap: Costmap::new(cfg.costmap.clone()),
@@ -1251,7 +1252,7 @@ mod tests {
             ..Default::default()
         };
         let e = DwaPlanner::try_new(bad).err().expect("refused");
-        assert!(e.contains("sim_granularity"), "{e}");
+        assert!(e.to_string().contains("sim_granularity"), "{e}");
         let mut c = DwaConfig::default();
         c.costmap.resolution = 1e-4;
         assert!(Costmap::try_new(c.costmap.clone()).is_err());

@@ -120,7 +120,7 @@ pub struct ExpertConfig {
 impl ExpertConfig {
     /// Checks the values (`planners.expert` in messages): positive steps and limits, at most
     /// 10,000 rollout steps and 1,000 samples per axis.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::InvalidSetting> {
         use crate::{check_count as n, check_range as r};
         r("planners.expert.horizon", self.horizon, 1e-3, 60.0)?;
         r("planners.expert.dt", self.dt, 1e-4, self.horizon)?;
@@ -128,7 +128,8 @@ impl ExpertConfig {
             return Err(format!(
                 "planners.expert: horizon / dt gives {:.0} rollout steps (at most 10000)",
                 self.horizon / self.dt
-            ));
+            )
+            .into());
         }
         n("planners.expert.v_samples", self.v_samples, 1, 1000)?;
         n("planners.expert.omega_samples", self.omega_samples, 1, 1000)?;
@@ -183,7 +184,10 @@ impl PrivilegedExpert {
     }
 
     /// [`PrivilegedExpert::new`], with an invalid config returned as its validation message.
-    pub fn try_new(cfg: ExpertConfig, oracle: Option<Oracle>) -> Result<Self, String> {
+    pub fn try_new(
+        cfg: ExpertConfig,
+        oracle: Option<Oracle>,
+    ) -> Result<Self, crate::InvalidSetting> {
         cfg.validate()?;
         Ok(PrivilegedExpert { cfg, oracle })
     }

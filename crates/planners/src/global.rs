@@ -25,7 +25,7 @@ impl GlobalPlannerConfig {
     /// Checks the values: a cell of 1 cm … 1 m (a finer grid over a 30 m world is millions
     /// of cells; the world's own size is bounded where worlds are read), clearance ≥ 0,
     /// path spacing of 1 mm … 10 m.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::InvalidSetting> {
         use crate::check_range as r;
         r("global_planner.resolution", self.resolution, 0.01, 1.0)?;
         r("global_planner.clearance", self.clearance, 0.0, 10.0)?;

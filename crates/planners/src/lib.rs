@@ -165,24 +165,7 @@ where
     }
 }
 
-/// `Err` naming `name` unless `v` is a finite number in `[lo, hi]` (the configuration checks
-/// of every planner use it, so that their messages read alike).
-pub fn check_range(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), String> {
-    if v.is_finite() && v >= lo && v <= hi {
-        Ok(())
-    } else {
-        Err(format!("{name} must be in [{lo}, {hi}] (got {v})"))
-    }
-}
-
-/// `Err` naming `name` unless `n` is in `lo ..= hi`.
-pub fn check_count(name: &str, n: usize, lo: usize, hi: usize) -> Result<(), String> {
-    if (lo..=hi).contains(&n) {
-        Ok(())
-    } else {
-        Err(format!("{name} must be in {lo} … {hi} (got {n})"))
-    }
-}
+pub use lflh_core::setting::{InvalidSetting, check_count, check_range};
 
 #[cfg(test)]
 mod config_tests {
@@ -192,9 +175,9 @@ mod config_tests {
     use crate::global::GlobalPlannerConfig;
     use crate::mppi::MppiConfig;
 
-    fn refused(r: Result<(), String>, key: &str) {
+    fn refused(r: Result<(), lflh_core::InvalidSetting>, key: &str) {
         let e = r.expect_err(key);
-        assert!(e.contains(key), "{key}: {e}");
+        assert!(e.to_string().contains(key), "{key}: {e}");
     }
 
     #[test]

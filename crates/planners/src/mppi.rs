@@ -102,7 +102,7 @@ impl MppiConfig {
     /// Checks the values (`planners.mppi` in messages): v_min ≤ v_max, positive limits,
     /// temperatures and steps, a Savitzky–Golay window that fits its order, and at most
     /// 100,000 samples and 10,000 horizon steps.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::InvalidSetting> {
         use crate::{check_count as n, check_range as r};
         n("planners.mppi.samples", self.samples, 1, 100_000)?;
         r("planners.mppi.horizon", self.horizon, 1e-3, 60.0)?;
@@ -111,7 +111,8 @@ impl MppiConfig {
             return Err(format!(
                 "planners.mppi: horizon × rate_hz gives {:.0} steps (at most 10000)",
                 self.horizon * self.rate_hz
-            ));
+            )
+            .into());
         }
         r("planners.mppi.v_max", self.v_max, -100.0, 100.0)?;
         r("planners.mppi.v_min", self.v_min, -100.0, 100.0)?;
@@ -119,7 +120,8 @@ impl MppiConfig {
             return Err(format!(
                 "planners.mppi.v_min ({}) must not exceed v_max ({})",
                 self.v_min, self.v_max
-            ));
+            )
+            .into());
         }
         r("planners.mppi.omega_max", self.omega_max, 1e-6, 100.0)?;
         r(
@@ -462,7 +464,7 @@ impl MppiPlanner {
     }
 
     /// [`MppiPlanner::new`], with an invalid config returned as its validation message.
-    pub fn try_new(cfg: MppiConfig, log: bool) -> Result<Self, String> {
+    pub fn try_new(cfg: MppiConfig, log: bool) -> Result<Self, crate::InvalidSetting> {
         cfg.validate()?;
         let steps = (cfg.horizon * cfg.rate_hz).round().max(1.0) as usize;
         let kind = if log { cfg.noise } else { NoiseKind::Gaussian };
@@ -930,7 +932,7 @@ mod tests {
             ..Default::default()
         };
         let e = MppiPlanner::try_new(bad, true).err().expect("refused");
-        assert!(e.contains("v_min"), "{e}");
+        assert!(e.to_string().contains("v_min"), "{e}");
         assert!(MppiPlanner::try_new(MppiConfig::default(), false).is_ok());
     }
 }

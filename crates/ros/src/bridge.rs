@@ -278,7 +278,11 @@ impl EpisodeObserver for LiveMarkers<'_, '_> {
         }
     }
 
-    fn finish(&mut self, row: &EpisodeRow, result: &EpisodeResult) -> Result<(), String> {
+    fn finish(
+        &mut self,
+        row: &EpisodeRow,
+        result: &EpisodeResult,
+    ) -> Result<(), lflh_sim::SimError> {
         match self.inner.as_deref_mut() {
             Some(o) => o.finish(row, result),
             None => Ok(()),

@@ -1,6 +1,7 @@
 //! Between ROS messages and the planners' types: scans (resampled to the beams a planner was
 //! trained on, with REP 117's special values resolved), odometry, paths and commands.
 
+use crate::RosError;
 use crate::msgs::{self, Header, LaserScan, Time};
 use lflh_core::lidar::{LidarSpec, Scan};
 use lflh_core::{Pose2, Twist, Vec2};
@@ -35,17 +36,17 @@ impl ScanAdapter {
 
     /// The scan in the target geometry, stamped `stamp` (s). Errors say what is wrong with
     /// the message.
-    pub fn convert(&self, msg: &LaserScan, stamp: f64) -> Result<Scan, String> {
+    pub fn convert(&self, msg: &LaserScan, stamp: f64) -> Result<Scan, RosError> {
         let n = msg.ranges.len();
         if n == 0 {
-            return Err("LaserScan has no ranges".into());
+            return Err(RosError::Message("LaserScan has no ranges".into()));
         }
         let (a0, inc) = (msg.angle_min as f64, msg.angle_increment as f64);
         if !a0.is_finite() || !inc.is_finite() || (n > 1 && inc == 0.0) {
-            return Err(format!(
+            return Err(RosError::Message(format!(
                 "LaserScan has an unusable geometry (angle_min {}, angle_increment {}, {} beams)",
                 msg.angle_min, msg.angle_increment, n
-            ));
+            )));
         }
         let (t_min, t_max) = (self.target.range_min, self.target.range_max);
         let (m_min, m_max) = (msg.range_min as f64, msg.range_max as f64);
@@ -136,12 +137,14 @@ pub fn odom_msg(odom: &Odometry, header: Header, child_frame_id: &str) -> msgs::
 }
 
 /// The planar part of a `nav_msgs/Odometry`, or why it is unusable.
-pub fn odom_from_msg(m: &msgs::Odometry) -> Result<Odometry, String> {
+pub fn odom_from_msg(m: &msgs::Odometry) -> Result<Odometry, RosError> {
     let p = &m.pose.pose;
     let o = p.orientation;
     let norm = (o.x * o.x + o.y * o.y + o.z * o.z + o.w * o.w).sqrt();
     if !(norm.is_finite() && norm > 1e-6) {
-        return Err(format!("odometry orientation is not a rotation ({o:?})"));
+        return Err(RosError::Message(format!(
+            "odometry orientation is not a rotation ({o:?})"
+        )));
     }
     let pose = Pose2::new(p.position.x, p.position.y, o.yaw());
     let t = &m.twist.twist;
@@ -150,9 +153,9 @@ pub fn odom_from_msg(m: &msgs::Odometry) -> Result<Odometry, String> {
         omega: t.angular.z,
     };
     if !pose.is_finite() || !twist.is_finite() {
-        return Err(format!(
+        return Err(RosError::Message(format!(
             "odometry has non-finite values (pose {pose:?}, twist {twist:?})"
-        ));
+        )));
     }
     Ok(Odometry { pose, twist })
 }

@@ -20,3 +20,15 @@ pub mod convert;
 pub mod msgs;
 pub mod node;
 pub mod record;
+
+/// Why a ROS message could not be used, or an episode's log could not be written.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum RosError {
+    /// A message that cannot be used (no ranges, an unusable geometry, an orientation that
+    /// is not a rotation, bytes that do not parse, time going backwards): why.
+    #[error("{0}")]
+    Message(String),
+    /// An MCAP log that cannot be created or written: the file and why.
+    #[error("{0}")]
+    Log(String),
+}

@@ -565,7 +565,7 @@ pub fn to_bytes<T: Serialize>(msg: &T) -> Vec<u8> {
 }
 
 /// Parses ROS 1 bytes (no length prefix) as a `T`.
-pub fn from_bytes<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, String> {
+pub fn from_bytes<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, crate::RosError> {
     roslibrust_serde_rosmsg::from_slice_known_length(bytes, bytes.len() as u32)
-        .map_err(|e| e.to_string())
+        .map_err(|e| crate::RosError::Message(e.to_string()))
 }

@@ -16,6 +16,7 @@
 //! node's own clock (checked every 10 ms, and repeated at every control tick), before any has arrived, when the planner's command is not finite, on
 //! shutdown, and on an internal error (after which the node exits).
 
+use crate::RosError;
 use crate::convert::{ScanAdapter, odom_from_msg, path_from_msg};
 use crate::msgs::{self, LaserScan, Time};
 use lflh_core::lidar::{LidarSpec, Scan};
@@ -152,11 +153,11 @@ impl NodeCore {
         self.planner.name()
     }
 
-    fn rel(&mut self, stamp: Time) -> Result<f64, String> {
+    fn rel(&mut self, stamp: Time) -> Result<f64, RosError> {
         let ns = stamp.to_nanos();
         let origin = *self.origin_ns.get_or_insert(ns);
         if ns + 1_000_000_000 < origin {
-            return Err("time went backwards".into());
+            return Err(RosError::Message("time went backwards".into()));
         }
         Ok((ns as i128 - origin as i128) as f64 / 1e9)
     }
@@ -175,7 +176,7 @@ impl NodeCore {
     }
 
     /// A scan arrived at `now`.
-    pub fn on_scan(&mut self, msg: &LaserScan, now: Instant) -> Result<Option<Command>, String> {
+    pub fn on_scan(&mut self, msg: &LaserScan, now: Instant) -> Result<Option<Command>, RosError> {
         let ns = msg.header.stamp.to_nanos();
         if self.scan.is_some() && ns <= self.scan_stamp_ns {
             if ns + 1_000_000_000 < self.scan_stamp_ns {
@@ -218,7 +219,7 @@ impl NodeCore {
         &mut self,
         msg: &msgs::Odometry,
         now: Instant,
-    ) -> Result<Option<Command>, String> {
+    ) -> Result<Option<Command>, RosError> {
         let odom = odom_from_msg(msg)?;
         let ns = msg.header.stamp.to_nanos();
         if let Some((_, last)) = self.odom

@@ -66,7 +66,11 @@ const TOPICS: [&str; 8] = [
 impl McapRecorder {
     /// A recorder that will write `path` (through `path.partial` until complete) of episodes
     /// simulated with `sim` (its LiDAR, physics step and control rate).
-    pub fn create(path: &Path, sim: &SimConfig) -> Result<McapRecorder, String> {
+    pub fn create(path: &Path, sim: &SimConfig) -> Result<McapRecorder, crate::RosError> {
+        Self::open(path, sim).map_err(crate::RosError::Log)
+    }
+
+    fn open(path: &Path, sim: &SimConfig) -> Result<McapRecorder, String> {
         let partial = path.with_extension("mcap.partial");
         if let Some(d) = path.parent() {
             std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
@@ -312,7 +316,19 @@ impl EpisodeObserver for McapRecorder {
         self.write("/tf", t, &tf);
     }
 
-    fn finish(&mut self, row: &EpisodeRow, result: &EpisodeResult) -> Result<(), String> {
+    fn finish(
+        &mut self,
+        row: &EpisodeRow,
+        result: &EpisodeResult,
+    ) -> Result<(), lflh_sim::SimError> {
+        self.complete(row, result)
+            .map_err(lflh_sim::SimError::Observer)
+    }
+}
+
+impl McapRecorder {
+    /// Writes the episode's metadata, closes the log and renames it into place.
+    fn complete(&mut self, row: &EpisodeRow, result: &EpisodeResult) -> Result<(), String> {
         let mut w = self.writer.take().ok_or("recording already finished")?;
         if let Some(e) = self.error.take() {
             return Err(e);

@@ -148,11 +148,11 @@ fn a_narrow_field_of_view_leaves_the_rest_unseen() {
 fn unusable_scans_are_errors() {
     let ad = ScanAdapter::new(LidarSpec::default());
     let e = ad.convert(&scan_of(0.0, 0.01, vec![]), 0.0).unwrap_err();
-    assert!(e.contains("no ranges"), "{e}");
+    assert!(e.to_string().contains("no ranges"), "{e}");
     let e = ad
         .convert(&scan_of(0.0, 0.0, vec![1.0; 10]), 0.0)
         .unwrap_err();
-    assert!(e.contains("angle_increment"), "{e}");
+    assert!(e.to_string().contains("angle_increment"), "{e}");
     let mut m = scan_of(0.0, 0.01, vec![1.0; 10]);
     m.angle_min = f32::NAN;
     assert!(ad.convert(&m, 0.0).is_err());
@@ -193,10 +193,20 @@ fn odometry_round_trips_and_bad_odometry_is_refused() {
         z: 0.0,
         w: 0.0,
     };
-    assert!(odom_from_msg(&bad).unwrap_err().contains("rotation"));
+    assert!(
+        odom_from_msg(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("rotation")
+    );
     let mut bad = m;
     bad.pose.pose.position.x = f64::NAN;
-    assert!(odom_from_msg(&bad).unwrap_err().contains("non-finite"));
+    assert!(
+        odom_from_msg(&bad)
+            .unwrap_err()
+            .to_string()
+            .contains("non-finite")
+    );
 }
 
 #[test]

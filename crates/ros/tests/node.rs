@@ -283,10 +283,20 @@ fn bad_messages_are_refused_with_reasons() {
     let t0 = Instant::now();
     let mut s = scan_at(0.0);
     s.ranges.clear();
-    assert!(n.on_scan(&s, t0).unwrap_err().contains("no ranges"));
+    assert!(
+        n.on_scan(&s, t0)
+            .unwrap_err()
+            .to_string()
+            .contains("no ranges")
+    );
     let mut o = odom_at(0.0);
     o.pose.pose.position.y = f64::INFINITY;
-    assert!(n.on_odom(&o, t0).unwrap_err().contains("non-finite"));
+    assert!(
+        n.on_odom(&o, t0)
+            .unwrap_err()
+            .to_string()
+            .contains("non-finite")
+    );
     // Nothing usable arrived: still stopped.
     assert!(matches!(n.on_tick(t0).unwrap().why, Why::Stop(_)));
 }

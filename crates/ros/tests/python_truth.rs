@@ -254,7 +254,7 @@ impl lflh_sim::episode::EpisodeObserver for Tap<'_> {
         &mut self,
         row: &lflh_sim::suite::EpisodeRow,
         result: &lflh_sim::episode::EpisodeResult,
-    ) -> Result<(), String> {
+    ) -> Result<(), lflh_sim::SimError> {
         self.inner.finish(row, result)
     }
 }

@@ -9,7 +9,9 @@
 //! x ∈ [1.5, 6.7] (never within 1 m of the start or goal) with random headings, speeds in
 //! [0.3, 0.5] m/s and a random starting behaviour, all drawn from the trial's seed.
 
+use crate::error::SimError;
 use crate::world::{Task, World, static_global_path};
+use lflh_core::InvalidSetting;
 use lflh_core::field::ObstacleField;
 use lflh_core::roomba::{RoombaConfig, RoombaSwarm};
 use lflh_core::{Aabb, Pose2, Vec2};
@@ -78,7 +80,7 @@ impl ArenaConfig {
     }
 
     /// The global path from start to goal inside the walls.
-    pub fn global_path(&self, cfg: &GlobalPlannerConfig) -> Result<Vec<Vec2>, String> {
+    pub fn global_path(&self, cfg: &GlobalPlannerConfig) -> Result<Vec<Vec2>, SimError> {
         static_global_path(
             &self.walls(),
             &[],
@@ -91,7 +93,7 @@ impl ArenaConfig {
 
     /// The world for one trial, with Roombas placed and driven by `seed`, and the given
     /// global path (see [`ArenaConfig::global_path`]).
-    pub fn instantiate(&self, seed: u64, global_path: &[Vec2]) -> Result<World, String> {
+    pub fn instantiate(&self, seed: u64, global_path: &[Vec2]) -> Result<World, InvalidSetting> {
         let bounds = self.bounds();
         let spawn = Aabb::new(
             Vec2::new(self.spawn_x[0], 0.0),

@@ -235,8 +235,9 @@ pub fn parse_worlds(
     Ok(out)
 }
 
-/// Writes the world table of `sets` (each set's worlds in the order given).
-pub fn worlds_csv(sets: &[(WorldSet, &[WorldFile])]) -> Result<String, String> {
+/// Writes the world table of `sets` (each set's worlds in the order given); refuses a world
+/// whose file is not named `world_N.world` or whose model names hold a comma.
+pub fn worlds_csv(sets: &[(WorldSet, &[WorldFile])]) -> Result<String, LoadError> {
     let mut s = String::new();
     s.push_str(WORLDS_HEADER);
     s.push('\n');
@@ -245,7 +246,7 @@ pub fn worlds_csv(sets: &[(WorldSet, &[WorldFile])]) -> Result<String, String> {
         for w in worlds.iter() {
             let n = w
                 .index
-                .ok_or_else(|| format!("{}: not named world_N.world", w.path.display()))?;
+                .ok_or_else(|| LoadError::new(&w.path, "not named world_N.world"))?;
             for o in &w.obstacles {
                 // (kind, model, plugin, centre, radius)
                 let (kind, model, plugin, xy, r) = match o {
@@ -264,9 +265,9 @@ pub fn worlds_csv(sets: &[(WorldSet, &[WorldFile])]) -> Result<String, String> {
                     ),
                 };
                 if model.contains(',') || plugin.contains(',') {
-                    return Err(format!(
-                        "{}: the model or plugin name `{model}` / `{plugin}` holds a comma",
-                        w.path.display()
+                    return Err(LoadError::new(
+                        &w.path,
+                        format!("the model or plugin name `{model}` / `{plugin}` holds a comma"),
                     ));
                 }
                 writeln!(s, "{l},{n},{kind},{model},{plugin},{xy},,,{r:?}").expect("string");
@@ -349,6 +350,6 @@ pub fn bundle_from(dir: &Path) -> Result<(String, String), LoadError> {
         sets.push((set, worlds));
     }
     let refs: Vec<(WorldSet, &[WorldFile])> = sets.iter().map(|(s, w)| (*s, &w[..])).collect();
-    let worlds = worlds_csv(&refs).map_err(|m| LoadError::new(dir, m))?;
+    let worlds = worlds_csv(&refs)?;
     Ok((worlds, keyframes_csv(&lib)))
 }

@@ -562,7 +562,7 @@ impl WorldFile {
             task.goal,
             cfg,
         )
-        .map_err(|e| LoadError::new(&self.path, e))
+        .map_err(|e| LoadError::new(&self.path, e.to_string()))
     }
 
     /// A world instance for one trial, with the obstacle clock offset drawn from `rng` and

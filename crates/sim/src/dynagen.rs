@@ -15,7 +15,7 @@
 use crate::dynabarn::{WorldFile, WorldObstacle};
 use lflh_core::motion::KeyframeTrajectory;
 use lflh_core::rng::rng_for;
-use lflh_core::{Aabb, Vec2};
+use lflh_core::{Aabb, InvalidSetting, Vec2};
 use rand::RngExt;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -90,7 +90,7 @@ fn border_point(rng: &mut lflh_core::rng::Rng) -> Vec2 {
 
 impl DynaGenConfig {
     /// Checks the values the types cannot.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         for (i, t) in self.tiers.iter().enumerate() {
             if t.obstacles[0] > t.obstacles[1]
                 || t.waypoints[0] > t.waypoints[1]
@@ -98,7 +98,8 @@ impl DynaGenConfig {
             {
                 return Err(format!(
                     "dynagen.tiers[{i}]: ranges must be [low, high] with low ≤ high and speeds > 0"
-                ));
+                )
+                .into());
             }
         }
         if self.per_tier == 0

@@ -6,7 +6,9 @@
 //! geometry), success and timeout. A command that is NaN or infinite is replaced by a stop
 //! and counted as a planner fault; it never reaches the robot.
 
+use crate::error::SimError;
 use crate::world::World;
+use lflh_core::InvalidSetting;
 use lflh_core::geom::{OrientedRect, wrap_angle};
 use lflh_core::lidar::{Lidar, LidarSpec, Scan, Scene};
 use lflh_core::rng::Rng;
@@ -42,20 +44,22 @@ impl Default for SimConfig {
 
 impl SimConfig {
     /// Physics steps per control step and per scan; errors name the bad setting.
-    pub fn step_ratios(&self) -> Result<(u64, u64), String> {
+    pub fn step_ratios(&self) -> Result<(u64, u64), InvalidSetting> {
         if !(self.dt > 0.0 && self.dt.is_finite()) {
             return Err(format!(
                 "sim.dt must be a positive number of seconds (got {})",
                 self.dt
-            ));
+            )
+            .into());
         }
-        let ratio = |hz: f64, what: &str| -> Result<u64, String> {
+        let ratio = |hz: f64, what: &str| -> Result<u64, InvalidSetting> {
             let r = 1.0 / (hz * self.dt);
             if !(r.is_finite() && r >= 1.0 - 1e-9 && (r - r.round()).abs() < 1e-6) {
                 return Err(format!(
                     "{what} = {hz} Hz is not a whole fraction of the physics rate {} Hz",
                     1.0 / self.dt
-                ));
+                )
+                .into());
             }
             Ok(r.round() as u64)
         };
@@ -195,7 +199,7 @@ pub trait EpisodeObserver {
         &mut self,
         _row: &crate::suite::EpisodeRow,
         _result: &EpisodeResult,
-    ) -> Result<(), String> {
+    ) -> Result<(), SimError> {
         Ok(())
     }
 }
@@ -226,7 +230,7 @@ pub struct Episode {
 impl Episode {
     /// An episode in `world` (consumed: the obstacles move) under `cfg`. When the robot
     /// starts in contact, the episode has already ended in a collision.
-    pub fn new(world: World, cfg: &SimConfig) -> Result<Self, String> {
+    pub fn new(world: World, cfg: &SimConfig) -> Result<Self, InvalidSetting> {
         let (control_every, scan_every) = cfg.step_ratios()?;
         let robot = RobotState::at_rest(world.task.start);
         let max_steps = (world.task.time_limit / cfg.dt).round() as u64;
@@ -404,7 +408,7 @@ pub fn run_episode(
     cfg: &SimConfig,
     rng: &mut Rng,
     mut observer: Option<&mut dyn EpisodeObserver>,
-) -> Result<EpisodeResult, String> {
+) -> Result<EpisodeResult, SimError> {
     planner.reset();
     let mut ep = Episode::new(world, cfg)?;
     loop {

@@ -51,3 +51,31 @@ pub fn read_text(path: &Path) -> Result<String, LoadError> {
         std::fs::read(path).map_err(|e| LoadError::new(path, format!("cannot read: {e}")))?;
     String::from_utf8(bytes).map_err(|e| LoadError::new(path, format!("not UTF-8 text ({e})")))
 }
+
+/// Why the simulator could not set up or finish an episode.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    /// A setting of the simulator, a suite or a world generator is refused.
+    #[error(transparent)]
+    Setting(#[from] lflh_core::InvalidSetting),
+    /// A world's static map is too large for the global planner's grid.
+    #[error("{0}")]
+    MapTooLarge(String),
+    /// The global planner finds no path from the start to the goal on the static map.
+    #[error(
+        "no global path from ({:.2}, {:.2}) to ({:.2}, {:.2}) on the static map",
+        from.x,
+        from.y,
+        to.x,
+        to.y
+    )]
+    NoGlobalPath {
+        /// The start.
+        from: lflh_core::Vec2,
+        /// The goal.
+        to: lflh_core::Vec2,
+    },
+    /// An observer of the episode (a recorder, a log) failed; its message.
+    #[error("{0}")]
+    Observer(String),
+}

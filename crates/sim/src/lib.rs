@@ -30,6 +30,6 @@ pub mod world;
 pub use episode::{
     Contact, ContactDetail, Episode, EpisodeResult, Outcome, SimConfig, run_episode,
 };
-pub use error::LoadError;
+pub use error::{LoadError, SimError};
 pub use suite::{ContactAnatomy, EpisodeRow, EpisodeSpec, Rates, SourceCount, Suite, Summary};
 pub use world::{Task, Tier, World};

@@ -11,7 +11,7 @@ use lflh_core::field::{ObstacleField, ScriptedDisc};
 use lflh_core::motion::{KeyframeTrajectory, Motion};
 use lflh_core::rng::Rng;
 use lflh_core::roomba::{RoombaConfig, RoombaSwarm};
-use lflh_core::{Aabb, Circle, Pose2, Vec2};
+use lflh_core::{Aabb, Circle, InvalidSetting, Pose2, Vec2};
 use lflh_planners::global::GlobalPlannerConfig;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
@@ -66,24 +66,24 @@ impl Default for RandomFieldConfig {
 impl RandomFieldConfig {
     /// Checks the values that the types cannot (and bounds the work: at most 1 km a side,
     /// 1,000 obstacles and 100 Roombas or waypoints).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidSetting> {
         let [w, h] = self.size;
         if !(4.0..=1000.0).contains(&w) || !(4.0..=1000.0).contains(&h) {
-            return Err(format!(
-                "field.size must be 4 … 1000 m a side (got [{w:?}, {h:?}])"
-            ));
+            return Err(
+                format!("field.size must be 4 … 1000 m a side (got [{w:?}, {h:?}])").into(),
+            );
         }
         let [rlo, rhi] = self.radius;
         if !(rlo > 0.0 && rlo <= rhi && rhi <= w.min(h) / 4.0) {
             return Err(format!(
                 "field.radius must be [low, high] with 0 < low ≤ high ≤ a quarter of the field's side (got [{rlo:?}, {rhi:?}])"
-            ));
+            ).into());
         }
         let [slo, shi] = self.speed;
         if !(slo > 0.0 && slo <= shi && shi <= 20.0) {
             return Err(format!(
                 "field.speed must be [low, high] with 0 < low ≤ high ≤ 20 m/s (got [{slo:?}, {shi:?}])"
-            ));
+            ).into());
         }
         let p_ok = |p: f64| (0.0..=1.0).contains(&p);
         if !(p_ok(self.p_static) && p_ok(self.p_bouncing) && self.p_static + self.p_bouncing <= 1.0)
@@ -91,7 +91,7 @@ impl RandomFieldConfig {
             return Err(format!(
                 "field.p_static and p_bouncing must be probabilities summing to at most 1 (got {:?}, {:?})",
                 self.p_static, self.p_bouncing
-            ));
+            ).into());
         }
         for (name, [lo, hi], min, max) in [
             ("obstacles", self.obstacles, 0, 1000),
@@ -101,20 +101,22 @@ impl RandomFieldConfig {
             if !(lo >= min && lo <= hi && hi <= max) {
                 return Err(format!(
                     "field.{name} must be [low, high] with {min} ≤ low ≤ high ≤ {max} (got [{lo}, {hi}])"
-                ));
+                ).into());
             }
         }
         if !(self.clear_radius >= 0.0 && self.clear_radius <= w.min(h) / 2.0) {
             return Err(format!(
                 "field.clear_radius must be in [0, half the field's side] (got {:?})",
                 self.clear_radius
-            ));
+            )
+            .into());
         }
         if !(self.goal_radius > 0.0 && self.time_limit > 0.0 && self.time_limit <= 3600.0) {
             return Err(format!(
                 "field.goal_radius must be positive and time_limit in (0, 3600] s (got {:?}, {:?})",
                 self.goal_radius, self.time_limit
-            ));
+            )
+            .into());
         }
         Ok(())
     }
@@ -284,7 +286,7 @@ mod tests {
         ];
         for (bad, key) in cases {
             let e = bad.validate().unwrap_err();
-            assert!(e.contains(key), "{e}");
+            assert!(e.to_string().contains(key), "{e}");
         }
     }
 

@@ -206,8 +206,11 @@ pub enum RunError {
     #[error(transparent)]
     Write(#[from] WriteError),
     /// An episode could not run (a planner or world that fails).
-    #[error("{0}")]
-    Episode(String),
+    #[error(transparent)]
+    Episode(#[from] crate::SimError),
+    /// The worker threads could not be started.
+    #[error("cannot start worker threads: {0}")]
+    Threads(String),
 }
 
 /// The error of an I/O call on `path`.
@@ -347,11 +350,10 @@ pub fn run(
         Some(j) => rayon::ThreadPoolBuilder::new()
             .num_threads(j.max(1))
             .build()
-            .map_err(|e| RunError::Episode(format!("cannot start worker threads: {e}")))?
+            .map_err(|e| RunError::Threads(e.to_string()))?
             .install(go),
         None => go(),
-    }
-    .map_err(RunError::Episode)?;
+    }?;
     if let Some(err) = write_error.into_inner().expect("lock") {
         return Err(io(&partial_path)(err));
     }

@@ -11,7 +11,7 @@ use crate::episode::{
     Contact, ContactDetail, Episode, EpisodeObserver, EpisodeResult, Outcome, SimConfig,
     run_episode,
 };
-use crate::error::LoadError;
+use crate::error::{LoadError, SimError};
 use crate::random_field::RandomFieldConfig;
 use crate::world::{Tier, World};
 use lflh_core::Vec2;
@@ -222,7 +222,7 @@ impl Suite {
     }
 
     /// The Roomba arena suite.
-    pub fn arena(cfg: ArenaConfig, global: &GlobalPlannerConfig) -> Result<Suite, String> {
+    pub fn arena(cfg: ArenaConfig, global: &GlobalPlannerConfig) -> Result<Suite, SimError> {
         let path = cfg.global_path(global)?;
         Ok(Suite {
             name: "arena".into(),
@@ -294,7 +294,7 @@ impl Suite {
     }
 
     /// The world instance of an episode and its obstacle clock offset.
-    pub fn build(&self, spec: EpisodeSpec, seed: u64) -> Result<(World, f64, Tier), String> {
+    pub fn build(&self, spec: EpisodeSpec, seed: u64) -> Result<(World, f64, Tier), SimError> {
         let s = self.episode_seed(spec, seed);
         match &self.source {
             SuiteSource::DynaBarn {
@@ -329,7 +329,7 @@ impl Suite {
         factory: &dyn PlannerFactory,
         sim: &SimConfig,
         seed: u64,
-    ) -> Result<(EpisodeRow, EpisodeResult), String> {
+    ) -> Result<(EpisodeRow, EpisodeResult), SimError> {
         self.run_one_observed(spec, factory, sim, seed, None)
     }
 
@@ -341,7 +341,7 @@ impl Suite {
         sim: &SimConfig,
         seed: u64,
         observer: Option<&mut dyn EpisodeObserver>,
-    ) -> Result<(EpisodeRow, EpisodeResult), String> {
+    ) -> Result<(EpisodeRow, EpisodeResult), SimError> {
         let (world, t0, tier) = self.build(spec, seed)?;
         let mut planner = factory.make_privileged(oracle_of(&world, sim));
         self.run_built(
@@ -365,7 +365,7 @@ impl Suite {
         planner: &mut dyn LocalPlanner,
         sim: &SimConfig,
         mut observer: Option<&mut dyn EpisodeObserver>,
-    ) -> Result<(EpisodeRow, EpisodeResult), String> {
+    ) -> Result<(EpisodeRow, EpisodeResult), SimError> {
         let (world, t0, tier) = built;
         let row = self.row_of(spec, &world, t0, tier);
         let mut rng = rng_for(self.episode_seed(spec, seed), &[2]);
@@ -410,7 +410,7 @@ impl Suite {
         spec: EpisodeSpec,
         seed: u64,
         sim: &SimConfig,
-    ) -> Result<SuiteEpisode, String> {
+    ) -> Result<SuiteEpisode, SimError> {
         let (world, t0, tier) = self.build(spec, seed)?;
         let oracle = oracle_of(&world, sim);
         let row = self.row_of(spec, &world, t0, tier);
@@ -431,7 +431,7 @@ impl Suite {
         sim: &SimConfig,
         seed: u64,
         done: &(dyn Fn(&EpisodeRow, &EpisodeResult) + Sync),
-    ) -> Result<Vec<EpisodeRow>, String> {
+    ) -> Result<Vec<EpisodeRow>, SimError> {
         self.run_many_observed(specs, factory, sim, seed, &|_| Ok(None), done)
     }
 
@@ -444,7 +444,7 @@ impl Suite {
         seed: u64,
         observe: &ObserverFactory<'_>,
         done: &(dyn Fn(&EpisodeRow, &EpisodeResult) + Sync),
-    ) -> Result<Vec<EpisodeRow>, String> {
+    ) -> Result<Vec<EpisodeRow>, SimError> {
         specs
             .par_iter()
             .map(|&spec| {
@@ -465,7 +465,7 @@ impl Suite {
 
 /// Makes the observer of an episode, or none.
 pub type ObserverFactory<'a> =
-    dyn Fn(EpisodeSpec) -> Result<Option<Box<dyn EpisodeObserver + Send>>, String> + Sync + 'a;
+    dyn Fn(EpisodeSpec) -> Result<Option<Box<dyn EpisodeObserver + Send>>, SimError> + Sync + 'a;
 
 /// The 95 % Wilson score interval of a binomial proportion.
 pub fn wilson_interval(successes: usize, n: usize) -> [f64; 2] {

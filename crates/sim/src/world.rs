@@ -1,6 +1,7 @@
 //! A world ready to simulate: static walls, moving obstacles, and the navigation task.
 
 use crate::episode::Contact;
+use crate::error::SimError;
 use lflh_core::field::ObstacleField;
 use lflh_core::{Aabb, Circle, OrientedRect, Pose2, Scene, Segment, Vec2};
 use lflh_planners::global::{GlobalPlannerConfig, MAX_GRID_CELLS, StaticMap, grid_cells, plan};
@@ -159,7 +160,7 @@ pub fn static_global_path(
     start: Vec2,
     goal: Vec2,
     cfg: &GlobalPlannerConfig,
-) -> Result<Vec<Vec2>, String> {
+) -> Result<Vec<Vec2>, SimError> {
     let mut lo = Vec2::new(start.x.min(goal.x), start.y.min(goal.y));
     let mut hi = Vec2::new(start.x.max(goal.x), start.y.max(goal.y));
     let pts = walls
@@ -174,22 +175,20 @@ pub fn static_global_path(
     let bounds = Aabb::new(lo - margin, hi + margin);
     let cells = grid_cells(bounds, cfg.resolution);
     if !(cells.is_finite() && cells <= MAX_GRID_CELLS) {
-        return Err(format!(
+        return Err(SimError::MapTooLarge(format!(
             "the static map spans {:.0} × {:.0} m: {cells:.3e} cells at global_planner.resolution {} m, over the limit of {MAX_GRID_CELLS:.0} (walls, start and goal too far apart)",
             bounds.max.x - bounds.min.x,
             bounds.max.y - bounds.min.y,
             cfg.resolution
-        ));
+        )));
     }
     let map = StaticMap {
         boxes: walls.to_vec(),
         segments: segments.to_vec(),
         circles: static_discs.to_vec(),
     };
-    plan(&map, bounds, start, goal, cfg).ok_or_else(|| {
-        format!(
-            "no global path from ({:.2}, {:.2}) to ({:.2}, {:.2}) on the static map",
-            start.x, start.y, goal.x, goal.y
-        )
+    plan(&map, bounds, start, goal, cfg).ok_or(SimError::NoGlobalPath {
+        from: start,
+        to: goal,
     })
 }

@@ -64,8 +64,8 @@ pub enum Proposal {
 }
 
 impl std::str::FromStr for Proposal {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
+    type Err = lflh_core::InvalidSetting;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "model" => Ok(Proposal::Model),
             "critical" => Ok(Proposal::Critical),
@@ -74,7 +74,8 @@ impl std::str::FromStr for Proposal {
             "detour" => Ok(Proposal::Detour),
             _ => Err(format!(
                 "unknown proposal {s:?} (expected model, critical, broad, counterfactual or detour)"
-            )),
+            )
+            .into()),
         }
     }
 }
@@ -147,7 +148,7 @@ impl Default for BroadConfig {
 
 impl BroadConfig {
     /// Checks the values the types cannot.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), lflh_core::InvalidSetting> {
         let ok = self.speed[0] >= 0.0
             && self.speed[1] >= self.speed[0]
             && self.critical_time[1] >= self.critical_time[0]
@@ -167,7 +168,7 @@ impl BroadConfig {
             Err(format!(
                 "sample.broad.block_mirror needs a second obstacle: set sample.broad.obstacles to 2 or more (got {})",
                 self.obstacles
-            ))
+            ).into())
         } else if ok {
             Ok(())
         } else {

@@ -4,6 +4,7 @@
 //! run stopped anywhere resumes exactly from its last checkpoint. The CLI's `hallucinate
 //! train` is this plus its flags, a progress bar and the quality report.
 
+use crate::ckpt::CheckpointError;
 use crate::halluc::data::Prepared;
 use crate::halluc::train::{HallucConfig, LossTerms, TrainError, Trainer};
 use burn::tensor::Device;
@@ -55,7 +56,7 @@ pub fn open(
                 cfg.kind,
                 cfg.obstacles,
                 cfg.seed
-            )));
+            ).into()));
         }
         t.cfg.epochs = cfg.epochs;
         return Ok(t);
@@ -64,7 +65,7 @@ pub fn open(
         return Err(TrainError::Config(format!(
             "{} already holds a checkpoint; pass --resume to continue it or choose another --out",
             out.display()
-        )));
+        ).into()));
     }
     Trainer::new(cfg.clone(), device)
 }
@@ -104,10 +105,8 @@ pub fn terms_finite(t: &LossTerms) -> bool {
 pub fn checkpoint(t: &Trainer, out: &Path) -> Result<(), TrainError> {
     t.save(&out.join("checkpoint"))?;
     let path = out.join("history.csv");
-    write_atomic(&path, history_csv(&t.history).as_bytes()).map_err(|e| TrainError::Checkpoint {
-        path: e.path,
-        message: e.err.to_string(),
-    })
+    write_atomic(&path, history_csv(&t.history).as_bytes())
+        .map_err(|e| CheckpointError::new(&e.path, e.err.to_string()).into())
 }
 
 /// Trains `t` on `data` until `t.cfg.epochs`, in `out` (see the module). A non-finite loss
@@ -138,7 +137,7 @@ pub fn fit(
             return Err(TrainError::Config(format!(
                 "the loss became non-finite at epoch {} ({terms:?}) before the first checkpoint; nothing was saved (lower the learning rate?)",
                 t.epoch
-            )));
+            ).into()));
         }
         observer.epoch(t.epoch, &terms);
         if t.epoch.is_multiple_of(t.cfg.checkpoint_every.max(1)) || t.epoch == total {

@@ -232,9 +232,9 @@ pub fn suite_encounters(
     seed: u64,
     speed: f64,
     relevance: f64,
-) -> Result<Vec<Encounter>, String> {
+) -> Result<Vec<Encounter>, lflh_sim::SimError> {
     use rayon::prelude::*;
-    let per: Vec<Result<Vec<Encounter>, String>> = suite
+    let per: Vec<Result<Vec<Encounter>, lflh_sim::SimError>> = suite
         .episodes(trials)
         .par_iter()
         .map(|&spec| {

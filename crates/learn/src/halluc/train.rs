@@ -28,6 +28,7 @@
 //!   nothing (−0.1 … 0.0 % over seeds 0, 1, 2; 38.7 % with 0.25); the tighter lateral prior
 //!   keeps it beside the plan where the decoder feels it.
 
+use crate::ckpt::CheckpointError;
 use crate::decoder::{Decoder, DecoderParams};
 use crate::halluc::data::{Prepared, obstacles};
 use crate::halluc::model::{Draw, Encoder, Kind, PARAMS, input_tensor, rows};
@@ -141,12 +142,13 @@ impl HallucConfig {
     }
 
     /// Checks the values that the types cannot.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), lflh_core::InvalidSetting> {
         if self.obstacles == 0 || self.obstacles > 20 {
             return Err(format!(
                 "hallucinate.obstacles must be 1 … 20 (got {})",
                 self.obstacles
-            ));
+            )
+            .into());
         }
         if self.batch_size == 0 || self.batches_per_epoch == 0 {
             return Err("hallucinate.batch_size and batches_per_epoch must be positive".into());
@@ -264,16 +266,11 @@ pub enum TrainError {
     #[error("the recording yields no complete plan window (needs 121 samples without a gap)")]
     NoWindows,
     /// Bad configuration.
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] lflh_core::InvalidSetting),
     /// Checkpoint I/O.
-    #[error("checkpoint {path}: {message}")]
-    Checkpoint {
-        /// File or directory.
-        path: PathBuf,
-        /// What went wrong.
-        message: String,
-    },
+    #[error(transparent)]
+    Checkpoint(#[from] crate::ckpt::CheckpointError),
 }
 
 /// The model and optimiser of a training run.
@@ -302,7 +299,7 @@ struct BatchConsts {
 impl Trainer {
     /// A fresh model on `device` (an autodiff device), seeded from the configuration.
     pub fn new(cfg: HallucConfig, device: Device) -> Result<Self, TrainError> {
-        cfg.validate().map_err(TrainError::Config)?;
+        cfg.validate()?;
         let model = Encoder::seeded(cfg.obstacles, cfg.seed, &device);
         let optim = AdamConfig::new().init();
         Ok(Trainer {
@@ -635,33 +632,27 @@ impl Trainer {
         let state =
             serde_json::json!({ "epoch": self.epoch, "config": self.cfg, "history": self.history });
         crate::ckpt::write_dir(dir, |tmp| {
+            let failed = |e: &dyn std::fmt::Debug| CheckpointError::new(tmp, format!("{e:?}"));
             // Burnpack keeps the parameter ids the optimiser state is keyed by (resume needs
             // them); the safetensors copy is for other tools.
             let mut store = BurnpackStore::from_file(tmp.join("model.bpk"));
-            self.model
-                .save_into(&mut store)
-                .map_err(|e| format!("{e:?}"))?;
+            self.model.save_into(&mut store).map_err(|e| failed(&e))?;
             let mut store = SafetensorsStore::from_file(tmp.join("model.safetensors"));
-            self.model
-                .save_into(&mut store)
-                .map_err(|e| format!("{e:?}"))?;
+            self.model.save_into(&mut store).map_err(|e| failed(&e))?;
             crate::ckpt::canonical_safetensors(&tmp.join("model.safetensors"))?;
             crate::ckpt::save_optimizer(&self.optim, &tmp.join("optimizer.bpk"))?;
             std::fs::write(
                 tmp.join("state.json"),
                 serde_json::to_vec_pretty(&state).expect("state serialises"),
             )
-            .map_err(|e| e.to_string())
-        })
-        .map_err(|(path, message)| TrainError::Checkpoint { path, message })
+            .map_err(|e| CheckpointError::new(tmp, e.to_string()))
+        })?;
+        Ok(())
     }
 
     /// Restores a run from a checkpoint directory written by [`Trainer::save`].
     pub fn load(dir: &Path, device: Device) -> Result<Self, TrainError> {
-        let err = |p: &Path, m: String| TrainError::Checkpoint {
-            path: p.to_path_buf(),
-            message: m,
-        };
+        let err = |p: &Path, m: String| TrainError::from(CheckpointError::new(p, m));
         let state_path = dir.join("state.json");
         let text =
             std::fs::read_to_string(&state_path).map_err(|e| err(&state_path, e.to_string()))?;

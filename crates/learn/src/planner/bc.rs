@@ -203,14 +203,14 @@ pub fn collect(
     lookahead: f64,
     student: Option<&Student<'_>>,
     progress: &mut dyn FnMut(f64),
-) -> Result<(Vec<DemoPoint>, CollectReport), String> {
+) -> Result<(Vec<DemoPoint>, CollectReport), crate::LearnError> {
     if let Some(s) = student
         && !(0.0..=1.0).contains(&s.beta)
     {
-        return Err(format!(
+        return Err(crate::LearnError::Input(format!(
             "the expert's share β must be in [0, 1] (got {})",
             s.beta
-        ));
+        )));
     }
     let fields = demo_fields(fields, roombas);
     let mut points = Vec::new();
@@ -222,7 +222,7 @@ pub fn collect(
             .map(|k| FIELD_SEED_OFFSET + seed * 1_000_000 + k)
             .collect();
         next += round;
-        let results: Vec<Result<(Recorder, lflh_sim::EpisodeResult), String>> = seeds
+        let results: Vec<Result<(Recorder, lflh_sim::EpisodeResult), lflh_sim::SimError>> = seeds
             .par_iter()
             .map(|&fs| {
                 let world = fields.generate(fs, global);
@@ -326,7 +326,7 @@ pub fn demo_csv(points: &[DemoPoint]) -> String {
 }
 
 /// Reads a demonstration file; errors name the file and line.
-pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String> {
+pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, lflh_sim::LoadError> {
     let mut lines = text.lines().enumerate();
     // (velocity kept, Roomba flag kept)
     let (with_vel, with_roombas) = match lines.next() {
@@ -334,9 +334,9 @@ pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String>
         Some((_, h)) if h.trim() == demo_header_v2() => (true, false),
         Some((_, h)) if h.trim() == demo_header_v1() => (false, false),
         _ => {
-            return Err(format!(
-                "{}: not a demonstration file (bad header)",
-                path.display()
+            return Err(lflh_sim::LoadError::new(
+                path,
+                "not a demonstration file (bad header)",
             ));
         }
     };
@@ -347,7 +347,7 @@ pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, String>
             continue;
         }
         let f: Vec<&str> = line.split(',').collect();
-        let bad = |m: &str| format!("{} line {}: {m}", path.display(), i + 1);
+        let bad = |m: &str| lflh_sim::LoadError::at(path, i + 1, m);
         if f.len() != n {
             return Err(bad(&format!("expected {n} fields, found {}", f.len())));
         }
@@ -458,7 +458,7 @@ impl DemoDataset {
         global: &GlobalPlannerConfig,
         mut cfg: DatasetConfig,
         sim: &SimConfig,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, crate::LearnError> {
         cfg.risk_bins = [0, 0];
         Self::build(points, fields, global, cfg, sim)
     }
@@ -475,12 +475,12 @@ impl DemoDataset {
         global: &GlobalPlannerConfig,
         cfg: DatasetConfig,
         sim: &SimConfig,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, crate::LearnError> {
         if !cfg.risk() {
-            return Err(
+            return Err(crate::LearnError::Input(
                 "risk-labelled states need a risk head (planner_train.dataset.risk_bins), which this configuration turns off"
                     .into(),
-            );
+            ));
         }
         Self::build(points, fields, global, cfg, sim)
     }
@@ -491,32 +491,32 @@ impl DemoDataset {
         global: &GlobalPlannerConfig,
         mut cfg: DatasetConfig,
         sim: &SimConfig,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, crate::LearnError> {
         cfg.random_scenes = 0.0;
         cfg.extra_walls = 0;
         cfg.validate()?;
         if cfg.history > MAX_HISTORY {
-            return Err(format!(
+            return Err(crate::LearnError::Input(format!(
                 "behaviour cloning keeps {MAX_HISTORY} scans per point; history {} is too long",
                 cfg.history
-            ));
+            )));
         }
         if points.is_empty() {
-            return Err("no demonstration points".into());
+            return Err(crate::LearnError::Input("no demonstration points".into()));
         }
         if cfg.velocity_input && points.iter().any(|p| !p.vel.is_finite()) {
-            return Err(
+            return Err(crate::LearnError::Input(
                 "dataset.velocity_input needs the robot's velocity, which this demonstration file does not hold (written before it was kept: collect it again with `planner expert-data`)"
                     .into(),
-            );
+            ));
         }
         if let Some(i) = points
             .iter()
             .position(|p| p.times.iter().any(|&t| stamp(t).is_none()))
         {
-            return Err(format!(
+            return Err(crate::LearnError::Input(format!(
                 "demonstration point {i} has a scan time off the 10 Hz stamps"
-            ));
+            )));
         }
         // The last stamp each field is rendered at (its Roombas are replayed up to it).
         let mut last: std::collections::BTreeMap<(u64, bool), usize> = Default::default();

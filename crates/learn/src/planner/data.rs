@@ -177,12 +177,9 @@ impl Default for DatasetConfig {
 
 impl DatasetConfig {
     /// Checks the values that the types cannot.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), lflh_core::InvalidSetting> {
         if self.history == 0 || self.history > 50 {
-            return Err(format!(
-                "dataset.history must be 1 … 50 (got {})",
-                self.history
-            ));
+            return Err(format!("dataset.history must be 1 … 50 (got {})", self.history).into());
         }
         if !(self.scan_rate_hz > 0.0 && self.clip > 0.0 && self.goal_distance > 0.0) {
             return Err("dataset.scan_rate_hz, clip and goal_distance must be positive".into());
@@ -195,7 +192,8 @@ impl DatasetConfig {
             return Err(format!(
                 "dataset.noise_std must be ≥ 0 and validation_fraction in (0, 1) (got {}, {})",
                 self.noise_std, self.validation_fraction
-            ));
+            )
+            .into());
         }
         if !(self.extra_radius_min > 0.0
             && self.extra_radius_min <= self.extra_radius
@@ -204,14 +202,14 @@ impl DatasetConfig {
             return Err(format!(
                 "dataset.extra_radius_min and extra_radius must be 0 < min ≤ max ≤ 10 m (got {}, {})",
                 self.extra_radius_min, self.extra_radius
-            ));
+            ).into());
         }
         let [lo, hi] = self.wall_length;
         if !(lo > 0.0 && lo <= hi && hi <= 100.0) || self.extra_walls > 64 {
             return Err(format!(
                 "dataset.wall_length must be [low, high] with 0 < low ≤ high ≤ 100 m and extra_walls ≤ 64 (got [{lo}, {hi}], {})",
                 self.extra_walls
-            ));
+            ).into());
         }
         if self.extra_speed[0] > self.extra_speed[1] || self.extra_speed[0] < 0.0 {
             return Err("dataset.extra_speed must be [low, high] with 0 ≤ low ≤ high".into());
@@ -220,38 +218,43 @@ impl DatasetConfig {
         if !(self.risk_bins == [0, 0] || ((2..=64).contains(&nv) && (2..=64).contains(&nw))) {
             return Err(format!(
                 "dataset.risk_bins must be [0, 0] (off) or two counts in 2 … 64 (got [{nv}, {nw}])"
-            ));
+            )
+            .into());
         }
         if !(1..=8).contains(&self.risk_levels) {
             return Err(format!(
                 "dataset.risk_levels must be 1 … 8 (got {})",
                 self.risk_levels
-            ));
+            )
+            .into());
         }
         let horizon_ok = self.risk_horizon > 0.0 && self.risk_horizon <= 10.0;
         if !(horizon_ok && self.risk_radius > 0.0 && self.risk_radius <= 5.0) {
             return Err(format!(
                 "dataset.risk_horizon must be in (0, 10] s and risk_radius in (0, 5] m (got {}, {})",
                 self.risk_horizon, self.risk_radius
-            ));
+            ).into());
         }
         if !(0.0..=1.0).contains(&self.risk_spread) {
             return Err(format!(
                 "dataset.risk_spread must be in [0, 1], the sine of a heading error (got {})",
                 self.risk_spread
-            ));
+            )
+            .into());
         }
         if !(0.0..=1.0).contains(&self.random_scenes) {
             return Err(format!(
                 "dataset.random_scenes must be a fraction in [0, 1] (got {})",
                 self.random_scenes
-            ));
+            )
+            .into());
         }
         if !(0.0..=2.1).contains(&self.label_horizon) {
             return Err(format!(
                 "dataset.label_horizon must be in [0, 2.1] s, the plan window (got {})",
                 self.label_horizon
-            ));
+            )
+            .into());
         }
         Ok(())
     }
@@ -439,9 +442,9 @@ pub struct ConcatSource<'a> {
 
 impl<'a> ConcatSource<'a> {
     /// Joins `parts`; refuses parts whose points would not fit one network.
-    pub fn new(parts: Vec<&'a dyn PointSource>) -> Result<Self, String> {
+    pub fn new(parts: Vec<&'a dyn PointSource>) -> Result<Self, crate::LearnError> {
         let Some(first) = parts.first() else {
-            return Err("no data sources to join".into());
+            return Err(crate::LearnError::Input("no data sources to join".into()));
         };
         let key = |p: &dyn PointSource| {
             let c = p.config();
@@ -457,9 +460,9 @@ impl<'a> ConcatSource<'a> {
         for (n, p) in parts.iter().enumerate().skip(1) {
             let k = key(*p);
             if k != k0 {
-                return Err(format!(
+                return Err(crate::LearnError::Input(format!(
                     "data source {n} renders other points than the first: (history, network input, risk grid, levels, beams) {k:?} against {k0:?}"
-                ));
+                )));
             }
         }
         let mut offsets = Vec::with_capacity(parts.len());
@@ -542,8 +545,8 @@ pub enum DatasetError {
     )]
     Empty,
     /// Bad configuration.
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] lflh_core::InvalidSetting),
 }
 
 impl PlannerDataset {

@@ -143,7 +143,7 @@ impl Default for DeployConfig {
 impl DeployConfig {
     /// Checks the values (`planners.learned` in messages): positive limits, a rollout of at
     /// most 10,000 steps, a back-up speed ≤ 0.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), lflh_core::InvalidSetting> {
         // The planners' shared check, so that the messages read alike.
         let r = |name: &str, v: f64, lo: f64, hi: f64| {
             lflh_planners::check_range(&format!("planners.learned.{name}"), v, lo, hi)
@@ -157,13 +157,14 @@ impl DeployConfig {
             return Err(format!(
                 "planners.learned: escape_horizon / {ESCAPE_EVERY} s gives {:.0} poses (at most 10000)",
                 self.escape_horizon / ESCAPE_EVERY
-            ));
+            ).into());
         }
         if self.rollout_time / self.rollout_dt > 10_000.0 {
             return Err(format!(
                 "planners.learned: rollout_time / rollout_dt gives {:.0} steps (at most 10000)",
                 self.rollout_time / self.rollout_dt
-            ));
+            )
+            .into());
         }
         r("footprint_half[0]", self.footprint_half[0], 0.0, 10.0)?;
         r("footprint_half[1]", self.footprint_half[1], 0.0, 10.0)?;
@@ -340,7 +341,7 @@ impl LearnedPlanner {
         net: Arc<FastNet>,
         spec: NetSpec,
         cfg: DeployConfig,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, lflh_core::InvalidSetting> {
         cfg.validate()?;
         let outline = |pad: f64| {
             let [hx, hy] = [cfg.footprint_half[0] + pad, cfg.footprint_half[1] + pad];
@@ -988,10 +989,8 @@ impl LearnedFactory {
         cfg: &DeployConfig,
     ) -> Result<crate::planner::train::PlannerTrainer, crate::planner::train::CheckpointError> {
         use crate::planner::train::{CheckpointError, PlannerTrainer, checkpoint_dir};
-        cfg.validate().map_err(|message| CheckpointError {
-            path: dir.to_path_buf(),
-            message,
-        })?;
+        cfg.validate()
+            .map_err(|e| CheckpointError::new(dir, e.message()))?;
         PlannerTrainer::load(&checkpoint_dir(dir)?, crate::Device::default())
     }
 
@@ -1006,7 +1005,8 @@ impl LearnedFactory {
             path: dir.to_path_buf(),
             message,
         };
-        cfg.validate().map_err(refuse)?;
+        cfg.validate()
+            .map_err(|e| refuse(e.message().to_string()))?;
         if method != t.cfg.method {
             return Err(refuse(format!(
                 "the checkpoint is a {} network, not {}",
@@ -1044,36 +1044,41 @@ impl LearnedFactory {
         scans: &[&[f32]],
         goal: Vec2,
         velocity: Twist,
-    ) -> Result<Twist, String> {
+    ) -> Result<Twist, crate::LearnError> {
         let l = self.spec.history;
         if scans.is_empty() || scans.len() > l {
-            return Err(format!(
+            return Err(crate::LearnError::Input(format!(
                 "the network takes 1 … {l} scans, oldest first (got {})",
                 scans.len()
-            ));
+            )));
         }
         for (k, s) in scans.iter().enumerate() {
             if s.is_empty() {
-                return Err(format!("scan {k} has no beams"));
+                return Err(crate::LearnError::Input(format!("scan {k} has no beams")));
             }
             if let Some(j) = s.iter().position(|&r| r < 0.0) {
-                return Err(format!("scan {k}, beam {j}: a negative range ({})", s[j]));
+                return Err(crate::LearnError::Input(format!(
+                    "scan {k}, beam {j}: a negative range ({})",
+                    s[j]
+                )));
             }
         }
         if !(goal.x.is_finite() && goal.y.is_finite()) {
-            return Err(format!(
+            return Err(crate::LearnError::Input(format!(
                 "the goal must be finite (got {}, {})",
                 goal.x, goal.y
-            ));
+            )));
         }
         let Some(goal) = goal.normalized() else {
-            return Err("the goal must not be the zero vector (its direction is used)".into());
+            return Err(crate::LearnError::Input(
+                "the goal must not be the zero vector (its direction is used)".into(),
+            ));
         };
         if !(velocity.v.is_finite() && velocity.omega.is_finite()) {
-            return Err(format!(
+            return Err(crate::LearnError::Input(format!(
                 "the velocity must be finite (got v = {}, omega = {})",
                 velocity.v, velocity.omega
-            ));
+            )));
         }
         // One fresh deployed planner fed the history at its own rate: the same scaling,
         // padding and forward pass as in an episode, so the two agree to the bit.
@@ -1090,7 +1095,7 @@ impl LearnedFactory {
     }
 
     /// A planner of this factory as its concrete type (what [`PlannerFactory::make`] boxes).
-    pub fn planner(&self) -> Result<LearnedPlanner, String> {
+    pub fn planner(&self) -> Result<LearnedPlanner, lflh_core::InvalidSetting> {
         LearnedPlanner::try_new(
             self.name.clone(),
             self.net.clone(),

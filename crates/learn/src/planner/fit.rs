@@ -88,10 +88,10 @@ pub enum FitError {
     },
     /// The closed-loop validation failed.
     #[error("closed-loop validation: {0}")]
-    Validation(String),
+    Validation(lflh_sim::SimError),
     /// Settings that cannot train.
-    #[error("{0}")]
-    Config(String),
+    #[error(transparent)]
+    Config(#[from] lflh_core::InvalidSetting),
     /// Reading or writing a checkpoint.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
@@ -132,7 +132,7 @@ pub fn open(
             dir: out.to_path_buf(),
         });
     }
-    PlannerTrainer::new(cfg.clone(), beams, device).map_err(|e| FitError::Config(e.to_string()))
+    PlannerTrainer::new(cfg.clone(), beams, device).map_err(FitError::Config)
 }
 
 /// `history.csv`: epoch, training and validation loss per epoch.

@@ -65,18 +65,20 @@ impl Default for RiskOracleConfig {
 
 impl RiskOracleConfig {
     /// Checks the values (`planners.risk_oracle` in messages).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), lflh_core::InvalidSetting> {
         let [nv, nw] = self.bins;
         if !((2..=64).contains(&nv) && (2..=64).contains(&nw)) {
             return Err(format!(
                 "planners.risk_oracle.bins must be two counts in 2 … 64 (got [{nv}, {nw}])"
-            ));
+            )
+            .into());
         }
         if !(1..=8).contains(&self.levels) {
             return Err(format!(
                 "planners.risk_oracle.levels must be 1 … 8 (got {})",
                 self.levels
-            ));
+            )
+            .into());
         }
         let r = |name: &str, v: f64, lo: f64, hi: f64| {
             lflh_planners::check_range(&format!("planners.risk_oracle.{name}"), v, lo, hi)
@@ -184,7 +186,7 @@ pub struct RiskOracleFactory(RiskOracleConfig);
 
 impl RiskOracleFactory {
     /// A factory, or the config's validation message.
-    pub fn new(cfg: RiskOracleConfig) -> Result<Self, String> {
+    pub fn new(cfg: RiskOracleConfig) -> Result<Self, lflh_core::InvalidSetting> {
         cfg.validate()?;
         Ok(RiskOracleFactory(cfg))
     }
@@ -546,13 +548,13 @@ pub fn audit(
     labels: &RiskOracleConfig,
     sim: &SimConfig,
     seed: u64,
-) -> Result<AuditReport, String> {
+) -> Result<AuditReport, crate::LearnError> {
     labels.validate()?;
     let Some(spec) = factory.spec.risk else {
-        return Err(format!(
+        return Err(crate::LearnError::Input(format!(
             "{} is not a risk head (it predicts a command): there is nothing to audit",
             factory.name
-        ));
+        )));
     };
     factory.planner()?;
     let cfg = RiskOracleConfig {
@@ -573,7 +575,7 @@ pub fn audit(
     let mut episodes = std::mem::take(
         &mut *sink
             .lock()
-            .map_err(|_| "an audited episode panicked".to_string())?,
+            .map_err(|_| crate::LearnError::Input("an audited episode panicked".into()))?,
     );
     // Episodes finish in any order on the worker threads, and floating-point sums depend
     // on the order: merging in an order of the episodes' own counts makes the figures the
@@ -618,14 +620,14 @@ pub fn audit_points(
     data: &dyn crate::planner::data::PointSource,
     idx: &[usize],
     weight: f64,
-) -> Result<(RiskAudit, [RiskAudit; 3]), String> {
+) -> Result<(RiskAudit, [RiskAudit; 3]), crate::LearnError> {
     let d = data.config();
     let k = spec.bins[0] * spec.bins[1] * spec.levels.max(1);
     if d.risk_bins != spec.bins || d.risk_levels.max(1) != spec.levels.max(1) {
-        return Err(format!(
+        return Err(crate::LearnError::Input(format!(
             "the data's risk labels ({:?} × {} levels) are not the network's ({:?} × {})",
             d.risk_bins, d.risk_levels, spec.bins, spec.levels
-        ));
+        )));
     }
     let (l, beams, ctx) = (d.history, data.beams(), d.context());
     let clip = d.clip as f32;

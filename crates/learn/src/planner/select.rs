@@ -42,7 +42,7 @@ impl Validator {
     }
 
     /// The deployed planner's rates with `net` on the validation episodes.
-    pub fn rates(&self, net: FastNet, spec: NetSpec) -> Result<Rates, String> {
+    pub fn rates(&self, net: FastNet, spec: NetSpec) -> Result<Rates, lflh_sim::SimError> {
         let factory = LearnedFactory {
             name: "validation".into(),
             net: Arc::new(net),

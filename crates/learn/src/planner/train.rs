@@ -74,12 +74,12 @@ impl Default for PlannerTrainConfig {
 
 impl PlannerTrainConfig {
     /// Checks the values the types cannot (the data set's included).
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), lflh_core::InvalidSetting> {
         let [nv, nw] = self.bins;
         if !(self.bins == [0, 0] || ((2..=64).contains(&nv) && (2..=64).contains(&nw))) {
             return Err(format!(
                 "planner_train.bins must be [0, 0] (regression) or two counts in 2 … 64 (got [{nv}, {nw}])"
-            ));
+            ).into());
         }
         if self.risk_head() && self.bins != [0, 0] {
             return Err(
@@ -94,13 +94,14 @@ impl PlannerTrainConfig {
             return Err(format!(
                 "planner_train.learning_rate must be a positive number (got {})",
                 self.learning_rate
-            ));
+            )
+            .into());
         }
         if self.batch_size == 0 || self.epochs == 0 || self.select_trials == 0 {
             return Err(format!(
                 "planner_train.batch_size, epochs and select_trials must be at least 1 (got {}, {}, {})",
                 self.batch_size, self.epochs, self.select_trials
-            ));
+            ).into());
         }
         self.dataset.validate()
     }
@@ -184,20 +185,7 @@ pub struct EpochLoss {
     pub validation: f64,
 }
 
-/// A checkpoint problem.
-#[derive(Debug, thiserror::Error)]
-#[error("checkpoint {path}: {message}")]
-pub struct CheckpointError {
-    /// File or directory.
-    pub path: PathBuf,
-    /// What went wrong.
-    pub message: String,
-}
-
-/// Settings a planner network cannot be built from: the key and the problem.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{0}")]
-pub struct InvalidConfig(pub String);
+pub use crate::ckpt::CheckpointError;
 
 /// A planner network with its optimiser and progress.
 pub struct PlannerTrainer {
@@ -243,17 +231,17 @@ impl PlannerTrainer {
         cfg: PlannerTrainConfig,
         beams: usize,
         device: Device,
-    ) -> Result<Self, InvalidConfig> {
-        cfg.validate().map_err(InvalidConfig)?;
+    ) -> Result<Self, lflh_core::InvalidSetting> {
+        cfg.validate()?;
         if !(2..=lflh_core::lidar::MAX_BEAMS).contains(&beams) {
-            return Err(InvalidConfig(format!(
+            return Err(lflh_core::InvalidSetting::new(format!(
                 "a planner network needs 2 … {} beams per scan (got {beams})",
                 lflh_core::lidar::MAX_BEAMS
             )));
         }
         // Training cuts each scan into whole sectors of `pool` beams.
         if cfg.pool > 1 && !beams.is_multiple_of(cfg.pool) {
-            return Err(InvalidConfig(format!(
+            return Err(lflh_core::InvalidSetting::new(format!(
                 "planner_train.pool = {} must divide the scan's {beams} beams (set sim.lidar.beams to a multiple of it, or another pool)",
                 cfg.pool
             )));
@@ -382,19 +370,19 @@ impl PlannerTrainer {
             "history": self.history,
         });
         crate::ckpt::write_dir(dir, |tmp| {
+            let store = |e: &dyn std::fmt::Debug| CheckpointError::new(tmp, format!("{e:?}"));
             let mut s = BurnpackStore::from_file(tmp.join("model.bpk"));
-            self.net.save_into(&mut s).map_err(|e| format!("{e:?}"))?;
+            self.net.save_into(&mut s).map_err(|e| store(&e))?;
             let mut s = SafetensorsStore::from_file(tmp.join("model.safetensors"));
-            self.net.save_into(&mut s).map_err(|e| format!("{e:?}"))?;
+            self.net.save_into(&mut s).map_err(|e| store(&e))?;
             crate::ckpt::canonical_safetensors(&tmp.join("model.safetensors"))?;
             crate::ckpt::save_optimizer(&self.optim, &tmp.join("optimizer.bpk"))?;
             std::fs::write(
                 tmp.join("state.json"),
                 serde_json::to_vec_pretty(&state).expect("json"),
             )
-            .map_err(|e| e.to_string())
+            .map_err(|e| CheckpointError::new(tmp, e.to_string()))
         })
-        .map_err(|(path, message)| CheckpointError { path, message })
     }
 
     /// Restores a checkpoint written by [`PlannerTrainer::save`] onto `device`.
