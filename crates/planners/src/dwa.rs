@@ -616,6 +616,9 @@ pub struct DwaPlanner {
     last_samples: Vec<Sample>,
     /// Run the plain computation instead of the exact shortcuts (for the equivalence test).
     reference: bool,
+    /// Abandon a rollout once it cannot beat the best sample so far (off: every rollout runs
+    /// to its end, the exhaustive search the pruning test compares with).
+    prune: bool,
 }
 
 impl DwaPlanner {
@@ -650,6 +653,7 @@ impl DwaPlanner {
             escape_pose: Pose2::default(),
             last_samples: Vec::new(),
             reference: false,
+            prune: true,
         })
     }
 
@@ -815,7 +819,14 @@ impl DwaPlanner {
         };
         let better = |c: &Sample, b: &Sample| c.cost >= 0.0 && (c.cost < b.cost || b.cost < 0.0);
         // Without a valid best yet nothing may be abandoned.
-        let bound = |b: &Sample| if b.cost >= 0.0 { b.cost } else { f64::INFINITY };
+        let prune = self.prune;
+        let bound = |b: &Sample| {
+            if prune && b.cost >= 0.0 {
+                b.cost
+            } else {
+                f64::INFINITY
+            }
+        };
         if !self.escaping {
             let mut vx = min_vx;
             for _ in 0..cfg.vx_samples {
@@ -1070,19 +1081,87 @@ mod tests {
             cmd.omega.abs() > 0.3,
             "should turn away from the wall: {cmd:?}"
         );
-        // Abandoned samples never hide the winner: the choice equals an exhaustive search.
-        let best = p
-            .last_samples()
-            .iter()
-            .filter(|s| s.cost >= 0.0)
-            .map(|s| s.cost)
-            .fold(f64::INFINITY, f64::min);
-        let chosen = p
-            .last_samples()
-            .iter()
-            .find(|s| s.vx == cmd.v && s.vtheta == cmd.omega)
-            .unwrap();
-        assert!(chosen.cost <= best + 1e-12 || chosen.vx == 0.0);
+    }
+
+    /// Abandoned samples never hide the winner: on many situations (random obstacle fields,
+    /// poses, velocities and paths, one after another so the oscillation state carries over)
+    /// the planner chooses the command an exhaustive search chooses, in which every rollout
+    /// runs to its end. A sample scored in both has the same cost; an abandoned one is, in
+    /// full, invalid or dearer than the best valid sample before it (the bound it lost to).
+    #[test]
+    fn pruning_chooses_what_an_exhaustive_search_chooses() {
+        use lflh_core::rng::splitmix64;
+        let mut state = 777u64;
+        let mut uniform = |lo: f64, hi: f64| {
+            state = splitmix64(state);
+            lo + (hi - lo) * ((state >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        let mut pruned = DwaPlanner::new(DwaConfig::default());
+        let mut full = DwaPlanner::new(DwaConfig::default());
+        full.prune = false;
+        let (mut abandoned, mut decided_by_rotation) = (0usize, 0usize);
+        for _ in 0..300 {
+            let pose = Pose2::new(uniform(-0.5, 0.5), uniform(-0.5, 0.5), uniform(-3.1, 3.1));
+            let vel = Twist::new(uniform(-0.2, 1.0), uniform(-1.5, 1.5));
+            let discs: Vec<(Vec2, f64)> = (0..uniform(0.0, 25.0) as usize)
+                .map(|_| {
+                    (
+                        Vec2::new(uniform(-4.0, 4.0), uniform(-4.0, 4.0)),
+                        uniform(0.05, 0.5),
+                    )
+                })
+                .collect();
+            let dir = Vec2::from_angle(uniform(-3.1, 3.1));
+            let path: Vec<Vec2> = (0..=120)
+                .map(|i| pose.position() + dir * (i as f64 * 0.05))
+                .collect();
+            let goal = *path.last().unwrap();
+            for p in [&mut pruned, &mut full] {
+                p.costmap.reset();
+                p.costmap.centre_on(pose.position());
+                let n = p.costmap.size_cells();
+                for cy in 0..n {
+                    for cx in 0..n {
+                        let q = p.costmap.map_to_world(cx, cy);
+                        if discs.iter().any(|&(c, r)| q.dist(c) < r) {
+                            p.costmap.set_obstacle(cx, cy);
+                        }
+                    }
+                }
+                p.costmap.refresh();
+            }
+            let a = pruned.compute(pose, vel, &path, goal);
+            let b = full.compute(pose, vel, &path, goal);
+            assert_eq!(a, b, "pruning changed the choice at {pose:?}, {vel:?}");
+            let (ps, fs) = (pruned.last_samples(), full.last_samples());
+            assert_eq!(ps.len(), fs.len());
+            assert!(fs.iter().all(|s| s.cost != f64::INFINITY));
+            let mut best_before = f64::INFINITY;
+            for (p, f) in ps.iter().zip(fs) {
+                assert_eq!((p.vx, p.vtheta), (f.vx, f.vtheta));
+                if p.cost == f64::INFINITY {
+                    abandoned += 1;
+                    assert!(
+                        f.cost < 0.0 || f.cost > best_before,
+                        "an abandoned sample ({}, {}) costs {} in full, below the best before it {best_before}",
+                        f.vx,
+                        f.vtheta,
+                        f.cost
+                    );
+                } else {
+                    assert_eq!(p.cost, f.cost);
+                    assert_eq!(p.end, f.end);
+                }
+                if f.cost >= 0.0 {
+                    best_before = best_before.min(f.cost);
+                }
+            }
+            // The rotate-in-place rule (a sample outside the grid, chosen by heading) decides
+            // some of them; the comparison covers it.
+            decided_by_rotation += (b.v == 0.0 && b.omega != 0.0) as usize;
+        }
+        assert!(abandoned > 1000, "{abandoned}");
+        assert!(decided_by_rotation > 0);
     }
 
     /// The exact shortcuts change nothing: on many situations (random obstacle fields, poses,
