@@ -288,16 +288,57 @@ impl Decoder {
         Ok(())
     }
 
-    /// Solves one problem.
+    /// Solves one problem: the rows of the objective for this reference and these obstacles
+    /// ([`Decoder::rows`]), minimised by semi-smooth Newton from the straight line between the
+    /// end points ([`minimise`]).
     pub fn solve(
         &self,
         reference: &[[f64; 2]],
         obstacles: &[Obstacle],
     ) -> Result<Solution, DecodeError> {
         self.check(reference, obstacles)?;
+        let k = reference.len();
+        let Objective {
+            rows,
+            constant,
+            active,
+            geometry,
+            coll,
+        } = self.rows(reference, obstacles);
+        let (r0, rl) = (reference[0], reference[k - 1]);
+        let mut x0 = vec![0.0; 2 * (k - 2)];
+        for j in 1..k - 1 {
+            let f = j as f64 / (k - 1) as f64;
+            for a in 0..2 {
+                x0[2 * (j - 1) + a] = r0[a] + f * (rl[a] - r0[a]);
+            }
+        }
+        let (x, iterations) = minimise(&rows, x0)?;
+        let mut cp = reference.to_vec();
+        for j in 1..k - 1 {
+            cp[j] = [x[2 * (j - 1)], x[2 * (j - 1) + 1]];
+        }
+        let objective = objective(&rows, &x) + constant;
+        Ok(Solution {
+            control_points: cp,
+            objective,
+            active,
+            iterations,
+            x,
+            rows,
+            coll,
+            geometry,
+        })
+    }
+
+    /// The objective of one (checked) problem as rows over the free control points
+    /// (x = (C₁ₓ, C₁ᵧ, …, C₁₅ₓ, C₁₅ᵧ)): smoothness, the speed and acceleration hinges, and a
+    /// collision half-plane for each obstacle and control point that the straight line between
+    /// the end points brings within the obstacle's radius plus the clearance (the active
+    /// pairs aᵢⱼ). Terms of the fixed end points alone are summed into the constant.
+    fn rows(&self, reference: &[[f64; 2]], obstacles: &[Obstacle]) -> Objective {
         let p = &self.params;
         let k = reference.len();
-        let n = 2 * (k - 2);
         // Variable index of control point j, axis a (None for the fixed end points).
         let var = |j: usize, a: usize| -> Option<u16> {
             (j >= 1 && j <= k - 2).then(|| (2 * (j - 1) + a) as u16)
@@ -439,94 +480,13 @@ impl Decoder {
                 }
             }
         }
-
-        // Semi-smooth Newton from the straight line.
-        let mut x = vec![0.0; n];
-        for j in 1..k - 1 {
-            let f = j as f64 / (k - 1) as f64;
-            for a in 0..2 {
-                x[2 * (j - 1) + a] = r0[a] + f * (rl[a] - r0[a]);
-            }
-        }
-        let objective = |x: &[f64]| -> f64 {
-            rows.iter()
-                .map(|r| {
-                    let h = r.value(x);
-                    if !r.hinge || h > 0.0 {
-                        r.w * h * h
-                    } else {
-                        0.0
-                    }
-                })
-                .sum::<f64>()
-        };
-        let mut hess = vec![0.0; n * n];
-        let mut grad = vec![0.0; n];
-        let mut step = vec![0.0; n];
-        let mut trial = vec![0.0; n];
-        let max_iter = 100;
-        let mut iterations = 0;
-        let mut j_cur = objective(&x);
-        let scale = 1.0 + rows.iter().map(|r| r.w).sum::<f64>();
-        loop {
-            if iterations >= max_iter {
-                return Err(DecodeError::NoConvergence(max_iter));
-            }
-            iterations += 1;
-            assemble(&rows, &x, n, &mut hess, &mut grad);
-            let gmax = grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
-            if gmax <= 1e-13 * scale {
-                break;
-            }
-            cholesky(&mut hess, n);
-            for (s, g) in step.iter_mut().zip(&grad) {
-                *s = -g;
-            }
-            cholesky_solve(&hess, n, &mut step);
-            let slope: f64 = grad.iter().zip(&step).map(|(g, s)| g * s).sum();
-            let mut t = 1.0;
-            let accepted = loop {
-                for ((tr, xv), s) in trial.iter_mut().zip(&x).zip(&step) {
-                    *tr = xv + t * s;
-                }
-                let j_new = objective(&trial);
-                if j_new <= j_cur + 1e-4 * t * slope || t < 1e-12 {
-                    break j_new;
-                }
-                t *= 0.5;
-            };
-            let same_pieces = t == 1.0
-                && rows
-                    .iter()
-                    .all(|r| !r.hinge || (r.value(&x) > 0.0) == (r.value(&trial) > 0.0));
-            std::mem::swap(&mut x, &mut trial);
-            let improvement = j_cur - accepted;
-            j_cur = accepted;
-            // A full Newton step that kept every hinge on its side lands on the exact
-            // minimiser of that piece, which is then the global minimiser.
-            if same_pieces || improvement.abs() <= 1e-16 * (1.0 + j_cur.abs()) {
-                assemble(&rows, &x, n, &mut hess, &mut grad);
-                let gmax = grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
-                if gmax <= 1e-9 * scale {
-                    break;
-                }
-            }
-        }
-        let mut cp = reference.to_vec();
-        for j in 1..k - 1 {
-            cp[j] = [x[2 * (j - 1)], x[2 * (j - 1) + 1]];
-        }
-        let objective = objective(&x) + constant;
-        Ok(Solution {
-            control_points: cp,
-            objective,
-            active,
-            iterations,
-            x,
+        Objective {
             rows,
-            coll,
+            constant,
+            active,
             geometry,
-        })
+            coll,
+        }
     }
 
     /// ∂L/∂(obstacle parameters) for an upstream gradient ∂L/∂C* (one row per control point;
@@ -622,6 +582,89 @@ impl Decoder {
     }
 }
 
+/// The objective's rows, their constant, and the bookkeeping of the collision terms.
+struct Objective {
+    rows: Vec<Row>,
+    constant: f64,
+    active: Vec<Vec<bool>>,
+    geometry: Vec<Vec<Geom>>,
+    coll: Vec<(usize, CollisionInfo)>,
+}
+
+/// Σ w·h(x)² over the rows, a hinge row only where h > 0 (without the constant).
+fn objective(rows: &[Row], x: &[f64]) -> f64 {
+    rows.iter()
+        .map(|r| {
+            let h = r.value(x);
+            if !r.hinge || h > 0.0 {
+                r.w * h * h
+            } else {
+                0.0
+            }
+        })
+        .sum::<f64>()
+}
+
+/// Minimises [`objective`] over x by semi-smooth Newton from `x`: on each piece (a fixed set
+/// of hinges on) the objective is quadratic, its Newton step exact; a backtracking line search
+/// keeps the objective falling. Returns the minimiser and the iterations used.
+fn minimise(rows: &[Row], mut x: Vec<f64>) -> Result<(Vec<f64>, usize), DecodeError> {
+    let n = x.len();
+    let mut hess = vec![0.0; n * n];
+    let mut grad = vec![0.0; n];
+    let mut step = vec![0.0; n];
+    let mut trial = vec![0.0; n];
+    let max_iter = 100;
+    let mut iterations = 0;
+    let mut j_cur = objective(rows, &x);
+    let scale = 1.0 + rows.iter().map(|r| r.w).sum::<f64>();
+    loop {
+        if iterations >= max_iter {
+            return Err(DecodeError::NoConvergence(max_iter));
+        }
+        iterations += 1;
+        assemble(rows, &x, n, &mut hess, &mut grad);
+        let gmax = grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+        if gmax <= 1e-13 * scale {
+            break;
+        }
+        cholesky(&mut hess, n);
+        for (s, g) in step.iter_mut().zip(&grad) {
+            *s = -g;
+        }
+        cholesky_solve(&hess, n, &mut step);
+        let slope: f64 = grad.iter().zip(&step).map(|(g, s)| g * s).sum();
+        let mut t = 1.0;
+        let accepted = loop {
+            for ((tr, xv), s) in trial.iter_mut().zip(&x).zip(&step) {
+                *tr = xv + t * s;
+            }
+            let j_new = objective(rows, &trial);
+            if j_new <= j_cur + 1e-4 * t * slope || t < 1e-12 {
+                break j_new;
+            }
+            t *= 0.5;
+        };
+        let same_pieces = t == 1.0
+            && rows
+                .iter()
+                .all(|r| !r.hinge || (r.value(&x) > 0.0) == (r.value(&trial) > 0.0));
+        std::mem::swap(&mut x, &mut trial);
+        let improvement = j_cur - accepted;
+        j_cur = accepted;
+        // A full Newton step that kept every hinge on its side lands on the exact
+        // minimiser of that piece, which is then the global minimiser.
+        if same_pieces || improvement.abs() <= 1e-16 * (1.0 + j_cur.abs()) {
+            assemble(rows, &x, n, &mut hess, &mut grad);
+            let gmax = grad.iter().fold(0.0f64, |m, g| m.max(g.abs()));
+            if gmax <= 1e-9 * scale {
+                break;
+            }
+        }
+    }
+    Ok((x, iterations))
+}
+
 /// Gradient and Gauss–Newton Hessian (exact here: every term is a square of an affine map)
 /// of the active terms at `x`.
 fn assemble(rows: &[Row], x: &[f64], n: usize, hess: &mut [f64], grad: &mut [f64]) {
@@ -680,5 +723,108 @@ fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
             s -= l[k * n + i] * b[k];
         }
         b[i] = s / l[i * n + i];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(terms: &[(u16, f64)], f: f64, w: f64, hinge: bool) -> Row {
+        let mut r = Row {
+            idx: [0; 4],
+            coef: [0.0; 4],
+            len: terms.len() as u8,
+            f,
+            w,
+            hinge,
+        };
+        for (k, &(i, c)) in terms.iter().enumerate() {
+            r.idx[k] = i;
+            r.coef[k] = c;
+        }
+        r
+    }
+
+    /// Minimises Σ over `rows` with the hinges in `on` always counted and the others left out:
+    /// a plain least-squares problem in three variables, solved by its normal equations.
+    fn piece_minimiser(rows: &[Row], on: &[bool]) -> [f64; 3] {
+        let (mut a, mut b) = ([[0.0f64; 3]; 3], [0.0f64; 3]);
+        for (r, &o) in rows.iter().zip(on) {
+            if r.hinge && !o {
+                continue;
+            }
+            for p in 0..r.len as usize {
+                let (i, ci) = (r.idx[p] as usize, r.coef[p]);
+                b[i] -= r.w * ci * r.f;
+                for q in 0..r.len as usize {
+                    a[i][r.idx[q] as usize] += r.w * ci * r.coef[q];
+                }
+            }
+        }
+        // Cramer's rule on the 3 × 3 system.
+        let det = |m: [[f64; 3]; 3]| {
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        };
+        let d = det(a);
+        std::array::from_fn(|c| {
+            let mut m = a;
+            for r in 0..3 {
+                m[r][c] = b[r];
+            }
+            det(m) / d
+        })
+    }
+
+    /// The Newton loop against the exact minimiser of a small piecewise-quadratic problem
+    /// (three variables, smooth rows that pull them apart and four hinges in their way),
+    /// found by trying every set of active hinges: the minimiser of the one piece whose
+    /// minimiser lies in its own region.
+    #[test]
+    fn minimise_finds_the_minimiser_of_every_piece_enumerated() {
+        let rows = vec![
+            row(&[(0, 1.0)], -3.0, 1.0, false),
+            row(&[(1, 1.0)], 4.0, 2.0, false),
+            row(&[(2, 1.0)], -0.5, 2.0, false),
+            row(&[(0, 1.0), (1, -2.0), (2, 1.0)], 0.0, 0.5, false),
+            // Hinges: x0 ≤ 1, x1 ≥ −1, x0 + x2 ≤ 1.2, x2 − x1 ≤ 0.8 (weighted, so soft).
+            row(&[(0, 1.0)], -1.0, 50.0, true),
+            row(&[(1, -1.0)], -1.0, 50.0, true),
+            row(&[(0, 1.0), (2, 1.0)], -1.2, 30.0, true),
+            row(&[(2, 1.0), (1, -1.0)], -0.8, 10.0, true),
+        ];
+        let hinges: Vec<usize> = (0..rows.len()).filter(|&i| rows[i].hinge).collect();
+        let mut truth: Option<([f64; 3], f64)> = None;
+        let mut consistent = 0;
+        for mask in 0..1u32 << hinges.len() {
+            let mut on = vec![false; rows.len()];
+            for (b, &i) in hinges.iter().enumerate() {
+                on[i] = mask >> b & 1 == 1;
+            }
+            let x = piece_minimiser(&rows, &on);
+            let fits = hinges.iter().all(|&i| (rows[i].value(&x) > 0.0) == on[i]);
+            if fits {
+                consistent += 1;
+                let j = objective(&rows, &x);
+                if truth.is_none_or(|(_, best)| j < best) {
+                    truth = Some((x, j));
+                }
+            }
+        }
+        let (want, j_want) = truth.expect("one piece holds its own minimiser");
+        assert_eq!(consistent, 1, "a convex objective has one such piece");
+        let (x, iterations) = minimise(&rows, vec![0.0; 3]).unwrap();
+        for i in 0..3 {
+            assert!((x[i] - want[i]).abs() < 1e-9, "{x:?} against {want:?}");
+        }
+        assert!((objective(&rows, &x) - j_want).abs() < 1e-12 * (1.0 + j_want));
+        assert!(iterations < 20, "{iterations}");
+        // Three of the four hinges are on at the optimum, none at its kink: the enumeration
+        // tested a real active set.
+        let on = hinges.iter().filter(|&&i| rows[i].value(&x) > 0.0).count();
+        assert_eq!(on, 3);
+        assert!(hinges.iter().all(|&i| rows[i].value(&x).abs() > 1e-3));
     }
 }
