@@ -364,10 +364,10 @@ impl Kernel<'_> {
                 let sa = a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0)));
                 (c[j], s[j]) = (c[j] * ca - s[j] * sa, s[j] * ca + c[j] * sa);
                 let (dx, dy) = (x[j] - self.goal[0], y[j] - self.goal[1]);
-                q[j] = self.w[0] * dx * dx
-                    + self.w[1] * dy * dy
-                    + self.half_explore * (r0 * e0[j] * e0[j] + r1 * e1[j] * e1[j])
-                    + (r0 * e0[j] * u0 + r1 * e1[j] * u1)
+                // The critics, summed in this order (the order fixes the rounding).
+                q[j] = goal_cost(self.w, dx, dy)
+                    + exploration_cost(self.half_explore, [r0, r1], [e0[j], e1[j]])
+                    + nominal_cross_cost([r0, r1], [e0[j], e1[j]], [u0, u1])
                     + ctrl_u;
                 px[j] = self.cell0[0] + x[j] * self.inv_res;
                 py[j] = self.cell0[1] + y[j] * self.inv_res;
@@ -407,12 +407,41 @@ impl Kernel<'_> {
                 occ[j] = g(&probe[0]) | g(&probe[1]) | g(&probe[2]) | g(&probe[3]);
             }
             for j in 0..L {
-                let qj = if occ[j] != 0 { q[j] + self.coll } else { q[j] };
+                let qj = collision_cost(q[j], occ[j], self.coll);
                 total[j] += clampf(qj, -1e8, 1e10) as f64 * self.dt64;
             }
         }
         cost.copy_from_slice(&total);
     }
+}
+
+/// Goal critic of one rollout step: w₀·dx² + w₁·dy², the weighted squared distance from the
+/// rollout's position to the goal (`weights` of the config).
+#[inline(always)]
+fn goal_cost(w: [f32; 2], dx: f32, dy: f32) -> f32 {
+    w[0] * dx * dx + w[1] * dy * dy
+}
+
+/// The exploration part of MPPI's control cost for perturbation ε: ½(1 − 1/ν)·Σ Rₖεₖ²
+/// (`half_explore` is ½(1 − 1/ν), ν the `exploration_variance`; Rₖ = λ/σₖ).
+#[inline(always)]
+fn exploration_cost(half_explore: f32, r: [f32; 2], e: [f32; 2]) -> f32 {
+    half_explore * (r[0] * e[0] * e[0] + r[1] * e[1] * e[1])
+}
+
+/// The cross term of MPPI's control cost, Σ Rₖ·εₖ·uₖ, between the perturbation ε and the
+/// nominal control u (the nominal's own ½Σ Rₖuₖ² is the same for every sample and is added
+/// as precomputed).
+#[inline(always)]
+fn nominal_cross_cost(r: [f32; 2], e: [f32; 2], u: [f32; 2]) -> f32 {
+    r[0] * e[0] * u[0] + r[1] * e[1] * u[1]
+}
+
+/// Collision critic: the step's cost `q` plus `collision_cost` where any of the four probe
+/// points read an occupied costmap cell (`occ` is their bitwise or).
+#[inline(always)]
+fn collision_cost(q: f32, occ: u8, coll: f32) -> f32 {
+    if occ != 0 { q + coll } else { q }
 }
 
 /// `x` clamped to `[lo, hi]` by two selects (min/max instructions; no NaN fix-ups, which
@@ -922,6 +951,47 @@ mod tests {
         assert_eq!(p.u[1], [3.5, -3.5]);
         assert_eq!(p.u[2], [2.0, -2.0]);
         assert_eq!(p.u[3], [0.0, 0.0]);
+    }
+
+    /// Each critic against its formula evaluated in f64 on hand-picked values, and the
+    /// properties the sum relies on.
+    #[test]
+    fn critics_are_their_formulas() {
+        let close = |a: f32, b: f64| (a as f64 - b).abs() <= 1e-6 * (1.0 + b.abs());
+        // Goal: 2·3² + 0.5·(−4)² = 26; zero at the goal; each weight scales its axis.
+        assert!(close(goal_cost([2.0, 0.5], 3.0, -4.0), 26.0));
+        assert_eq!(goal_cost([2.0, 0.5], 0.0, 0.0), 0.0);
+        assert!(close(goal_cost([1.0, 0.0], 3.0, 100.0), 9.0));
+        // Exploration: ½(1 − 1/ν) with ν = 1000, R = (5, 2), ε = (0.2, −0.3).
+        let h = 0.5 * (1.0 - 1.0 / 1000.0);
+        let want = h * (5.0 * 0.04 + 2.0 * 0.09);
+        assert!(close(
+            exploration_cost(h as f32, [5.0, 2.0], [0.2, -0.3]),
+            want
+        ));
+        // With ν = 1 the exploration term vanishes (plain MPPI's control cost).
+        assert_eq!(exploration_cost(0.0, [5.0, 2.0], [0.2, -0.3]), 0.0);
+        // Cross term: R·ε·u = 5·0.2·0.8 + 2·(−0.3)·(−0.5) = 1.1; odd in ε.
+        let c = nominal_cross_cost([5.0, 2.0], [0.2, -0.3], [0.8, -0.5]);
+        assert!(close(c, 1.1));
+        assert_eq!(nominal_cross_cost([5.0, 2.0], [-0.2, 0.3], [0.8, -0.5]), -c);
+        // Collision: added once whichever probes are occupied, nothing when none is.
+        assert_eq!(collision_cost(1.5, 0, 1000.0), 1.5);
+        for occ in [1u8, 0b1010, 0xff] {
+            assert_eq!(collision_cost(1.5, occ, 1000.0), 1001.5);
+        }
+        // The control cost of a sample, ½R(u + ε)² − ½Ru² + ½(1 − 1/ν)… (Williams et al.),
+        // is the cross term plus the exploration term plus ½Rε²/ν: check the identity that
+        // the kernel's split relies on, in f64.
+        let (r, e, u, nu) = ([5.0f64, 2.0], [0.2f64, -0.3], [0.8f64, -0.5], 1000.0f64);
+        let full: f64 = (0..2)
+            .map(|k| {
+                0.5 * r[k] * ((u[k] + e[k]).powi(2) - u[k] * u[k]) - 0.5 * r[k] * e[k] * e[k] / nu
+            })
+            .sum();
+        let split = nominal_cross_cost([5.0, 2.0], [0.2, -0.3], [0.8, -0.5]) as f64
+            + exploration_cost((0.5 * (1.0 - 1.0 / nu)) as f32, [5.0, 2.0], [0.2, -0.3]) as f64;
+        assert!((full - split).abs() < 1e-6, "{full} {split}");
     }
 
     #[test]
