@@ -1143,6 +1143,60 @@ mod tests {
         );
     }
 
+    /// The random situations of the equivalence tests, from a seed: a pose near the origin, a
+    /// velocity, up to 25 discs around it, and a straight 6 m path in a random direction with
+    /// its end as the goal.
+    struct Situations(u64);
+
+    impl Situations {
+        fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+            self.0 = lflh_core::rng::splitmix64(self.0);
+            lo + (hi - lo) * ((self.0 >> 11) as f64 / (1u64 << 53) as f64)
+        }
+
+        #[allow(clippy::type_complexity)]
+        fn next(&mut self) -> (Pose2, Twist, Vec<Vec2>, Vec2, Vec<(Vec2, f64)>) {
+            let pose = Pose2::new(
+                self.uniform(-0.5, 0.5),
+                self.uniform(-0.5, 0.5),
+                self.uniform(-3.1, 3.1),
+            );
+            let vel = Twist::new(self.uniform(-0.2, 1.0), self.uniform(-1.5, 1.5));
+            let discs: Vec<(Vec2, f64)> = (0..self.uniform(0.0, 25.0) as usize)
+                .map(|_| {
+                    (
+                        Vec2::new(self.uniform(-4.0, 4.0), self.uniform(-4.0, 4.0)),
+                        self.uniform(0.05, 0.5),
+                    )
+                })
+                .collect();
+            let dir = Vec2::from_angle(self.uniform(-3.1, 3.1));
+            let path: Vec<Vec2> = (0..=120)
+                .map(|i| pose.position() + dir * (i as f64 * 0.05))
+                .collect();
+            let goal = *path.last().unwrap();
+            (pose, vel, path, goal, discs)
+        }
+    }
+
+    impl DwaPlanner {
+        /// The costmap centred on `pose` with the cells inside `discs` lethal.
+        fn load_discs(&mut self, pose: Pose2, discs: &[(Vec2, f64)]) {
+            self.costmap.reset();
+            self.costmap.centre_on(pose.position());
+            let n = self.costmap.size_cells();
+            for cy in 0..n {
+                for cx in 0..n {
+                    let q = self.costmap.map_to_world(cx, cy);
+                    if discs.iter().any(|&(c, r)| q.dist(c) < r) {
+                        self.costmap.set_obstacle(cx, cy);
+                    }
+                }
+            }
+            self.costmap.refresh();
+        }
+    }
+
     /// Abandoned samples never hide the winner: on many situations (random obstacle fields,
     /// poses, velocities and paths, one after another so the oscillation state carries over)
     /// the planner chooses the command an exhaustive search chooses, in which every rollout
@@ -1150,45 +1204,15 @@ mod tests {
     /// full, invalid or dearer than the best valid sample before it (the bound it lost to).
     #[test]
     fn pruning_chooses_what_an_exhaustive_search_chooses() {
-        use lflh_core::rng::splitmix64;
-        let mut state = 777u64;
-        let mut uniform = |lo: f64, hi: f64| {
-            state = splitmix64(state);
-            lo + (hi - lo) * ((state >> 11) as f64 / (1u64 << 53) as f64)
-        };
+        let mut situations = Situations(777);
         let mut pruned = DwaPlanner::new(DwaConfig::default());
         let mut full = DwaPlanner::new(DwaConfig::default());
         full.prune = false;
         let (mut abandoned, mut decided_by_rotation) = (0usize, 0usize);
         for _ in 0..300 {
-            let pose = Pose2::new(uniform(-0.5, 0.5), uniform(-0.5, 0.5), uniform(-3.1, 3.1));
-            let vel = Twist::new(uniform(-0.2, 1.0), uniform(-1.5, 1.5));
-            let discs: Vec<(Vec2, f64)> = (0..uniform(0.0, 25.0) as usize)
-                .map(|_| {
-                    (
-                        Vec2::new(uniform(-4.0, 4.0), uniform(-4.0, 4.0)),
-                        uniform(0.05, 0.5),
-                    )
-                })
-                .collect();
-            let dir = Vec2::from_angle(uniform(-3.1, 3.1));
-            let path: Vec<Vec2> = (0..=120)
-                .map(|i| pose.position() + dir * (i as f64 * 0.05))
-                .collect();
-            let goal = *path.last().unwrap();
+            let (pose, vel, path, goal, discs) = situations.next();
             for p in [&mut pruned, &mut full] {
-                p.costmap.reset();
-                p.costmap.centre_on(pose.position());
-                let n = p.costmap.size_cells();
-                for cy in 0..n {
-                    for cx in 0..n {
-                        let q = p.costmap.map_to_world(cx, cy);
-                        if discs.iter().any(|&(c, r)| q.dist(c) < r) {
-                            p.costmap.set_obstacle(cx, cy);
-                        }
-                    }
-                }
-                p.costmap.refresh();
+                p.load_discs(pose, &discs);
             }
             let a = pruned.compute(pose, vel, &path, goal);
             let b = full.compute(pose, vel, &path, goal);
@@ -1230,46 +1254,15 @@ mod tests {
     /// costs and ends, bit for bit.
     #[test]
     fn shortcuts_choose_what_the_plain_computation_chooses() {
-        use lflh_core::rng::splitmix64;
-        let mut state = 12345u64;
-        let mut uniform = |lo: f64, hi: f64| {
-            state = splitmix64(state);
-            lo + (hi - lo) * ((state >> 11) as f64 / (1u64 << 53) as f64)
-        };
+        let mut situations = Situations(12345);
         let mut fast = DwaPlanner::new(DwaConfig::default());
         let mut plain = DwaPlanner::new(DwaConfig::default());
         plain.reference = true;
         let (mut touched, mut invalid) = (0usize, 0usize);
         for _ in 0..300 {
-            let pose = Pose2::new(uniform(-0.5, 0.5), uniform(-0.5, 0.5), uniform(-3.1, 3.1));
-            let vel = Twist::new(uniform(-0.2, 1.0), uniform(-1.5, 1.5));
-            let discs: Vec<(Vec2, f64)> = (0..uniform(0.0, 25.0) as usize)
-                .map(|_| {
-                    (
-                        Vec2::new(uniform(-4.0, 4.0), uniform(-4.0, 4.0)),
-                        uniform(0.05, 0.5),
-                    )
-                })
-                .collect();
-            let heading = uniform(-3.1, 3.1);
-            let dir = Vec2::from_angle(heading);
-            let path: Vec<Vec2> = (0..=120)
-                .map(|i| pose.position() + dir * (i as f64 * 0.05))
-                .collect();
-            let goal = *path.last().unwrap();
+            let (pose, vel, path, goal, discs) = situations.next();
             for p in [&mut fast, &mut plain] {
-                p.costmap.reset();
-                p.costmap.centre_on(pose.position());
-                let n = p.costmap.size_cells();
-                for cy in 0..n {
-                    for cx in 0..n {
-                        let q = p.costmap.map_to_world(cx, cy);
-                        if discs.iter().any(|&(c, r)| q.dist(c) < r) {
-                            p.costmap.set_obstacle(cx, cy);
-                        }
-                    }
-                }
-                p.costmap.refresh();
+                p.load_discs(pose, &discs);
             }
             let a = fast.compute(pose, vel, &path, goal);
             let b = plain.compute(pose, vel, &path, goal);
