@@ -162,6 +162,51 @@ fn eval_args(
 }
 
 /// Builds the run's stage list, runs it and writes the report; returns the stage records.
+/// The run's directory and recording, and the sizes of its stages: what the groups of
+/// stages below are built from.
+struct Ctx<'r> {
+    r: &'r ReproduceArgs,
+    plan: &'r Plan,
+    out: PathBuf,
+    rec: PathBuf,
+}
+
+/// The files whose bytes stand for a hallucination model's checkpoint.
+fn ckpt(d: &Path) -> Vec<PathBuf> {
+    vec![
+        d.join("checkpoint/state.json"),
+        d.join("checkpoint/model.bpk"),
+    ]
+}
+
+/// The files whose bytes stand for a planner training's chosen network.
+fn best(d: &Path) -> Vec<PathBuf> {
+    vec![d.join("best/state.json"), d.join("best/model.bpk")]
+}
+
+/// The obstacle-set file drawn from model directory `d` (`…/dynamic-1` → `…/dynamic-1-samples.csv`).
+fn samples(d: &Path) -> PathBuf {
+    d.with_file_name(format!(
+        "{}-samples.csv",
+        d.file_name().unwrap().to_string_lossy()
+    ))
+}
+
+/// The hallucination models the planners learn from, by directory.
+struct Models {
+    /// The dynamic model with one obstacle, which the learned planners' data come from.
+    dyn1: PathBuf,
+    /// The static model of LfLH (trained only when the plan asks for LfLH).
+    stat: PathBuf,
+}
+
+/// A learned method of the report: its label, planner kind, one training directory per seed,
+/// and the configuration its evaluations read instead of the run's (the paper row's preset).
+type Learned = (String, String, Vec<PathBuf>, Option<PathBuf>);
+
+/// A method's evaluations: its label and, per training seed, the DynaBARN and arena directories.
+type Evals = Vec<(String, Vec<(PathBuf, PathBuf)>)>;
+
 fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     let cfg = Config::from_arg(r.config.as_deref())?;
     let out = r.out.clone();
@@ -184,13 +229,28 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         std::slice::from_ref(&rec),
         |g| crate::data::run(&DataCommand::Generate(g)),
     )?;
+    let ctx = Ctx { r, plan, out, rec };
+    let models = add_hallucination(&mut run, &ctx)?;
+    let learned = add_planners(&mut run, &ctx, &models)?;
+    let evals = add_evaluations(&mut run, &ctx, &learned)?;
+    let records = run
+        .run(|e| {
+            if e.cached {
+                eprintln!("[{}/{}] {}: cached", e.index, e.total, e.name);
+            } else {
+                eprintln!("[{}/{}] {}", e.index, e.total, e.name);
+            }
+        })
+        .map_err(stage_error)?;
+    report(&records, r, &cfg, &evals)?;
+    Ok(records)
+}
+
+/// The hallucination stages: the dynamic models of Figure 3, the static model, the obstacle
+/// sets drawn from them, and Figure 3.
+fn add_hallucination(run: &mut Stages<'_>, ctx: &Ctx<'_>) -> Result<Models> {
+    let Ctx { r, plan, out, rec } = ctx;
     let hdir = |n: &str| out.join("halluc").join(n);
-    let ckpt = |d: &Path| {
-        vec![
-            d.join("checkpoint/state.json"),
-            d.join("checkpoint/model.bpk"),
-        ]
-    };
     let mut models = Vec::new();
     for &n in &plan.figure_obstacles {
         let d = hdir(&format!("dynamic-{n}"));
@@ -208,10 +268,10 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         let dd = d.clone();
         // A diverging larger model is reported, not fatal: its last good checkpoint is used.
         add(
-            &mut run,
+            run,
             &format!("halluc-dynamic-{n}"),
             a,
-            std::slice::from_ref(&rec),
+            std::slice::from_ref(rec),
             std::slice::from_ref(&d),
             move |a| match crate::halluc::run(&HallucCommand::Train(a)) {
                 Err(e) if n > 1 && dd.join("checkpoint/state.json").exists() => {
@@ -238,20 +298,14 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             quiet: false,
         };
         add(
-            &mut run,
+            run,
             "halluc-static",
             a,
-            std::slice::from_ref(&rec),
+            std::slice::from_ref(rec),
             std::slice::from_ref(&stat),
             |a| crate::halluc::run(&HallucCommand::Train(a)),
         )?;
     }
-    let samples = |d: &Path| {
-        d.with_file_name(format!(
-            "{}-samples.csv",
-            d.file_name().unwrap().to_string_lossy()
-        ))
-    };
     let mut sample_sources = vec![dyn1.clone()];
     if plan.static_lflh {
         sample_sources.push(stat.clone());
@@ -272,7 +326,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         let mut inputs = ckpt(d);
         inputs.push(rec.clone());
         add(
-            &mut run,
+            run,
             &format!("sample-{}", d.file_name().unwrap().to_string_lossy()),
             a,
             &inputs,
@@ -292,7 +346,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     inputs.push(rec.clone());
     {
         add(
-            &mut run,
+            run,
             "figure3",
             p,
             &inputs,
@@ -300,13 +354,17 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             |p| crate::figures::run(&p),
         )?;
     }
+    Ok(Models { dyn1, stat })
+}
 
+/// The planner trainings (every learned method, one per training seed; the paper row's
+/// sampling), the behaviour-cloning demonstrations and the main method's ONNX export.
+fn add_planners(run: &mut Stages<'_>, ctx: &Ctx<'_>, models: &Models) -> Result<Vec<Learned>> {
+    let Ctx { r, plan, out, rec } = ctx;
+    let (dyn1, stat) = (&models.dyn1, &models.stat);
+    let hdir = |n: &str| out.join("halluc").join(n);
     let pdir = |n: &str| out.join("planner").join(n);
-    let best = |d: &Path| vec![d.join("best/state.json"), d.join("best/model.bpk")];
-    // Per learned method: its label, planner kind and one training directory per seed.
-    // Per method: its label, planner kind, training directories (one per seed) and the
-    // configuration its evaluations read instead of the run's (the paper row's preset).
-    let mut learned: Vec<(String, String, Vec<PathBuf>, Option<PathBuf>)> = Vec::new();
+    let mut learned: Vec<Learned> = Vec::new();
     let seeds: Vec<u64> = (0..plan.train_seeds.max(1) as u64)
         .map(|k| r.seed + k)
         .collect();
@@ -357,13 +415,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     };
     for &l in &plan.histories {
         let d = train(
-            &mut run,
+            run,
             &format!("dyna-lflh-{l}"),
             MethodArg::DynaLflh,
             Some(l),
-            samples(&dyn1),
+            samples(dyn1),
             PathBuf::new(),
-            vec![rec.clone(), samples(&dyn1)],
+            vec![rec.clone(), samples(dyn1)],
             r.config.clone(),
         )?;
         learned.push((format!("Dyna-LfLH (L = {l})"), "dyna-lflh".into(), d, None));
@@ -386,12 +444,12 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             config: Some(paper_cfg.clone()),
             quiet: false,
         };
-        let mut inputs = ckpt(&dyn1);
+        let mut inputs = ckpt(dyn1);
         inputs.push(rec.clone());
         // The preset file is an input: its text is what the stage's configuration is.
         inputs.push(paper_cfg.clone());
         add(
-            &mut run,
+            run,
             "sample-dynamic-1-paper",
             a,
             &inputs,
@@ -399,7 +457,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             |a| crate::halluc::run(&HallucCommand::Sample(a)),
         )?;
         let d = train(
-            &mut run,
+            run,
             "dyna-lflh-5-paper",
             MethodArg::DynaLflh,
             Some(5),
@@ -418,13 +476,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     }
     if plan.lflh {
         let d = train(
-            &mut run,
+            run,
             "lflh",
             MethodArg::Lflh,
             None,
-            samples(&stat),
+            samples(stat),
             PathBuf::new(),
-            vec![rec.clone(), samples(&stat)],
+            vec![rec.clone(), samples(stat)],
             r.config.clone(),
         )?;
         learned.push(("LfLH".into(), "lflh".into(), d, None));
@@ -442,7 +500,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             quiet: false,
         };
         add(
-            &mut run,
+            run,
             "expert-data",
             a,
             &[],
@@ -450,7 +508,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             |a| crate::planner_cmd::run(&PlannerCommand::ExpertData(a)),
         )?;
         let d = train(
-            &mut run,
+            run,
             "bc-5",
             MethodArg::Bc,
             Some(5),
@@ -469,7 +527,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             out: Some(onnx.clone()),
         };
         add(
-            &mut run,
+            run,
             "export",
             a,
             &best(d),
@@ -477,6 +535,13 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
             |a| crate::planner_cmd::run(&PlannerCommand::Export(a)),
         )?;
     }
+    Ok(learned)
+}
+
+/// Every method's evaluations on DynaBARN (recovery off for learned planners) and in the
+/// arena (recovery on), per training seed, and the baselines'.
+fn add_evaluations(run: &mut Stages<'_>, ctx: &Ctx<'_>, learned: &[Learned]) -> Result<Evals> {
+    let Ctx { r, plan, out, .. } = ctx;
     // Per method: its label, its evaluations' own configuration, and (planner spec, inputs)
     // per seed (the configuration is one of the inputs).
     type Entry = (String, Option<PathBuf>, Vec<(String, Vec<PathBuf>)>);
@@ -503,7 +568,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         };
         entries.push((label.to_string(), None, vec![(b.to_string(), Vec::new())]));
     }
-    let mut evals: Vec<(String, Vec<(PathBuf, PathBuf)>)> = Vec::new();
+    let mut evals: Evals = Vec::new();
     for (label, config, runs) in &entries {
         let mut dirs = Vec::new();
         for (spec, inputs) in runs {
@@ -532,7 +597,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 r,
             ));
             add(
-                &mut run,
+                run,
                 &format!("eval-dynabarn-{name}"),
                 a,
                 inputs,
@@ -550,7 +615,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
                 r,
             ));
             add(
-                &mut run,
+                run,
                 &format!("eval-arena-{name}"),
                 a,
                 inputs,
@@ -561,17 +626,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         }
         evals.push((label.clone(), dirs));
     }
-    let records = run
-        .run(|e| {
-            if e.cached {
-                eprintln!("[{}/{}] {}: cached", e.index, e.total, e.name);
-            } else {
-                eprintln!("[{}/{}] {}", e.index, e.total, e.name);
-            }
-        })
-        .map_err(stage_error)?;
-    report(&records, r, &cfg, &evals)?;
-    Ok(records)
+    Ok(evals)
 }
 
 /// Runs `dyna-lflh reproduce`.
