@@ -592,14 +592,7 @@ impl<'a> Scorer<'a> {
                 (s, c) = th.sin_cos();
             }
         }
-        let scale = if cfg.meter_scoring {
-            self.costmap.resolution()
-        } else {
-            1.0
-        };
-        let cost = cfg.pdist_scale * scale * path_dist
-            + cfg.gdist_scale * scale * goal_dist
-            + cfg.occdist_scale * occ;
+        let cost = trajectory_cost(cfg, self.costmap.resolution(), path_dist, goal_dist, occ);
         Sample {
             vx: vx_samp,
             vtheta: vtheta_samp,
@@ -607,6 +600,24 @@ impl<'a> Scorer<'a> {
             end,
         }
     }
+}
+
+/// The cost of a trajectory scored to its end (TrajectoryPlanner's three critics):
+/// `pdist_scale` × the path distance and `gdist_scale` × the goal distance of its last checked
+/// cell (in cells, or in metres with `meter_scoring`, `resolution` m per cell), plus
+/// `occdist_scale` × the largest cell cost under the footprint along it (0–252; a lethal cell
+/// makes the trajectory invalid instead).
+fn trajectory_cost(
+    cfg: &DwaConfig,
+    resolution: f64,
+    path_dist: f64,
+    goal_dist: f64,
+    occupancy: f64,
+) -> f64 {
+    let scale = if cfg.meter_scoring { resolution } else { 1.0 };
+    cfg.pdist_scale * scale * path_dist
+        + cfg.gdist_scale * scale * goal_dist
+        + cfg.occdist_scale * occupancy
 }
 
 /// `computeNewVelocity`: one acceleration-limited step from `v` towards `target`.
@@ -1194,6 +1205,34 @@ mod tests {
                 }
             }
             self.costmap.refresh();
+        }
+    }
+
+    /// The three critics of a finished trajectory, on hand-picked values: each weight scales
+    /// its own term, and `meter_scoring` turns the two distances from cells into metres.
+    #[test]
+    fn trajectory_cost_weighs_path_goal_and_occupancy() {
+        let cfg = DwaConfig {
+            pdist_scale: 0.75,
+            gdist_scale: 1.0,
+            occdist_scale: 0.01,
+            meter_scoring: false,
+            ..DwaConfig::default()
+        };
+        // 0.75·4 + 1·10 + 0.01·100 = 14 (cells); the resolution does not enter.
+        assert_eq!(trajectory_cost(&cfg, 0.05, 4.0, 10.0, 100.0), 14.0);
+        let m = DwaConfig {
+            meter_scoring: true,
+            ..cfg.clone()
+        };
+        // 0.75·4·0.05 + 1·10·0.05 + 0.01·100 = 1.65 (metres; occupancy stays a cell cost).
+        assert!((trajectory_cost(&m, 0.05, 4.0, 10.0, 100.0) - 1.65).abs() < 1e-12);
+        for (p, g, o, want) in [
+            (1.0, 0.0, 0.0, 0.75),
+            (0.0, 1.0, 0.0, 1.0),
+            (0.0, 0.0, 1.0, 0.01),
+        ] {
+            assert!((trajectory_cost(&cfg, 0.05, p, g, o) - want).abs() < 1e-15);
         }
     }
 
