@@ -231,66 +231,15 @@ pub fn run(
 ) -> Result<RunOutcome, RunError> {
     let suite = plan.suite;
     let planner_name = plan.factory.name();
-    // Everything that determines the rows of `specs` goes into a fingerprint, so a resume
-    // can refuse to mix rows of different runs, and `merge` can check that its shards are
-    // all of one run, and all of it.
-    let fingerprint = |specs: &[EpisodeSpec]| {
-        let mut fp = format!(
-            "{}|{}|{}|{}|{}",
-            suite.name, planner_name, plan.seed, plan.trials, plan.config_text
-        );
-        for s in specs {
-            let _ = write!(fp, "|{}:{}", suite.world_name(s.world), s.trial);
-        }
-        format!("{:016x}", hash_str(&fp))
-    };
-    let mut specs = plan.specs.clone();
-    if specs.is_empty() {
-        return Err(RunError::Empty("the run has no episode".into()));
-    }
-    let run_episodes = specs.len();
-    let mut shard = None;
-    if let Some((i, n)) = plan.shard {
-        shard = Some(ShardRecord {
-            shard: i,
-            of: n,
-            run: fingerprint(&specs),
-            run_episodes,
-        });
-        specs = specs
-            .into_iter()
-            .enumerate()
-            .filter(|(k, _)| k % n == i)
-            .map(|(_, s)| s)
-            .collect();
-        if specs.is_empty() {
-            return Err(RunError::Empty(format!(
-                "--shard {i}/{n} selects no episode"
-            )));
-        }
-    }
+    let (specs, shard) = shard_of(plan, &planner_name)?;
     std::fs::create_dir_all(out).map_err(io(out))?;
     let header = PartialHeader {
-        fingerprint: fingerprint(&specs),
+        fingerprint: fingerprint(plan, &planner_name, &specs),
         suite: suite.name.clone(),
         planner: planner_name.clone(),
     };
     let partial_path = out.join("episodes.partial.jsonl");
-    let mut done_rows: HashMap<(String, usize), EpisodeRow> = HashMap::new();
-    if partial_path.exists() {
-        if !plan.resume {
-            return Err(RunError::Unfinished { path: partial_path });
-        }
-        done_rows = read_partial(&partial_path, &header, progress)?;
-    }
-    // Rewrite the partial file with the valid rows only (a torn last line is dropped).
-    {
-        let mut text = serde_json::to_string(&header).expect("header serialises") + "\n";
-        for r in done_rows.values() {
-            text += &(serde_json::to_string(r).expect("row serialises") + "\n");
-        }
-        write_atomic(&partial_path, text.as_bytes())?;
-    }
+    let mut done_rows = open_partial(&partial_path, &header, plan.resume, progress)?;
     let mut todo: Vec<EpisodeSpec> = specs
         .iter()
         .copied()
@@ -378,14 +327,6 @@ pub fn run(
         })
         .collect();
     let summary = Summary::new(&suite.name, &planner_name, plan.seed, plan.trials, &rows);
-    write_atomic(&out.join("episodes.csv"), episodes_csv(&rows).as_bytes())?;
-    // The same rows, machine-readable, for `dyna-lflh merge`.
-    let mut jsonl = String::new();
-    for r in &rows {
-        jsonl += &(serde_json::to_string(r).expect("row serialises") + "\n");
-    }
-    write_atomic(&out.join("episodes.jsonl"), jsonl.as_bytes())?;
-    write_atomic(&out.join("config.toml"), plan.config_text.as_bytes())?;
     let (ps, calls) = planner_seconds.into_inner().expect("lock");
     let per_call = if calls > 0 {
         1e3 * ps / calls as f64
@@ -398,14 +339,126 @@ pub fn run(
         "planner_calls": calls,
         "planner_ms_per_call": per_call,
     });
+    write_results(
+        out,
+        plan,
+        &rows,
+        &timing,
+        shard.as_ref(),
+        &summary,
+        &partial_path,
+    )?;
+    Ok(RunOutcome::Complete(Box::new(RunReport {
+        summary,
+        rows,
+        ran,
+        wall_seconds: wall,
+        planner_ms_per_call: per_call,
+    })))
+}
+
+/// Everything that determines the rows of `specs`, as a fingerprint: a resume refuses to
+/// mix rows of different runs by it, and `merge` checks that its shards are all of one run,
+/// and all of it.
+fn fingerprint(plan: &RunPlan<'_>, planner_name: &str, specs: &[EpisodeSpec]) -> String {
+    let suite = plan.suite;
+    let mut fp = format!(
+        "{}|{}|{}|{}|{}",
+        suite.name, planner_name, plan.seed, plan.trials, plan.config_text
+    );
+    for s in specs {
+        let _ = write!(fp, "|{}:{}", suite.world_name(s.world), s.trial);
+    }
+    format!("{:016x}", hash_str(&fp))
+}
+
+/// The episodes this process runs (every one, or shard i of n: every n-th from the i-th)
+/// and, for a shard, its record.
+fn shard_of(
+    plan: &RunPlan<'_>,
+    planner_name: &str,
+) -> Result<(Vec<EpisodeSpec>, Option<ShardRecord>), RunError> {
+    let specs = plan.specs.clone();
+    if specs.is_empty() {
+        return Err(RunError::Empty("the run has no episode".into()));
+    }
+    let Some((i, n)) = plan.shard else {
+        return Ok((specs, None));
+    };
+    let record = ShardRecord {
+        shard: i,
+        of: n,
+        run: fingerprint(plan, planner_name, &specs),
+        run_episodes: specs.len(),
+    };
+    let specs: Vec<EpisodeSpec> = specs
+        .into_iter()
+        .enumerate()
+        .filter(|(k, _)| k % n == i)
+        .map(|(_, s)| s)
+        .collect();
+    if specs.is_empty() {
+        return Err(RunError::Empty(format!(
+            "--shard {i}/{n} selects no episode"
+        )));
+    }
+    Ok((specs, Some(record)))
+}
+
+/// The rows an unfinished run in `partial_path` already holds (none without one), after
+/// checking it is this run; the file is then rewritten with those rows only (a torn last
+/// line dropped), ready for appending.
+fn open_partial(
+    partial_path: &Path,
+    header: &PartialHeader,
+    resume: bool,
+    progress: &dyn RunProgress,
+) -> Result<HashMap<(String, usize), EpisodeRow>, RunError> {
+    let mut done_rows = HashMap::new();
+    if partial_path.exists() {
+        if !resume {
+            return Err(RunError::Unfinished {
+                path: partial_path.to_path_buf(),
+            });
+        }
+        done_rows = read_partial(partial_path, header, progress)?;
+    }
+    let mut text = serde_json::to_string(header).expect("header serialises") + "\n";
+    for r in done_rows.values() {
+        text += &(serde_json::to_string(r).expect("row serialises") + "\n");
+    }
+    write_atomic(partial_path, text.as_bytes())?;
+    Ok(done_rows)
+}
+
+/// Writes a complete run's files: the rows (CSV and JSON lines), the configuration, the
+/// timing, the shard record (or removes a stale one), and last the summary, whose presence
+/// marks the run complete; then removes the partial file.
+fn write_results(
+    out: &Path,
+    plan: &RunPlan<'_>,
+    rows: &[EpisodeRow],
+    timing: &serde_json::Value,
+    shard: Option<&ShardRecord>,
+    summary: &Summary,
+    partial_path: &Path,
+) -> Result<(), RunError> {
+    write_atomic(&out.join("episodes.csv"), episodes_csv(rows).as_bytes())?;
+    // The same rows, machine-readable, for `dyna-lflh merge`.
+    let mut jsonl = String::new();
+    for r in rows {
+        jsonl += &(serde_json::to_string(r).expect("row serialises") + "\n");
+    }
+    write_atomic(&out.join("episodes.jsonl"), jsonl.as_bytes())?;
+    write_atomic(&out.join("config.toml"), plan.config_text.as_bytes())?;
     write_atomic(
         &out.join("timing.json"),
-        serde_json::to_string_pretty(&timing)
+        serde_json::to_string_pretty(timing)
             .expect("numbers serialise")
             .as_bytes(),
     )?;
     let shard_path = out.join("shard.json");
-    match &shard {
+    match shard {
         Some(r) => write_atomic(
             &shard_path,
             serde_json::to_string_pretty(r)
@@ -421,18 +474,12 @@ pub fn run(
     // The summary goes last: its presence marks the run complete.
     write_atomic(
         &out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)
+        serde_json::to_string_pretty(summary)
             .expect("summary serialises")
             .as_bytes(),
     )?;
-    std::fs::remove_file(&partial_path).map_err(io(&partial_path))?;
-    Ok(RunOutcome::Complete(Box::new(RunReport {
-        summary,
-        rows,
-        ran,
-        wall_seconds: wall,
-        planner_ms_per_call: per_call,
-    })))
+    std::fs::remove_file(partial_path).map_err(io(partial_path))?;
+    Ok(())
 }
 
 /// Rows of an unfinished run, after checking that it is the same run. A torn last line (the
