@@ -171,6 +171,13 @@ struct Ctx<'r> {
     rec: PathBuf,
 }
 
+impl Ctx<'_> {
+    /// `halluc/<name>` under the run's directory (the models and their obstacle sets).
+    fn halluc(&self, name: &str) -> PathBuf {
+        self.out.join("halluc").join(name)
+    }
+}
+
 /// The files whose bytes stand for a hallucination model's checkpoint.
 fn ckpt(d: &Path) -> Vec<PathBuf> {
     vec![
@@ -250,10 +257,9 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
 /// sets drawn from them, and Figure 3.
 fn add_hallucination(run: &mut Stages<'_>, ctx: &Ctx<'_>) -> Result<Models> {
     let Ctx { r, plan, out, rec } = ctx;
-    let hdir = |n: &str| out.join("halluc").join(n);
     let mut models = Vec::new();
     for &n in &plan.figure_obstacles {
-        let d = hdir(&format!("dynamic-{n}"));
+        let d = ctx.halluc(&format!("dynamic-{n}"));
         let a = HallucTrainArgs {
             recording: rec.clone(),
             kind: KindArg::Dynamic,
@@ -283,8 +289,8 @@ fn add_hallucination(run: &mut Stages<'_>, ctx: &Ctx<'_>) -> Result<Models> {
         )?;
         models.push(d);
     }
-    let dyn1 = hdir("dynamic-1");
-    let stat = hdir("static-10");
+    let dyn1 = ctx.halluc("dynamic-1");
+    let stat = ctx.halluc("static-10");
     if plan.static_lflh {
         let a = HallucTrainArgs {
             recording: rec.clone(),
@@ -362,7 +368,6 @@ fn add_hallucination(run: &mut Stages<'_>, ctx: &Ctx<'_>) -> Result<Models> {
 fn add_planners(run: &mut Stages<'_>, ctx: &Ctx<'_>, models: &Models) -> Result<Vec<Learned>> {
     let Ctx { r, plan, out, rec } = ctx;
     let (dyn1, stat) = (&models.dyn1, &models.stat);
-    let hdir = |n: &str| out.join("halluc").join(n);
     let pdir = |n: &str| out.join("planner").join(n);
     let mut learned: Vec<Learned> = Vec::new();
     let seeds: Vec<u64> = (0..plan.train_seeds.max(1) as u64)
@@ -432,7 +437,7 @@ fn add_planners(run: &mut Stages<'_>, ctx: &Ctx<'_>, models: &Models) -> Result<
         let paper_cfg = out.join("config-paper.toml");
         write_atomic(&paper_cfg, b"preset = \"paper\"\n")?;
         let paper_cfg_eval = paper_cfg.clone();
-        let s = hdir("dynamic-1-samples-paper.csv");
+        let s = ctx.halluc("dynamic-1-samples-paper.csv");
         let a = SampleArgs {
             model: dyn1.clone(),
             recording: rec.clone(),

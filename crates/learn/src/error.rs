@@ -2,7 +2,7 @@
 //! directory's: a refused setting, an episode that could not run, or inputs that do not fit.
 
 use lflh_core::InvalidSetting;
-use lflh_sim::{LoadError, SimError};
+use lflh_sim::SimError;
 
 /// Why a learning-side operation (collecting demonstrations, building a data set, an audit,
 /// a command from given scans) was refused or failed.
@@ -14,9 +14,6 @@ pub enum LearnError {
     /// An episode could not be set up or finished.
     #[error(transparent)]
     Sim(#[from] SimError),
-    /// An input file is not what it should be (names the file and line).
-    #[error(transparent)]
-    Load(#[from] LoadError),
     /// Inputs given to the call do not fit it (scans of the wrong shape, data sets that do not
     /// fit one network, a network without the head the call needs); the message says which.
     #[error("{0}")]

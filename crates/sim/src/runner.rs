@@ -279,7 +279,7 @@ pub fn run(
             plan.seed,
             observe,
             &|row, res| {
-                let line = serde_json::to_string(row).expect("row serialises") + "\n";
+                let line = json_line(row);
                 {
                     let mut f = file.lock().expect("partial file lock");
                     if let Err(e) = f.write_all(line.as_bytes()).and_then(|_| f.flush()) {
@@ -425,10 +425,15 @@ fn open_partial(
     }
     let mut text = serde_json::to_string(header).expect("header serialises") + "\n";
     for r in done_rows.values() {
-        text += &(serde_json::to_string(r).expect("row serialises") + "\n");
+        text += &json_line(r);
     }
     write_atomic(partial_path, text.as_bytes())?;
     Ok(done_rows)
+}
+
+/// A row as one line of JSON (the partial file's and `episodes.jsonl`'s format).
+fn json_line(row: &EpisodeRow) -> String {
+    serde_json::to_string(row).expect("row serialises") + "\n"
 }
 
 /// Writes a complete run's files: the rows (CSV and JSON lines), the configuration, the
@@ -445,10 +450,7 @@ fn write_results(
 ) -> Result<(), RunError> {
     write_atomic(&out.join("episodes.csv"), episodes_csv(rows).as_bytes())?;
     // The same rows, machine-readable, for `dyna-lflh merge`.
-    let mut jsonl = String::new();
-    for r in rows {
-        jsonl += &(serde_json::to_string(r).expect("row serialises") + "\n");
-    }
+    let jsonl: String = rows.iter().map(json_line).collect();
     write_atomic(&out.join("episodes.jsonl"), jsonl.as_bytes())?;
     write_atomic(&out.join("config.toml"), plan.config_text.as_bytes())?;
     write_atomic(
