@@ -75,8 +75,11 @@ class Planner:
         self._p.reset(_sim_of(env))
 
     def act(self, env) -> np.ndarray:
-        """The command (v, omega) for the environment's current step."""
-        return np.asarray(self._p.act(_sim_of(env)), np.float32)
+        """The command (v, omega) for the environment's current step, as a float64 array of
+        shape (2,): the planner's own numbers (``env.step`` takes them as they are; rounded to
+        the action space's float32 they would drive another episode, apart by a few ulps
+        that a closed loop grows)."""
+        return np.array(self._p.act(_sim_of(env)), np.float64)
 
 
 class LearnedPolicy:

@@ -17,8 +17,8 @@ class Sim:
         """Starts the episode, up to its first command."""
     def step(self, v: float, omega: float) -> bool:
         """Applies (v, omega) until the next command is due; returns whether the episode ended."""
-    def observe_into(self, scan: npt.NDArray[np.float32]) -> tuple[bool, float, float, float, float, float, float]:
-        """Writes the scan into ``scan``; returns (done, goal distance, goal x, goal y, v, omega, time)."""
+    def observe(self) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32], bool, float, float]:
+        """(scan clipped at the range, local goal, velocity, done, goal distance, time): new arrays."""
     def pending_scans(self) -> list[tuple[float, npt.NDArray[np.float32]]]:
         """The scans since a planner last acted (stamp in s, ranges in m), oldest first."""
     def scan(self) -> npt.NDArray[np.float32]: ...

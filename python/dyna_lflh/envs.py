@@ -83,17 +83,11 @@ class DynaLflhEnv(gym.Env):
         self.observation_space, self.action_space = _spaces(self.sim.spec())
         self._dist = 0.0
         self.episode: Optional[tuple] = None
-        self._scan = np.zeros(self.observation_space["scan"].shape, np.float32)
 
     def _observe(self):
         """(observation, done, distance to the goal, time) in one native call."""
-        done, dist, gx, gy, v, w, t = self.sim.observe_into(self._scan)
-        obs = {
-            "scan": np.minimum(self._scan, np.float32(self.range_max)),
-            "goal": np.array([gx, gy], np.float32),
-            "velocity": np.array([v, w], np.float32),
-        }
-        return obs, done, dist, t
+        scan, goal, velocity, done, dist, t = self.sim.observe()
+        return {"scan": scan, "goal": goal, "velocity": velocity}, done, dist, t
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         super().reset(seed=seed)

@@ -15,7 +15,7 @@
 
 use lflh_config::Config;
 use lflh_core::{Scan, Twist, Vec2};
-use lflh_planners::path::local_goal;
+use lflh_planners::path::PathLengths;
 use lflh_planners::{LocalPlanner, PlannerFactory};
 use lflh_sim::SimConfig;
 use lflh_sim::episode::Outcome;
@@ -78,6 +78,8 @@ pub struct Sim {
     sim: SimConfig,
     goal_distance: f64,
     ep: Option<SuiteEpisode>,
+    /// The episode's global path lengths, for its local goal at every step.
+    lengths: PathLengths,
     pending: std::collections::VecDeque<Scan>,
 }
 
@@ -115,6 +117,14 @@ impl Sim {
                 .episode(spec, seed, &self.sim)
                 .map_err(value_err)?,
         );
+        self.lengths = PathLengths::new(
+            self.ep
+                .as_ref()
+                .expect("an episode")
+                .episode
+                .observation()
+                .global_path,
+        );
         self.pending.clear();
         self.advance(true);
         Ok(())
@@ -144,7 +154,7 @@ impl Sim {
         let ep = &self.episode()?.episode;
         let obs = ep.observation();
         let pose = obs.odom.pose;
-        let target = local_goal(
+        let target = self.lengths.local_goal(
             obs.global_path,
             pose.position(),
             self.goal_distance,
@@ -168,6 +178,7 @@ impl Sim {
             sim: cfg.sim.clone(),
             goal_distance: cfg.planners.learned.goal_distance,
             ep: None,
+            lengths: PathLengths::new(&[]),
             pending: Default::default(),
         })
     }
@@ -196,37 +207,33 @@ impl Sim {
         self.command(v, omega)
     }
 
-    /// Everything an environment step returns, in one call: writes the latest scan into
-    /// `scan` (float32, beams long) and returns (done, distance to the goal, local goal x,
-    /// y, v, ω, time).
+    /// Everything an environment step returns, in one native call: the latest scan clipped
+    /// at the range (float32, a new array), the local goal and the velocity (float32
+    /// pairs), whether the episode has ended, the distance to the goal and the time.
     #[allow(clippy::type_complexity)]
-    fn observe_into(
+    fn observe<'py>(
         &self,
-        scan: &Bound<'_, PyArray1<f32>>,
-    ) -> PyResult<(bool, f64, f64, f64, f64, f64, f64)> {
+        py: Python<'py>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        Bound<'py, PyArray1<f32>>,
+        Bound<'py, PyArray1<f32>>,
+        bool,
+        f64,
+        f64,
+    )> {
         let ep = &self.episode()?.episode;
+        let max = self.sim.lidar.range_max as f32;
         let ranges = &ep.observation().scan.ranges;
-        let mut rw = scan.try_readwrite().map_err(value_err)?;
-        let dst = rw
-            .as_slice_mut()
-            .map_err(|e| value_err(format!("scan must be C-contiguous: {e}")))?;
-        if dst.len() != ranges.len() {
-            return Err(value_err(format!(
-                "scan must hold {} floats, not {}",
-                ranges.len(),
-                dst.len()
-            )));
-        }
-        dst.copy_from_slice(ranges);
+        let scan = PyArray1::from_iter(py, ranges.iter().map(|&r| r.min(max)));
         let g = self.local_goal_vec()?;
-        let r = ep.robot();
+        let t = ep.robot().twist;
         Ok((
+            scan,
+            PyArray1::from_slice(py, &[g.x as f32, g.y as f32]),
+            PyArray1::from_slice(py, &[t.v as f32, t.omega as f32]),
             ep.is_done(),
             self.dist_now(),
-            g.x,
-            g.y,
-            r.twist.v,
-            r.twist.omega,
             ep.time(),
         ))
     }
@@ -622,6 +629,7 @@ impl BatchSim {
                 sim: first.sim.clone(),
                 goal_distance: first.goal_distance,
                 ep: None,
+                lengths: PathLengths::new(&[]),
                 pending: Default::default(),
             });
         }

@@ -4,7 +4,6 @@ The CLI comparisons need the `dyna-lflh` binary: $DYNA_LFLH_BIN, else target/rel
 of the repository (built by `cargo test --release` or `cargo build --release`).
 """
 
-import csv
 import json
 import os
 import pathlib
@@ -68,15 +67,14 @@ def test_dwa_through_python_is_the_cli_episode(tmp_path):
     out = tmp_path / "eval"
     subprocess.run([str(exe), "eval", "--planner", "dwa", "--world-ids", "3,45", "--trials", "2",
                     "--seed", "4", "--out", str(out), "--quiet"], check=True)
-    with open(out / "episodes.csv") as f:
-        rows = {(int(r["world_index"]), int(r["trial"])): r for r in csv.DictReader(f)}
+    with open(out / "episodes.jsonl") as f:
+        rows = {(r["world_index"], r["trial"]): r for r in map(json.loads, f)}
     assert len(rows) == 4
     for (w, t), want in rows.items():
         got, _ = drive({"suite": "dynabarn", "run_seed": 4}, "dwa", w, t)
-        assert got["outcome"] == want["outcome"], (w, t)
-        assert got["time_s"] == pytest.approx(float(want["time_s"]), abs=1e-9), (w, t)
-        # episodes.csv prints the path length to the millimetre.
-        assert got["path_length_m"] == pytest.approx(float(want["path_length_m"]), abs=5e-4)
+        # The same floats: episodes.jsonl keeps every bit.
+        for key in ("outcome", "time_s", "path_length_m", "min_clearance_m"):
+            assert got[key] == want[key], (w, t, key)
 
 
 def small_planner(exe, d, config=None):
@@ -112,24 +110,28 @@ def small_regression_planner_dir(tmp_path_factory):
     return small_planner(cli(), tmp_path_factory.mktemp("paper-planner"), 'preset = "paper"\n')
 
 
-def test_a_learned_planner_drives_as_under_eval(tmp_path, small_planner_dir):
+@pytest.mark.parametrize("head", ["risk", "regression"])
+def test_a_learned_planner_drives_as_under_eval(tmp_path, head, small_planner_dir,
+                                                small_regression_planner_dir):
+    """The same episodes, to the bit: the wheel and the CLI are separate builds of the same
+    crates (and settings), and their networks compute the same floats."""
     exe = cli()
-    spec = f"dyna-lflh:{small_planner_dir}"
+    d = small_planner_dir if head == "risk" else small_regression_planner_dir
+    spec = f"dyna-lflh:{d}"
     out = tmp_path / "eval"
-    subprocess.run([str(exe), "eval", "--planner", spec, "--world-ids", "3,45", "--trials", "1",
+    subprocess.run([str(exe), "eval", "--planner", spec, "--world-ids", "0,3,45", "--trials", "1",
                     "--seed", "2", "--out", str(out), "--quiet"], check=True)
-    with open(out / "episodes.csv") as f:
-        rows = list(csv.DictReader(f))
-    assert len(rows) == 2
+    with open(out / "episodes.jsonl") as f:
+        rows = [json.loads(line) for line in f]
+    assert len(rows) == 3
     for want in rows:
-        got, steps = drive({"suite": "dynabarn", "run_seed": 2}, spec, int(want["world_index"]), 0)
-        assert got["outcome"] == want["outcome"]
-        assert got["time_s"] == pytest.approx(float(want["time_s"]), abs=1e-9)
-        # Not to the millimetre as with DWA: the wheel's build and the CLI's differ in the last
-        # bits of the network's output (about 1e-8 relative), which the closed loop grows to
-        # about 2 cm of path here (see the README); the episodes end the same way at the same
-        # time.
-        assert got["path_length_m"] == pytest.approx(float(want["path_length_m"]), abs=0.05)
+        got, _ = drive({"suite": "dynabarn", "run_seed": 2}, spec, want["world_index"], 0)
+        for key in ("outcome", "time_s", "path_length_m", "min_clearance_m"):
+            assert got[key] == want[key], (want["world_index"], key)
+    # The tiny risk head stands still (one grid command throughout); the regression network
+    # drives, so the comparison covers a path.
+    if head == "regression":
+        assert max(r["path_length_m"] for r in rows) > 5.0
 
 
 @pytest.mark.parametrize("head", ["risk", "regression"])
@@ -155,7 +157,7 @@ def test_load_planner_gives_the_deployed_commands(head, small_planner_dir,
                 last = stamp
         want = deployed.act(env)
         got = policy.act(np.stack(history), env.sim.local_goal(), env.sim.velocity())
-        assert np.array_equal(got.astype(np.float32), want), (env.sim.time(), got, want)
+        assert np.array_equal(got, want), (env.sim.time(), got, want)
         seen.add(tuple(want))
         _, _, term, trunc, _ = env.step(want)
         if term or trunc:
