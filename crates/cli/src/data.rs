@@ -13,7 +13,7 @@
 use crate::config::Config;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use lflh_core::explore::explore;
 use lflh_core::plan::window_indices;
 use lflh_core::recording::{Recording, RecordingStats};
@@ -153,19 +153,11 @@ fn bundle(a: &BundleArgs) -> Result<()> {
 }
 
 fn bar(quiet: bool, what: &str) -> ProgressBar {
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(1000)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(&format!(
-            "{{spinner}} [{{elapsed_precise}}] [{{bar:36}}] {{percent:>3}}% {what}"
-        ))
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
-    bar
+    crate::output::progress_bar(
+        quiet,
+        1000,
+        &format!("{{spinner}} [{{elapsed_precise}}] [{{bar:36}}] {{percent:>3}}% {what}"),
+    )
 }
 
 fn generate(a: &GenerateArgs) -> Result<()> {

@@ -12,7 +12,7 @@ use crate::output::{summary_table, write_atomic};
 use crate::planners::planner_factory;
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use lflh_sim::dynabarn::KeyframeLibrary;
 use lflh_sim::episode::EpisodeObserver;
 use lflh_sim::runner::{
@@ -317,17 +317,10 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         max_episodes: args.max_episodes,
         jobs: args.jobs,
     };
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(0)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] [{bar:36}] {pos}/{len} episodes · {msg} · eta {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::output::progress_bar(
+        args.quiet,
+        0,
+        "{spinner} [{elapsed_precise}] [{bar:36}] {pos}/{len} episodes · {msg} · eta {eta}",
     );
     /// The progress bar with the running success rate, and the run's first line.
     struct Progress<'b> {

@@ -13,7 +13,7 @@ use crate::config::Config;
 use crate::output::write_atomic;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use lflh_core::plan::windows;
 use lflh_learn::Device;
 use lflh_learn::decode_file::solve_file;
@@ -264,17 +264,10 @@ fn train(a: &TrainArgs) -> Result<()> {
         eprintln!("resuming {} at epoch {}", ckpt.display(), t.epoch);
     }
     let total = t.cfg.epochs;
-    let bar = if a.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(total as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "[{elapsed_precise}] [{bar:30}] {pos}/{len} epochs, eta {eta}  {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::output::progress_bar(
+        a.quiet,
+        total as u64,
+        "[{elapsed_precise}] [{bar:30}] {pos}/{len} epochs, eta {eta}  {msg}",
     );
     bar.set_position(t.epoch as u64);
     eprintln!(
@@ -455,17 +448,10 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
     let times: Vec<f64> = rec.samples().iter().map(|s| s.t).collect();
     let data = prepared_windows(&a.recording, model.cfg.loc_var_floor)?;
     let n_windows = data.len().div_ceil(scfg.stride);
-    let bar = if a.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(n_windows as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "[{elapsed_precise}] [{bar:30}] {pos}/{len} windows, eta {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::output::progress_bar(
+        a.quiet,
+        n_windows as u64,
+        "[{elapsed_precise}] [{bar:30}] {pos}/{len} windows, eta {eta}",
     );
     if model.cfg.kind != Kind::Dynamic && scfg.proposal != Proposal::Model {
         // The broad proposals draw moving circles: a static (LfLH) model keeps its own draws.

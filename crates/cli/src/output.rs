@@ -1,6 +1,7 @@
 //! Writing results: atomic file writes, `episodes.csv`, and the summary table.
 
 use anyhow::Result;
+use indicatif::{ProgressBar, ProgressStyle};
 use lflh_sim::{Rates, Summary};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -9,6 +10,22 @@ use std::path::Path;
 /// the old file or the new one, never a half-written file under the final name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(lflh_io::write_atomic(path, bytes)?)
+}
+
+/// A progress bar of `len` steps drawn with `template` (indicatif's syntax), the project's
+/// one look (`=> ` bars); hidden with `--quiet`.
+pub fn progress_bar(quiet: bool, len: u64, template: &str) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(len)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(template)
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar
 }
 
 fn rate_line(label: &str, r: &Rates) -> String {

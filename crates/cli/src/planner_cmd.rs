@@ -5,7 +5,7 @@ use crate::config::Config;
 use crate::output::write_atomic;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use lflh_learn::Device;
 use lflh_learn::halluc::sets::parse_sets_csv;
 use lflh_learn::planner::bc::{DemoDataset, Student, collect, demo_csv, parse_demo_csv};
@@ -439,32 +439,18 @@ fn probe(a: &ProbeArgs) -> Result<()> {
     Ok(())
 }
 
-fn train(a: &TrainArgs) -> Result<()> {
-    let file_cfg = Config::from_arg(a.config.as_deref())?;
+/// The training settings: the file's `[planner_train]`, the method's rules and the flags.
+fn train_config(a: &TrainArgs, file_cfg: &Config) -> Result<PlannerTrainConfig> {
     let mut cfg: PlannerTrainConfig = file_cfg.planner_train.clone();
-    cfg.method = match a.method {
+    let note = cfg.set_method(match a.method {
         MethodArg::DynaLflh => Method::DynaLflh,
         MethodArg::Lflh => Method::Lflh,
         MethodArg::Bc => Method::Bc,
-    };
-    if cfg.method == Method::Lflh {
-        cfg.dataset.history = 1;
-    }
-    if cfg.method == Method::Bc && cfg.dataset.risk() {
-        // Behaviour cloning learns the expert's command; the risk head (on by default) is
-        // for learning from hallucinated obstacles.
-        if !a.quiet {
-            eprintln!(
-                "note: behaviour cloning learns the expert's command; dataset.risk_bins {:?} is not used",
-                cfg.dataset.risk_bins
-            );
-        }
-        cfg.dataset.risk_bins = [0, 0];
-    }
-    if cfg.method == Method::Bc {
-        // Random scenes and walls are for hallucinated data; demonstrations have real ones.
-        cfg.dataset.random_scenes = 0.0;
-        cfg.dataset.extra_walls = 0;
+    });
+    if let Some(note) = note
+        && !a.quiet
+    {
+        eprintln!("note: {note}");
     }
     if let Some(l) = a.history {
         if cfg.method == Method::Lflh && l != 1 {
@@ -490,7 +476,17 @@ fn train(a: &TrainArgs) -> Result<()> {
             "--dagger adds risk-labelled states to a risk head's data; --method bc learns the expert's commands from --demos"
         );
     }
-    let data: Box<dyn PointSource> = if cfg.method == Method::Bc {
+    Ok(cfg)
+}
+
+/// The method's data points: demonstrations for BC, else the recording with its
+/// hallucinated obstacle sets.
+fn training_data(
+    a: &TrainArgs,
+    cfg: &PlannerTrainConfig,
+    file_cfg: &Config,
+) -> Result<Box<dyn PointSource>> {
+    if cfg.method == Method::Bc {
         let text = std::fs::read_to_string(&a.demos).with_context(|| {
             format!(
                 "cannot read {} (record it with `dyna-lflh planner expert-data`)",
@@ -507,7 +503,7 @@ fn train(a: &TrainArgs) -> Result<()> {
         )
         .map_err(|e| anyhow::anyhow!("{}: {e}", a.demos.display()))?;
         eprintln!("{} demonstration points of {}", ds.len(), a.demos.display());
-        Box::new(ds)
+        Ok(Box::new(ds))
     } else {
         let rec = lflh_io::read_recording(&a.recording)?;
         let text = std::fs::read_to_string(&a.samples)
@@ -520,8 +516,39 @@ fn train(a: &TrainArgs) -> Result<()> {
             "{} data points ({skipped} sets without enough history skipped)",
             ds.len()
         );
-        Box::new(ds)
+        Ok(Box::new(ds))
+    }
+}
+
+/// The closed-loop checkpoint selection on the generated validation suite, when `best/` is
+/// chosen by it.
+fn selection_validator(cfg: &PlannerTrainConfig, file_cfg: &Config) -> Result<Option<Validator>> {
+    if cfg.select_on == SelectOn::Loss {
+        return Ok(None);
+    }
+    file_cfg.dynagen.validate()?;
+    let suite = lflh_sim::suite::Suite::dynagen(
+        &file_cfg.dynagen,
+        file_cfg.dynabarn.clone(),
+        &file_cfg.global_planner,
+    )?;
+    let deploy = DeployConfig {
+        recovery: false,
+        ..file_cfg.planners.learned.clone()
     };
+    Ok(Some(Validator::new(
+        suite,
+        cfg.select_trials,
+        SELECT_SEED,
+        file_cfg.sim.clone(),
+        deploy,
+    )))
+}
+
+fn train(a: &TrainArgs) -> Result<()> {
+    let file_cfg = Config::from_arg(a.config.as_deref())?;
+    let cfg = train_config(a, &file_cfg)?;
+    let data = training_data(a, &cfg, &file_cfg)?;
     let dagger: Option<DemoDataset> = match &a.dagger {
         None => None,
         Some(path) => {
@@ -568,41 +595,13 @@ fn train(a: &TrainArgs) -> Result<()> {
         eprintln!("resuming {} at epoch {}", ckpt.display(), t.epoch);
     }
     let per_epoch = train_idx.len() as u64;
-    let bar = if a.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(per_epoch * t.cfg.epochs as u64)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "[{elapsed_precise}] [{bar:30}] {percent:>3}% eta {eta}  {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::output::progress_bar(
+        a.quiet,
+        per_epoch * t.cfg.epochs as u64,
+        "[{elapsed_precise}] [{bar:30}] {percent:>3}% eta {eta}  {msg}",
     );
     bar.set_position(per_epoch * t.epoch as u64);
-    let validator = match t.cfg.select_on {
-        SelectOn::Loss => None,
-        SelectOn::Dynagen => {
-            file_cfg.dynagen.validate()?;
-            let suite = lflh_sim::suite::Suite::dynagen(
-                &file_cfg.dynagen,
-                file_cfg.dynabarn.clone(),
-                &file_cfg.global_planner,
-            )?;
-            let deploy = DeployConfig {
-                recovery: false,
-                ..file_cfg.planners.learned.clone()
-            };
-            Some(Validator::new(
-                suite,
-                t.cfg.select_trials,
-                SELECT_SEED,
-                file_cfg.sim.clone(),
-                deploy,
-            ))
-        }
-    };
+    let validator = selection_validator(&t.cfg, &file_cfg)?;
     /// The progress bar and the per-epoch line.
     struct Bar<'b>(&'b ProgressBar);
     impl fit::TrainObserver for Bar<'_> {
@@ -651,17 +650,10 @@ fn expert_data(a: &ExpertDataArgs) -> Result<()> {
     if !(a.hours > 0.0 && a.hours <= 100.0) {
         bail!("--hours must be in (0, 100] (got {})", a.hours);
     }
-    let bar = if a.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(1000)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "[{elapsed_precise}] [{bar:30}] {percent:>3}% of the simulated hours, eta {eta}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+    let bar = crate::output::progress_bar(
+        a.quiet,
+        1000,
+        "[{elapsed_precise}] [{bar:30}] {percent:>3}% of the simulated hours, eta {eta}",
     );
     let student = match &a.student {
         Some(dir) => {

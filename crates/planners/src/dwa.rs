@@ -842,8 +842,8 @@ impl DwaPlanner {
 
     /// One control cycle from pose and velocity (after the costmap has been updated).
     pub fn compute(&mut self, pose: Pose2, vel: Twist, path: &[Vec2], goal: Vec2) -> Twist {
-        let (min_vx, max_vx, min_vth, max_vth) =
-            dynamic_window(&self.cfg, vel, Some(pose.position().dist(goal)));
+        let window = dynamic_window(&self.cfg, vel, Some(pose.position().dist(goal)));
+        let (min_vx, max_vx, _, _) = window;
         // Every rollout's speed ramps from the robot's towards its sample, so none gets
         // further than the fastest of them over sim_time; the heading check looks beyond.
         let vmax = [vel.v, min_vx, max_vx, self.cfg.escape_vel]
@@ -852,9 +852,12 @@ impl DwaPlanner {
         let reach = self.cfg.sim_time * vmax + self.cfg.heading_lookahead;
         self.update_maps(&pose, path, goal, reach);
         self.memo.clear();
-        let cfg = &self.cfg;
+        // The samples are kept for `last_samples` in the planner's own buffer, taken while
+        // the scorer borrows the maps.
+        let mut samples = std::mem::take(&mut self.last_samples);
+        samples.clear();
         let mut scorer = Scorer::new(
-            cfg,
+            &self.cfg,
             &self.costmap,
             &self.path_map,
             &self.goal_map,
@@ -864,6 +867,30 @@ impl DwaPlanner {
         if !self.reference {
             scorer.memo = Some(&self.memo);
         }
+        let best = self.search(&scorer, pose, vel, window, &mut samples);
+        // Nothing valid: back up, even if the footprint check fails on the way.
+        let back = (!best.score.valid())
+            .then(|| scorer.rollout(pose, vel, self.cfg.escape_vel, 0.0, f64::INFINITY));
+        samples.extend(back);
+        self.last_samples = samples;
+        match back {
+            None => self.follow(best, pose),
+            Some(back) => self.back_up(back, pose),
+        }
+    }
+
+    /// TrajectoryPlanner's search of the dynamic window `(min_vx, max_vx, min_vθ, max_vθ)`:
+    /// every (vx, vθ) sample (none while escaping), then the in-place rotations, preferring
+    /// the one that looks most towards the goal. Every sample scored goes to `samples`.
+    fn search(
+        &self,
+        scorer: &Scorer<'_>,
+        pose: Pose2,
+        vel: Twist,
+        (min_vx, max_vx, min_vth, max_vth): (f64, f64, f64, f64),
+        samples: &mut Vec<Sample>,
+    ) -> Sample {
+        let cfg = &self.cfg;
         let dvx = if cfg.vx_samples > 1 {
             (max_vx - min_vx) / (cfg.vx_samples - 1) as f64
         } else {
@@ -874,7 +901,6 @@ impl DwaPlanner {
         } else {
             0.0
         };
-        self.last_samples.clear();
         let mut best = Sample {
             vx: 0.0,
             vtheta: 0.0,
@@ -896,14 +922,14 @@ impl DwaPlanner {
             let mut vx = min_vx;
             for _ in 0..cfg.vx_samples {
                 let s = scorer.rollout(pose, vel, vx, 0.0, bound(&best));
-                self.last_samples.push(s);
+                samples.push(s);
                 if better(&s, &best) {
                     best = s;
                 }
                 let mut vth = min_vth;
                 for _ in 0..cfg.vtheta_samples.saturating_sub(1) {
                     let s = scorer.rollout(pose, vel, vx, vth, bound(&best));
-                    self.last_samples.push(s);
+                    samples.push(s);
                     if better(&s, &best) {
                         best = s;
                     }
@@ -912,7 +938,6 @@ impl DwaPlanner {
                 vx += dvx;
             }
         }
-        // In-place rotations, preferring the one that looks most towards the goal.
         let mut heading_dist = f64::INFINITY;
         let mut vth = min_vth;
         for _ in 0..cfg.vtheta_samples {
@@ -922,7 +947,7 @@ impl DwaPlanner {
                 vth.min(-cfg.min_in_place_vel_theta)
             };
             let s = scorer.rollout(pose, vel, 0.0, limited, bound(&best));
-            self.last_samples.push(s);
+            samples.push(s);
             if s.score.valid()
                 && (s.score.0 <= best.score.0 || !best.score.valid())
                 && (vth > dvth || vth < -dvth)
@@ -942,41 +967,53 @@ impl DwaPlanner {
             }
             vth += dvth;
         }
+        best
+    }
+
+    /// The command of a valid `best`, after TrajectoryPlanner's bookkeeping: an in-place
+    /// rotation marks its side (stuck once repeated), and the flags and the escape end once
+    /// the robot has moved far enough.
+    fn follow(&mut self, best: Sample, pose: Pose2) -> Twist {
         let here = pose.position();
-        if best.score.valid() {
-            if best.vx <= 0.0 {
-                if best.vtheta < 0.0 {
-                    if self.rotating_right {
-                        self.stuck_right = true;
-                    }
-                    self.rotating_right = true;
-                } else if best.vtheta > 0.0 {
-                    if self.rotating_left {
-                        self.stuck_left = true;
-                    }
-                    self.rotating_left = true;
+        if best.vx <= 0.0 {
+            if best.vtheta < 0.0 {
+                if self.rotating_right {
+                    self.stuck_right = true;
                 }
-                self.prev = here;
+                self.rotating_right = true;
+            } else if best.vtheta > 0.0 {
+                if self.rotating_left {
+                    self.stuck_left = true;
+                }
+                self.rotating_left = true;
             }
-            if here.dist(self.prev) > cfg.oscillation_reset_dist {
-                (
-                    self.rotating_left,
-                    self.rotating_right,
-                    self.stuck_left,
-                    self.stuck_right,
-                ) = (false, false, false, false);
-            }
-            if here.dist(self.escape_pose.position()) > cfg.escape_reset_dist
-                || wrap_angle(pose.yaw - self.escape_pose.yaw).abs() > cfg.escape_reset_theta
-            {
-                self.escaping = false;
-            }
-            return Twist::new(best.vx, best.vtheta);
+            self.prev = here;
         }
-        // Nothing valid: back up, even if the footprint check fails on the way.
-        let back = scorer.rollout(pose, vel, cfg.escape_vel, 0.0, f64::INFINITY);
-        self.last_samples.push(back);
-        if here.dist(self.prev) > cfg.oscillation_reset_dist {
+        self.clear_oscillation_if_moved(here);
+        self.end_escape_if_moved(pose);
+        Twist::new(best.vx, best.vtheta)
+    }
+
+    /// The command when no sample is valid: the back-up rollout `back`, starting an escape
+    /// (or zero when no reachable cell has a path).
+    fn back_up(&mut self, back: Sample, pose: Pose2) -> Twist {
+        self.clear_oscillation_if_moved(pose.position());
+        if !self.escaping && back.score.0 > Score::UNREACHABLE.0 {
+            self.escape_pose = pose;
+            self.escaping = true;
+        }
+        self.end_escape_if_moved(pose);
+        if back.score == Score::UNREACHABLE {
+            // No path from any reachable cell: ROS then commands zero velocity.
+            return Twist::ZERO;
+        }
+        Twist::new(self.cfg.escape_vel, 0.0)
+    }
+
+    /// Clears the oscillation flags once the robot is `oscillation_reset_dist` from where it
+    /// last rotated in place.
+    fn clear_oscillation_if_moved(&mut self, here: Vec2) {
+        if here.dist(self.prev) > self.cfg.oscillation_reset_dist {
             (
                 self.rotating_left,
                 self.rotating_right,
@@ -984,20 +1021,15 @@ impl DwaPlanner {
                 self.stuck_right,
             ) = (false, false, false, false);
         }
-        if !self.escaping && back.score.0 > Score::UNREACHABLE.0 {
-            self.escape_pose = pose;
-            self.escaping = true;
-        }
-        if here.dist(self.escape_pose.position()) > cfg.escape_reset_dist
-            || wrap_angle(pose.yaw - self.escape_pose.yaw).abs() > cfg.escape_reset_theta
+    }
+
+    /// Ends an escape once the robot has moved or turned far enough from where it began.
+    fn end_escape_if_moved(&mut self, pose: Pose2) {
+        if pose.position().dist(self.escape_pose.position()) > self.cfg.escape_reset_dist
+            || wrap_angle(pose.yaw - self.escape_pose.yaw).abs() > self.cfg.escape_reset_theta
         {
             self.escaping = false;
         }
-        if back.score == Score::UNREACHABLE {
-            // No path from any reachable cell: ROS then commands zero velocity.
-            return Twist::ZERO;
-        }
-        Twist::new(cfg.escape_vel, 0.0)
     }
 }
 

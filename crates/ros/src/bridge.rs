@@ -321,6 +321,117 @@ pub struct BridgeRun {
     pub round_trip: Option<crate::node::LatencyStats>,
 }
 
+/// The bridge's registration with the master: its publishers and the commands received.
+struct Links {
+    nh: NodeHandle,
+    scan_pub: Publisher<LaserScan>,
+    odom_pub: Publisher<msgs::Odometry>,
+    path_pub: Publisher<msgs::Path>,
+    tf_pub: Publisher<TFMessage>,
+    static_pub: Publisher<TFMessage>,
+    clock_pub: Publisher<Clock>,
+    marker_pub: Publisher<msgs::MarkerArray>,
+    rx: mpsc::Receiver<Cmd>,
+}
+
+/// Registers the node, advertises every topic and subscribes to the planner's commands
+/// (stamped in lock-step, plain in real time), forwarded to the returned receiver.
+async fn connect(master_uri: &str, node_name: &str, cfg: &BridgeConfig) -> Result<Links> {
+    let t = &cfg.topics;
+    let nh = NodeHandle::new(master_uri, node_name)
+        .await
+        .with_context(|| {
+            format!("cannot register node {node_name} with the ROS master at {master_uri}")
+        })?;
+    let scan_pub = nh.advertise::<LaserScan>(&t.scan, 10, false).await?;
+    let odom_pub = nh.advertise::<msgs::Odometry>(&t.odom, 10, false).await?;
+    let path_pub = nh.advertise::<msgs::Path>(&t.path, 1, true).await?;
+    let tf_pub = nh.advertise::<TFMessage>("/tf", 10, false).await?;
+    let static_pub = nh.advertise::<TFMessage>("/tf_static", 1, true).await?;
+    let clock_pub = nh.advertise::<Clock>("/clock", 10, false).await?;
+    let marker_pub = nh
+        .advertise::<msgs::MarkerArray>(&t.obstacles, 2, false)
+        .await?;
+    let (tx, rx) = mpsc::channel();
+    if cfg.lockstep {
+        let mut sub = nh
+            .subscribe::<msgs::TwistStamped>(&t.cmd_vel_stamped, 100)
+            .await?;
+        tokio::spawn(async move {
+            while let Some(m) = sub.next().await {
+                if let Ok(m) = m
+                    && tx
+                        .send(Cmd::Stamped(
+                            m.header.stamp.to_nanos(),
+                            twist_from_msg(&m.twist),
+                        ))
+                        .is_err()
+                {
+                    break;
+                }
+            }
+        });
+    } else {
+        let mut sub = nh.subscribe::<msgs::Twist>(&t.cmd_vel, 10).await?;
+        tokio::spawn(async move {
+            while let Some(m) = sub.next().await {
+                if let Ok(m) = m
+                    && tx
+                        .send(Cmd::Plain(Instant::now(), twist_from_msg(&m)))
+                        .is_err()
+                {
+                    break;
+                }
+            }
+        });
+    }
+    Ok(Links {
+        nh,
+        scan_pub,
+        odom_pub,
+        path_pub,
+        tf_pub,
+        static_pub,
+        clock_pub,
+        marker_pub,
+        rx,
+    })
+}
+
+/// Waits for a planner: someone subscribed to both the scan and the odometry (an error after
+/// `wait_for_planner` seconds), then briefly for the latched path and the planner's command
+/// publisher to connect.
+fn wait_for_planner(links: &Links, cfg: &BridgeConfig) -> Result<()> {
+    let t = &cfg.topics;
+    let waited = Instant::now();
+    log::info!(
+        "waiting for a planner to subscribe to {} and {}",
+        t.scan,
+        t.odom
+    );
+    while !(links.scan_pub.has_connected_clients() && links.odom_pub.has_connected_clients()) {
+        if waited.elapsed().as_secs_f64() > cfg.wait_for_planner {
+            return Err(anyhow!(
+                "no planner subscribed to {} and {} within {:.0} s",
+                t.scan,
+                t.odom,
+                cfg.wait_for_planner
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // Give the planner's subscription to the (latched) path a moment to connect: a planner
+    // that plans along the path needs it before the first step. Planners that take no path
+    // start without it after 2 s.
+    let waited = Instant::now();
+    while !links.path_pub.has_connected_clients() && waited.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // And its command publisher a moment to reach our subscription.
+    std::thread::sleep(Duration::from_millis(300));
+    Ok(())
+}
+
 /// Runs episode `spec` of `suite` over the ROS master at `master_uri`.
 #[allow(clippy::too_many_arguments)]
 pub fn run_bridge(
@@ -339,59 +450,7 @@ pub fn run_bridge(
         .build()?;
     let built = suite.build(spec, seed).map_err(|e| anyhow!(e))?;
     let t = &cfg.topics;
-    let (nh, scan_pub, odom_pub, path_pub, tf_pub, static_pub, clock_pub, marker_pub, rx) = rt
-        .block_on(async {
-            let nh = NodeHandle::new(master_uri, node_name)
-                .await
-                .with_context(|| {
-                    format!("cannot register node {node_name} with the ROS master at {master_uri}")
-                })?;
-            let scan_pub = nh.advertise::<LaserScan>(&t.scan, 10, false).await?;
-            let odom_pub = nh.advertise::<msgs::Odometry>(&t.odom, 10, false).await?;
-            let path_pub = nh.advertise::<msgs::Path>(&t.path, 1, true).await?;
-            let tf_pub = nh.advertise::<TFMessage>("/tf", 10, false).await?;
-            let static_pub = nh.advertise::<TFMessage>("/tf_static", 1, true).await?;
-            let clock_pub = nh.advertise::<Clock>("/clock", 10, false).await?;
-            let marker_pub = nh
-                .advertise::<msgs::MarkerArray>(&t.obstacles, 2, false)
-                .await?;
-            let (tx, rx) = mpsc::channel();
-            if cfg.lockstep {
-                let mut sub = nh
-                    .subscribe::<msgs::TwistStamped>(&t.cmd_vel_stamped, 100)
-                    .await?;
-                tokio::spawn(async move {
-                    while let Some(m) = sub.next().await {
-                        if let Ok(m) = m
-                            && tx
-                                .send(Cmd::Stamped(
-                                    m.header.stamp.to_nanos(),
-                                    twist_from_msg(&m.twist),
-                                ))
-                                .is_err()
-                        {
-                            break;
-                        }
-                    }
-                });
-            } else {
-                let mut sub = nh.subscribe::<msgs::Twist>(&t.cmd_vel, 10).await?;
-                tokio::spawn(async move {
-                    while let Some(m) = sub.next().await {
-                        if let Ok(m) = m
-                            && tx
-                                .send(Cmd::Plain(Instant::now(), twist_from_msg(&m)))
-                                .is_err()
-                        {
-                            break;
-                        }
-                    }
-                });
-            }
-            anyhow::Ok((
-                nh, scan_pub, odom_pub, path_pub, tf_pub, static_pub, clock_pub, marker_pub, rx,
-            ))
-        })?;
+    let links = rt.block_on(connect(master_uri, node_name, cfg))?;
     let epoch = Time::from_sec(
         std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
@@ -408,38 +467,11 @@ pub fn run_bridge(
         )],
     };
     rt.block_on(async {
-        path_pub.publish(&path).await?;
-        static_pub.publish(&statics).await?;
+        links.path_pub.publish(&path).await?;
+        links.static_pub.publish(&statics).await?;
         anyhow::Ok(())
     })?;
-
-    // Wait for a planner: someone subscribed to both the scan and the odometry.
-    let waited = Instant::now();
-    log::info!(
-        "waiting for a planner to subscribe to {} and {}",
-        t.scan,
-        t.odom
-    );
-    while !(scan_pub.has_connected_clients() && odom_pub.has_connected_clients()) {
-        if waited.elapsed().as_secs_f64() > cfg.wait_for_planner {
-            return Err(anyhow!(
-                "no planner subscribed to {} and {} within {:.0} s",
-                t.scan,
-                t.odom,
-                cfg.wait_for_planner
-            ));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    // Give the planner's subscription to the (latched) path a moment to connect: a planner
-    // that plans along the path needs it before the first step. Planners that take no path
-    // start without it after 2 s.
-    let waited = Instant::now();
-    while !path_pub.has_connected_clients() && waited.elapsed() < Duration::from_secs(2) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    // And its command publisher a moment to reach our subscription.
-    std::thread::sleep(Duration::from_millis(300));
+    wait_for_planner(&links, cfg)?;
 
     let goal: Vec2 = built.0.task.goal;
     log::info!(
@@ -462,11 +494,11 @@ pub fn run_bridge(
         cfg,
         epoch,
         wall_start: Instant::now(),
-        scan_pub,
-        odom_pub,
-        tf_pub,
-        clock_pub,
-        rx,
+        scan_pub: links.scan_pub,
+        odom_pub: links.odom_pub,
+        tf_pub: links.tf_pub,
+        clock_pub: links.clock_pub,
+        rx: links.rx,
         lidar_max_angle: sim.lidar.angle_max,
         lidar_rate: sim.lidar.rate_hz,
         last_scan: None,
@@ -477,7 +509,7 @@ pub fn run_bridge(
     };
     let mut live = LiveMarkers {
         rt: &rt,
-        publisher: marker_pub,
+        publisher: links.marker_pub,
         epoch,
         frame: t.odom_frame.clone(),
         next: 0.0,
@@ -496,7 +528,7 @@ pub fn run_bridge(
     let round_trip = (!planner.round_trips.is_empty())
         .then(|| crate::node::LatencyStats::of(&mut planner.round_trips, 0));
     drop(planner);
-    drop(nh);
+    drop(links.nh);
     Ok(BridgeRun {
         row,
         result,

@@ -189,98 +189,32 @@ pub fn export_risk(net: &FastNet, history: usize, beams: usize, clip: f32) -> Ve
 }
 
 fn graph(net: &FastNet, history: usize, beams: usize, clip: f32, output: &str) -> Vec<u8> {
-    let outputs = net.output_count();
     let mut g = Graph {
         nodes: Vec::new(),
         inits: Vec::new(),
         count: 0,
     };
-    g.tensor_f32("clip", &[], &[clip]);
-    g.tensor_f32("inv_clip", &[], &[1.0 / clip]);
-    g.tensor_i64("axis1", &[1]);
     let (pool, min_pool) = match net {
         FastNet::Rnn { pool, .. } | FastNet::Mlp { pool, .. } => ((*pool).max(1), true),
         FastNet::Patches { pool, .. } => ((*pool).max(1), false),
     };
     let cells = beams / pool;
-    g.tensor_i64("flat", &[-1, cells as i64]);
-    let clipped = g.node("Min", &["scans", "clip"], vec![]);
-    let mut scaled = g.node("Mul", &[&clipped, "inv_clip"], vec![]);
-    if pool > 1 && min_pool {
-        // Min-pool sectors of `pool` beams: [N, L, beams] → [N, L, cells, pool] → min.
-        g.tensor_i64("sectors", &[0, 0, cells as i64, pool as i64]);
-        let r = g.node("Reshape", &[&scaled, "sectors"], vec![]);
-        scaled = g.node(
-            "ReduceMin",
-            &[&r],
-            vec![attr_ints("axes", &[3]), attr_int("keepdims", 0)],
-        );
-    }
-    let step = |g: &mut Graph, t: usize| -> String {
-        let s = format!("t{t}");
-        let e = format!("t{}", t + 1);
-        g.tensor_i64(&s, &[t as i64]);
-        g.tensor_i64(&e, &[t as i64 + 1]);
-        let sl = g.node("Slice", &[&scaled, &s, &e, "axis1"], vec![]);
-        g.node("Reshape", &[&sl, "flat"], vec![])
-    };
+    let scaled = scaled_scans(&mut g, clip, pool, cells, min_pool);
     let out = match net {
         FastNet::Rnn {
             goal_in,
-            pool: _,
-            bins: _,
             in1,
             rec1,
             in2,
             rec2,
             out,
+            ..
         } => {
-            let mut h1: Option<String> = None;
-            let mut h2: Option<String> = None;
-            for t in 0..history {
-                let mut x = step(&mut g, t);
-                if *goal_in {
-                    x = g.node("Concat", &[&x, "goal"], vec![attr_int("axis", 1)]);
-                }
-                // The same initializers serve every step (named once).
-                let mut a = if t == 0 {
-                    g.dense("in1", in1, &x)
-                } else {
-                    gemm_shared(&mut g, "in1", &x)
-                };
-                if let Some(h) = &h1 {
-                    let r = if t == 1 {
-                        g.dense("rec1", rec1, h)
-                    } else {
-                        gemm_shared(&mut g, "rec1", h)
-                    };
-                    a = g.node("Add", &[&a, &r], vec![]);
-                }
-                let n1 = g.node("Relu", &[&a], vec![]);
-                let mut b = if t == 0 {
-                    g.dense("in2", in2, &n1)
-                } else {
-                    gemm_shared(&mut g, "in2", &n1)
-                };
-                if let Some(h) = &h2 {
-                    let r = if t == 1 {
-                        g.dense("rec2", rec2, h)
-                    } else {
-                        gemm_shared(&mut g, "rec2", h)
-                    };
-                    b = g.node("Add", &[&b, &r], vec![]);
-                }
-                let n2 = g.node("Relu", &[&b], vec![]);
-                h1 = Some(n1);
-                h2 = Some(n2);
-            }
-            let h = h2.expect("at least one scan");
-            let lr = g.node("LeakyRelu", &[&h], vec![attr_float("alpha", 0.01)]);
-            let z = g.node("Concat", &[&lr, "goal"], vec![attr_int("axis", 1)]);
-            g.dense("out", out, &z)
+            let layers = [in1, rec1, in2, rec2, out];
+            rnn(&mut g, &scaled, history, *goal_in, layers)
         }
         FastNet::Mlp { l1, l2, out, .. } => {
-            let x = step(&mut g, history - 1);
+            let x = scan_at(&mut g, &scaled, history - 1);
             let z = g.node("Concat", &[&x, "goal"], vec![attr_int("axis", 1)]);
             let a = g.dense("l1", l1, &z);
             let a = g.node("LeakyRelu", &[&a], vec![attr_float("alpha", 0.01)]);
@@ -295,46 +229,151 @@ fn graph(net: &FastNet, history: usize, beams: usize, clip: f32, output: &str) -
             h2,
             out,
             ..
-        } => {
-            // Patch c: beams [c·s, c·s + 2s) of every scan, the clip (1 after scaling) past
-            // the last beam; [N, L, beams] → [N·cells, L·2s], as the Rust network builds it.
-            let s = pool as i64;
-            let c = cells as i64;
-            g.tensor_i64("patch_cells", &[0, 0, c, s]);
-            let r = g.node("Reshape", &[&scaled, "patch_cells"], vec![]);
-            g.tensor_i64("patch_pads", &[0, 0, 0, 0, 0, 0, 1, 0]);
-            g.tensor_f32("one", &[], &[1.0]);
-            let padded = g.node("Pad", &[&r, "patch_pads", "one"], vec![]);
-            g.tensor_i64("patch_from", &[1]);
-            g.tensor_i64("patch_to", &[c + 1]);
-            g.tensor_i64("axis2", &[2]);
-            let next = g.node(
-                "Slice",
-                &[&padded, "patch_from", "patch_to", "axis2"],
-                vec![],
-            );
-            let p = g.node("Concat", &[&r, &next], vec![attr_int("axis", 3)]);
-            let p = g.node("Transpose", &[&p], vec![attr_ints("perm", &[0, 2, 1, 3])]);
-            g.tensor_i64("patch_rows", &[-1, history as i64 * 2 * s]);
-            let x = g.node("Reshape", &[&p, "patch_rows"], vec![]);
-            let a = g.dense("p1", p1, &x);
-            let a = g.node("Relu", &[&a], vec![]);
-            let f = g.dense("p2", p2, &a);
-            let f = g.node("Relu", &[&f], vec![]);
-            g.tensor_i64("patch_features", &[-1, c * p2.outputs as i64]);
-            let f = g.node("Reshape", &[&f, "patch_features"], vec![]);
-            let z = g.node("Concat", &[&f, "goal"], vec![attr_int("axis", 1)]);
-            let z = g.dense("h1", h1, &z);
-            let z = g.node("Relu", &[&z], vec![]);
-            let z = g.dense("h2", h2, &z);
-            let z = g.node("Relu", &[&z], vec![]);
-            let z = g.node("Concat", &[&z, "goal"], vec![attr_int("axis", 1)]);
-            g.dense("out", out, &z)
-        }
+        } => patches(&mut g, &scaled, history, pool, cells, [p1, p2, h1, h2, out]),
     };
-    // Name the output.
+    model_bytes(g, &out, output, history, beams, net)
+}
+
+/// The scans clipped and scaled to [0, 1] (`scans` [N, L, beams]), min-pooled in sectors
+/// of `pool` beams when `min_pool`; adds the constants the later nodes share (`flat`,
+/// `axis1`).
+fn scaled_scans(g: &mut Graph, clip: f32, pool: usize, cells: usize, min_pool: bool) -> String {
+    g.tensor_f32("clip", &[], &[clip]);
+    g.tensor_f32("inv_clip", &[], &[1.0 / clip]);
+    g.tensor_i64("axis1", &[1]);
+    g.tensor_i64("flat", &[-1, cells as i64]);
+    let clipped = g.node("Min", &["scans", "clip"], vec![]);
+    let mut scaled = g.node("Mul", &[&clipped, "inv_clip"], vec![]);
+    if pool > 1 && min_pool {
+        // Min-pool sectors of `pool` beams: [N, L, beams] → [N, L, cells, pool] → min.
+        g.tensor_i64("sectors", &[0, 0, cells as i64, pool as i64]);
+        let r = g.node("Reshape", &[&scaled, "sectors"], vec![]);
+        scaled = g.node(
+            "ReduceMin",
+            &[&r],
+            vec![attr_ints("axes", &[3]), attr_int("keepdims", 0)],
+        );
+    }
+    scaled
+}
+
+/// Scan `t` of the scaled history as [N, cells].
+fn scan_at(g: &mut Graph, scaled: &str, t: usize) -> String {
+    let s = format!("t{t}");
+    let e = format!("t{}", t + 1);
+    g.tensor_i64(&s, &[t as i64]);
+    g.tensor_i64(&e, &[t as i64 + 1]);
+    let sl = g.node("Slice", &[scaled, &s, &e, "axis1"], vec![]);
+    g.node("Reshape", &[&sl, "flat"], vec![])
+}
+
+/// The two-layer ReLU RNN unrolled over the history (`layers`: in1, rec1, in2, rec2, out),
+/// then its head on the last state and the goal.
+fn rnn(g: &mut Graph, scaled: &str, history: usize, goal_in: bool, layers: [&Dense; 5]) -> String {
+    let [in1, rec1, in2, rec2, out] = layers;
+    let mut h1: Option<String> = None;
+    let mut h2: Option<String> = None;
+    for t in 0..history {
+        let mut x = scan_at(g, scaled, t);
+        if goal_in {
+            x = g.node("Concat", &[&x, "goal"], vec![attr_int("axis", 1)]);
+        }
+        // The same initializers serve every step (named once).
+        let mut a = if t == 0 {
+            g.dense("in1", in1, &x)
+        } else {
+            gemm_shared(g, "in1", &x)
+        };
+        if let Some(h) = &h1 {
+            let r = if t == 1 {
+                g.dense("rec1", rec1, h)
+            } else {
+                gemm_shared(g, "rec1", h)
+            };
+            a = g.node("Add", &[&a, &r], vec![]);
+        }
+        let n1 = g.node("Relu", &[&a], vec![]);
+        let mut b = if t == 0 {
+            g.dense("in2", in2, &n1)
+        } else {
+            gemm_shared(g, "in2", &n1)
+        };
+        if let Some(h) = &h2 {
+            let r = if t == 1 {
+                g.dense("rec2", rec2, h)
+            } else {
+                gemm_shared(g, "rec2", h)
+            };
+            b = g.node("Add", &[&b, &r], vec![]);
+        }
+        let n2 = g.node("Relu", &[&b], vec![]);
+        h1 = Some(n1);
+        h2 = Some(n2);
+    }
+    let h = h2.expect("at least one scan");
+    let lr = g.node("LeakyRelu", &[&h], vec![attr_float("alpha", 0.01)]);
+    let z = g.node("Concat", &[&lr, "goal"], vec![attr_int("axis", 1)]);
+    g.dense("out", out, &z)
+}
+
+/// The patch encoder (`layers`: p1, p2 per patch; h1, h2, out on the features and goal).
+fn patches(
+    g: &mut Graph,
+    scaled: &str,
+    history: usize,
+    pool: usize,
+    cells: usize,
+    layers: [&Dense; 5],
+) -> String {
+    let [p1, p2, h1, h2, out] = layers;
+    // Patch c: beams [c·s, c·s + 2s) of every scan, the clip (1 after scaling) past the last
+    // beam; [N, L, beams] → [N·cells, L·2s], as the Rust network builds it.
+    let s = pool as i64;
+    let c = cells as i64;
+    g.tensor_i64("patch_cells", &[0, 0, c, s]);
+    let r = g.node("Reshape", &[scaled, "patch_cells"], vec![]);
+    g.tensor_i64("patch_pads", &[0, 0, 0, 0, 0, 0, 1, 0]);
+    g.tensor_f32("one", &[], &[1.0]);
+    let padded = g.node("Pad", &[&r, "patch_pads", "one"], vec![]);
+    g.tensor_i64("patch_from", &[1]);
+    g.tensor_i64("patch_to", &[c + 1]);
+    g.tensor_i64("axis2", &[2]);
+    let next = g.node(
+        "Slice",
+        &[&padded, "patch_from", "patch_to", "axis2"],
+        vec![],
+    );
+    let p = g.node("Concat", &[&r, &next], vec![attr_int("axis", 3)]);
+    let p = g.node("Transpose", &[&p], vec![attr_ints("perm", &[0, 2, 1, 3])]);
+    g.tensor_i64("patch_rows", &[-1, history as i64 * 2 * s]);
+    let x = g.node("Reshape", &[&p, "patch_rows"], vec![]);
+    let a = g.dense("p1", p1, &x);
+    let a = g.node("Relu", &[&a], vec![]);
+    let f = g.dense("p2", p2, &a);
+    let f = g.node("Relu", &[&f], vec![]);
+    g.tensor_i64("patch_features", &[-1, c * p2.outputs as i64]);
+    let f = g.node("Reshape", &[&f, "patch_features"], vec![]);
+    let z = g.node("Concat", &[&f, "goal"], vec![attr_int("axis", 1)]);
+    let z = g.dense("h1", h1, &z);
+    let z = g.node("Relu", &[&z], vec![]);
+    let z = g.dense("h2", h2, &z);
+    let z = g.node("Relu", &[&z], vec![]);
+    let z = g.node("Concat", &[&z, "goal"], vec![attr_int("axis", 1)]);
+    g.dense("out", out, &z)
+}
+
+/// The model's bytes: the graph with `out` named `output`, its inputs' and output's shapes,
+/// opset 13.
+fn model_bytes(
+    mut g: Graph,
+    out: &str,
+    output: &str,
+    history: usize,
+    beams: usize,
+    net: &FastNet,
+) -> Vec<u8> {
     let mut id = Pb::default();
-    id.str(1, &out);
+    id.str(1, out);
     id.str(2, output);
     id.str(3, "output");
     id.str(4, "Identity");
@@ -350,7 +389,7 @@ fn graph(net: &FastNet, history: usize, beams: usize, clip: f32, output: &str) -
     }
     graph.msg(11, value_info("scans", &[None, Some(history), Some(beams)]));
     graph.msg(11, value_info("goal", &[None, Some(net.context())]));
-    graph.msg(12, value_info(output, &[None, Some(outputs)]));
+    graph.msg(12, value_info(output, &[None, Some(net.output_count())]));
     let mut opset = Pb::default();
     opset.str(1, "");
     opset.int(2, 13);

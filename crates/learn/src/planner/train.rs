@@ -73,6 +73,32 @@ impl Default for PlannerTrainConfig {
 }
 
 impl PlannerTrainConfig {
+    /// Sets the method and what comes with it: LfLH sees one scan; behaviour cloning learns
+    /// the expert's command from demonstrations with real scenes, so the risk head (for
+    /// learning from hallucinated obstacles), the random scenes and the extra walls (for
+    /// hallucinated data) are off. Returns a note for a setting it turned off that the
+    /// configuration asked for.
+    pub fn set_method(&mut self, method: Method) -> Option<String> {
+        self.method = method;
+        let mut note = None;
+        match method {
+            Method::Lflh => self.dataset.history = 1,
+            Method::Bc => {
+                if self.dataset.risk() {
+                    note = Some(format!(
+                        "behaviour cloning learns the expert's command; dataset.risk_bins {:?} is not used",
+                        self.dataset.risk_bins
+                    ));
+                    self.dataset.risk_bins = [0, 0];
+                }
+                self.dataset.random_scenes = 0.0;
+                self.dataset.extra_walls = 0;
+            }
+            Method::DynaLflh => {}
+        }
+        note
+    }
+
     /// Checks the values the types cannot (the data set's included).
     pub fn validate(&self) -> Result<(), lflh_core::InvalidSetting> {
         let [nv, nw] = self.bins;
@@ -471,4 +497,29 @@ pub fn backend_matmul_gflops(n: usize, reps: usize, device: &Device) -> f64 {
         .collect();
     let median = lflh_core::stats::median(&mut times).unwrap_or(f64::NAN);
     2.0 * (n as f64).powi(3) / median / 1e9
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_method_brings_its_rules() {
+        let mut c = PlannerTrainConfig::default();
+        assert!(c.dataset.risk() && c.dataset.history > 1 && c.dataset.extra_walls > 0);
+        let note = c.clone().set_method(Method::DynaLflh);
+        assert_eq!(note, None);
+        let mut lflh = c.clone();
+        assert_eq!(lflh.set_method(Method::Lflh), None);
+        assert_eq!((lflh.method, lflh.dataset.history), (Method::Lflh, 1));
+        let note = c
+            .set_method(Method::Bc)
+            .expect("a note: the risk head was on");
+        assert!(note.contains("risk_bins"), "{note}");
+        assert_eq!(c.dataset.risk_bins, [0, 0]);
+        assert_eq!((c.dataset.random_scenes, c.dataset.extra_walls), (0.0, 0));
+        assert!(c.validate().is_ok());
+        // Asked again, nothing is left to turn off.
+        assert_eq!(c.set_method(Method::Bc), None);
+    }
 }
