@@ -10,7 +10,7 @@
 //!
 //! Every recording is the canonical CSV of `lflh_io::csv`, written atomically.
 
-use crate::config::Config;
+use crate::config::{Config, RunFlags};
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
 use indicatif::ProgressBar;
@@ -26,9 +26,13 @@ use std::path::{Path, PathBuf};
 pub enum DataCommand {
     /// Drive the simulated Jackal in open space under a smooth random command and record it
     /// at 50 Hz (pose, velocity, command) as CSV.
+    ///
+    /// Config section: [recording.generate].
     Generate(GenerateArgs),
     /// Import a robot log: a ROS 1 bag, a ROS 2 MCAP file (or bag directory), or a CSV
     /// recording; nav_msgs/Odometry and geometry_msgs/Twist resampled to 50 Hz.
+    ///
+    /// Config section: [recording.import].
     Import(ImportArgs),
     /// Print a recording's statistics beside the LfLH 1 m/s recording's.
     Stats(StatsArgs),
@@ -65,12 +69,9 @@ pub struct GenerateArgs {
     /// Output file.
     #[arg(long, value_name = "FILE", default_value = "runs/data/recording.csv")]
     pub out: PathBuf,
-    /// TOML config (section [recording.generate]; see `dyna-lflh config show`).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// No progress bar or statistics.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `--config` and `--quiet`.
+    #[command(flatten)]
+    pub run: RunFlags,
 }
 
 /// Which clock orders imported messages.
@@ -106,12 +107,9 @@ pub struct ImportArgs {
     /// Output file [default: runs/data/<input name>.csv].
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
-    /// TOML config (section [recording.import]; see `dyna-lflh config show`).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// No progress bar or report.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `--config` and `--quiet`.
+    #[command(flatten)]
+    pub run: RunFlags,
 }
 
 /// Arguments of `data stats`.
@@ -161,7 +159,7 @@ fn bar(quiet: bool, what: &str) -> ProgressBar {
 }
 
 fn generate(a: &GenerateArgs) -> Result<()> {
-    let cfg = Config::from_arg(a.config.as_deref())?;
+    let cfg = Config::from_arg(a.run.config.as_deref())?;
     let mut gen_cfg = cfg.recording.generate.clone();
     if let Some(v) = a.max_speed {
         gen_cfg.v_max = v;
@@ -178,7 +176,7 @@ fn generate(a: &GenerateArgs) -> Result<()> {
         } else {
             "bad [recording.generate] setting"
         })?;
-    let bar = bar(a.quiet, "simulated");
+    let bar = bar(a.run.quiet, "simulated");
     let rec = explore(
         &gen_cfg,
         &cfg.sim.robot,
@@ -189,7 +187,7 @@ fn generate(a: &GenerateArgs) -> Result<()> {
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     bar.finish_and_clear();
     lflh_io::write_recording(&a.out, &rec)?;
-    if !a.quiet {
+    if !a.run.quiet {
         print!("{}", stats_table(&a.out, &rec));
     }
     println!(
@@ -211,7 +209,7 @@ fn default_import_out(input: &Path) -> PathBuf {
 }
 
 fn import(a: &ImportArgs) -> Result<()> {
-    let cfg = Config::from_arg(a.config.as_deref())?;
+    let cfg = Config::from_arg(a.run.config.as_deref())?;
     let mut ic = cfg.recording.import.clone();
     if let Some(t) = &a.odom_topic {
         ic.odom_topic = t.clone();
@@ -247,14 +245,14 @@ fn import(a: &ImportArgs) -> Result<()> {
             out.display()
         );
     }
-    let bar = bar(a.quiet, "read");
+    let bar = bar(a.run.quiet, "read");
     let imported = lflh_io::import(&a.input, &ic, &mut |f| {
         bar.set_position((f * 1000.0) as u64)
     });
     bar.finish_and_clear();
     let imported = imported?;
     lflh_io::write_recording(&out, &imported.recording)?;
-    if !a.quiet {
+    if !a.run.quiet {
         print!("{}", imported.report);
         print!("{}", stats_table(&out, &imported.recording));
     }

@@ -7,7 +7,7 @@
 //! are written atomically at the end and the partial file is removed, so a directory with a
 //! `summary.json` always holds a complete run.
 
-use crate::config::Config;
+use crate::config::{Config, RunFlags};
 use crate::output::{summary_table, write_atomic};
 use crate::planners::planner_factory;
 use anyhow::{Context, Result, bail};
@@ -112,9 +112,9 @@ pub struct EvalArgs {
     /// Worker threads [default: all cores].
     #[arg(long)]
     pub jobs: Option<usize>,
-    /// TOML config (keys it omits keep their defaults; see `dyna-lflh config show`).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
+    /// `--config` and `--quiet`.
+    #[command(flatten)]
+    pub run: RunFlags,
     /// Continue an interrupted run in the same directory.
     #[arg(long)]
     pub resume: bool,
@@ -122,9 +122,6 @@ pub struct EvalArgs {
     /// time-boxed jobs: repeat with --resume until it completes).
     #[arg(long, value_name = "N")]
     pub max_episodes: Option<usize>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
     /// Write one MCAP log per episode into DIR (scan, odometry, TF, commands, obstacles,
     /// global path; ROS 1 schemas that Foxglove opens as they are).
     #[arg(long, value_name = "DIR")]
@@ -150,10 +147,12 @@ impl EvalArgs {
             seed: 0,
             out: None,
             jobs: None,
-            config,
+            run: RunFlags {
+                config,
+                quiet: true,
+            },
             resume: false,
             max_episodes: None,
-            quiet: true,
             record: None,
         }
     }
@@ -270,7 +269,7 @@ pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
 /// Returns the summary, or `None` when `--max-episodes` stopped the run before the end.
 pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
     check_limits(args)?;
-    let mut cfg = Config::from_arg(args.config.as_deref())?;
+    let mut cfg = Config::from_arg(args.run.config.as_deref())?;
     if let Some(r) = args.recovery {
         cfg.planners.learned.recovery = r == OnOff::On;
     }
@@ -318,7 +317,7 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         jobs: args.jobs,
     };
     let bar = crate::output::progress_bar(
-        args.quiet,
+        args.run.quiet,
         0,
         "{spinner} [{elapsed_precise}] [{bar:36}] {pos}/{len} episodes · {msg} · eta {eta}",
     );

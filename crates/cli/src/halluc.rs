@@ -9,7 +9,7 @@
 //! - `plot`: the paper's Figure 3 (x-y-time plots of the plan and the obstacles' swept
 //!   cylinders) and the training curves.
 
-use crate::config::Config;
+use crate::config::{Config, RunFlags};
 use crate::output::write_atomic;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
@@ -39,8 +39,12 @@ pub enum HallucCommand {
     /// Solve decoder problems given as JSON (the decoder's JSON interface, see the README).
     Decode(DecodeArgs),
     /// Train a hallucination model on a recording's plan windows.
+    ///
+    /// Config section: [hallucinate].
     Train(TrainArgs),
     /// Draw obstacle sets from a trained model for every window of a recording.
+    ///
+    /// Config section: [sample].
     Sample(SampleArgs),
     /// Render Figure 3 (x-y-time hallucinations) and the training curves.
     Plot(crate::figures::PlotArgs),
@@ -125,12 +129,9 @@ pub struct TrainArgs {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// TOML config (section [hallucinate]; see `dyna-lflh config show`).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `--config` and `--quiet`.
+    #[command(flatten)]
+    pub run: RunFlags,
 }
 
 /// Arguments of `hallucinate sample`.
@@ -162,12 +163,9 @@ pub struct SampleArgs {
     /// Output CSV [default: <model>/samples.csv]; the metrics go beside it (.json).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
-    /// TOML config (section [sample]).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `--config` and `--quiet`.
+    #[command(flatten)]
+    pub run: RunFlags,
 }
 
 /// Runs `dyna-lflh hallucinate …`.
@@ -232,11 +230,11 @@ fn train_device() -> Device {
 }
 
 fn train(a: &TrainArgs) -> Result<()> {
-    let file_cfg = Config::from_arg(a.config.as_deref())?;
+    let file_cfg = Config::from_arg(a.run.config.as_deref())?;
     let mut cfg: HallucConfig = file_cfg.hallucinate.clone();
     if a.kind == KindArg::Static {
         cfg.kind = Kind::Static;
-        if a.obstacles.is_none() && a.config.is_none() {
+        if a.obstacles.is_none() && a.run.config.is_none() {
             cfg.obstacles = HallucConfig::static_lflh().obstacles;
         }
     }
@@ -265,7 +263,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     }
     let total = t.cfg.epochs;
     let bar = crate::output::progress_bar(
-        a.quiet,
+        a.run.quiet,
         total as u64,
         "[{elapsed_precise}] [{bar:30}] {pos}/{len} epochs, eta {eta}  {msg}",
     );
@@ -424,7 +422,7 @@ pub fn load_model(dir: &Path, device: Device) -> Result<Trainer> {
 }
 
 fn sample_cmd(a: &SampleArgs) -> Result<()> {
-    let file_cfg = Config::from_arg(a.config.as_deref())?;
+    let file_cfg = Config::from_arg(a.run.config.as_deref())?;
     let mut scfg = file_cfg.sample.clone();
     if let Some(s) = a.samples {
         scfg.samples_per_window = s;
@@ -449,7 +447,7 @@ fn sample_cmd(a: &SampleArgs) -> Result<()> {
     let data = prepared_windows(&a.recording, model.cfg.loc_var_floor)?;
     let n_windows = data.len().div_ceil(scfg.stride);
     let bar = crate::output::progress_bar(
-        a.quiet,
+        a.run.quiet,
         n_windows as u64,
         "[{elapsed_precise}] [{bar:30}] {pos}/{len} windows, eta {eta}",
     );

@@ -39,6 +39,9 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Evaluate a planner on a suite; writes episodes.csv and summary.json.
+    ///
+    /// Config sections: [sim], the suite's ([dynabarn], [arena], [field], [dynagen],
+    /// [global_planner]) and the planner's ([planners.*]).
     Eval(eval::EvalArgs),
     /// Show or check the TOML configuration.
     Config {

@@ -1,7 +1,7 @@
 //! `dyna-lflh planner train`: the learned planner's network trained on data points rendered
 //! from a recording and its hallucinated obstacle sets.
 
-use crate::config::Config;
+use crate::config::{Config, RunFlags};
 use crate::output::write_atomic;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand, ValueEnum};
@@ -28,9 +28,14 @@ use std::time::Instant;
 #[derive(Debug, Subcommand)]
 pub enum PlannerCommand {
     /// Train a planner network on scans rendered from hallucinated obstacles.
+    ///
+    /// Config section: [planner_train] (and, for the closed-loop selection, [dynagen] and
+    /// [planners.learned]).
     Train(TrainArgs),
     /// Drive the privileged expert in random dynamic fields and record its demonstrations
     /// (for `planner train --method bc`).
+    ///
+    /// Config sections: [field], [planners.expert], [sim].
     ExpertData(ExpertDataArgs),
     /// Export a trained network as ONNX (inputs: raw ranges and goal; output: v, ω) and its
     /// weights as safetensors.
@@ -114,9 +119,9 @@ pub struct ExpertDataArgs {
     /// Output CSV (one demonstration point per row).
     #[arg(long, value_name = "FILE", default_value = "runs/bc/demos.csv")]
     pub out: PathBuf,
-    /// TOML config (sections [field], [planners.expert], [sim]).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
+    /// `--config` and `--quiet`.
+    #[command(flatten)]
+    pub run: RunFlags,
     /// DAgger: a trained planner (training or checkpoint directory; a BC network, or any
     /// learned one whose states a risk head is to learn from with `planner train --dagger`)
     /// drives, with the safety layer off, while the expert labels every point with its own
@@ -130,9 +135,6 @@ pub struct ExpertDataArgs {
     /// without them). The file records it, so training rebuilds the same fields.
     #[arg(long)]
     pub roombas: bool,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
 }
 
 /// Arguments of `planner export`.
@@ -214,12 +216,9 @@ pub struct TrainArgs {
     /// Continue the run in --out.
     #[arg(long)]
     pub resume: bool,
-    /// TOML config (section [planner_train]).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
+    /// `--config` and `--quiet`.
+    #[command(flatten)]
+    pub run: RunFlags,
 }
 
 /// Runs `dyna-lflh planner …`.
@@ -448,7 +447,7 @@ fn train_config(a: &TrainArgs, file_cfg: &Config) -> Result<PlannerTrainConfig> 
         MethodArg::Bc => Method::Bc,
     });
     if let Some(note) = note
-        && !a.quiet
+        && !a.run.quiet
     {
         eprintln!("note: {note}");
     }
@@ -546,7 +545,7 @@ fn selection_validator(cfg: &PlannerTrainConfig, file_cfg: &Config) -> Result<Op
 }
 
 fn train(a: &TrainArgs) -> Result<()> {
-    let file_cfg = Config::from_arg(a.config.as_deref())?;
+    let file_cfg = Config::from_arg(a.run.config.as_deref())?;
     let cfg = train_config(a, &file_cfg)?;
     let data = training_data(a, &cfg, &file_cfg)?;
     let dagger: Option<DemoDataset> = match &a.dagger {
@@ -596,7 +595,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     }
     let per_epoch = train_idx.len() as u64;
     let bar = crate::output::progress_bar(
-        a.quiet,
+        a.run.quiet,
         per_epoch * t.cfg.epochs as u64,
         "[{elapsed_precise}] [{bar:30}] {percent:>3}% eta {eta}  {msg}",
     );
@@ -645,13 +644,13 @@ fn train(a: &TrainArgs) -> Result<()> {
 }
 
 fn expert_data(a: &ExpertDataArgs) -> Result<()> {
-    let cfg = Config::from_arg(a.config.as_deref())?;
+    let cfg = Config::from_arg(a.run.config.as_deref())?;
     // 100 simulated hours are 3.4 M demonstration points (≈ 1.3 GB of CSV).
     if !(a.hours > 0.0 && a.hours <= 100.0) {
         bail!("--hours must be in (0, 100] (got {})", a.hours);
     }
     let bar = crate::output::progress_bar(
-        a.quiet,
+        a.run.quiet,
         1000,
         "[{elapsed_precise}] [{bar:30}] {percent:>3}% of the simulated hours, eta {eta}",
     );

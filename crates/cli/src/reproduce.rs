@@ -11,7 +11,7 @@
 //! changed configuration every stage (any of them may read any section), and a new build of
 //! changed code everything.
 
-use crate::config::Config;
+use crate::config::{Config, RunFlags};
 use crate::data::{DataCommand, GenerateArgs};
 use crate::eval::{EvalArgs, OnOff, SuiteArg};
 use crate::figures::PlotArgs;
@@ -153,10 +153,12 @@ fn eval_args(
         seed: r.seed,
         out: Some(out),
         jobs: r.jobs,
-        config: r.config.clone(),
+        run: RunFlags {
+            config: r.config.clone(),
+            quiet: false,
+        },
         resume: false,
         max_episodes: None,
-        quiet: false,
         record: None,
     }
 }
@@ -225,8 +227,10 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         max_speed: None,
         seed: r.seed,
         out: rec.clone(),
-        config: r.config.clone(),
-        quiet: false,
+        run: RunFlags {
+            config: r.config.clone(),
+            quiet: false,
+        },
     };
     add(
         &mut run,
@@ -268,8 +272,10 @@ fn add_hallucination(run: &mut Stages<'_>, ctx: &Ctx<'_>) -> Result<Models> {
             seed: Some(r.seed),
             out: d.clone(),
             resume: false,
-            config: r.config.clone(),
-            quiet: false,
+            run: RunFlags {
+                config: r.config.clone(),
+                quiet: false,
+            },
         };
         let dd = d.clone();
         // A diverging larger model is reported, not fatal: its last good checkpoint is used.
@@ -300,8 +306,10 @@ fn add_hallucination(run: &mut Stages<'_>, ctx: &Ctx<'_>) -> Result<Models> {
             seed: Some(r.seed),
             out: stat.clone(),
             resume: false,
-            config: r.config.clone(),
-            quiet: false,
+            run: RunFlags {
+                config: r.config.clone(),
+                quiet: false,
+            },
         };
         add(
             run,
@@ -326,8 +334,10 @@ fn add_hallucination(run: &mut Stages<'_>, ctx: &Ctx<'_>) -> Result<Models> {
             seed: Some(r.seed),
             proposal: None,
             out: Some(s.clone()),
-            config: r.config.clone(),
-            quiet: false,
+            run: RunFlags {
+                config: r.config.clone(),
+                quiet: false,
+            },
         };
         let mut inputs = ckpt(d);
         inputs.push(rec.clone());
@@ -403,8 +413,10 @@ fn add_planners(run: &mut Stages<'_>, ctx: &Ctx<'_>, models: &Models) -> Result<
                 out: d.clone(),
                 select_on: None,
                 resume: false,
-                config: config.clone(),
-                quiet: false,
+                run: RunFlags {
+                    config: config.clone(),
+                    quiet: false,
+                },
             };
             add(
                 run,
@@ -446,8 +458,10 @@ fn add_planners(run: &mut Stages<'_>, ctx: &Ctx<'_>, models: &Models) -> Result<
             seed: Some(r.seed),
             proposal: None,
             out: Some(s.clone()),
-            config: Some(paper_cfg.clone()),
-            quiet: false,
+            run: RunFlags {
+                config: Some(paper_cfg.clone()),
+                quiet: false,
+            },
         };
         let mut inputs = ckpt(dyn1);
         inputs.push(rec.clone());
@@ -498,11 +512,13 @@ fn add_planners(run: &mut Stages<'_>, ctx: &Ctx<'_>, models: &Models) -> Result<
             hours,
             seed: r.seed,
             out: demos.clone(),
-            config: r.config.clone(),
+            run: RunFlags {
+                config: r.config.clone(),
+                quiet: false,
+            },
             student: None,
             beta: 0.0,
             roombas: false,
-            quiet: false,
         };
         add(
             run,
@@ -587,7 +603,7 @@ fn add_evaluations(run: &mut Stages<'_>, ctx: &Ctx<'_>, learned: &[Learned]) -> 
             let learned_planner = spec.contains(':');
             let with_config = |mut a: EvalArgs| {
                 if config.is_some() {
-                    a.config = config.clone();
+                    a.run.config = config.clone();
                 }
                 a
             };
