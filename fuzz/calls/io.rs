@@ -2,7 +2,7 @@
 //! targets and by the normal test suite's replay of the kept inputs
 //! (`crates/io/tests/fuzz_inputs.rs`).
 
-use lflh_io::msgs::{Encoding, decode_odometry, decode_twist};
+use lflh_io::msgs::{Encoding, decode_odometry, decode_twist, decode_twist_stamped};
 use lflh_io::{ImportConfig, Imported};
 use std::path::Path;
 
@@ -23,8 +23,8 @@ pub fn samples(data: &[u8]) -> bool {
 pub fn ros_log(data: &[u8], file: &Path) -> lflh_io::Result<Imported> {
     for enc in [Encoding::Ros1, Encoding::Cdr] {
         let _ = decode_odometry(enc, data);
-        let _ = decode_twist(enc, data, false);
-        let _ = decode_twist(enc, data, true);
+        let _ = decode_twist(enc, data);
+        let _ = decode_twist_stamped(enc, data);
     }
     std::fs::write(file, data).expect("write the input");
     lflh_io::import(file, &ImportConfig::default(), &mut |_| {})

@@ -13,7 +13,7 @@
 //!    left out, so the recording has a jump in `t` that windows are never cut across.
 
 use crate::error::{Error, Result};
-use crate::msgs::{DecodeError, Encoding, decode_odometry, decode_twist, quaternion_yaw};
+use crate::msgs::{DecodeError, Encoding, decode_odometry, decode_twist, decode_twist_stamped};
 use lflh_core::recording::{DT, RATE_HZ, Recording, Sample};
 use lflh_core::{Pose2, Twist, wrap_angle};
 use serde::{Deserialize, Serialize};
@@ -324,12 +324,14 @@ impl<'a> Collector<'a> {
             if self.frames.is_none() {
                 self.frames = Some((m.header.frame_id.clone(), m.child_frame_id.clone()));
             }
-            let yaw = quaternion_yaw(m.orientation);
+            let pose = &m.pose.pose;
+            let yaw = pose.orientation.unit_yaw();
+            let vel = &m.twist.twist;
             self.odom.push(OdomRaw {
                 log_ns,
-                stamp_ns: Some(m.header.stamp_ns),
-                pose: Pose2::new(m.position[0], m.position[1], yaw.unwrap_or(0.0)),
-                vel: Twist::new(m.linear[0], m.angular[2]),
+                stamp_ns: Some(m.header.stamp.to_nanos() as i64),
+                pose: Pose2::new(pose.position.x, pose.position.y, yaw.unwrap_or(0.0)),
+                vel: Twist::new(vel.linear.x, vel.angular.z),
                 bad_orientation: yaw.is_none(),
             });
         } else {
@@ -347,12 +349,17 @@ impl<'a> Collector<'a> {
                     ));
                 }
             };
-            let m = decode_twist(enc, data, stamped).map_err(|e| at(&e))?;
+            let (stamp_ns, m) = if stamped {
+                let m = decode_twist_stamped(enc, data).map_err(|e| at(&e))?;
+                (Some(m.header.stamp.to_nanos() as i64), m.twist)
+            } else {
+                (None, decode_twist(enc, data).map_err(|e| at(&e))?)
+            };
             self.cmd_type = datatype.to_string();
             self.cmd.push(CmdRaw {
                 log_ns,
-                stamp_ns: m.header.map(|h| h.stamp_ns),
-                cmd: Twist::new(m.linear[0], m.angular[2]),
+                stamp_ns,
+                cmd: Twist::new(m.linear.x, m.angular.z),
             });
         }
         Ok(())

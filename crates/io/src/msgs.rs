@@ -3,8 +3,11 @@
 //! (ROS 2; MCAP files with `cdr` encoding).
 //!
 //! Messages are parsed whole, field by field, and must end exactly where the data ends, so a
-//! message of another type or a damaged one is an error rather than garbage. Only the fields a
-//! recording uses are kept.
+//! message of another type or a damaged one is an error rather than garbage. Both formats
+//! decode into the project's one set of ROS 1 message types (`lflh-msgs`, which `lflh-ros`
+//! publishes and logs): a ROS 2 header has no sequence number (0) and its stamp's `int32`
+//! seconds must not be negative (ROS 1 time cannot be). The tests check the ROS 1 decoder
+//! against `lflh-msgs`'s serialiser, whose layout ROS's own Python classes check.
 //!
 //! Layouts (ROS 2 differences in brackets):
 //!
@@ -21,6 +24,10 @@
 //! its size (at most 8 in XCDR1, 4 in XCDR2) counted from after that header, and writes a
 //! string as a `uint32` length that includes a terminating NUL.
 
+use lflh_msgs::{
+    Covariance, Header, Odometry, Point, Pose, PoseWithCovariance, Quaternion, Time, Twist,
+    TwistStamped, TwistWithCovariance, Vector3,
+};
 use std::fmt;
 
 /// A message that does not decode.
@@ -42,43 +49,6 @@ pub enum Encoding {
     Ros1,
     /// ROS 2's CDR, with its encapsulation header.
     Cdr,
-}
-
-/// A `std_msgs/Header`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Header {
-    /// Stamp (ns since the epoch of the robot's clock).
-    pub stamp_ns: i64,
-    /// Frame of the data.
-    pub frame_id: String,
-}
-
-/// The parts of a `nav_msgs/Odometry` a recording uses.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Odometry {
-    /// Header (stamp and the pose's frame).
-    pub header: Header,
-    /// Frame of the twist (the robot's base).
-    pub child_frame_id: String,
-    /// Position (m).
-    pub position: [f64; 3],
-    /// Orientation quaternion (x, y, z, w).
-    pub orientation: [f64; 4],
-    /// Linear velocity in the child frame (m/s).
-    pub linear: [f64; 3],
-    /// Angular velocity in the child frame (rad/s).
-    pub angular: [f64; 3],
-}
-
-/// A `geometry_msgs/Twist`, or the twist and header of a `geometry_msgs/TwistStamped`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct TwistMsg {
-    /// The header, for a `TwistStamped`.
-    pub header: Option<Header>,
-    /// Linear velocity (m/s).
-    pub linear: [f64; 3],
-    /// Angular velocity (rad/s).
-    pub angular: [f64; 3],
 }
 
 /// The primitives both wire formats are made of.
@@ -115,12 +85,13 @@ impl<'a> Ros1<'a> {
 
 impl Wire for Ros1<'_> {
     fn header(&mut self) -> R<Header> {
-        let _seq = self.u32("header.seq")?;
+        let seq = self.u32("header.seq")?;
         let secs = self.u32("header.stamp.secs")?;
         let nsecs = self.u32("header.stamp.nsecs")?;
         let frame_id = self.string("header.frame_id")?;
         Ok(Header {
-            stamp_ns: secs as i64 * 1_000_000_000 + nsecs as i64,
+            seq,
+            stamp: Time { secs, nsecs },
             frame_id,
         })
     }
@@ -211,8 +182,17 @@ impl Wire for Cdr<'_> {
         let sec = self.u32("header.stamp.sec")? as i32;
         let nanosec = self.u32("header.stamp.nanosec")?;
         let frame_id = self.string("header.frame_id")?;
+        let secs = u32::try_from(sec).map_err(|_| {
+            DecodeError(format!(
+                "`header.stamp.sec` is {sec}: a stamp before the epoch has no ROS 1 time"
+            ))
+        })?;
         Ok(Header {
-            stamp_ns: sec as i64 * 1_000_000_000 + nanosec as i64,
+            seq: 0,
+            stamp: Time {
+                secs,
+                nsecs: nanosec,
+            },
             frame_id,
         })
     }
@@ -261,35 +241,46 @@ fn f64s<const N: usize>(w: &mut impl Wire, field: &str) -> R<[f64; N]> {
     Ok(out)
 }
 
+fn vector3(w: &mut impl Wire, field: &str) -> R<Vector3> {
+    let [x, y, z] = f64s::<3>(w, field)?;
+    Ok(Vector3 { x, y, z })
+}
+
+fn twist_body(w: &mut impl Wire, linear: &str, angular: &str) -> R<Twist> {
+    Ok(Twist {
+        linear: vector3(w, linear)?,
+        angular: vector3(w, angular)?,
+    })
+}
+
 fn odometry(mut w: impl Wire) -> R<Odometry> {
     let header = w.header()?;
     let child_frame_id = w.string("child_frame_id")?;
-    let position = f64s::<3>(&mut w, "pose.pose.position")?;
-    let orientation = f64s::<4>(&mut w, "pose.pose.orientation")?;
-    f64s::<36>(&mut w, "pose.covariance")?;
-    let linear = f64s::<3>(&mut w, "twist.twist.linear")?;
-    let angular = f64s::<3>(&mut w, "twist.twist.angular")?;
-    f64s::<36>(&mut w, "twist.covariance")?;
+    let [x, y, z] = f64s::<3>(&mut w, "pose.pose.position")?;
+    let [qx, qy, qz, qw] = f64s::<4>(&mut w, "pose.pose.orientation")?;
+    let pose_cov = f64s::<36>(&mut w, "pose.covariance")?;
+    let twist = twist_body(&mut w, "twist.twist.linear", "twist.twist.angular")?;
+    let twist_cov = f64s::<36>(&mut w, "twist.covariance")?;
     w.finish()?;
     Ok(Odometry {
         header,
         child_frame_id,
-        position,
-        orientation,
-        linear,
-        angular,
-    })
-}
-
-fn twist(mut w: impl Wire, stamped: bool) -> R<TwistMsg> {
-    let header = if stamped { Some(w.header()?) } else { None };
-    let linear = f64s::<3>(&mut w, "linear")?;
-    let angular = f64s::<3>(&mut w, "angular")?;
-    w.finish()?;
-    Ok(TwistMsg {
-        header,
-        linear,
-        angular,
+        pose: PoseWithCovariance {
+            pose: Pose {
+                position: Point { x, y, z },
+                orientation: Quaternion {
+                    x: qx,
+                    y: qy,
+                    z: qz,
+                    w: qw,
+                },
+            },
+            covariance: Covariance(pose_cov),
+        },
+        twist: TwistWithCovariance {
+            twist,
+            covariance: Covariance(twist_cov),
+        },
     })
 }
 
@@ -301,23 +292,33 @@ pub fn decode_odometry(enc: Encoding, bytes: &[u8]) -> Result<Odometry, DecodeEr
     }
 }
 
-/// Decodes a `geometry_msgs/Twist` (`stamped` false) or `geometry_msgs/TwistStamped`.
-pub fn decode_twist(enc: Encoding, bytes: &[u8], stamped: bool) -> Result<TwistMsg, DecodeError> {
+fn twist(mut w: impl Wire) -> R<Twist> {
+    let t = twist_body(&mut w, "linear", "angular")?;
+    w.finish()?;
+    Ok(t)
+}
+
+fn twist_stamped(mut w: impl Wire) -> R<TwistStamped> {
+    let header = w.header()?;
+    let twist = twist_body(&mut w, "twist.linear", "twist.angular")?;
+    w.finish()?;
+    Ok(TwistStamped { header, twist })
+}
+
+/// Decodes a `geometry_msgs/Twist`.
+pub fn decode_twist(enc: Encoding, bytes: &[u8]) -> Result<Twist, DecodeError> {
     match enc {
-        Encoding::Ros1 => twist(Ros1 { buf: bytes, pos: 0 }, stamped),
-        Encoding::Cdr => twist(Cdr::new(bytes)?, stamped),
+        Encoding::Ros1 => twist(Ros1 { buf: bytes, pos: 0 }),
+        Encoding::Cdr => twist(Cdr::new(bytes)?),
     }
 }
 
-/// Yaw (rad) of a quaternion (x, y, z, w), or `None` when it is far from unit length (a
-/// zero quaternion is what an unset orientation looks like).
-pub fn quaternion_yaw(q: [f64; 4]) -> Option<f64> {
-    let [x, y, z, w] = q;
-    let n2 = x * x + y * y + z * z + w * w;
-    if !(n2.is_finite() && (n2 - 1.0).abs() < 1e-3) {
-        return None;
+/// Decodes a `geometry_msgs/TwistStamped`.
+pub fn decode_twist_stamped(enc: Encoding, bytes: &[u8]) -> Result<TwistStamped, DecodeError> {
+    match enc {
+        Encoding::Ros1 => twist_stamped(Ros1 { buf: bytes, pos: 0 }),
+        Encoding::Cdr => twist_stamped(Cdr::new(bytes)?),
     }
-    Some((2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z)))
 }
 
 #[cfg(test)]
@@ -409,13 +410,21 @@ mod tests {
             for (cdr, big) in [(false, false), (true, false), (true, true)] {
                 let enc = if cdr { Encoding::Cdr } else { Encoding::Ros1 };
                 let m = decode_odometry(enc, &odom_bytes(cdr, big, frame)).unwrap();
-                assert_eq!(m.header.stamp_ns, 1_700_000_000_250_000_000);
+                assert_eq!(m.header.stamp.to_nanos(), 1_700_000_000_250_000_000);
+                assert_eq!(m.header.seq, if cdr { 0 } else { 7 });
                 assert_eq!(m.header.frame_id, frame);
                 assert_eq!(m.child_frame_id, "base");
-                assert_eq!(m.position, [1.0, 2.0, 3.0]);
-                assert_eq!(m.linear, [0.7, 0.1, 0.0]);
-                assert_eq!(m.angular, [0.0, 0.0, -0.3]);
-                assert!((quaternion_yaw(m.orientation).unwrap() - 1.0).abs() < 1e-12);
+                let p = m.pose.pose.position;
+                assert_eq!([p.x, p.y, p.z], [1.0, 2.0, 3.0]);
+                let (l, a) = (m.twist.twist.linear, m.twist.twist.angular);
+                assert_eq!(
+                    [l.x, l.y, l.z, a.x, a.y, a.z],
+                    [0.7, 0.1, 0.0, 0.0, 0.0, -0.3]
+                );
+                assert_eq!(m.pose.covariance.0[35], 35.0);
+                assert_eq!(m.twist.covariance.0[35], -35.0);
+                let yaw = m.pose.pose.orientation.unit_yaw().unwrap();
+                assert!((yaw - 1.0).abs() < 1e-12);
             }
         }
     }
@@ -439,9 +448,10 @@ mod tests {
             t.f64(v);
         }
         assert!(decode_odometry(Encoding::Ros1, &t.b).is_err());
-        assert!(decode_twist(Encoding::Ros1, &b, false).is_err());
-        let tw = decode_twist(Encoding::Ros1, &t.b, false).unwrap();
-        assert_eq!((tw.linear[0], tw.angular[2]), (1.0, 0.5));
+        assert!(decode_twist(Encoding::Ros1, &b).is_err());
+        assert!(decode_twist_stamped(Encoding::Ros1, &t.b).is_err());
+        let tw = decode_twist(Encoding::Ros1, &t.b).unwrap();
+        assert_eq!((tw.linear.x, tw.angular.z), (1.0, 0.5));
         let e = decode_odometry(Encoding::Cdr, &[0, 2, 0, 0, 1, 2]).unwrap_err();
         assert!(e.0.contains("unsupported CDR representation"), "{e}");
     }
@@ -454,17 +464,81 @@ mod tests {
             o.f64(v);
         }
         o.b.extend([0, 0]); // padding some serialisers add
-        let m = decode_twist(Encoding::Cdr, &o.b, true).unwrap();
-        assert_eq!(m.header.unwrap().stamp_ns, 5_000_000_006);
-        assert_eq!((m.linear[0], m.angular[2]), (0.4, 0.2));
+        let m = decode_twist_stamped(Encoding::Cdr, &o.b).unwrap();
+        assert_eq!(m.header.stamp.to_nanos(), 5_000_000_006);
+        assert_eq!((m.twist.linear.x, m.twist.angular.z), (0.4, 0.2));
+        // A ROS 2 stamp before the epoch has no ROS 1 time.
+        let mut o = Out::new(true, false);
+        o.header((-5i32) as u32, 0, "base_link");
+        for v in [0.4, 0.0, 0.0, 0.0, 0.0, 0.2] {
+            o.f64(v);
+        }
+        let e = decode_twist_stamped(Encoding::Cdr, &o.b).unwrap_err();
+        assert!(e.0.contains("before the epoch"), "{e}");
+    }
+
+    /// The ROS 1 decoder against the one set of message types' own serialiser (whose
+    /// layout `lflh-ros`'s tests check against ROS's Python classes): every field back.
+    #[test]
+    fn ros1_decoding_inverts_the_message_types_serialiser() {
+        let mut odom = Odometry {
+            header: Header {
+                seq: 42,
+                stamp: Time::from_nanos(1_700_000_123_456_789_000),
+                frame_id: "odom".into(),
+            },
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        };
+        odom.pose.pose.position = Point {
+            x: 1.5,
+            y: -2.25,
+            z: 0.125,
+        };
+        odom.pose.pose.orientation = Quaternion::from_yaw(0.7);
+        for k in 0..36 {
+            odom.pose.covariance.0[k] = k as f64 * 0.5;
+            odom.twist.covariance.0[k] = -(k as f64);
+        }
+        odom.twist.twist = Twist {
+            linear: Vector3 {
+                x: 0.9,
+                y: 0.01,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: -0.4,
+            },
+        };
+        let bytes = lflh_msgs::to_bytes(&odom);
+        assert_eq!(decode_odometry(Encoding::Ros1, &bytes).unwrap(), odom);
+        let stamped = TwistStamped {
+            header: odom.header.clone(),
+            twist: odom.twist.twist,
+        };
+        let bytes = lflh_msgs::to_bytes(&stamped);
+        assert_eq!(
+            decode_twist_stamped(Encoding::Ros1, &bytes).unwrap(),
+            stamped
+        );
+        let bytes = lflh_msgs::to_bytes(&stamped.twist);
+        assert_eq!(decode_twist(Encoding::Ros1, &bytes).unwrap(), stamped.twist);
     }
 
     #[test]
     fn yaw_of_quaternions() {
         for yaw in [-3.0, -1.0, 0.0, 0.4, 3.1] {
-            let q = [0.0, 0.0, (yaw / 2.0f64).sin(), (yaw / 2.0f64).cos()];
-            assert!((quaternion_yaw(q).unwrap() - yaw).abs() < 1e-12);
+            let q = Quaternion::from_yaw(yaw);
+            assert!((q.unit_yaw().unwrap() - yaw).abs() < 1e-12);
         }
-        assert_eq!(quaternion_yaw([0.0; 4]), None);
+        let zero = Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 0.0,
+        };
+        assert_eq!(zero.unit_yaw(), None);
     }
 }

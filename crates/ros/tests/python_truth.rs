@@ -11,7 +11,6 @@ use lflh_ros::msgs::{self, describe};
 use lflh_ros::record::McapRecorder;
 use lflh_sim::episode::SimConfig;
 use lflh_sim::suite::{EpisodeSpec, Suite};
-use roslibrust::RosMessageType;
 use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
@@ -56,7 +55,7 @@ struct Case {
     hex: String,
 }
 
-fn case<T: RosMessageType>(sample: &T) -> Case {
+fn case<T: msgs::RosMsg + Serialize>(sample: &T) -> Case {
     let (name, md5, definition) = describe::<T>();
     let hex = msgs::to_bytes(sample)
         .iter()
