@@ -254,3 +254,99 @@ impl LocalPlanner for PrivilegedExpert {
         best.map(|b| b.2).unwrap_or(Twist::ZERO)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Odometry;
+    use lflh_core::field::ScriptedDisc;
+    use lflh_core::lidar::{LidarSpec, Scan};
+    use lflh_core::motion::Motion;
+
+    fn disc(p0: Vec2, v: Vec2) -> ScriptedDisc {
+        ScriptedDisc {
+            radius: 0.3,
+            motion: Motion::ConstantVelocity { p0, v },
+        }
+    }
+
+    /// The robot at the origin facing +x, at rest, its path straight along x to (10, 0).
+    fn plan(expert: &mut PrivilegedExpert, time: f64) -> Twist {
+        let scan = Scan::empty(&LidarSpec::default());
+        let path: Vec<Vec2> = (0..=200).map(|i| Vec2::new(i as f64 * 0.05, 0.0)).collect();
+        expert.plan(&Observation {
+            time,
+            scan: &scan,
+            odom: Odometry {
+                pose: Pose2::default(),
+                twist: Twist::ZERO,
+            },
+            global_path: &path,
+            goal: Vec2::new(10.0, 0.0),
+        })
+    }
+
+    #[test]
+    fn the_oracle_predicts_where_the_obstacles_will_be() {
+        let (p0, v) = (Vec2::new(3.0, -2.0), Vec2::new(-0.5, 1.2));
+        let mut o = Oracle::new(
+            ObstacleField::new(vec![disc(p0, v)], None),
+            vec![],
+            vec![],
+            0.01,
+        );
+        o.advance_to(0.37);
+        for (k, circles) in o.predict(0.1, 20).iter().enumerate() {
+            // Closed form of a constant-velocity disc, 0.1 (k + 1) s after 0.37 s.
+            let t = 0.37 + 0.1 * (k + 1) as f64;
+            assert!(circles[0].center.dist(p0 + v * t) < 1e-9, "step {k}");
+        }
+        // Predicting does not move the oracle's own field.
+        assert!(o.circles()[0].center.dist(p0 + v * 0.37) < 1e-9);
+        let walls = vec![Aabb::new(Vec2::new(1.0, 1.0), Vec2::new(2.0, 2.0))];
+        let segments = vec![Segment::new(Vec2::new(-1.0, -3.0), Vec2::new(1.0, -3.0))];
+        let o = Oracle::new(ObstacleField::new(vec![], None), walls, segments, 0.01);
+        assert!((o.wall_distance(Vec2::new(0.0, 0.0)) - 2f64.sqrt()).abs() < 1e-12);
+        assert!((o.wall_distance(Vec2::new(0.0, -2.5)) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn in_open_space_it_drives_at_full_speed_towards_the_goal() {
+        let oracle = Oracle::new(ObstacleField::new(vec![], None), vec![], vec![], 0.01);
+        let mut e = PrivilegedExpert::new(ExpertConfig::default(), Some(oracle));
+        let c = plan(&mut e, 0.0);
+        assert_eq!((c.v, c.omega), (1.0, 0.0));
+        // Blind, it stands still.
+        let mut blind = PrivilegedExpert::new(ExpertConfig::default(), None);
+        assert_eq!(plan(&mut blind, 0.0), Twist::ZERO);
+    }
+
+    #[test]
+    fn it_avoids_an_obstacle_that_would_hit_driving_straight_on() {
+        let cfg = ExpertConfig::default();
+        // A disc crossing the x axis from the left: at 1 m/s straight on, the robot meets it
+        // 1.4 m ahead 1.4 s from now.
+        let field = ObstacleField::new(vec![disc(Vec2::new(1.4, 1.4), Vec2::new(0.0, -1.0))], None);
+        let truth = field.clone();
+        let mut e =
+            PrivilegedExpert::new(cfg.clone(), Some(Oracle::new(field, vec![], vec![], 0.01)));
+        let c = plan(&mut e, 0.0);
+        // The truth: the robot and the disc simulated at 1 ms, closed form for the disc.
+        let gap = |c: Twist| {
+            let mut p = Pose2::default();
+            let mut min = f64::INFINITY;
+            for k in 1..=2000 {
+                p = integrate_unicycle(&p, c, 0.001);
+                let centre = truth.scripted()[0].motion.position(k as f64 * 0.001);
+                min = min.min(p.position().dist(centre) - 0.3 - cfg.robot_radius);
+            }
+            min
+        };
+        assert!(
+            gap(Twist::new(1.0, 0.0)) < 0.0,
+            "the scenario must be a collision"
+        );
+        assert!(gap(c) > 0.0, "the expert's {c:?} collides");
+        assert!(c != Twist::new(1.0, 0.0));
+    }
+}
