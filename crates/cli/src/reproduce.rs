@@ -1090,5 +1090,19 @@ mod csv_tests {
         );
         assert_eq!(csv_field("a \"b\""), "\"a \"\"b\"\"\"");
         assert_eq!(csv_field("two\nlines"), "\"two\nlines\"");
+        // The project's CSV reader (the `csv` crate) reads each back as it was.
+        let labels = [
+            "DWA",
+            "Dyna-LfLH (L = 5), paper preset",
+            "a \"b\"",
+            "two\nlines",
+        ];
+        let line: Vec<String> = labels.iter().map(|l| csv_field(l).into_owned()).collect();
+        let text = format!("{},0.5\n", line.join(","));
+        let row = lflh_core::table::rows(&text).next().unwrap().unwrap();
+        assert_eq!(
+            row.fields().collect::<Vec<_>>(),
+            [&labels[..], &["0.5"]].concat()
+        );
     }
 }

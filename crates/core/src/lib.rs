@@ -32,6 +32,7 @@ pub mod robot;
 pub mod roomba;
 pub mod setting;
 pub mod stats;
+pub mod table;
 
 pub use geom::{Aabb, Circle, Ellipse, OrientedRect, Pose2, Segment, Twist, Vec2, wrap_angle};
 pub use lidar::{Lidar, LidarSpec, Scan, Scene};

@@ -89,38 +89,46 @@ pub fn read_samples(path: &Path) -> Result<Vec<Sample>> {
 
 /// Parses sample lines (`path` only names it in errors).
 pub fn parse_samples(text: &str, path: &Path) -> Result<Vec<Sample>> {
-    let mut lines = text.lines().enumerate();
-    match lines.next() {
+    let syntax = |e: lflh_core::table::TableError| Error::line(path, e.line, e.message);
+    let mut rows = lflh_core::table::rows(text);
+    match rows.next().transpose().map_err(syntax)? {
         None => {
             return Err(Error::invalid(
                 path,
                 format!("the file is empty; a recording starts with the header `{HEADER}`"),
             ));
         }
-        Some((_, h)) => {
-            let h = h.trim_end_matches('\r').trim_start_matches('\u{feff}');
-            if h.trim() != HEADER {
+        Some(h) => {
+            if h.line != 1 || h.joined() != HEADER {
                 return Err(Error::line(
                     path,
                     1,
-                    format!("the header must be `{HEADER}`, found `{h}`"),
+                    format!(
+                        "the header must be `{HEADER}`, found `{}`",
+                        text.lines()
+                            .next()
+                            .unwrap_or("")
+                            .trim_start_matches('\u{feff}')
+                    ),
                 ));
             }
         }
     }
     let mut out: Vec<Sample> = Vec::new();
-    let mut blank_at: Option<usize> = None;
-    for (i, line) in lines {
-        let lineno = i + 1;
-        let line = line.trim_end_matches('\r');
-        if line.trim().is_empty() {
-            blank_at.get_or_insert(lineno);
-            continue;
+    let mut last_line = 1;
+    for row in rows {
+        let fields = row.map_err(syntax)?;
+        let lineno = fields.line;
+        // Sample k must be on line k + 2: a gap is an empty line inside the data (empty
+        // lines after the last sample are fine).
+        if lineno != last_line + 1 {
+            return Err(Error::line(
+                path,
+                last_line + 1,
+                "empty line inside the data",
+            ));
         }
-        if let Some(b) = blank_at {
-            return Err(Error::line(path, b, "empty line inside the data"));
-        }
-        let fields: Vec<&str> = line.split(',').collect();
+        last_line = lineno;
         if fields.len() != COLUMNS.len() {
             return Err(Error::line(
                 path,
@@ -133,19 +141,19 @@ pub fn parse_samples(text: &str, path: &Path) -> Result<Vec<Sample>> {
             ));
         }
         let mut v = [0.0f64; 8];
-        for (k, f) in fields.iter().enumerate() {
-            let x: f64 = f.trim().parse().map_err(|_| {
+        for (k, f) in fields.fields().enumerate() {
+            let x: f64 = f.parse().map_err(|_| {
                 Error::line(
                     path,
                     lineno,
-                    format!("column `{}`: `{}` is not a number", COLUMNS[k], f.trim()),
+                    format!("column `{}`: `{f}` is not a number", COLUMNS[k]),
                 )
             })?;
             if !x.is_finite() {
                 return Err(Error::line(
                     path,
                     lineno,
-                    format!("column `{}` is {}", COLUMNS[k], f.trim()),
+                    format!("column `{}` is {f}", COLUMNS[k]),
                 ));
             }
             v[k] = x;

@@ -124,14 +124,15 @@ pub fn parse_worlds(
     // The line each world's rows began on, to report a world split in two runs.
     let mut seen = std::collections::HashMap::new();
     for (ln, f) in rows {
-        let set = WorldSet::from_letter(f[0])
-            .ok_or_else(|| LoadError::at(path, ln, format!("unknown world set `{}`", f[0])))?;
-        let index: usize = f[1]
+        let set = WorldSet::from_letter(f.get(0))
+            .ok_or_else(|| LoadError::at(path, ln, format!("unknown world set `{}`", f.get(0))))?;
+        let index: usize = f
+            .get(1)
             .parse()
             .ok()
             .filter(|&i| i < 1_000_000)
-            .ok_or_else(|| LoadError::at(path, ln, format!("bad world index `{}`", f[1])))?;
-        let num = |i: usize, what: &str| crate::dynabarn::csv_coordinate(f[i], what, path, ln);
+            .ok_or_else(|| LoadError::at(path, ln, format!("bad world index `{}`", f.get(1))))?;
+        let num = |i: usize, what: &str| crate::dynabarn::csv_coordinate(f.get(i), what, path, ln);
         let new_world = out
             .last()
             .is_none_or(|(s, w)| *s != set || w.index != Some(index));
@@ -158,26 +159,26 @@ pub fn parse_worlds(
             ));
         }
         let w = &mut out.last_mut().expect("a world was pushed").1;
-        match f[2] {
+        match f.get(2) {
             "moving" => {
                 let radius = num(9, "radius")?;
                 if radius <= 0.0 {
                     return Err(LoadError::at(path, ln, "radius must be positive"));
                 }
-                let t = lib.get(f[4]).ok_or_else(|| {
+                let t = lib.get(f.get(4)).ok_or_else(|| {
                     LoadError::at(
                         path,
                         ln,
                         format!(
                             "unknown plugin `{}`: it is not in {}",
-                            f[4],
+                            f.get(4),
                             lib.path.display()
                         ),
                     )
                 })?;
                 w.obstacles.push(WorldObstacle::Moving {
-                    model: f[3].to_string(),
-                    plugin: f[4].to_string(),
+                    model: f.get(3).to_string(),
+                    plugin: f.get(4).to_string(),
                     radius,
                     traj: t.traj.clone(),
                 });
@@ -188,7 +189,7 @@ pub fn parse_worlds(
                     return Err(LoadError::at(path, ln, "radius must be positive"));
                 }
                 w.obstacles.push(WorldObstacle::Static {
-                    model: f[3].to_string(),
+                    model: f.get(3).to_string(),
                     circle: Circle::new(Vec2::new(num(5, "x0")?, num(6, "y0")?), radius),
                 });
             }

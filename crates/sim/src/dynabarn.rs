@@ -95,24 +95,23 @@ impl KeyframeLibrary {
             Ok(())
         };
         for (ln, f) in rows {
-            let num = |i: usize, what: &str| csv_coordinate(f[i], what, path, ln);
-            let k: usize = f[3]
-                .trim()
-                .parse()
-                .map_err(|_| LoadError::at(path, ln, format!("k `{}` is not an index", f[3])))?;
+            let num = |i: usize, what: &str| csv_coordinate(f.get(i), what, path, ln);
+            let k: usize = f.get(3).trim().parse().map_err(|_| {
+                LoadError::at(path, ln, format!("k `{}` is not an index", f.get(3)))
+            })?;
             let (period, t, x, y) = (
                 num(2, "period_s")?,
                 num(4, "t_s")?,
                 num(5, "x_m")?,
                 num(6, "y_m")?,
             );
-            let name = f[0].trim();
+            let name = f.get(0).trim();
             if cur.as_ref().is_some_and(|p| p.name != name) {
                 finish(cur.take().expect("pending"), &mut plugins)?;
             }
             let p = cur.get_or_insert_with(|| Pending {
                 name: name.to_string(),
-                difficulty: f[1].trim().to_string(),
+                difficulty: f.get(1).trim().to_string(),
                 period,
                 line: ln,
                 frames: Vec::new(),
@@ -271,46 +270,43 @@ pub fn parse_world(path: &Path, text: &str, lib: &KeyframeLibrary) -> Result<Wor
 }
 
 /// The rows of a comma-separated table after its header line `header`, as (1-based line,
-/// fields), blank lines skipped. An empty file, another header and a row of another number
-/// of fields are errors naming the file and line.
-pub(crate) fn table_rows<'a>(
-    text: &'a str,
+/// fields; read by [`lflh_core::table::rows`]), blank lines skipped. An empty file, another
+/// header and a row of another number of fields are errors naming the file and line.
+pub(crate) fn table_rows(
+    text: &str,
     path: &Path,
     header: &str,
     fields: usize,
-) -> Result<Vec<(usize, Vec<&'a str>)>, LoadError> {
-    let mut lines = text.lines().enumerate();
-    match lines.next() {
-        Some((_, h)) if h.trim() == header => {}
-        Some((_, h)) => {
+) -> Result<Vec<(usize, lflh_core::table::Row)>, LoadError> {
+    let mut rows = lflh_core::table::rows(text);
+    let syntax = |e: lflh_core::table::TableError| LoadError::at(path, e.line, e.message);
+    match rows.next().transpose().map_err(syntax)? {
+        Some(h) if h.joined() == header => {}
+        Some(h) => {
             return Err(LoadError::at(
                 path,
-                1,
-                format!("expected the header `{header}`, found `{h}`"),
+                h.line,
+                format!("expected the header `{header}`, found `{}`", h.joined()),
             ));
         }
         None => return Err(LoadError::new(path, "the file is empty")),
     }
-    let mut rows = Vec::new();
-    for (idx, raw) in lines {
-        let row = raw.trim();
-        if row.is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = row.split(',').collect();
-        if f.len() != fields {
+    let mut out = Vec::new();
+    for row in rows {
+        let row = row.map_err(syntax)?;
+        if row.len() != fields {
             return Err(LoadError::at(
                 path,
-                idx + 1,
+                row.line,
                 format!(
                     "expected {fields} comma-separated fields, found {}",
-                    f.len()
+                    row.len()
                 ),
             ));
         }
-        rows.push((idx + 1, f));
+        out.push((row.line, row));
     }
-    Ok(rows)
+    Ok(out)
 }
 
 /// A number field of a table row (`what` names it in the error): finite and within

@@ -62,10 +62,13 @@ pub fn sets_csv(sets: &[ObstacleSet], times: &[f64]) -> String {
 
 /// Reads obstacle sets written by [`sets_csv`]; errors name the file and line.
 pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>, SetsError> {
-    let mut lines = text.lines().enumerate();
-    let fields = match lines.next() {
-        Some((_, h)) if h.trim() == SETS_HEADER => 13,
-        Some((_, h)) if h.trim() == SETS_HEADER_V1 => 10,
+    let syntax = |e: lflh_core::table::TableError| {
+        SetsError(format!("{} line {}: {}", path.display(), e.line, e.message))
+    };
+    let mut rows = lflh_core::table::rows(text);
+    let fields = match rows.next().transpose().map_err(syntax)? {
+        Some(h) if h.joined() == SETS_HEADER => 13,
+        Some(h) if h.joined() == SETS_HEADER_V1 => 10,
         _ => {
             return Err(SetsError(format!(
                 "{}: not an obstacle-set file (the first line must be `{SETS_HEADER}`)",
@@ -74,28 +77,22 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>, SetsE
         }
     };
     let mut sets: Vec<ObstacleSet> = Vec::new();
-    for (n, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = line.split(',').collect();
+    for row in rows {
+        let f = row.map_err(syntax)?;
         let bad = |what: &str| {
             SetsError(format!(
-                "{} line {}: {what}: `{line}`",
+                "{} line {}: {what}: `{}`",
                 path.display(),
-                n + 1
+                f.line,
+                f.joined()
             ))
         };
         if f.len() != fields {
             return Err(bad(&format!("expected {fields} fields")));
         }
-        let int = |i: usize| {
-            f[i].trim()
-                .parse::<usize>()
-                .map_err(|_| bad("not an integer"))
-        };
+        let int = |i: usize| f.get(i).parse::<usize>().map_err(|_| bad("not an integer"));
         let num = |i: usize| {
-            f[i].trim()
+            f.get(i)
                 .parse::<f64>()
                 .ok()
                 .filter(|v| v.is_finite())
@@ -106,7 +103,7 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>, SetsE
         if !(a > 0.0 && b > 0.0) {
             return Err(bad("sizes must be positive"));
         }
-        let goal = if fields == 13 && !(f[10].trim().is_empty() && f[11].trim().is_empty()) {
+        let goal = if fields == 13 && !(f.get(10).is_empty() && f.get(11).is_empty()) {
             let g = [num(10)?, num(11)?];
             let n = g[0].hypot(g[1]);
             if !(0.5..=1.5).contains(&n) {
@@ -116,7 +113,7 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>, SetsE
         } else {
             None
         };
-        let label = if fields == 13 && !f[12].trim().is_empty() {
+        let label = if fields == 13 && !f.get(12).is_empty() {
             Some(int(12)?)
         } else {
             None
@@ -165,4 +162,60 @@ pub fn parse_sets_csv(text: &str, path: &Path) -> Result<Vec<ObstacleSet>, SetsE
         }
     }
     Ok(sets)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn set(window: usize, sample: usize, n: usize, goal: Option<[f64; 2]>) -> ObstacleSet {
+        ObstacleSet {
+            window,
+            sample,
+            obstacles: (0..n)
+                .map(|i| Obstacle {
+                    p0: [1.5 + i as f64, -0.25],
+                    v: [0.5, -1.0],
+                    shape: if i % 2 == 0 {
+                        Shape::Circle(0.375)
+                    } else {
+                        Shape::Ellipse([0.5, 0.25])
+                    },
+                })
+                .collect(),
+            goal,
+            label: (sample == 1).then_some(40),
+        }
+    }
+
+    #[test]
+    fn sets_read_back_as_written_and_bad_rows_name_their_line() {
+        let sets = vec![
+            set(3, 0, 2, None),
+            set(3, 1, 1, Some([0.6, 0.8])),
+            set(9, 0, 3, None),
+        ];
+        let times: Vec<f64> = (0..10).map(|k| k as f64 * 0.02).collect();
+        let text = sets_csv(&sets, &times);
+        let p = Path::new("s.csv");
+        assert_eq!(parse_sets_csv(&text, p).unwrap(), sets);
+        // A Windows line end and a blank line change nothing.
+        let crlf = text.replace('\n', "\r\n") + "\r\n";
+        assert_eq!(parse_sets_csv(&crlf, p).unwrap(), sets);
+        let err = |t: &str| parse_sets_csv(t, p).unwrap_err().0;
+        assert!(err("a,b\n").contains("not an obstacle-set file"));
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        lines[3] = lines[3].replacen("0.500000", "NaN", 1);
+        let e = err(&lines.join("\n"));
+        assert!(e.starts_with("s.csv line 4: not a finite number"), "{e}");
+        let short = text.replacen(",40\n", "\n", 1);
+        let e = err(&short);
+        assert!(e.starts_with("s.csv line 4: expected 13 fields"), "{e}");
+        // Sets out of order: the last set moved first.
+        let mut rows: Vec<&str> = text.lines().collect();
+        let last: Vec<&str> = rows.split_off(4);
+        let shuffled = [&rows[..1], &last[..], &rows[1..]].concat().join("\n");
+        let e = err(&shuffled);
+        assert!(e.contains("line 5: sets must come in increasing"), "{e}");
+    }
 }

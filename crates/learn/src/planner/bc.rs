@@ -327,12 +327,14 @@ pub fn demo_csv(points: &[DemoPoint]) -> String {
 
 /// Reads a demonstration file; errors name the file and line.
 pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, lflh_sim::LoadError> {
-    let mut lines = text.lines().enumerate();
+    let syntax = |e: lflh_core::table::TableError| lflh_sim::LoadError::at(path, e.line, e.message);
+    let mut rows = lflh_core::table::rows(text);
     // (velocity kept, Roomba flag kept)
-    let (with_vel, with_roombas) = match lines.next() {
-        Some((_, h)) if h.trim() == demo_header() => (true, true),
-        Some((_, h)) if h.trim() == demo_header_v2() => (true, false),
-        Some((_, h)) if h.trim() == demo_header_v1() => (false, false),
+    let header = rows.next().transpose().map_err(syntax)?.map(|h| h.joined());
+    let (with_vel, with_roombas) = match header.as_deref() {
+        Some(h) if h == demo_header() => (true, true),
+        Some(h) if h == demo_header_v2() => (true, false),
+        Some(h) if h == demo_header_v1() => (false, false),
         _ => {
             return Err(lflh_sim::LoadError::new(
                 path,
@@ -342,12 +344,10 @@ pub fn parse_demo_csv(text: &str, path: &Path) -> Result<Vec<DemoPoint>, lflh_si
     };
     let n = 1 + 4 * MAX_HISTORY + if with_vel { 6 } else { 4 } + usize::from(with_roombas);
     let mut out = Vec::new();
-    for (i, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let f: Vec<&str> = line.split(',').collect();
-        let bad = |m: &str| lflh_sim::LoadError::at(path, i + 1, m);
+    for row in rows {
+        let row = row.map_err(syntax)?;
+        let f: Vec<&str> = row.fields().collect();
+        let bad = |m: &str| lflh_sim::LoadError::at(path, row.line, m);
         if f.len() != n {
             return Err(bad(&format!("expected {n} fields, found {}", f.len())));
         }
