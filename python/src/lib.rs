@@ -223,15 +223,13 @@ impl Sim {
         f64,
     )> {
         let ep = &self.episode()?.episode;
-        let max = self.sim.lidar.range_max as f32;
-        let ranges = &ep.observation().scan.ranges;
-        let scan = PyArray1::from_iter(py, ranges.iter().map(|&r| r.min(max)));
-        let g = self.local_goal_vec()?;
-        let t = ep.robot().twist;
+        let mut scan = vec![0.0f32; ep.observation().scan.ranges.len()];
+        let (mut goal, mut vel) = ([0.0f32; 2], [0.0f32; 2]);
+        self.observe_rows(&mut scan, &mut goal, &mut vel);
         Ok((
-            scan,
-            PyArray1::from_slice(py, &[g.x as f32, g.y as f32]),
-            PyArray1::from_slice(py, &[t.v as f32, t.omega as f32]),
+            PyArray1::from_vec(py, scan),
+            PyArray1::from_slice(py, &goal),
+            PyArray1::from_slice(py, &vel),
             ep.is_done(),
             self.dist_now(),
             ep.time(),

@@ -40,15 +40,6 @@ impl Row {
     }
 }
 
-impl std::ops::Index<usize> for Row {
-    type Output = str;
-
-    /// Field `i`, trimmed; panics past the end (readers check the count first).
-    fn index(&self, i: usize) -> &str {
-        self.record[i].trim()
-    }
-}
-
 /// Text that is not CSV (an unterminated quote, invalid UTF-8 in a field).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TableError {

@@ -100,26 +100,30 @@ impl PathLengths {
 
     /// [`local_goal`] with this table for `path`.
     pub fn local_goal(&self, path: &[Vec2], robot: Vec2, lookahead: f64, fallback: Vec2) -> Vec2 {
-        match path.len() {
-            0 => fallback,
-            1 => path[0],
-            _ => {
-                let (_, s) = project(path, robot);
-                self.point_at(path, s + lookahead)
-            }
-        }
+        goal_along(path, robot, lookahead, fallback, |s| self.point_at(path, s))
     }
 }
 
 /// The local goal: the point `lookahead` metres along the path beyond the robot's closest
 /// point on it. An empty path yields `fallback` (usually the final goal).
 pub fn local_goal(path: &[Vec2], robot: Vec2, lookahead: f64, fallback: Vec2) -> Vec2 {
+    goal_along(path, robot, lookahead, fallback, |s| point_at(path, s))
+}
+
+/// The local goal with `point_at` finding the point at an arc length of `path`.
+fn goal_along(
+    path: &[Vec2],
+    robot: Vec2,
+    lookahead: f64,
+    fallback: Vec2,
+    point_at: impl Fn(f64) -> Vec2,
+) -> Vec2 {
     match path.len() {
         0 => fallback,
         1 => path[0],
         _ => {
             let (_, s) = project(path, robot);
-            point_at(path, s + lookahead)
+            point_at(s + lookahead)
         }
     }
 }

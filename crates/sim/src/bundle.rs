@@ -123,7 +123,8 @@ pub fn parse_worlds(
     let mut out: Vec<(WorldSet, WorldFile)> = Vec::new();
     // The line each world's rows began on, to report a world split in two runs.
     let mut seen = std::collections::HashMap::new();
-    for (ln, f) in rows {
+    for f in rows {
+        let ln = f.line;
         let set = WorldSet::from_letter(f.get(0))
             .ok_or_else(|| LoadError::at(path, ln, format!("unknown world set `{}`", f.get(0))))?;
         let index: usize = f

@@ -94,9 +94,10 @@ impl KeyframeLibrary {
             }
             Ok(())
         };
-        for (ln, f) in rows {
+        for f in rows {
+            let ln = f.line;
             let num = |i: usize, what: &str| csv_coordinate(f.get(i), what, path, ln);
-            let k: usize = f.get(3).trim().parse().map_err(|_| {
+            let k: usize = f.get(3).parse().map_err(|_| {
                 LoadError::at(path, ln, format!("k `{}` is not an index", f.get(3)))
             })?;
             let (period, t, x, y) = (
@@ -105,13 +106,13 @@ impl KeyframeLibrary {
                 num(5, "x_m")?,
                 num(6, "y_m")?,
             );
-            let name = f.get(0).trim();
+            let name = f.get(0);
             if cur.as_ref().is_some_and(|p| p.name != name) {
                 finish(cur.take().expect("pending"), &mut plugins)?;
             }
             let p = cur.get_or_insert_with(|| Pending {
                 name: name.to_string(),
-                difficulty: f.get(1).trim().to_string(),
+                difficulty: f.get(1).to_string(),
                 period,
                 line: ln,
                 frames: Vec::new(),
@@ -269,15 +270,15 @@ pub fn parse_world(path: &Path, text: &str, lib: &KeyframeLibrary) -> Result<Wor
     Ok(out)
 }
 
-/// The rows of a comma-separated table after its header line `header`, as (1-based line,
-/// fields; read by [`lflh_core::table::rows`]), blank lines skipped. An empty file, another
+/// The rows of a comma-separated table after its header line `header` (read by
+/// [`lflh_core::table::rows`]; each with its line), blank lines skipped. An empty file, another
 /// header and a row of another number of fields are errors naming the file and line.
 pub(crate) fn table_rows(
     text: &str,
     path: &Path,
     header: &str,
     fields: usize,
-) -> Result<Vec<(usize, lflh_core::table::Row)>, LoadError> {
+) -> Result<Vec<lflh_core::table::Row>, LoadError> {
     let mut rows = lflh_core::table::rows(text);
     let syntax = |e: lflh_core::table::TableError| LoadError::at(path, e.line, e.message);
     match rows.next().transpose().map_err(syntax)? {
@@ -304,7 +305,7 @@ pub(crate) fn table_rows(
                 ),
             ));
         }
-        out.push((row.line, row));
+        out.push(row);
     }
     Ok(out)
 }
