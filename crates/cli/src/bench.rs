@@ -497,19 +497,30 @@ fn default_network(
             levels: d.risk_levels,
         }),
     };
-    let mut p = LearnedPlanner::new(
-        "bench",
-        std::sync::Arc::new(net),
-        spec,
-        DeployConfig::default(),
-    );
-    for s in scans {
-        p.on_scan(s);
-    }
+    let net = std::sync::Arc::new(net);
+    let make = || {
+        let mut p =
+            LearnedPlanner::new("bench", net.clone(), spec.clone(), DeployConfig::default());
+        for s in scans {
+            p.on_scan(s);
+        }
+        p
+    };
+    let mut p = make();
     let obs = start_observation(world, scans, global);
     let step = time(&mut || {
         std::hint::black_box(p.plan(&obs));
     });
+    // Eight planners in lock-step, as the closed-loop selection runs its episodes: the head
+    // layer read once for all their sixteen passes.
+    let mut group: Vec<LearnedPlanner> = (0..8).map(|_| make()).collect();
+    let group_obs = [obs; 8];
+    let lockstep = time(&mut || {
+        let mut refs: Vec<&mut LearnedPlanner> = group.iter_mut().collect();
+        std::hint::black_box(lflh_learn::planner::deploy::plan_many(
+            &mut refs, &group_obs,
+        ));
+    }) / 8.0;
     println!(
         "  default network (patch encoder, {}×{} risk head), network only: one pass {one:.1} µs ({:.1} GFLOP/s), with the mirror average's second pass {two:.1} µs as two passes, {pair:.1} µs in one sweep ({:.2}×)",
         d.risk_bins[0],
@@ -520,6 +531,11 @@ fn default_network(
     println!(
         "  default planner (that network, mirror average, safety check): {step:8.1} µs per control step"
     );
+    println!(
+        "  the same, eight planners in lock-step (the closed-loop selection): {lockstep:8.1} µs per planner and step ({:.2}×)",
+        step / lockstep
+    );
+    figures.insert("default_planner_lockstep_us".into(), lockstep.into());
     figures.insert("default_net_one_pass_us".into(), one.into());
     figures.insert("default_net_mirror_two_passes_us".into(), two.into());
     figures.insert("default_net_mirror_one_sweep_us".into(), pair.into());

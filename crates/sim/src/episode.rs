@@ -374,6 +374,15 @@ impl Episode {
         self.commanded = true;
     }
 
+    /// Notes what produced the command in force (the planner's
+    /// [`LocalPlanner::command_source`]) in the contact detail of a collision, as
+    /// [`run_episode`] does when the episode has ended; nothing otherwise.
+    pub fn note_command_source(&mut self, source: Option<CommandSource>) {
+        if let Some(d) = self.res.contact_detail.as_mut() {
+            d.command_source = source;
+        }
+    }
+
     /// Whether the episode has ended.
     pub fn is_done(&self) -> bool {
         self.done
@@ -425,8 +434,6 @@ pub fn run_episode(
         ep.command(c);
     }
     // The command in force at the contact is the last one planned.
-    if let Some(d) = ep.res.contact_detail.as_mut() {
-        d.command_source = planner.command_source();
-    }
+    ep.note_command_source(planner.command_source());
     Ok(ep.res)
 }

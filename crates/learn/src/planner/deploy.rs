@@ -418,8 +418,31 @@ impl LearnedPlanner {
     /// mirrored scene's), a regression network's (v, ω) or a categorical head's logits.
     /// `None` before the first scan.
     pub fn network_outputs(&self, goal: Vec2, velocity: Twist) -> Option<Vec<f32>> {
+        self.resolve(self.pending_outputs(goal, velocity))
+    }
+
+    /// The outputs of a step's pending work, the patch encoder's head computed here.
+    fn resolve(&self, pending: Pending) -> Option<Vec<f32>> {
+        match pending {
+            Pending::Ready(y) => y,
+            Pending::Patches(passes) => {
+                let (f, g): (Vec<&[f32]>, Vec<&[f32]>) = passes
+                    .iter()
+                    .map(|(f, g)| (f.as_slice(), g.as_slice()))
+                    .unzip();
+                Some(self.combine(self.net.patches_outputs_many(&f, &g)))
+            }
+        }
+    }
+
+    /// [`LearnedPlanner::network_outputs`] up to the patch encoder's head, which is left to
+    /// the caller so that many planners' heads can share one sweep over its weights
+    /// ([`plan_many`]); every other network's outputs are computed here.
+    fn pending_outputs(&self, goal: Vec2, velocity: Twist) -> Pending {
         let l = self.spec.history;
-        let oldest = &self.history.front()?.1;
+        let Some(oldest) = self.history.front().map(|h| &h.1) else {
+            return Pending::Ready(None);
+        };
         // Too short a history (the first 0.4 s) repeats the oldest scan, as the original.
         let pad = l.saturating_sub(self.history.len());
         let g = self.context(goal, velocity);
@@ -428,40 +451,55 @@ impl LearnedPlanner {
             .chain(self.history.iter().map(|h| h.1.as_slice()))
             .collect();
         let mirror = self.cfg.mirror_average && self.spec.risk.is_some();
-        let y = if let Some(first) = self.history.front().and_then(|h| h.2.as_deref()) {
-            let mut proj: Vec<&[f32]> = vec![first; pad];
-            proj.extend(
-                self.history
-                    .iter()
-                    .map(|h| h.2.as_deref().expect("every entry is projected")),
-            );
-            Some(self.net.outputs_projected(&proj, &g))
-        } else if mirror {
-            // Computed with the mirrored pass below, in one sweep over the weights.
-            None
-        } else {
-            Some(self.net.outputs(&scans, &g))
-        };
-        match &self.spec.risk {
-            Some(risk) if mirror => {
-                let mirrored: Vec<Vec<f32>> = scans
-                    .iter()
-                    .map(|s| s.iter().rev().copied().collect())
-                    .collect();
-                let mscans: Vec<&[f32]> = mirrored.iter().map(Vec::as_slice).collect();
-                let mut gm = g.clone();
-                gm[1] = -gm[1];
-                if self.spec.velocity_input {
-                    gm[3] = -gm[3];
-                }
-                let [y, ym] = match y {
-                    Some(y) => [y, self.net.outputs(&mscans, &gm)],
-                    None => self.net.outputs_pair((&scans, &g), (&mscans, &gm)),
-                };
-                Some(mirror_average(risk, &y, &ym))
+        let mirrored = || {
+            let m: Vec<Vec<f32>> = scans
+                .iter()
+                .map(|s| s.iter().rev().copied().collect())
+                .collect();
+            let mut gm = g.clone();
+            gm[1] = -gm[1];
+            if self.spec.velocity_input {
+                gm[3] = -gm[3];
             }
-            // Without the mirror average `y` is always computed above.
-            _ => y,
+            (m, gm)
+        };
+        let projected = self.history.front().and_then(|h| h.2.as_deref());
+        if projected.is_none() && self.net.is_patches() {
+            let mut passes = vec![(self.net.patch_features(&scans, &g), g.clone())];
+            if mirror {
+                let (m, gm) = mirrored();
+                let mscans: Vec<&[f32]> = m.iter().map(Vec::as_slice).collect();
+                passes.push((self.net.patch_features(&mscans, &gm), gm));
+            }
+            return Pending::Patches(passes);
+        }
+        let y = match projected {
+            Some(first) => {
+                let mut proj: Vec<&[f32]> = vec![first; pad];
+                proj.extend(
+                    self.history
+                        .iter()
+                        .map(|h| h.2.as_deref().expect("every entry is projected")),
+                );
+                self.net.outputs_projected(&proj, &g)
+            }
+            None => self.net.outputs(&scans, &g),
+        };
+        if !mirror {
+            return Pending::Ready(Some(y));
+        }
+        let (m, gm) = mirrored();
+        let mscans: Vec<&[f32]> = m.iter().map(Vec::as_slice).collect();
+        let ym = self.net.outputs(&mscans, &gm);
+        Pending::Ready(Some(self.combine(vec![y, ym])))
+    }
+
+    /// The outputs of a step's passes: the one pass's, or the scene's averaged with its
+    /// mirror's.
+    fn combine(&self, mut ys: Vec<Vec<f32>>) -> Vec<f32> {
+        match (&self.spec.risk, ys.len()) {
+            (Some(risk), 2) => mirror_average(risk, &ys[0], &ys[1]),
+            _ => ys.swap_remove(0),
         }
     }
 
@@ -821,14 +859,27 @@ impl LocalPlanner for LearnedPlanner {
 impl LearnedPlanner {
     /// [`LocalPlanner::plan`], with what the network saw and said: the goal direction and
     /// its raw outputs (`None` before the first scan), for a diagnostic that watches it.
-    pub fn plan_traced(&mut self, obs: &Observation) -> (Twist, Option<(Vec2, Vec<f32>)>) {
+    pub fn plan_traced(&mut self, obs: &Observation) -> Traced {
+        let (goal, pending) = self.begin_plan(obs);
+        let y = self.resolve(pending);
+        self.end_plan(goal, y)
+    }
+
+    /// The first half of a control step: the counts, the velocity and the goal direction,
+    /// and the network's work up to what [`plan_many`] shares.
+    fn begin_plan(&mut self, obs: &Observation) -> (Vec2, Pending) {
         self.counts.steps += 1;
         self.velocity = obs.odom.twist;
         let goal = goal_direction(obs, self.cfg.goal_distance);
         if self.record {
             self.last_input = self.network_input(goal, obs.odom.twist);
         }
-        let y = self.network_outputs(goal, obs.odom.twist);
+        (goal, self.pending_outputs(goal, obs.odom.twist))
+    }
+
+    /// The second half of a control step: the command from the network's outputs `y`
+    /// through the safety layer.
+    fn end_plan(&mut self, goal: Vec2, y: Option<Vec<f32>>) -> Traced {
         let candidates = match &y {
             Some(y) => self.candidates_of(y, goal),
             None => vec![Twist::ZERO],
@@ -857,9 +908,10 @@ impl LearnedPlanner {
     /// it checks.
     fn decide(&self, candidates: &[Twist]) -> (Twist, CommandSource) {
         let first = candidates[0];
-        let check = match self.safety_check() {
-            Some(c) if self.cfg.recovery => c,
-            _ => return (first, CommandSource::Planner),
+        // Without recovery the check is not built at all (it extrapolates every beam).
+        let check = match self.cfg.recovery.then(|| self.safety_check()).flatten() {
+            Some(c) => c,
+            None => return (first, CommandSource::Planner),
         };
         let margin = |c: Twist| check.margin(&self.footprint, c);
         if margin(first) >= 0.0 {
@@ -912,6 +964,75 @@ impl LearnedPlanner {
         };
         (back, CommandSource::BackUp)
     }
+}
+
+/// A control step's command and what the network saw and said (the goal direction and its
+/// raw outputs; `None` before the first scan), as [`LearnedPlanner::plan_traced`] gives it.
+pub type Traced = (Twist, Option<(Vec2, Vec<f32>)>);
+
+/// What a control step leaves for the network's shared head ([`LearnedPlanner::pending_outputs`]).
+enum Pending {
+    /// The outputs, computed (`None` before the first scan).
+    Ready(Option<Vec<f32>>),
+    /// The patch encoder's head-layer input and non-scan input of each pass (the scene; with
+    /// the mirror average, then its mirror).
+    Patches(Vec<(Vec<f32>, Vec<f32>)>),
+}
+
+/// One control step of many planners at once, each with its observation: what
+/// [`LearnedPlanner::plan_traced`] gives each (the command, and what the network saw and
+/// said), bit for bit, with the patch encoder's head layer 1
+/// applied to all the planners' inputs in one sweep over its weights where they deploy the
+/// same network (the layer is 2.9 MB: read once per eight inputs instead of once per
+/// input). For episodes run in lock-step (the closed-loop selection).
+pub fn plan_many(planners: &mut [&mut LearnedPlanner], obs: &[Observation]) -> Vec<Traced> {
+    assert_eq!(planners.len(), obs.len(), "one observation per planner");
+    let begun: Vec<(Vec2, Pending)> = planners
+        .iter_mut()
+        .zip(obs)
+        .map(|(p, o)| p.begin_plan(o))
+        .collect();
+    // Every pass of every planner whose network is the first planner's, in order.
+    let shared = |p: &LearnedPlanner| {
+        planners
+            .first()
+            .is_some_and(|first| Arc::ptr_eq(&first.net, &p.net))
+    };
+    let mut f: Vec<&[f32]> = Vec::new();
+    let mut g: Vec<&[f32]> = Vec::new();
+    for (p, (_, pending)) in planners.iter().zip(&begun) {
+        if let Pending::Patches(passes) = pending
+            && shared(p)
+        {
+            for (pf, pg) in passes {
+                f.push(pf);
+                g.push(pg);
+            }
+        }
+    }
+    let mut heads = match planners.first() {
+        Some(first) if !f.is_empty() => first.net.patches_outputs_many(&f, &g),
+        _ => Vec::new(),
+    }
+    .into_iter();
+    let mut outputs = Vec::with_capacity(begun.len());
+    for (p, (goal, pending)) in planners.iter().zip(begun) {
+        let y = match pending {
+            Pending::Patches(passes) if shared(p) => {
+                let ys = passes
+                    .iter()
+                    .map(|_| heads.next().expect("a head per pass"));
+                Some(p.combine(ys.collect()))
+            }
+            pending => p.resolve(pending),
+        };
+        outputs.push((goal, y));
+    }
+    planners
+        .iter_mut()
+        .zip(outputs)
+        .map(|(p, (goal, y))| p.end_plan(goal, y))
+        .collect()
 }
 
 /// The logistic function: a risk logit's collision probability.

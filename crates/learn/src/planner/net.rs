@@ -375,7 +375,7 @@ impl Dense {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU reports AVX2.
-            unsafe { matvec_avx2(&self.w, x, y) };
+            unsafe { matvec_avx2::<4, N>(&self.w, x, y) };
             return;
         }
         for (x, y) in x.into_iter().zip(y) {
@@ -397,6 +397,55 @@ impl Dense {
         }
         self.accumulate_n(x, y);
     }
+
+    /// y_k = W x_k + b for any number of inputs, bit for bit what [`Dense::apply`] gives
+    /// each: W is read once per eight inputs (then four, two, one for the rest) where the CPU
+    /// has AVX2, which turns a layer too large for the cache from a stream of W per input
+    /// into arithmetic.
+    pub fn apply_many(&self, x: &[&[f32]]) -> Vec<Vec<f32>> {
+        let mut y: Vec<Vec<f32>> = x.iter().map(|_| self.b.clone()).collect();
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            assert!(
+                x.iter().all(|x| x.len() == self.inputs),
+                "inputs of the layer's width"
+            );
+            let mut k = 0;
+            // SAFETY (every call below): the CPU reports AVX2.
+            while k + 8 <= x.len() {
+                let (xs, ys) = (&x[k..k + 8], &mut y[k..k + 8]);
+                let ys: [&mut [f32]; 8] = split_rows(ys);
+                unsafe { matvec_avx2::<1, 8>(&self.w, std::array::from_fn(|i| xs[i]), ys) };
+                k += 8;
+            }
+            if k + 4 <= x.len() {
+                let (xs, ys) = (&x[k..k + 4], &mut y[k..k + 4]);
+                let ys: [&mut [f32]; 4] = split_rows(ys);
+                unsafe { matvec_avx2::<2, 4>(&self.w, std::array::from_fn(|i| xs[i]), ys) };
+                k += 4;
+            }
+            if k + 2 <= x.len() {
+                let (xs, ys) = (&x[k..k + 2], &mut y[k..k + 2]);
+                let ys: [&mut [f32]; 2] = split_rows(ys);
+                unsafe { matvec_avx2::<4, 2>(&self.w, [xs[0], xs[1]], ys) };
+                k += 2;
+            }
+            if k < x.len() {
+                unsafe { matvec_avx2::<4, 1>(&self.w, [x[k]], [&mut y[k]]) };
+            }
+            return y;
+        }
+        for (x, y) in x.iter().zip(y.iter_mut()) {
+            matvec(&self.w, x, y);
+        }
+        y
+    }
+}
+
+/// N rows of a batch's outputs as N slices, for the N-input kernel.
+fn split_rows<const N: usize>(ys: &mut [Vec<f32>]) -> [&mut [f32]; N] {
+    let mut it = ys.iter_mut();
+    std::array::from_fn(|_| it.next().expect("N rows").as_mut_slice())
 }
 
 /// y += W x for row-major W (one row per output), eight independent sums per row.
@@ -409,16 +458,18 @@ fn matvec(w: &[f32], x: &[f32], y: &mut [f32]) {
 
 /// [`matvec`] with AVX2 for N inputs at once (y_k += W x_k): the same eight sums per row in
 /// one register (so the same result bit for bit: a multiply, then an add, no fused
-/// multiply–add), four rows at a time. One row's register is one chain of dependent additions,
-/// paced by the adder's latency; four rows give four independent chains over each load of x,
+/// multiply–add), R rows at a time. One row's register is one chain of dependent additions,
+/// paced by the adder's latency; R rows give R independent chains over each load of x,
 /// and every input reuses each load of a row, so W streams from memory once for all N.
+/// R · N accumulators must fit the sixteen registers beside a row and the inputs: R = 4 for
+/// one or two inputs, R = 2 for four, R = 1 for eight.
 /// Written with intrinsics because the compiler's own vectorisation of the four-row loop
 /// pairs the rows' lanes instead.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn matvec_avx2<const N: usize>(w: &[f32], x: [&[f32]; N], y: [&mut [f32]; N]) {
+fn matvec_avx2<const R: usize, const N: usize>(w: &[f32], x: [&[f32]; N], y: [&mut [f32]; N]) {
     use std::arch::x86_64::{_mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps};
-    const { assert!(N > 0, "at least one input") };
+    const { assert!(N > 0 && R > 0, "at least one input and one row per block") };
     let (n, rows) = (x[0].len(), y[0].len());
     assert!(
         x.iter().all(|x| x.len() == n) && y.iter().all(|y| y.len() == rows),
@@ -428,14 +479,21 @@ fn matvec_avx2<const N: usize>(w: &[f32], x: [&[f32]; N], y: [&mut [f32]; N]) {
     let chunks = n / 8;
     let tail = chunks * 8;
     let mut o = 0;
-    while o + 4 <= rows {
-        let r: [&[f32]; 4] = std::array::from_fn(|i| &w[(o + i) * n..(o + i + 1) * n]);
-        let mut acc = [[_mm256_setzero_ps(); 4]; N];
+    while o + R <= rows {
+        let mut r: [&[f32]; R] = [&[]; R];
+        for (i, ri) in r.iter_mut().enumerate() {
+            *ri = &w[(o + i) * n..(o + i + 1) * n];
+        }
+        let mut acc = [[_mm256_setzero_ps(); R]; N];
+        // Plain loops, not `array::from_fn`: its closure does not carry this function's target
+        // feature, so the loads inside it are not inlined at N = 8.
+        let mut xv = [_mm256_setzero_ps(); N];
         for c in 0..chunks {
-            // SAFETY: c·8 + 8 ≤ tail ≤ n, the length of every input and of each row.
-            let xv: [_; N] =
-                std::array::from_fn(|v| unsafe { _mm256_loadu_ps(x[v].as_ptr().add(c * 8)) });
-            for i in 0..4 {
+            for v in 0..N {
+                // SAFETY: c·8 + 8 ≤ tail ≤ n, the length of every input and of each row.
+                xv[v] = unsafe { _mm256_loadu_ps(x[v].as_ptr().add(c * 8)) };
+            }
+            for i in 0..R {
                 // SAFETY: as above.
                 let wv = unsafe { _mm256_loadu_ps(r[i].as_ptr().add(c * 8)) };
                 for v in 0..N {
@@ -444,11 +502,11 @@ fn matvec_avx2<const N: usize>(w: &[f32], x: [&[f32]; N], y: [&mut [f32]; N]) {
             }
         }
         for v in 0..N {
-            for i in 0..4 {
+            for i in 0..R {
                 y[v][o + i] += finish_row(acc[v][i], r[i], x[v], tail);
             }
         }
-        o += 4;
+        o += R;
     }
     for (k, row) in w[o * n..rows * n].chunks_exact(n.max(1)).enumerate() {
         for v in 0..N {
@@ -587,7 +645,7 @@ impl FastNet {
 
     /// The patch encoder's features of L scaled scans: every patch's, then the goal (head
     /// layer 1's input).
-    fn patch_features(&self, scans: &[&[f32]], goal: &[f32]) -> Vec<f32> {
+    pub(crate) fn patch_features(&self, scans: &[&[f32]], goal: &[f32]) -> Vec<f32> {
         let FastNet::Patches { pool, p1, p2, .. } = self else {
             unreachable!("called on the patch encoder only");
         };
@@ -643,6 +701,33 @@ impl FastNet {
         let (mut za, mut zb) = (vec![0f32; HIDDEN], vec![0f32; HIDDEN]);
         h1.apply2([&fa, &fb], [&mut za, &mut zb]);
         [self.patches_head(za, a.1), self.patches_head(zb, b.1)]
+    }
+}
+
+impl FastNet {
+    /// Whether the network is the patch encoder, whose head layer 1 can be shared by many
+    /// inputs ([`FastNet::patches_outputs_many`]).
+    pub fn is_patches(&self) -> bool {
+        matches!(self, FastNet::Patches { .. })
+    }
+
+    /// The patch encoder's last-layer outputs for many inputs given as their features
+    /// ([`FastNet::patch_features`]) and non-scan inputs, bit for bit what
+    /// [`FastNet::outputs`] gives each: head layer 1 (2.9 MB of weights) is read once per
+    /// eight inputs ([`Dense::apply_many`]) instead of once per input.
+    pub(crate) fn patches_outputs_many(
+        &self,
+        features: &[&[f32]],
+        goals: &[&[f32]],
+    ) -> Vec<Vec<f32>> {
+        let FastNet::Patches { h1, .. } = self else {
+            unreachable!("called on the patch encoder only");
+        };
+        h1.apply_many(features)
+            .into_iter()
+            .zip(goals)
+            .map(|(z1, g)| self.patches_head(z1, g))
+            .collect()
     }
 }
 
@@ -975,7 +1060,7 @@ mod tests {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU reports AVX2.
-            unsafe { super::matvec_avx2(&w, [&x], [&mut b]) };
+            unsafe { super::matvec_avx2::<4, 1>(&w, [&x], [&mut b]) };
         } else {
             super::matvec(&w, &x, &mut b);
         }
@@ -1011,6 +1096,35 @@ mod tests {
         // 90 patches of 5 scans × 16 beams → 32 → 32; head 90·32 + 2 → 256 → 256; out 258 → 45.
         let want = 90 * (80 * 32 + 32 * 32) + 2882 * 256 + 256 * 256 + 258 * 45;
         assert_eq!(net.multiply_adds(5, 720), want);
+    }
+
+    #[test]
+    fn many_inputs_in_one_sweep_give_each_single_pass_bit_for_bit() {
+        let mut state = 11u32;
+        let mut r = || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (state >> 8) as f32 / 16_777_216.0 - 0.5
+        };
+        // Sizes off the kernels' blocks (rows of 1, 2, 4; columns of 8).
+        let d = super::Dense {
+            inputs: 53,
+            outputs: 11,
+            w: (0..53 * 11).map(|_| r()).collect(),
+            b: (0..11).map(|_| r()).collect(),
+        };
+        // Every batch size through 19: the eight-, four-, two- and one-input kernels and
+        // their mixes.
+        let xs: Vec<Vec<f32>> = (0..19).map(|_| (0..53).map(|_| r()).collect()).collect();
+        for m in 0..=19 {
+            let refs: Vec<&[f32]> = xs[..m].iter().map(Vec::as_slice).collect();
+            let many = d.apply_many(&refs);
+            assert_eq!(many.len(), m);
+            for (x, got) in refs.iter().zip(&many) {
+                let mut want = vec![0f32; 11];
+                d.apply(x, &mut want);
+                assert_eq!(got, &want, "batch of {m}");
+            }
+        }
     }
 
     #[test]
