@@ -125,7 +125,22 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// Tells glibc's allocator to keep freed blocks up to 32 MB on the heap instead of returning
+/// them to the system. By default a block over 128 kB is its own memory mapping, unmapped
+/// when freed, so every training batch's tensors (a few MB each, allocated and freed by
+/// burn at every step) were mapped and faulted in afresh: 4–5 s of the kernel's time in a
+/// 16 s epoch. The limits only change where memory comes from, never a result.
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: `mallopt` only sets allocator parameters; it is called before any thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+    }
+}
+
 fn main() -> ExitCode {
+    keep_freed_memory();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

@@ -284,14 +284,12 @@ impl PlannerTrainer {
         })
     }
 
-    fn loss(
+    /// The loss of a rendered batch `b` of `data` and its size.
+    fn batch_loss(
         &self,
         data: &dyn PointSource,
-        idx: &[usize],
-        epoch: u64,
-        augment: bool,
+        b: crate::planner::data::Batch,
     ) -> (Tensor<1>, usize) {
-        let b = data.render(idx, epoch, augment);
         let l = data.config().history;
         let x = scans_tensor(
             &b.scans,
@@ -351,18 +349,22 @@ impl PlannerTrainer {
         let mut order = train.to_vec();
         order.shuffle(&mut rng_for(self.cfg.seed, &[21, e]));
         let (mut sum, mut n) = (0.0, 0usize);
-        for chunk in order.chunks(self.cfg.batch_size.max(1)) {
-            let (loss, k) = self.loss(data, chunk, e, true);
-            let v = loss.clone().into_scalar::<f32>() as f64;
-            sum += v * k as f64;
-            n += k;
-            let grads = GradientsParams::from_grads(loss.backward(), &self.net);
-            let net = std::mem::replace(
-                &mut self.net,
-                PlannerNet::new_with(self.cfg.method, 1, self.cfg.arch(), &self.device),
+        let chunks: Vec<&[usize]> = order.chunks(self.cfg.batch_size.max(1)).collect();
+        let mut next = chunks.first().map(|c| data.render(c, e, true));
+        for k in 0..chunks.len() {
+            let batch = next.take().expect("each batch is rendered before its step");
+            // The next batch is rendered while this one trains, in the same pool: the
+            // training step's element-wise tensor work runs on one thread, and the rendering
+            // fills the other core (a pool of its own would oversubscribe the cores).
+            let (v, rendered) = rayon::join(
+                || self.step(data, batch),
+                || chunks.get(k + 1).map(|c| data.render(c, e, true)),
             );
-            self.net = self.optim.step(self.cfg.learning_rate, net, grads);
-            progress(k, v);
+            next = rendered;
+            let (v, len) = v;
+            sum += v * len as f64;
+            n += len;
+            progress(len, v);
         }
         let validation = self.validation(data, val);
         let l = EpochLoss {
@@ -375,13 +377,34 @@ impl PlannerTrainer {
         l
     }
 
+    /// One optimiser step on the rendered batch `batch`: its loss and size.
+    fn step(&mut self, data: &dyn PointSource, batch: crate::planner::data::Batch) -> (f64, usize) {
+        let (loss, k) = self.batch_loss(data, batch);
+        let v = loss.clone().into_scalar::<f32>() as f64;
+        let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+        let net = std::mem::replace(
+            &mut self.net,
+            PlannerNet::new_with(self.cfg.method, 1, self.cfg.arch(), &self.device),
+        );
+        self.net = self.optim.step(self.cfg.learning_rate, net, grads);
+        (v, k)
+    }
+
     /// Mean loss over `val`, rendered without augmentation.
     pub fn validation(&self, data: &dyn PointSource, val: &[usize]) -> f64 {
         let (mut sum, mut n) = (0.0, 0usize);
-        for chunk in val.chunks(1024) {
-            let (loss, k) = self.loss(data, chunk, 0, false);
-            sum += loss.into_scalar::<f32>() as f64 * k as f64;
-            n += k;
+        let chunks: Vec<&[usize]> = val.chunks(1024).collect();
+        let mut next = chunks.first().map(|c| data.render(c, 0, false));
+        for k in 0..chunks.len() {
+            let batch = next.take().expect("each chunk is rendered before its loss");
+            // As in the epoch: the next chunk renders while this one's loss is computed.
+            let ((loss, len), rendered) = rayon::join(
+                || self.batch_loss(data, batch),
+                || chunks.get(k + 1).map(|c| data.render(c, 0, false)),
+            );
+            next = rendered;
+            sum += loss.into_scalar::<f32>() as f64 * len as f64;
+            n += len;
         }
         if n == 0 { f64::NAN } else { sum / n as f64 }
     }
