@@ -399,7 +399,7 @@ impl Dense {
     }
 
     /// y_k = W x_k + b for any number of inputs, bit for bit what [`Dense::apply`] gives
-    /// each: W is read once per eight inputs (then four, two, one for the rest) where the CPU
+    /// each: W is read once per four inputs (then two, one for the rest) where the CPU
     /// has AVX2, which turns a layer too large for the cache from a stream of W per input
     /// into arithmetic.
     pub fn apply_many(&self, x: &[&[f32]]) -> Vec<Vec<f32>> {
@@ -412,13 +412,7 @@ impl Dense {
             );
             let mut k = 0;
             // SAFETY (every call below): the CPU reports AVX2.
-            while k + 8 <= x.len() {
-                let (xs, ys) = (&x[k..k + 8], &mut y[k..k + 8]);
-                let ys: [&mut [f32]; 8] = split_rows(ys);
-                unsafe { matvec_avx2::<1, 8>(&self.w, std::array::from_fn(|i| xs[i]), ys) };
-                k += 8;
-            }
-            if k + 4 <= x.len() {
+            while k + 4 <= x.len() {
                 let (xs, ys) = (&x[k..k + 4], &mut y[k..k + 4]);
                 let ys: [&mut [f32]; 4] = split_rows(ys);
                 unsafe { matvec_avx2::<2, 4>(&self.w, std::array::from_fn(|i| xs[i]), ys) };
@@ -462,7 +456,7 @@ fn matvec(w: &[f32], x: &[f32], y: &mut [f32]) {
 /// paced by the adder's latency; R rows give R independent chains over each load of x,
 /// and every input reuses each load of a row, so W streams from memory once for all N.
 /// R · N accumulators must fit the sixteen registers beside a row and the inputs: R = 4 for
-/// one or two inputs, R = 2 for four, R = 1 for eight.
+/// one or two inputs, R = 2 for four.
 /// Written with intrinsics because the compiler's own vectorisation of the four-row loop
 /// pairs the rows' lanes instead.
 #[cfg(target_arch = "x86_64")]
@@ -486,7 +480,7 @@ fn matvec_avx2<const R: usize, const N: usize>(w: &[f32], x: [&[f32]; N], y: [&m
         }
         let mut acc = [[_mm256_setzero_ps(); R]; N];
         // Plain loops, not `array::from_fn`: its closure does not carry this function's target
-        // feature, so the loads inside it are not inlined at N = 8.
+        // feature, so the loads inside it were not inlined at larger N.
         let mut xv = [_mm256_setzero_ps(); N];
         for c in 0..chunks {
             for v in 0..N {
@@ -714,7 +708,7 @@ impl FastNet {
     /// The patch encoder's last-layer outputs for many inputs given as their features
     /// ([`FastNet::patch_features`]) and non-scan inputs, bit for bit what
     /// [`FastNet::outputs`] gives each: head layer 1 (2.9 MB of weights) is read once per
-    /// eight inputs ([`Dense::apply_many`]) instead of once per input.
+    /// four inputs ([`Dense::apply_many`]) instead of once per input.
     pub(crate) fn patches_outputs_many(
         &self,
         features: &[&[f32]],
@@ -1112,7 +1106,7 @@ mod tests {
             w: (0..53 * 11).map(|_| r()).collect(),
             b: (0..11).map(|_| r()).collect(),
         };
-        // Every batch size through 19: the eight-, four-, two- and one-input kernels and
+        // Every batch size through 19: the four-, two- and one-input kernels and
         // their mixes.
         let xs: Vec<Vec<f32>> = (0..19).map(|_| (0..53).map(|_| r()).collect()).collect();
         for m in 0..=19 {

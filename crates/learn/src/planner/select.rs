@@ -12,7 +12,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Episodes a worker runs in lock-step: with the mirror average's two passes each, sixteen
-/// inputs share each sweep over the patch encoder's head layer ([`plan_many`]).
+/// inputs go through the patch encoder's head layer together ([`plan_many`]).
 const LOCKSTEP: usize = 8;
 
 /// A closed-loop validation run: a suite, its episodes and the run seed.
