@@ -356,12 +356,11 @@ impl PlannerTrainer {
             // The next batch is rendered while this one trains, in the same pool: the
             // training step's element-wise tensor work runs on one thread, and the rendering
             // fills the other core (a pool of its own would oversubscribe the cores).
-            let (v, rendered) = rayon::join(
+            let ((v, len), rendered) = rayon::join(
                 || self.step(data, batch),
                 || chunks.get(k + 1).map(|c| data.render(c, e, true)),
             );
             next = rendered;
-            let (v, len) = v;
             sum += v * len as f64;
             n += len;
             progress(len, v);
