@@ -512,7 +512,7 @@ fn default_network(
         std::hint::black_box(p.plan(&obs));
     });
     // Eight planners in lock-step, as the closed-loop selection runs its episodes: the head
-    // layer read once for all their sixteen passes.
+    // layer applied to their sixteen passes together (read once per four).
     let mut group: Vec<LearnedPlanner> = (0..8).map(|_| make()).collect();
     let group_obs = [obs; 8];
     let lockstep = time(&mut || {

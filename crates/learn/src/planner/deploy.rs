@@ -981,9 +981,10 @@ enum Pending {
 
 /// One control step of many planners at once, each with its observation: what
 /// [`LearnedPlanner::plan_traced`] gives each (the command, and what the network saw and
-/// said), bit for bit, with the patch encoder's head layer 1
-/// applied to all the planners' inputs together where they deploy the same network (the layer is 2.9 MB: read once per four inputs instead of once per
-/// input). For episodes run in lock-step (the closed-loop selection).
+/// said), bit for bit, with the patch encoder's head layer 1 applied to all the planners'
+/// inputs together where they deploy the same network (the layer is 2.9 MB: read once per
+/// four inputs instead of once per input). For episodes run in lock-step (the closed-loop
+/// selection).
 pub fn plan_many(planners: &mut [&mut LearnedPlanner], obs: &[Observation]) -> Vec<Traced> {
     assert_eq!(planners.len(), obs.len(), "one observation per planner");
     let begun: Vec<(Vec2, Pending)> = planners

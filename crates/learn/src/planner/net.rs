@@ -686,15 +686,17 @@ impl FastNet {
     /// The last layer's outputs of two inputs (scans and non-scan input each), bit for bit
     /// what two calls of [`FastNet::outputs`] give. The patch encoder's largest layer (head
     /// layer 1, 2.9 MB of weights, streamed from memory) is read once for both
-    /// ([`Dense::apply2`]): what the mirror average's two passes cost.
+    /// ([`FastNet::patches_outputs_many`]): what the mirror average's two passes cost.
     pub fn outputs_pair(&self, a: (&[&[f32]], &[f32]), b: (&[&[f32]], &[f32])) -> [Vec<f32>; 2] {
-        let FastNet::Patches { h1, .. } = self else {
+        if !self.is_patches() {
             return [self.outputs(a.0, a.1), self.outputs(b.0, b.1)];
-        };
+        }
         let (fa, fb) = (self.patch_features(a.0, a.1), self.patch_features(b.0, b.1));
-        let (mut za, mut zb) = (vec![0f32; HIDDEN], vec![0f32; HIDDEN]);
-        h1.apply2([&fa, &fb], [&mut za, &mut zb]);
-        [self.patches_head(za, a.1), self.patches_head(zb, b.1)]
+        let [ya, yb]: [Vec<f32>; 2] = self
+            .patches_outputs_many(&[&fa, &fb], &[a.1, b.1])
+            .try_into()
+            .expect("two outputs of two inputs");
+        [ya, yb]
     }
 }
 
