@@ -185,6 +185,13 @@ pub struct Costmap {
     costs: Vec<u8>,
     /// Inflation stamp: (dx, dy, cost) for every offset within the inflation radius.
     kernel: Vec<(i32, i32, u8)>,
+    /// The same stamp as a square of 2r + 1 rows of 2r + 1 costs (r = `kernel_reach`), free
+    /// outside the radius (a maximum with a free cell changes nothing), for the lethal cells
+    /// whose square lies on the map: each row is one element-wise maximum.
+    kernel_square: Vec<u8>,
+    kernel_reach: usize,
+    /// The obstacle layer's previous buffer, reused when the window moves.
+    spare: Vec<u8>,
     lethal_list: Vec<usize>,
     initialised: bool,
 }
@@ -210,12 +217,20 @@ impl Costmap {
                 }
             }
         }
+        let side = 2 * r as usize + 1;
+        let mut kernel_square = vec![FREE; side * side];
+        for &(dx, dy, c) in &kernel {
+            kernel_square[(dy + r) as usize * side + (dx + r) as usize] = c;
+        }
         Ok(Costmap {
             n,
             origin_cell: (0, 0),
             obstacles: vec![FREE; n * n],
             costs: vec![FREE; n * n],
             kernel,
+            kernel_square,
+            kernel_reach: r as usize,
+            spare: Vec::new(),
             lethal_list: Vec::new(),
             initialised: false,
             cfg,
@@ -309,7 +324,9 @@ impl Costmap {
             return;
         }
         let n = self.n as i64;
-        let mut moved = vec![FREE; self.obstacles.len()];
+        let mut moved = std::mem::take(&mut self.spare);
+        moved.clear();
+        moved.resize(self.obstacles.len(), FREE);
         for y in 0..n {
             let sy = y + dy;
             if !(0..n).contains(&sy) {
@@ -322,7 +339,7 @@ impl Costmap {
                 }
             }
         }
-        self.obstacles = moved;
+        self.spare = std::mem::replace(&mut self.obstacles, moved);
         self.origin_cell = new;
     }
 
@@ -410,8 +427,19 @@ impl Costmap {
                 .map(|(i, _)| i),
         );
         let n = self.n as i32;
+        let (r, side) = (self.kernel_reach, 2 * self.kernel_reach + 1);
         for &i in &self.lethal_list {
             let (x, y) = ((i % self.n) as i32, (i / self.n) as i32);
+            let (ux, uy) = (x as usize, y as usize);
+            if ux >= r && uy >= r && ux + r < self.n && uy + r < self.n {
+                for (k, stamp) in self.kernel_square.chunks_exact(side).enumerate() {
+                    let row = (uy + k - r) * self.n + ux - r;
+                    for (slot, &c) in self.costs[row..row + side].iter_mut().zip(stamp) {
+                        *slot = (*slot).max(c);
+                    }
+                }
+                continue;
+            }
             for &(dx, dy, c) in &self.kernel {
                 let (u, v) = (x + dx, y + dy);
                 if u >= 0 && v >= 0 && u < n && v < n {

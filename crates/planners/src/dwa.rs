@@ -332,31 +332,27 @@ impl EdgeMemo {
     }
 }
 
-/// `out[i]` = the largest of `input[i .. i + k]` (van Herk / Gil–Werman: prefix maxima
-/// within blocks of k and suffix maxima within them, so each window is one suffix and one
-/// prefix); `out` holds `input.len() − k + 1` values, `scratch` is reused.
-fn running_max(input: &[u8], k: usize, scratch: &mut Vec<u8>, out: &mut [u8]) {
-    let len = input.len();
-    debug_assert_eq!(out.len(), len + 1 - k);
-    scratch.clear();
-    scratch.resize(2 * len, 0);
-    let (pre, suf) = scratch.split_at_mut(len);
-    for i in 0..len {
-        pre[i] = if i % k == 0 {
-            input[i]
-        } else {
-            pre[i - 1].max(input[i])
-        };
+/// `buf[i]` becomes the largest of `buf[i]`, `buf[i + step]`, …, `buf[i + (k − 1)·step]`
+/// for every `i` whose window lies in `buf` (the other values are left meaningless): windows
+/// of 2, 4, … up to the largest power of two p ≤ k by doubling, then two windows of p that
+/// overlap to cover k. Each pass is one element-wise maximum of the buffer with itself
+/// shifted, which the compiler vectorises; `tmp` is reused.
+fn window_max(buf: &mut Vec<u8>, tmp: &mut Vec<u8>, step: usize, k: usize) {
+    let shifted_max = |from: &[u8], to: &mut Vec<u8>, by: usize| {
+        let len = from.len().saturating_sub(by);
+        to.clear();
+        let ahead = from.get(by..).unwrap_or(&[]);
+        to.extend(from[..len].iter().zip(ahead).map(|(&a, &b)| a.max(b)));
+    };
+    let mut p = 1;
+    while 2 * p <= k {
+        shifted_max(buf, tmp, p * step);
+        std::mem::swap(buf, tmp);
+        p *= 2;
     }
-    for i in (0..len).rev() {
-        suf[i] = if i + 1 == len || (i + 1) % k == 0 {
-            input[i]
-        } else {
-            suf[i + 1].max(input[i])
-        };
-    }
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = suf[i].max(pre[i + k - 1]);
+    if p < k {
+        shifted_max(buf, tmp, (k - p) * step);
+        std::mem::swap(buf, tmp);
     }
 }
 
@@ -665,9 +661,7 @@ pub struct DwaPlanner {
     /// The cycle's edge memo.
     memo: EdgeMemo,
     /// Scratch for [`DwaPlanner::compute_near`].
-    row_max: Vec<u8>,
-    column: Vec<u8>,
-    column_max: Vec<u8>,
+    block: Vec<u8>,
     scratch: Vec<u8>,
     rotating_left: bool,
     rotating_right: bool,
@@ -704,9 +698,7 @@ impl DwaPlanner {
             passable: Passable::default(),
             near: Vec::new(),
             memo: EdgeMemo::new(),
-            row_max: Vec::new(),
-            column: Vec::new(),
-            column_max: Vec::new(),
+            block: Vec::new(),
             scratch: Vec::new(),
             rotating_left: false,
             rotating_right: false,
@@ -733,8 +725,7 @@ impl DwaPlanner {
 
     /// [`Scorer::near`] for the cells of `region` (inclusive cell bounds; every other cell
     /// gets [`NO_INFORMATION`], which only means its outline is traced): a running maximum
-    /// along the rows, then along the columns (van Herk / Gil–Werman, three comparisons a
-    /// cell whatever the square's size).
+    /// along the rows, then along the columns ([`window_max`]: ⌈log₂ k⌉ vectorised passes).
     fn compute_near(&mut self, region: [usize; 4]) {
         let n = self.costmap.size_cells();
         let costs = self.costmap.costs();
@@ -751,30 +742,20 @@ impl DwaPlanner {
         if x0 > x1 || y0 > y1 || n < 2 * r + 1 {
             return;
         }
-        let (w, h) = (x1 - x0 + 1, y1 - y0 + 1 + 2 * r);
-        // Row maxima over [x − r, x + r] for the rows the columns pass needs.
-        let rows = &mut self.row_max;
-        rows.clear();
-        rows.resize(w * h, 0);
-        for (k, y) in (y0 - r..=y1 + r).enumerate() {
-            let line = &costs[y * n + x0 - r..=y * n + x1 + r];
-            running_max(
-                line,
-                2 * r + 1,
-                &mut self.scratch,
-                &mut rows[k * w..(k + 1) * w],
-            );
+        // The block of cells the squares cover, row by row; its running maximum along the
+        // rows (step 1), then along the columns (step one row). A window that runs past a
+        // row's end gives a value no output reads.
+        let width = x1 - x0 + 1 + 2 * r;
+        let block = &mut self.block;
+        block.clear();
+        for y in y0 - r..=y1 + r {
+            block.extend_from_slice(&costs[y * n + x0 - r..=y * n + x1 + r]);
         }
-        let (col, out) = (&mut self.column, &mut self.column_max);
-        out.clear();
-        out.resize(y1 - y0 + 1, 0);
-        for i in 0..w {
-            col.clear();
-            col.extend((0..h).map(|k| rows[k * w + i]));
-            running_max(col, 2 * r + 1, &mut self.scratch, out);
-            for (k, &v) in out.iter().enumerate() {
-                self.near[(y0 + k) * n + x0 + i] = v;
-            }
+        window_max(block, &mut self.scratch, 1, 2 * r + 1);
+        window_max(block, &mut self.scratch, width, 2 * r + 1);
+        for (k, y) in (y0..=y1).enumerate() {
+            self.near[y * n + x0..=y * n + x1]
+                .copy_from_slice(&block[k * width..k * width + x1 - x0 + 1]);
         }
     }
 

@@ -108,12 +108,18 @@ pub fn walk_line_with<C: LineCursor, B>(
 }
 
 /// Which cells a distance search may enter: not lethal, inscribed or unknown, or under the
-/// robot. Padded like [`MapGrid`]'s grid; one mask serves every map of a control cycle.
+/// robot. Held as the starting state of a [`MapGrid`]'s padded grid (enterable cells
+/// [`UNVISITED`], the others the unreachable value, the border [`BORDER`]), so one mask
+/// serves every map of a control cycle and each search starts from a copy of it.
 #[derive(Debug, Clone, Default)]
 pub struct Passable {
     n: usize,
-    cells: Vec<bool>,
+    start: Vec<u32>,
 }
+
+/// Distance value of an enterable cell the search has not reached yet; at the end of a
+/// search every such cell becomes the unreachable value.
+const UNVISITED: u32 = u32::MAX - 1;
 
 impl Passable {
     /// Recomputes the mask from the costmap; `within_robot` marks cells under the footprint,
@@ -122,15 +128,18 @@ impl Passable {
         self.n = costmap.size_cells();
         let n = self.n;
         let w = n + 2;
-        self.cells.clear();
-        self.cells.resize(w * w, false);
+        let unreachable = (n * n + 1) as u32;
+        self.start.clear();
+        self.start.resize(w * w, BORDER);
         let costs = costmap.costs();
         for y in 0..n {
             let base = (y + 1) * w + 1;
             let row = &costs[y * n..(y + 1) * n];
             let under = &within_robot[y * n..(y + 1) * n];
-            for (x, (&c, &r)) in row.iter().zip(under).enumerate() {
-                self.cells[base + x] = r || !(c == LETHAL || c == INSCRIBED || c == NO_INFORMATION);
+            let out = &mut self.start[base..base + n];
+            for ((o, &c), &r) in out.iter_mut().zip(row).zip(under) {
+                let enter = r || !(c == LETHAL || c == INSCRIBED || c == NO_INFORMATION);
+                *o = if enter { UNVISITED } else { unreachable };
             }
         }
     }
@@ -145,7 +154,7 @@ pub struct MapGrid {
     n: usize,
     dist: Vec<u32>,
     /// FIFO of padded cell indices: every cell is pushed at most once, so a vector and a
-    /// read position replace a ring buffer.
+    /// read position replace a ring buffer (sized once to the grid).
     queue: Vec<u32>,
 }
 
@@ -182,38 +191,42 @@ impl MapGrid {
         let unreachable = (n * n + 1) as u32;
         let blocked = (n * n) as u32;
         self.dist.clear();
-        self.dist.resize(w * w, BORDER);
-        for y in 0..n {
-            let base = (y + 1) * w + 1;
-            self.dist[base..base + n].fill(unreachable);
-        }
-        self.queue.clear();
+        self.dist.extend_from_slice(&passable.start);
+        // Every cell is pushed at most once (seeds included).
+        self.queue.resize(w * w, 0);
+        let mut tail = 0;
         for &(x, y) in seeds {
             let i = (y + 1) * w + x + 1;
             if self.dist[i] != 0 {
                 self.dist[i] = 0;
-                self.queue.push(i as u32);
+                self.queue[tail] = i as u32;
+                tail += 1;
             }
         }
-        let (dist, passable, queue) = (&mut self.dist[..], &passable.cells[..], &mut self.queue);
+        let (dist, queue) = (&mut self.dist[..], &mut self.queue[..]);
         let mut head = 0;
-        while head < queue.len() {
+        while head < tail {
             let i = queue[head] as usize;
             head += 1;
             // Breadth-first order: the first visit of a cell is its shortest distance. A
             // blocked neighbour gets the blocked value when the search touches it (cells it
-            // never touches stay unreachable, as in ROS).
+            // never touches stay unreachable, as in ROS). One load per neighbour: its state
+            // says both whether it was reached and whether it may be entered.
             let d = dist[i] + 1;
             for j in [i - 1, i + 1, i - w, i + w] {
-                if dist[j] != unreachable {
-                    continue;
-                }
-                if passable[j] {
+                let v = dist[j];
+                if v == UNVISITED {
                     dist[j] = d;
-                    queue.push(j as u32);
-                } else {
+                    queue[tail] = j as u32;
+                    tail += 1;
+                } else if v == unreachable {
                     dist[j] = blocked;
                 }
+            }
+        }
+        for v in dist.iter_mut() {
+            if *v == UNVISITED {
+                *v = unreachable;
             }
         }
     }
@@ -358,6 +371,100 @@ mod tests {
         assert_eq!(g.get(106, 100), (11 + 6 + 11) as f64);
         // Independent truth on an open cell: the Manhattan distance.
         assert_eq!(g.get(20, 180), (80 + 80) as f64);
+    }
+
+    /// `base_local_planner`'s search as the textbook writes it: an unpadded grid, a queue,
+    /// bounds tests, every cell starting unreachable.
+    fn plain_search(m: &Costmap, seeds: &[(usize, usize)], within: &[bool]) -> Vec<f64> {
+        let n = m.size_cells();
+        let (blocked, unreachable) = ((n * n) as f64, (n * n + 1) as f64);
+        let mut dist = vec![unreachable; n * n];
+        let mut queue = std::collections::VecDeque::new();
+        for &(x, y) in seeds {
+            if dist[y * n + x] != 0.0 {
+                dist[y * n + x] = 0.0;
+                queue.push_back((x, y));
+            }
+        }
+        while let Some((x, y)) = queue.pop_front() {
+            let d = dist[y * n + x] + 1.0;
+            let (x, y) = (x as i64, y as i64);
+            for (a, b) in [(x - 1, y), (x + 1, y), (x, y - 1), (x, y + 1)] {
+                if a < 0 || b < 0 || a >= n as i64 || b >= n as i64 {
+                    continue;
+                }
+                let (a, b) = (a as usize, b as usize);
+                if dist[b * n + a] != unreachable {
+                    continue;
+                }
+                let c = m.cost(a, b);
+                if within[b * n + a] || !(c == LETHAL || c == INSCRIBED || c == NO_INFORMATION) {
+                    dist[b * n + a] = d;
+                    queue.push_back((a, b));
+                } else {
+                    dist[b * n + a] = blocked;
+                }
+            }
+        }
+        dist
+    }
+
+    #[test]
+    fn searches_give_the_plain_search_s_distances_on_random_maps() {
+        let mut state = 7u64;
+        let mut next = |k: usize| {
+            state = lflh_core::rng::splitmix64(state);
+            (state >> 11) as usize % k
+        };
+        let mut g = MapGrid::default();
+        let mut passable = Passable::default();
+        let (mut unreached, mut blocked_seen) = (0, 0);
+        for round in 0..12 {
+            let mut m = Costmap::new(CostmapConfig::default());
+            m.centre_on(Vec2::ZERO);
+            let n = m.size_cells();
+            // Walls and blobs: enough to cut off pockets that the search cannot reach.
+            for _ in 0..(round * 40) {
+                let (x, y, len) = (next(n), next(n), next(60));
+                let vertical = next(2) == 0;
+                for k in 0..len {
+                    let (cx, cy) = if vertical { (x, y + k) } else { (x + k, y) };
+                    if cx < n && cy < n {
+                        m.set_obstacle(cx, cy);
+                    }
+                }
+            }
+            m.refresh();
+            let mut within = vec![false; n * n];
+            let (rx, ry) = (next(n - 12), next(n - 12));
+            for y in ry..ry + 12 {
+                for x in rx..rx + 12 {
+                    within[y * n + x] = true;
+                }
+            }
+            // Seeds on any cell, lethal ones and repeats included.
+            let seeds: Vec<(usize, usize)> =
+                (0..1 + next(30)).map(|_| (next(n), next(n))).collect();
+            passable.update(&m, &within);
+            g.compute_from(&passable, &seeds);
+            let want = plain_search(&m, &seeds, &within);
+            for y in 0..n {
+                for x in 0..n {
+                    assert_eq!(
+                        g.get(x, y),
+                        want[y * n + x],
+                        "round {round}, cell ({x}, {y})"
+                    );
+                }
+            }
+            unreached += want.iter().filter(|&&d| d == g.unreachable()).count();
+            blocked_seen += want.iter().filter(|&&d| d == g.blocked()).count();
+        }
+        // The maps had cells of both kinds that are not distances.
+        assert!(
+            unreached > 1000 && blocked_seen > 1000,
+            "{unreached} {blocked_seen}"
+        );
     }
 
     #[test]
