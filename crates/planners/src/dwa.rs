@@ -373,9 +373,13 @@ impl Default for OutlineCache {
     }
 }
 
-/// Cells from a footprint's centre cell to beyond its outline.
+/// Cells from a footprint's centre cell to its farthest outline cell, at most: a corner lies
+/// within the circumscribed radius R of the centre, so along each axis its cell is at most
+/// ⌈R / resolution⌉ cells from the centre's, and the outline's cells lie between its corners'.
+/// ⌊R / resolution⌋ + 1 is that or one more where R / resolution is whole, which covers the
+/// rounding of the corner's coordinates and of a rollout's heading (a few ulps) there.
 fn footprint_reach(cfg: &DwaConfig, costmap: &Costmap) -> usize {
-    (cfg.costmap.circumscribed_radius() / costmap.resolution()).ceil() as usize + 1
+    (cfg.costmap.circumscribed_radius() / costmap.resolution() + 1e-6).floor() as usize + 1
 }
 
 impl<'a> Scorer<'a> {
