@@ -271,6 +271,9 @@ pub struct Scorer<'a> {
     /// far touches no lethal cell and cannot raise the occupancy, so it need not be traced
     /// ([`DwaPlanner`] computes it each cycle with a separable running maximum).
     pub near: &'a [u8],
+    /// [`Scorer::near`] over the smaller rectangles that hold the outline of a heading within
+    /// 22.5° of the x axis and of the y axis ([`axis_reach`]), if kept.
+    near_axes: Option<[&'a [u8]; 2]>,
     /// Padded half extents of the footprint (m).
     half: (f64, f64),
     /// Edge costs already traced this cycle, if kept.
@@ -356,6 +359,46 @@ fn window_max(buf: &mut Vec<u8>, tmp: &mut Vec<u8>, step: usize, k: usize) {
     }
 }
 
+/// Per cell of `region` (inclusive cell bounds) of the `n` × `n` grid `costs`: the largest
+/// cost in the rectangle of (2·rx + 1) × (2·ry + 1) cells centred on it, or
+/// [`NO_INFORMATION`] where the rectangle leaves the grid and for every other cell: a running
+/// maximum along the rows, then along the columns ([`window_max`]: ⌈log₂ k⌉ vectorised
+/// passes each).
+fn near_map(
+    costs: &[u8],
+    n: usize,
+    region: [usize; 4],
+    (rx, ry): (usize, usize),
+    (block, scratch): (&mut Vec<u8>, &mut Vec<u8>),
+    out: &mut Vec<u8>,
+) {
+    out.clear();
+    out.resize(n * n, NO_INFORMATION);
+    // Cells whose rectangle lies on the grid.
+    let [x0, y0, x1, y1] = [
+        region[0].max(rx),
+        region[1].max(ry),
+        region[2].min(n.saturating_sub(rx + 1)),
+        region[3].min(n.saturating_sub(ry + 1)),
+    ];
+    if x0 > x1 || y0 > y1 || n < 2 * rx.max(ry) + 1 {
+        return;
+    }
+    // The block of cells the rectangles cover, row by row; its running maximum along the
+    // rows (step 1), then along the columns (step one row). A window that runs past a row's
+    // end gives a value no output reads.
+    let width = x1 - x0 + 1 + 2 * rx;
+    block.clear();
+    for y in y0 - ry..=y1 + ry {
+        block.extend_from_slice(&costs[y * n + x0 - rx..=y * n + x1 + rx]);
+    }
+    window_max(block, scratch, 1, 2 * rx + 1);
+    window_max(block, scratch, width, 2 * ry + 1);
+    for (k, y) in (y0..=y1).enumerate() {
+        out[y * n + x0..=y * n + x1].copy_from_slice(&block[k * width..k * width + x1 - x0 + 1]);
+    }
+}
+
 /// The corner cells of the footprint outline a rollout checked last, and each edge's cost
 /// (edge i joins corners i and i + 1); no corner matches at first.
 #[derive(Debug, Clone, Copy)]
@@ -379,7 +422,38 @@ impl Default for OutlineCache {
 /// ⌊R / resolution⌋ + 1 is that or one more where R / resolution is whole, which covers the
 /// rounding of the corner's coordinates and of a rollout's heading (a few ulps) there.
 fn footprint_reach(cfg: &DwaConfig, costmap: &Costmap) -> usize {
-    (cfg.costmap.circumscribed_radius() / costmap.resolution() + 1e-6).floor() as usize + 1
+    cells_beyond(cfg.costmap.circumscribed_radius(), costmap.resolution())
+}
+
+/// ⌊d / resolution⌋ + 1 (see [`footprint_reach`]).
+fn cells_beyond(d: f64, resolution: f64) -> usize {
+    (d / resolution + 1e-6).floor() as usize + 1
+}
+
+/// sin 22.5°: a heading (cos θ, sin θ) with |sin θ| at most this is within 22.5° of the x
+/// axis, one with |cos θ| at most this within 22.5° of the y axis.
+const AXIS_SIN: f64 = 0.382_683_432_365_089_8;
+
+/// The half extents, in cells along and across the axis (as [`footprint_reach`]), of the
+/// rectangle that holds the outline of every heading within 22.5° of an axis: a corner's
+/// offset along the axis is |cos θ|·hx + |sin θ|·hy at most, which grows with |θ| up to
+/// atan(hy / hx) and so is largest at the bin's edge (or at that angle, if it lies inside);
+/// across, |sin θ|·hx + |cos θ|·hy, bounded with |cos θ| ≤ 1. Never more than the square's.
+fn axis_reach(cfg: &DwaConfig, costmap: &Costmap) -> (usize, usize) {
+    let (hx, hy) = cfg.costmap.padded_half_extents();
+    let (s0, c0) = (AXIS_SIN, (1.0 - AXIS_SIN * AXIS_SIN).sqrt());
+    let along = if hy / hx < s0 / c0 {
+        // The corner's largest offset, at atan(hy / hx), lies inside the bin.
+        hx.hypot(hy)
+    } else {
+        c0 * hx + s0 * hy
+    };
+    let across = s0 * hx + hy;
+    let (res, r) = (costmap.resolution(), footprint_reach(cfg, costmap));
+    (
+        cells_beyond(along, res).min(r),
+        cells_beyond(across, res).min(r),
+    )
 }
 
 impl<'a> Scorer<'a> {
@@ -397,6 +471,7 @@ impl<'a> Scorer<'a> {
             path_map,
             goal_map,
             near,
+            near_axes: None,
             half: cfg.costmap.padded_half_extents(),
             shortcuts: true,
             memo: None,
@@ -534,7 +609,11 @@ impl<'a> Scorer<'a> {
             // Exact shortcut: nothing near enough to touch the outline is lethal or costs
             // more than the rollout has already met. (The occupancy so far can be lethal: the
             // centre cell counts, and a small obstacle can lie inside the outline.)
-            let near = self.near[cell.1 * n + cell.0];
+            let near = match self.near_axes {
+                Some([along_x, _]) if s.abs() <= AXIS_SIN => along_x,
+                Some([_, along_y]) if c.abs() <= AXIS_SIN => along_y,
+                _ => self.near,
+            }[cell.1 * n + cell.0];
             let fc = if self.shortcuts && near < LETHAL && near as f64 <= occ {
                 0.0
             } else {
@@ -662,6 +741,8 @@ pub struct DwaPlanner {
     /// The cells the distance maps may enter, shared by both.
     passable: Passable,
     near: Vec<u8>,
+    /// [`Scorer::near`] over the x axis's and the y axis's rectangles.
+    near_axes: [Vec<u8>; 2],
     /// The cycle's edge memo.
     memo: EdgeMemo,
     /// Scratch for [`DwaPlanner::compute_near`].
@@ -701,6 +782,7 @@ impl DwaPlanner {
             within_robot: Vec::new(),
             passable: Passable::default(),
             near: Vec::new(),
+            near_axes: [Vec::new(), Vec::new()],
             memo: EdgeMemo::new(),
             block: Vec::new(),
             scratch: Vec::new(),
@@ -728,38 +810,26 @@ impl DwaPlanner {
     }
 
     /// [`Scorer::near`] for the cells of `region` (inclusive cell bounds; every other cell
-    /// gets [`NO_INFORMATION`], which only means its outline is traced): a running maximum
-    /// along the rows, then along the columns ([`window_max`]: ⌈log₂ k⌉ vectorised passes).
+    /// gets [`NO_INFORMATION`], which only means its outline is traced), over the square of
+    /// [`footprint_reach`] and over the two axes' rectangles of [`axis_reach`].
     fn compute_near(&mut self, region: [usize; 4]) {
-        let n = self.costmap.size_cells();
-        let costs = self.costmap.costs();
         let r = footprint_reach(&self.cfg, &self.costmap);
-        self.near.clear();
-        self.near.resize(n * n, NO_INFORMATION);
-        // Cells whose square lies on the map.
-        let [x0, y0, x1, y1] = [
-            region[0].max(r),
-            region[1].max(r),
-            region[2].min(n.saturating_sub(r + 1)),
-            region[3].min(n.saturating_sub(r + 1)),
-        ];
-        if x0 > x1 || y0 > y1 || n < 2 * r + 1 {
-            return;
-        }
-        // The block of cells the squares cover, row by row; its running maximum along the
-        // rows (step 1), then along the columns (step one row). A window that runs past a
-        // row's end gives a value no output reads.
-        let width = x1 - x0 + 1 + 2 * r;
-        let block = &mut self.block;
-        block.clear();
-        for y in y0 - r..=y1 + r {
-            block.extend_from_slice(&costs[y * n + x0 - r..=y * n + x1 + r]);
-        }
-        window_max(block, &mut self.scratch, 1, 2 * r + 1);
-        window_max(block, &mut self.scratch, width, 2 * r + 1);
-        for (k, y) in (y0..=y1).enumerate() {
-            self.near[y * n + x0..=y * n + x1]
-                .copy_from_slice(&block[k * width..k * width + x1 - x0 + 1]);
+        let (along, across) = axis_reach(&self.cfg, &self.costmap);
+        let (costs, n) = (self.costmap.costs(), self.costmap.size_cells());
+        let [along_x, along_y] = &mut self.near_axes;
+        for (out, reach) in [
+            (&mut self.near, (r, r)),
+            (along_x, (along, across)),
+            (along_y, (across, along)),
+        ] {
+            near_map(
+                costs,
+                n,
+                region,
+                reach,
+                (&mut self.block, &mut self.scratch),
+                out,
+            );
         }
     }
 
@@ -851,6 +921,7 @@ impl DwaPlanner {
         scorer.shortcuts = !self.reference;
         if !self.reference {
             scorer.memo = Some(&self.memo);
+            scorer.near_axes = Some([&self.near_axes[0], &self.near_axes[1]]);
         }
         let best = self.search(&scorer, pose, vel, window, &mut samples);
         // Nothing valid: back up, even if the footprint check fails on the way.
@@ -1365,34 +1436,100 @@ mod tests {
         let (mut p, _) = scattered_obstacles(60, 5);
         let n = p.costmap.size_cells();
         let r = footprint_reach(&p.cfg, &p.costmap);
+        let (along, across) = axis_reach(&p.cfg, &p.costmap);
+        // At the defaults the axes' rectangles are smaller than the square (or the test of
+        // them would be the square's again).
+        assert!(along < r && across < r, "{along} {across} {r}");
         for region in [[0, 0, n - 1, n - 1], [20, 35, 70, 61], [3, 3, 12, 200]] {
             p.compute_near(region);
-            let mut below_lethal = 0;
-            for cy in 0..n {
-                for cx in 0..n {
-                    let inside = (region[0]..=region[2]).contains(&cx)
-                        && (region[1]..=region[3]).contains(&cy)
-                        && cx >= r
-                        && cy >= r
-                        && cx + r < n
-                        && cy + r < n;
-                    let want = if inside {
-                        let mut m = 0u8;
-                        for y in cy - r..=cy + r {
-                            for x in cx - r..=cx + r {
-                                m = m.max(p.costmap.cost(x, y));
+            for (map, (rx, ry)) in [
+                (&p.near, (r, r)),
+                (&p.near_axes[0], (along, across)),
+                (&p.near_axes[1], (across, along)),
+            ] {
+                let mut below_lethal = 0;
+                for cy in 0..n {
+                    for cx in 0..n {
+                        let inside = (region[0]..=region[2]).contains(&cx)
+                            && (region[1]..=region[3]).contains(&cy)
+                            && cx >= rx
+                            && cy >= ry
+                            && cx + rx < n
+                            && cy + ry < n;
+                        let want = if inside {
+                            let mut m = 0u8;
+                            for y in cy - ry..=cy + ry {
+                                for x in cx - rx..=cx + rx {
+                                    m = m.max(p.costmap.cost(x, y));
+                                }
                             }
-                        }
-                        m
-                    } else {
-                        NO_INFORMATION
-                    };
-                    assert_eq!(p.near[cy * n + cx], want, "cell ({cx}, {cy}) of {region:?}");
-                    below_lethal += (want < LETHAL) as usize;
+                            m
+                        } else {
+                            NO_INFORMATION
+                        };
+                        assert_eq!(
+                            map[cy * n + cx],
+                            want,
+                            "cell ({cx}, {cy}) of {region:?}, reach ({rx}, {ry})"
+                        );
+                        below_lethal += (want < LETHAL) as usize;
+                    }
                 }
+                assert!(below_lethal > 0);
             }
-            assert!(below_lethal > 0);
         }
+    }
+
+    /// Every cell of the outline of a pose in a cell lies within [`footprint_reach`] of it,
+    /// and within the axis's rectangle of [`axis_reach`] for a heading within 22.5° of an
+    /// axis: the bounds the shortcut's exactness rests on, checked on a million random
+    /// poses, headings exactly on the bins' edges included.
+    #[test]
+    fn outlines_lie_within_the_reach_of_their_centre_cell() {
+        let (p, _) = scattered_obstacles(0, 1);
+        let scorer = Scorer::new(&p.cfg, &p.costmap, &p.path_map, &p.goal_map, &p.near);
+        let r = footprint_reach(&p.cfg, &p.costmap) as i64;
+        let (along, across) = axis_reach(&p.cfg, &p.costmap);
+        let (along, across) = (along as i64, across as i64);
+        let mut rng = Situations(11);
+        let edge = AXIS_SIN.asin();
+        let (mut axis_poses, mut widest) = (0, (0i64, 0i64));
+        for k in 0..1_000_000 {
+            let p0 = Vec2::new(rng.uniform(-3.0, 3.0), rng.uniform(-3.0, 3.0));
+            let th = match k % 4 {
+                0 => edge * if k % 8 == 0 { 1.0 } else { -1.0 },
+                1 => std::f64::consts::FRAC_PI_2 - edge,
+                _ => rng.uniform(-3.2, 3.2),
+            };
+            let (s, c) = th.sin_cos();
+            let centre = p.costmap.world_to_map(p0).unwrap();
+            let (hx, hy) = scorer.half;
+            let (fwd, left) = (Vec2::new(c, s) * hx, Vec2::new(c, s).perp() * hy);
+            let mut far = (0i64, 0i64);
+            for q in [
+                p0 + fwd + left,
+                p0 - fwd + left,
+                p0 - fwd - left,
+                p0 + fwd - left,
+            ] {
+                let m = p.costmap.world_to_map(q).unwrap();
+                far.0 = far.0.max((m.0 as i64 - centre.0 as i64).abs());
+                far.1 = far.1.max((m.1 as i64 - centre.1 as i64).abs());
+            }
+            // Bresenham cells lie between their ends: the corners bound the outline.
+            assert!(far.0 <= r && far.1 <= r, "{th}: {far:?} beyond {r}");
+            if s.abs() <= AXIS_SIN {
+                assert!(far.0 <= along && far.1 <= across, "{th}: {far:?}");
+                axis_poses += 1;
+                widest = (widest.0.max(far.0), widest.1.max(far.1));
+            }
+            if c.abs() <= AXIS_SIN {
+                assert!(far.1 <= along && far.0 <= across, "{th}: {far:?}");
+            }
+        }
+        // The bound is reached: the rectangle is as small as it can be.
+        assert!(axis_poses > 100_000);
+        assert_eq!(widest.0, along, "{widest:?}");
     }
 
     /// The outline's edge walk (one cell index) visits the cells of the textbook Bresenham
