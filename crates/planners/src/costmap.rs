@@ -183,11 +183,9 @@ pub struct Costmap {
     origin_cell: (i64, i64),
     obstacles: Vec<u8>,
     costs: Vec<u8>,
-    /// Inflation stamp: (dx, dy, cost) for every offset within the inflation radius.
-    kernel: Vec<(i32, i32, u8)>,
-    /// The same stamp as a square of 2r + 1 rows of 2r + 1 costs (r = `kernel_reach`), free
-    /// outside the radius (a maximum with a free cell changes nothing), for the lethal cells
-    /// whose square lies on the map: each row is one element-wise maximum.
+    /// Inflation stamp: a square of 2r + 1 rows of 2r + 1 costs (r = `kernel_reach`), the
+    /// cost of every offset within the inflation radius and free outside it (a maximum with a
+    /// free cell changes nothing), so each row is stamped as one element-wise maximum.
     kernel_square: Vec<u8>,
     kernel_reach: usize,
     /// The obstacle layer's previous buffer, reused when the window moves.
@@ -208,26 +206,22 @@ impl Costmap {
         cfg.validate("costmap")?;
         let n = (cfg.size / cfg.resolution).round().max(1.0) as usize;
         let r = (cfg.inflation_radius / cfg.resolution).ceil() as i32;
-        let mut kernel = Vec::new();
+        let side = 2 * r as usize + 1;
+        let mut kernel_square = vec![FREE; side * side];
         for dy in -r..=r {
             for dx in -r..=r {
                 let d = ((dx * dx + dy * dy) as f64).sqrt();
                 if d <= r as f64 {
-                    kernel.push((dx, dy, cfg.inflation_cost(d)));
+                    kernel_square[(dy + r) as usize * side + (dx + r) as usize] =
+                        cfg.inflation_cost(d);
                 }
             }
-        }
-        let side = 2 * r as usize + 1;
-        let mut kernel_square = vec![FREE; side * side];
-        for &(dx, dy, c) in &kernel {
-            kernel_square[(dy + r) as usize * side + (dx + r) as usize] = c;
         }
         Ok(Costmap {
             n,
             origin_cell: (0, 0),
             obstacles: vec![FREE; n * n],
             costs: vec![FREE; n * n],
-            kernel,
             kernel_square,
             kernel_reach: r as usize,
             spare: Vec::new(),
@@ -426,27 +420,19 @@ impl Costmap {
                 .filter(|&(_, &c)| c == LETHAL)
                 .map(|(i, _)| i),
         );
-        let n = self.n as i32;
-        let (r, side) = (self.kernel_reach, 2 * self.kernel_reach + 1);
+        let (n, r, side) = (self.n, self.kernel_reach, 2 * self.kernel_reach + 1);
         for &i in &self.lethal_list {
-            let (x, y) = ((i % self.n) as i32, (i / self.n) as i32);
-            let (ux, uy) = (x as usize, y as usize);
-            if ux >= r && uy >= r && ux + r < self.n && uy + r < self.n {
-                for (k, stamp) in self.kernel_square.chunks_exact(side).enumerate() {
-                    let row = (uy + k - r) * self.n + ux - r;
-                    for (slot, &c) in self.costs[row..row + side].iter_mut().zip(stamp) {
-                        *slot = (*slot).max(c);
-                    }
-                }
-                continue;
-            }
-            for &(dx, dy, c) in &self.kernel {
-                let (u, v) = (x + dx, y + dy);
-                if u >= 0 && v >= 0 && u < n && v < n {
-                    let slot = &mut self.costs[(v * n + u) as usize];
-                    if c > *slot {
-                        *slot = c;
-                    }
+            let (x, y) = (i % n, i / n);
+            // The stamp's columns that land on the map: all of them away from its edges.
+            let (lo, hi) = (r.saturating_sub(x), side.min(n + r - x));
+            for (k, stamp) in self.kernel_square.chunks_exact(side).enumerate() {
+                let Some(v) = (y + k).checked_sub(r).filter(|&v| v < n) else {
+                    continue;
+                };
+                let row = v * n + x + lo - r;
+                let slots = &mut self.costs[row..row + hi - lo];
+                for (slot, &c) in slots.iter_mut().zip(&stamp[lo..hi]) {
+                    *slot = (*slot).max(c);
                 }
             }
         }

@@ -381,7 +381,8 @@ fn near_map(
         region[2].min(n.saturating_sub(rx + 1)),
         region[3].min(n.saturating_sub(ry + 1)),
     ];
-    if x0 > x1 || y0 > y1 || n < 2 * rx.max(ry) + 1 {
+    // (A rectangle wider than the grid leaves x0 > x1 or y0 > y1.)
+    if x0 > x1 || y0 > y1 {
         return;
     }
     // The block of cells the rectangles cover, row by row; its running maximum along the
