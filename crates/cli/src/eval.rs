@@ -48,6 +48,26 @@ pub enum OnOff {
     Off,
 }
 
+/// The ROS version of the episode logs of `--record`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecordFormat {
+    /// ROS 1: `ros1msg` schemas, ROS 1 messages.
+    #[default]
+    Ros1,
+    /// ROS 2: `ros2msg` schemas, CDR messages (as rosbag2 writes; `ros2 bag` reads it).
+    Ros2,
+}
+
+impl From<RecordFormat> for lflh_ros::record::LogFormat {
+    fn from(f: RecordFormat) -> Self {
+        match f {
+            RecordFormat::Ros1 => lflh_ros::record::LogFormat::Ros1,
+            RecordFormat::Ros2 => lflh_ros::record::LogFormat::Ros2,
+        }
+    }
+}
+
 /// A DynaBARN world set shipped with the program.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, serde::Serialize)]
 #[serde(rename_all = "kebab-case")]
@@ -123,9 +143,18 @@ pub struct EvalArgs {
     #[arg(long, value_name = "N")]
     pub max_episodes: Option<usize>,
     /// Write one MCAP log per episode into DIR (scan, odometry, TF, commands, obstacles,
-    /// global path; ROS 1 schemas that Foxglove opens as they are).
+    /// global path; schemas with full definitions, which Foxglove opens as they are).
     #[arg(long, value_name = "DIR")]
     pub record: Option<PathBuf>,
+    /// The ROS version of the `--record` logs.
+    #[arg(
+        long,
+        value_enum,
+        value_name = "FORMAT",
+        default_value_t = RecordFormat::Ros1,
+        requires = "record"
+    )]
+    pub record_format: RecordFormat,
 }
 
 impl EvalArgs {
@@ -154,6 +183,7 @@ impl EvalArgs {
             resume: false,
             max_episodes: None,
             record: None,
+            record_format: RecordFormat::Ros1,
         }
     }
 }
@@ -196,7 +226,7 @@ pub fn default_trials(suite: SuiteArg) -> usize {
     }
 }
 
-fn parse_ids(list: &str) -> Result<BTreeSet<i64>> {
+pub(crate) fn parse_ids(list: &str) -> Result<BTreeSet<i64>> {
     let mut ids = BTreeSet::new();
     for part in list.split(',').map(str::trim).filter(|p| !p.is_empty()) {
         if let Some((a, b)) = part.split_once('-') {
@@ -387,8 +417,12 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
             suite.world_name(spec.world),
             spec.trial
         );
-        let r = lflh_ros::record::McapRecorder::create(&dir.join(name), &cfg.sim)
-            .map_err(|e| SimError::Observer(e.to_string()))?;
+        let r = lflh_ros::record::McapRecorder::create_with(
+            &dir.join(name),
+            &cfg.sim,
+            args.record_format.into(),
+        )
+        .map_err(|e| SimError::Observer(e.to_string()))?;
         Ok(Some(Box::new(r)))
     };
     let outcome = runner::run(&plan, &out, &observe, &progress);

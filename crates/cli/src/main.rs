@@ -14,6 +14,7 @@ mod planners;
 mod reproduce;
 #[cfg(feature = "ros")]
 mod ros;
+mod ros2;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -73,6 +74,12 @@ enum Command {
         #[command(subcommand)]
         action: halluc::HallucCommand,
     },
+    /// ROS 2 (Jazzy, Humble): run a planner as a local-planner node, or score any ROS 2
+    /// planner on a suite through the simulator over ROS 2.
+    Ros2 {
+        #[command(subcommand)]
+        action: ros2::Ros2Command,
+    },
     /// ROS 1: run a planner as a local-planner node, or the simulator over ROS (in builds
     /// with the `ros` feature: `cargo build --release --features ros`).
     #[cfg(feature = "ros")]
@@ -120,6 +127,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Merge(a) => eval::merge(&a).map(|_| ()),
         Command::Demo(a) => reproduce::demo(&a),
         Command::Reproduce(a) => reproduce::reproduce(&a),
+        Command::Ros2 { action } => ros2::run(&action),
         #[cfg(feature = "ros")]
         Command::Ros { action } => ros::run(&action),
     }

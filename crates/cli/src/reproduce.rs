@@ -160,6 +160,7 @@ fn eval_args(
         resume: false,
         max_episodes: None,
         record: None,
+        record_format: crate::eval::RecordFormat::Ros1,
     }
 }
 

@@ -361,3 +361,51 @@ fn a_recording_directory_that_cannot_be_made_leaves_no_partial_run() {
     let o = eval(&[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+/// The profile an MCAP file's header record names (after the magic: opcode 0x01, record
+/// length, then the profile as a length-prefixed string).
+fn mcap_profile(b: &[u8]) -> String {
+    assert!(b.starts_with(b"\x89MCAP0\r\n") && b[8] == 0x01);
+    let n = u32::from_le_bytes(b[17..21].try_into().unwrap()) as usize;
+    String::from_utf8(b[21..21 + n].to_vec()).unwrap()
+}
+
+#[test]
+fn eval_record_format_picks_the_logs_ros_version() {
+    let d = tempfile::tempdir().unwrap();
+    for (format, profile) in [
+        (None, "ros1"),
+        (Some("ros1"), "ros1"),
+        (Some("ros2"), "ros2"),
+    ] {
+        let tag = format.unwrap_or("default");
+        let logs = d.path().join(format!("logs-{tag}"));
+        let out = d.path().join(format!("run-{tag}"));
+        let mut args = vec![
+            "eval",
+            "--world-ids",
+            "3",
+            "--trials",
+            "1",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+            "--record",
+            logs.to_str().unwrap(),
+        ];
+        if let Some(f) = format {
+            args.extend(["--record-format", f]);
+        }
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let b = std::fs::read(logs.join("dynabarn_world_3_t0.mcap")).unwrap();
+        assert_eq!(mcap_profile(&b), profile, "--record-format {tag}");
+    }
+    // Without --record there is nothing to choose the format of.
+    let o = run(&["eval", "--world-ids", "3", "--record-format", "ros2"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("--record"), "{}", stderr(&o));
+    let o = run(&["eval", "--record", "x", "--record-format", "ros3"]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("ros2"), "{}", stderr(&o));
+}

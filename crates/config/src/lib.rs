@@ -251,11 +251,67 @@ impl Config {
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("config serialises")
     }
+
+    /// This config with `key = value` set (`key` a dotted path such as
+    /// `planners.dwa.max_vel_x`, `value` TOML, or a bare string), validated. The key must
+    /// already exist: a misspelt key is an error naming it, not a silently ignored setting.
+    pub fn with_setting(&self, key: &str, value: &str) -> Result<Config> {
+        let mut table: toml::Table = toml::from_str(&self.to_toml()).expect("own TOML parses");
+        let parts: Vec<&str> = key.split('.').collect();
+        let (last, path) = parts.split_last().expect("split gives one part");
+        let mut t = &mut table;
+        for (i, p) in path.iter().enumerate() {
+            t = match t.get_mut(*p) {
+                Some(toml::Value::Table(sub)) => sub,
+                _ => bail!("no configuration section `{}`", parts[..=i].join(".")),
+            };
+        }
+        let Some(old) = t.get(*last) else {
+            bail!("no configuration key `{key}` (see `dyna-lflh config show`)");
+        };
+        // A value is read as TOML (numbers, booleans, arrays, quoted strings); a bare word
+        // for a string key is taken as the string.
+        let parsed = toml::from_str::<toml::Table>(&format!("v = {value}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"));
+        let mut new = match (parsed, old) {
+            (Some(v), _) => v,
+            (None, toml::Value::String(_)) => toml::Value::String(value.to_string()),
+            (None, _) => bail!("`{key} = {value}`: not a TOML value"),
+        };
+        // An integer where a float is wanted is the float.
+        if let (toml::Value::Integer(i), toml::Value::Float(_)) = (&new, old) {
+            new = toml::Value::Float(*i as f64);
+        }
+        if std::mem::discriminant(&new) != std::mem::discriminant(old) {
+            bail!(
+                "`{key} = {value}`: the key takes a {} (now {old})",
+                old.type_str()
+            );
+        }
+        t.insert(last.to_string(), new);
+        let text = toml::to_string(&table).expect("table serialises");
+        Self::parse(&text).map_err(|e| ConfigError(format!("`{key} = {value}`: {e}")))
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_setting_changes_one_key_and_refuses_unknown_keys_and_types() {
+        let c = Config::default();
+        let d = c.with_setting("planners.dwa.max_vel_x", "0.3").unwrap();
+        assert_eq!(d.planners.dwa.max_vel_x, 0.3);
+        let mut back = d.clone();
+        back.planners.dwa.max_vel_x = c.planners.dwa.max_vel_x;
+        assert_eq!(back.to_toml(), c.to_toml(), "only that key changed");
+        assert!(c.with_setting("planners.dwa.max_vel_y", "0.3").is_err());
+        assert!(c.with_setting("planners.nope.x", "1").is_err());
+        assert!(c.with_setting("planners.dwa.max_vel_x", "true").is_err());
+        assert!(c.with_setting("planners.dwa.max_vel_x", "-1").is_err());
+    }
 
     #[test]
     fn defaults_round_trip_through_toml() {

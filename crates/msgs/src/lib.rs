@@ -14,6 +14,8 @@
 //! [`to_bytes`].
 #![warn(missing_docs)]
 
+pub mod ros2;
+
 use serde::{Deserialize, Serialize};
 
 /// A ROS 1 message type's identity: what a connection header, a bag and an MCAP schema

@@ -18,15 +18,74 @@ use lflh_planners::Odometry;
 /// source beams inside its angular cell (so a thin obstacle survives downsampling); when the
 /// source is coarser, the nearest source beam; outside the source's field of view, the
 /// maximum range.
+///
+/// A LiDAR mounted elsewhere than the planner's ([`ScanAdapter::with_source_mount`]: another
+/// position or yaw on the robot) is mapped through the points it saw: each valid return is
+/// placed in the robot's base frame from the source's mounting, seen from the planner's
+/// LiDAR, and kept as the nearest return of the planner beam whose angle cell holds it.
+/// Planner beams that no return falls into (angles the source does not cover, or hid from
+/// it) are no return (the maximum range).
 #[derive(Debug, Clone)]
 pub struct ScanAdapter {
     target: LidarSpec,
+    source_mount: Option<Pose2>,
 }
 
 impl ScanAdapter {
-    /// An adapter to `target`'s beams, range limits and mounting.
+    /// An adapter to `target`'s beams, range limits and mounting, for a LiDAR mounted where
+    /// `target` says.
     pub fn new(target: LidarSpec) -> Self {
-        ScanAdapter { target }
+        ScanAdapter {
+            target,
+            source_mount: None,
+        }
+    }
+
+    /// The same adapter for a LiDAR at `mount` in the base frame (x, y, yaw); a mounting
+    /// equal to the target's (to 1e-9) keeps the beam-by-beam mapping.
+    pub fn with_source_mount(mut self, mount: Pose2) -> Self {
+        let same = (mount.x - self.target.mount_x).abs() < 1e-9
+            && (mount.y - self.target.mount_y).abs() < 1e-9
+            && mount.yaw.abs() < 1e-9;
+        self.source_mount = (!same).then_some(mount);
+        self
+    }
+
+    /// The source LiDAR's mounting when it differs from the target's.
+    pub fn source_mount(&self) -> Option<Pose2> {
+        self.source_mount
+    }
+
+    /// One line for the log: how scans of `msg`'s geometry are mapped onto the planner's.
+    pub fn describe(&self, msg: &LaserScan) -> String {
+        let t = &self.target;
+        let mut s = format!(
+            "scans of {} beams over [{:.1}°, {:.1}°] (range {:.2}–{:.1} m) mapped onto the planner's {} beams over [{:.1}°, {:.1}°] (range {:.2}–{:.1} m)",
+            msg.ranges.len(),
+            (msg.angle_min as f64).to_degrees(),
+            (msg.angle_min as f64
+                + msg.angle_increment as f64 * msg.ranges.len().saturating_sub(1) as f64)
+                .to_degrees(),
+            msg.range_min,
+            msg.range_max,
+            t.beams,
+            t.angle_min.to_degrees(),
+            t.angle_max.to_degrees(),
+            t.range_min,
+            t.range_max
+        );
+        match self.source_mount {
+            Some(m) => s.push_str(&format!(
+                "; the LiDAR is at ({:.3}, {:.3}) m, yaw {:.1}° on the base, the planner's at ({:.3}, {:.3}) m: returns re-projected",
+                m.x,
+                m.y,
+                m.yaw.to_degrees(),
+                t.mount_x,
+                t.mount_y
+            )),
+            None => s.push_str("; same mounting, beam by beam"),
+        }
+        s
     }
 
     /// The geometry scans are resampled to.
@@ -62,6 +121,21 @@ impl ScanAdapter {
         };
         let mut scan = Scan::empty(&self.target);
         scan.stamp = stamp;
+        if let Some(m) = self.source_mount {
+            self.reproject(msg, m, &mut scan, |r| {
+                let r = r as f64;
+                // Only real returns carry a point: -inf (too close to measure) is put at
+                // the source's minimum range, everything that saw nothing is dropped.
+                if r == f64::NEG_INFINITY {
+                    Some(m_min.max(0.0))
+                } else if r.is_finite() && r >= m_min && r <= m_max {
+                    Some(r)
+                } else {
+                    None
+                }
+            });
+            return Ok(scan);
+        }
         let t_inc = self.target.angle_increment();
         let half = 0.5 * t_inc.abs();
         let s_inc = if n > 1 { inc } else { 0.0 };
@@ -98,6 +172,42 @@ impl ScanAdapter {
             } as f32;
         }
         Ok(scan)
+    }
+}
+
+impl ScanAdapter {
+    /// The mounted-elsewhere mapping: every return as a point, seen from the target LiDAR.
+    fn reproject(
+        &self,
+        msg: &LaserScan,
+        m: Pose2,
+        scan: &mut Scan,
+        range_of: impl Fn(f32) -> Option<f64>,
+    ) {
+        let t = &self.target;
+        let (t_min, t_max) = (t.range_min, t.range_max);
+        let t_inc = t.angle_increment();
+        let (c, s) = (m.yaw.cos(), m.yaw.sin());
+        for (j, &raw) in msg.ranges.iter().enumerate() {
+            let Some(r) = range_of(raw) else { continue };
+            let a = msg.angle_min as f64 + j as f64 * msg.angle_increment as f64;
+            // The point in the source frame, then the base frame, then the target frame.
+            let (px, py) = (r * a.cos(), r * a.sin());
+            let bx = m.x + c * px - s * py;
+            let by = m.y + s * px + c * py;
+            let (dx, dy) = (bx - t.mount_x, by - t.mount_y);
+            let range = dx.hypot(dy);
+            let theta = dy.atan2(dx);
+            let k = ((theta - t.angle_min) / t_inc).round();
+            if !(k >= 0.0 && k < t.beams as f64) {
+                continue;
+            }
+            let out = &mut scan.ranges[k as usize];
+            let r = range.clamp(t_min, t_max) as f32;
+            if r < *out {
+                *out = r;
+            }
+        }
     }
 }
 

@@ -5,7 +5,8 @@
 //! - [`convert`]: messages to and from the planners' types (scan resampling, REP 117);
 //! - [`node`]: the local-planner node (`dyna-lflh ros run`), its logic testable without ROS;
 //! - `bridge`: the simulator over ROS (`dyna-lflh ros sim`), lock-stepped or real time;
-//! - [`record`]: one MCAP log per episode that Foxglove opens without plug-ins.
+//! - [`record`]: one MCAP log per episode (ROS 1 or ROS 2) that Foxglove opens without
+//!   plug-ins.
 //!
 //! ROS 1 communication goes through `roslibrust`'s native ROS 1 backend (XML-RPC to the
 //! master, TCPROS between nodes); nothing of a ROS installation is needed to build or run.

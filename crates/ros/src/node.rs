@@ -20,8 +20,8 @@ use crate::RosError;
 use crate::convert::{ScanAdapter, odom_from_msg, path_from_msg};
 use crate::msgs::{self, LaserScan, Time};
 use lflh_core::lidar::{LidarSpec, Scan};
-use lflh_core::{Twist, Vec2};
-use lflh_planners::{LocalPlanner, Observation, Odometry};
+use lflh_core::{Pose2, Twist, Vec2};
+use lflh_planners::{CommandSource, LocalPlanner, Observation, Odometry};
 use serde::Serialize;
 use std::time::{Duration, Instant};
 
@@ -86,15 +86,23 @@ pub struct Command {
     pub why: Why,
     /// Arrival of the newest scan it used (for latency figures).
     pub scan_arrival: Option<Instant>,
+    /// What produced a planned command (the planner or its safety layer), where the planner
+    /// says.
+    pub source: Option<CommandSource>,
+    /// The robot's pose (odometry frame) the command was planned from.
+    pub pose: Option<Pose2>,
 }
 
 impl Command {
-    fn stop(why: String) -> Command {
+    /// A stop, for the reason given.
+    pub fn stop(why: String) -> Command {
         Command {
             twist: Twist::ZERO,
             answers: 0,
             why: Why::Stop(why),
             scan_arrival: None,
+            source: None,
+            pose: None,
         }
     }
 }
@@ -118,6 +126,11 @@ pub struct NodeCore {
     odom_frame: String,
     /// Warnings worth one log line each (frame mismatch, time going backwards, …).
     pub notes: Vec<String>,
+    /// Facts worth one log line each (how the LiDAR's scans are mapped onto the planner's).
+    pub info: Vec<String>,
+    described_scan: Option<(usize, u32, u32)>,
+    goal: Option<Vec2>,
+    bad_input: std::collections::BTreeMap<String, String>,
     /// An internal error after which the node must stop the robot and exit.
     pub fatal: Option<String>,
     stopped_stale: bool,
@@ -143,6 +156,10 @@ impl NodeCore {
             path_frame: String::new(),
             odom_frame: String::new(),
             notes: Vec::new(),
+            info: Vec::new(),
+            described_scan: None,
+            goal: None,
+            bad_input: Default::default(),
             fatal: None,
             stopped_stale: false,
         }
@@ -151,6 +168,51 @@ impl NodeCore {
     /// The planner's name.
     pub fn planner_name(&self) -> &str {
         self.planner.name()
+    }
+
+    /// The settings the node runs with.
+    pub fn config(&self) -> &NodeConfig {
+        &self.cfg
+    }
+
+    /// Where the robot's LiDAR is mounted on the base (x, y, yaw), when it is known (from TF
+    /// or a parameter); scans are then re-projected onto the planner's LiDAR if the two
+    /// differ.
+    pub fn set_lidar_mount(&mut self, mount: Pose2) {
+        let adapter = ScanAdapter::new(self.cfg.lidar.clone()).with_source_mount(mount);
+        if adapter.source_mount() != self.adapter.source_mount() {
+            // Said again with the next scan.
+            self.described_scan = None;
+        }
+        self.adapter = adapter;
+    }
+
+    /// A goal arrived (in the odometry frame): with no global plan, the planner drives
+    /// along the straight line to it.
+    pub fn on_goal(&mut self, goal: Vec2) {
+        self.goal = Some(goal);
+    }
+
+    /// A message on `source` could not be used (`why`): the robot stops now, and stays
+    /// stopped until a usable message comes on that topic ([`NodeCore::input_ok`]).
+    pub fn on_bad_input(&mut self, source: &str, why: String) -> Command {
+        let c = Command::stop(format!("{source}: {why}"));
+        self.bad_input.insert(source.to_string(), why);
+        self.pending = None;
+        c
+    }
+
+    /// A usable message came on `source`: lifts the stop [`NodeCore::on_bad_input`] set.
+    pub fn input_ok(&mut self, source: &str) {
+        self.bad_input.remove(source);
+    }
+
+    /// Why the robot must not drive on its inputs now (bad input on some topic), if so.
+    pub fn blocked(&self) -> Option<String> {
+        self.bad_input
+            .iter()
+            .next()
+            .map(|(s, w)| format!("{s}: {w}"))
     }
 
     fn rel(&mut self, stamp: Time) -> Result<f64, RosError> {
@@ -201,6 +263,15 @@ impl NodeCore {
             }
         };
         let scan = self.adapter.convert(msg, t)?;
+        let geometry = (
+            msg.ranges.len(),
+            msg.angle_min.to_bits(),
+            msg.angle_increment.to_bits(),
+        );
+        if self.described_scan != Some(geometry) {
+            self.described_scan = Some(geometry);
+            self.info.push(self.adapter.describe(msg));
+        }
         if msg.scan_time.is_finite() && msg.scan_time > 0.0 {
             self.scan_period_ns = (msg.scan_time as f64 * 1e9).round() as u64;
         }
@@ -250,6 +321,8 @@ impl NodeCore {
                 answers: ns,
                 why: Why::Repeated,
                 scan_arrival: self.scan_arrival,
+                source: self.planner.command_source(),
+                pose: Some(self.odom.expect("just stored").0.pose),
             }));
         }
         self.pending = Some(now);
@@ -361,12 +434,24 @@ impl NodeCore {
         if let Some(why) = self.stale(now) {
             return Some(Command::stop(why));
         }
+        if let Some(why) = self.blocked() {
+            return Some(Command::stop(why));
+        }
         let (Some(scan), Some((odom, ns))) = (&self.scan, self.odom) else {
             return Some(Command::stop("waiting for a scan and odometry".into()));
         };
-        let Some(&goal) = self.path.last() else {
+        // With a goal and no global plan, the straight line to the goal is the plan.
+        let line;
+        let path: &[Vec2] = match (self.path.is_empty(), self.goal) {
+            (true, Some(g)) => {
+                line = [odom.pose.position(), g];
+                &line
+            }
+            _ => &self.path,
+        };
+        let Some(&goal) = path.last() else {
             return Some(Command::stop(
-                "no global plan has arrived (or it is empty)".into(),
+                "no global plan or goal has arrived (or the plan is empty)".into(),
             ));
         };
         let time = (ns as i128 - self.origin_ns.unwrap_or(ns) as i128) as f64 / 1e9;
@@ -374,7 +459,7 @@ impl NodeCore {
             time,
             scan,
             odom,
-            global_path: &self.path,
+            global_path: path,
             goal,
         };
         // A panicking planner is an internal error: stop the robot and end the node.
@@ -403,6 +488,8 @@ impl NodeCore {
             answers: ns,
             why: Why::Planned,
             scan_arrival: self.scan_arrival,
+            source: self.planner.command_source(),
+            pose: Some(odom.pose),
         })
     }
 }
@@ -551,6 +638,9 @@ pub async fn run_node(
         };
         for n in core.notes.drain(..) {
             log::warn!("{node_name}: {n}");
+        }
+        for n in core.info.drain(..) {
+            log::info!("{node_name}: {n}");
         }
         let out = match now_out {
             Ok(o) => o,

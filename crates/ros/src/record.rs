@@ -1,18 +1,26 @@
 //! Episode logs: one MCAP file per episode that Foxglove opens without plug-ins.
 //!
-//! Every channel is ROS 1 (`ros1msg` schemas with full definitions, `ros1` message encoding),
-//! which Foxglove, `mcap` tools and ROS's own libraries decode:
+//! A log is written for ROS 1 or ROS 2 ([`LogFormat`]), with the same channels, times and
+//! metadata either way:
 //!
-//! | topic | type | rate |
+//! - ROS 1 ([`McapRecorder::create`]): profile `ros1`, `ros1msg` schemas with full definitions
+//!   and MD5 sums, `ros1` messages, which Foxglove, `mcap` tools and ROS's own libraries decode;
+//! - ROS 2 ([`McapRecorder::create_with`] and [`LogFormat::Ros2`]): profile `ros2`, `ros2msg`
+//!   schemas (full definitions, dependencies after `MSG: package/Type` separator lines, as
+//!   rosbag2 writes them) named `package/msg/Type`, `cdr` messages: what `ros2 bag` and
+//!   Foxglove read. The messages are the ROS 1 ones converted ([`lflh_msgs::ros2`]): no
+//!   sequence numbers, the same stamps.
+//!
+//! | topic | type (ROS 1 · ROS 2) | rate |
 //! |---|---|---|
-//! | `/front/scan` | `sensor_msgs/LaserScan` (frame `front_laser`) | every scan (50 Hz) |
-//! | `/odometry/filtered` | `nav_msgs/Odometry` (robot pose and velocity in `odom`) | every scan |
-//! | `/tf` | `tf2_msgs/TFMessage` (`odom` → `base_link`) | every scan |
-//! | `/tf_static` | `tf2_msgs/TFMessage` (`base_link` → `front_laser`) | once |
-//! | `/cmd_vel` | `geometry_msgs/Twist` | each control step (20 Hz) |
-//! | `/obstacles` | `visualization_msgs/MarkerArray` (discs, ellipses, walls) | 10 Hz |
-//! | `/global_path` | `nav_msgs/Path` | once |
-//! | `/goal` | `geometry_msgs/PoseStamped` | once |
+//! | `/front/scan` | `sensor_msgs/LaserScan` · `sensor_msgs/msg/LaserScan` (frame `front_laser`) | every scan (50 Hz) |
+//! | `/odometry/filtered` | `nav_msgs/Odometry` · `nav_msgs/msg/Odometry` (robot pose and velocity in `odom`) | every scan |
+//! | `/tf` | `tf2_msgs/TFMessage` · `tf2_msgs/msg/TFMessage` (`odom` → `base_link`) | every scan |
+//! | `/tf_static` | `tf2_msgs/TFMessage` · `tf2_msgs/msg/TFMessage` (`base_link` → `front_laser`) | once |
+//! | `/cmd_vel` | `geometry_msgs/Twist` · `geometry_msgs/msg/Twist` | each control step (20 Hz) |
+//! | `/obstacles` | `visualization_msgs/MarkerArray` · `visualization_msgs/msg/MarkerArray` (discs, ellipses, walls) | 10 Hz |
+//! | `/global_path` | `nav_msgs/Path` · `nav_msgs/msg/Path` | once |
+//! | `/goal` | `geometry_msgs/PoseStamped` · `geometry_msgs/msg/PoseStamped` | once |
 //!
 //! Log and header times are simulated seconds since the episode began. The outcome (suite,
 //! world, trial, outcome, time, path length, clearance) is a metadata record named
@@ -20,7 +28,8 @@
 //! complete, so an interrupted run never leaves a log that looks whole.
 
 use crate::convert::{header, odom_msg, path_msg, pose_msg, scan_msg, twist_msg};
-use crate::msgs::{self, ColorRGBA, Marker, MarkerArray, TFMessage, Time};
+use crate::msgs::ros2::{self, Ros2Msg};
+use crate::msgs::{self, ColorRGBA, Marker, MarkerArray, RosMsg, TFMessage, Time};
 use lflh_core::lidar::{LidarSpec, Scan, Scene};
 use lflh_core::{RobotState, Twist};
 use lflh_planners::Odometry;
@@ -35,11 +44,110 @@ use std::path::{Path, PathBuf};
 
 const EPOCH: Time = Time { secs: 0, nsecs: 0 };
 
+/// Which ROS an episode log is written for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LogFormat {
+    /// ROS 1: profile `ros1`, `ros1msg` schemas, `ros1` messages.
+    #[default]
+    Ros1,
+    /// ROS 2: profile `ros2`, `ros2msg` schemas, `cdr` messages (as rosbag2 writes).
+    Ros2,
+}
+
+impl LogFormat {
+    /// The MCAP profile: `ros1` or `ros2`.
+    pub fn profile(self) -> &'static str {
+        match self {
+            LogFormat::Ros1 => "ros1",
+            LogFormat::Ros2 => "ros2",
+        }
+    }
+
+    /// The schemas' encoding: `ros1msg` or `ros2msg`.
+    pub fn schema_encoding(self) -> &'static str {
+        match self {
+            LogFormat::Ros1 => "ros1msg",
+            LogFormat::Ros2 => "ros2msg",
+        }
+    }
+
+    /// The messages' encoding: `ros1` or `cdr`.
+    pub fn message_encoding(self) -> &'static str {
+        match self {
+            LogFormat::Ros1 => "ros1",
+            LogFormat::Ros2 => "cdr",
+        }
+    }
+}
+
+/// A ROS 1 message type the logs carry, with its ROS 2 counterpart (what it converts to).
+trait Logged: RosMsg + Serialize + Sized {
+    type Ros2: Ros2Msg + Serialize + From<Self>;
+}
+
+impl Logged for msgs::LaserScan {
+    type Ros2 = ros2::LaserScan;
+}
+impl Logged for msgs::Odometry {
+    type Ros2 = ros2::Odometry;
+}
+impl Logged for TFMessage {
+    type Ros2 = ros2::TFMessage;
+}
+impl Logged for msgs::Twist {
+    type Ros2 = msgs::Twist;
+}
+impl Logged for MarkerArray {
+    type Ros2 = ros2::MarkerArray;
+}
+impl Logged for msgs::Path {
+    type Ros2 = ros2::Path;
+}
+impl Logged for msgs::PoseStamped {
+    type Ros2 = ros2::PoseStamped;
+}
+
+/// A channel's schema in one format: its name, definition and channel metadata.
+struct ChannelSchema {
+    name: String,
+    definition: &'static str,
+    metadata: BTreeMap<String, String>,
+}
+
+/// The schema of `M`'s channels in `format`: the ROS 1 type with its MD5 sum, or its ROS 2
+/// counterpart.
+fn schema<M: Logged>(format: LogFormat) -> ChannelSchema {
+    match format {
+        LogFormat::Ros1 => ChannelSchema {
+            name: M::NAME.into(),
+            definition: M::DEFINITION,
+            metadata: BTreeMap::from([("md5sum".to_string(), M::MD5.to_string())]),
+        },
+        LogFormat::Ros2 => ChannelSchema {
+            name: ros2::type_name::<M::Ros2>(),
+            definition: <M::Ros2 as Ros2Msg>::DEFINITION,
+            metadata: BTreeMap::new(),
+        },
+    }
+}
+
+/// `msg`'s bytes in `format`: ROS 1 serialised, or converted to ROS 2 and CDR-encoded.
+fn encode<M: Logged>(format: LogFormat, msg: M) -> Vec<u8> {
+    match format {
+        LogFormat::Ros1 => msgs::to_bytes(&msg),
+        LogFormat::Ros2 => {
+            let m: M::Ros2 = msg.into();
+            ros2::to_cdr(&m)
+        }
+    }
+}
+
 /// Writes one episode's MCAP log.
 pub struct McapRecorder {
     writer: Option<mcap::Writer<BufWriter<File>>>,
     partial: PathBuf,
     path: PathBuf,
+    format: LogFormat,
     channels: BTreeMap<&'static str, u16>,
     seq: u32,
     lidar: LidarSpec,
@@ -64,48 +172,65 @@ const TOPICS: [&str; 8] = [
 ];
 
 impl McapRecorder {
-    /// A recorder that will write `path` (through `path.partial` until complete) of episodes
-    /// simulated with `sim` (its LiDAR, physics step and control rate).
+    /// A recorder that will write a ROS 1 log at `path` (through `path.partial` until
+    /// complete) of episodes simulated with `sim` (its LiDAR, physics step and control rate).
     pub fn create(path: &Path, sim: &SimConfig) -> Result<McapRecorder, crate::RosError> {
-        Self::open(path, sim).map_err(crate::RosError::Log)
+        Self::create_with(path, sim, LogFormat::Ros1)
     }
 
-    fn open(path: &Path, sim: &SimConfig) -> Result<McapRecorder, String> {
+    /// [`McapRecorder::create`] for a log in `format` (ROS 1 or ROS 2).
+    pub fn create_with(
+        path: &Path,
+        sim: &SimConfig,
+        format: LogFormat,
+    ) -> Result<McapRecorder, crate::RosError> {
+        Self::open(path, sim, format).map_err(crate::RosError::Log)
+    }
+
+    /// The format this recorder writes.
+    pub fn format(&self) -> LogFormat {
+        self.format
+    }
+
+    fn open(path: &Path, sim: &SimConfig, format: LogFormat) -> Result<McapRecorder, String> {
         let partial = path.with_extension("mcap.partial");
         if let Some(d) = path.parent() {
             std::fs::create_dir_all(d).map_err(|e| format!("{}: {e}", d.display()))?;
         }
         let file = File::create(&partial).map_err(|e| format!("{}: {e}", partial.display()))?;
         let opts = mcap::WriteOptions::new()
-            .profile("ros1")
+            .profile(format.profile())
             .library(concat!("dyna-lflh ", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Zstd));
         let mut w = opts
             .create(BufWriter::new(file))
             .map_err(|e| format!("{}: {e}", partial.display()))?;
         let mut channels = BTreeMap::new();
-        let kinds: [(&str, (&str, &str, &str)); 8] = [
-            (TOPICS[0], msgs::describe::<msgs::LaserScan>()),
-            (TOPICS[1], msgs::describe::<msgs::Odometry>()),
-            (TOPICS[2], msgs::describe::<TFMessage>()),
-            (TOPICS[3], msgs::describe::<TFMessage>()),
-            (TOPICS[4], msgs::describe::<msgs::Twist>()),
-            (TOPICS[5], msgs::describe::<MarkerArray>()),
-            (TOPICS[6], msgs::describe::<msgs::Path>()),
-            (TOPICS[7], msgs::describe::<msgs::PoseStamped>()),
+        let kinds: [(&str, ChannelSchema); 8] = [
+            (TOPICS[0], schema::<msgs::LaserScan>(format)),
+            (TOPICS[1], schema::<msgs::Odometry>(format)),
+            (TOPICS[2], schema::<TFMessage>(format)),
+            (TOPICS[3], schema::<TFMessage>(format)),
+            (TOPICS[4], schema::<msgs::Twist>(format)),
+            (TOPICS[5], schema::<MarkerArray>(format)),
+            (TOPICS[6], schema::<msgs::Path>(format)),
+            (TOPICS[7], schema::<msgs::PoseStamped>(format)),
         ];
-        for (topic, (name, md5, def)) in kinds {
+        for (topic, s) in kinds {
             let err = |e: mcap::McapError| format!("{}: {e}", partial.display());
-            let sid = w.add_schema(name, "ros1msg", def.as_bytes()).map_err(err)?;
-            let mut meta = BTreeMap::new();
-            meta.insert("md5sum".to_string(), md5.to_string());
-            let cid = w.add_channel(sid, topic, "ros1", &meta).map_err(err)?;
+            let sid = w
+                .add_schema(&s.name, format.schema_encoding(), s.definition.as_bytes())
+                .map_err(err)?;
+            let cid = w
+                .add_channel(sid, topic, format.message_encoding(), &s.metadata)
+                .map_err(err)?;
             channels.insert(topic, cid);
         }
         Ok(McapRecorder {
             writer: Some(w),
             partial,
             path: path.to_path_buf(),
+            format,
             channels,
             seq: 0,
             lidar: sim.lidar.clone(),
@@ -119,7 +244,8 @@ impl McapRecorder {
         })
     }
 
-    fn write<T: Serialize>(&mut self, topic: &'static str, t: f64, msg: &T) {
+    /// Logs `msg` on `topic` at `t` (simulated seconds), in the recorder's format.
+    fn write<M: Logged>(&mut self, topic: &'static str, t: f64, msg: M) {
         let (Some(w), None) = (self.writer.as_mut(), &self.error) else {
             return;
         };
@@ -131,7 +257,7 @@ impl McapRecorder {
             log_time: ns,
             publish_time: ns,
         };
-        if let Err(e) = w.write_to_known_channel(&h, &msgs::to_bytes(msg)) {
+        if let Err(e) = w.write_to_known_channel(&h, &encode(self.format, msg)) {
             self.error = Some(format!("{}: {e}", self.partial.display()));
         }
     }
@@ -139,13 +265,13 @@ impl McapRecorder {
     fn start(&mut self, world: &World) {
         self.started = true;
         let path = path_msg(&world.task.global_path, header(EPOCH, 0.0, "odom"));
-        self.write("/global_path", 0.0, &path);
+        self.write("/global_path", 0.0, path);
         let g = world.task.goal;
         let goal = msgs::PoseStamped {
             header: header(EPOCH, 0.0, "odom"),
             pose: pose_msg(&lflh_core::Pose2::new(g.x, g.y, 0.0)),
         };
-        self.write("/goal", 0.0, &goal);
+        self.write("/goal", 0.0, goal);
         let tf = TFMessage {
             transforms: vec![msgs::TransformStamped {
                 header: header(EPOCH, 0.0, "base_link"),
@@ -160,12 +286,12 @@ impl McapRecorder {
                 },
             }],
         };
-        self.write("/tf_static", 0.0, &tf);
+        self.write("/tf_static", 0.0, tf);
     }
 
     fn obstacles(&mut self, t: f64, world: &World) {
         let m = obstacle_markers(world, header(EPOCH, t, "odom"), &mut self.scene);
-        self.write("/obstacles", t, &m);
+        self.write("/obstacles", t, m);
     }
 }
 
@@ -276,7 +402,7 @@ impl EpisodeObserver for McapRecorder {
         };
         if due {
             self.last_cmd = Some((t_cmd.max(0.0), cmd));
-            self.write("/cmd_vel", t_cmd, &twist_msg(cmd));
+            self.write("/cmd_vel", t_cmd, twist_msg(cmd));
         }
         if time >= self.next_obstacles - 1e-9 {
             self.next_obstacles += 0.1;
@@ -292,13 +418,13 @@ impl EpisodeObserver for McapRecorder {
             header(EPOCH, t, "front_laser"),
             self.lidar.rate_hz,
         );
-        self.write("/front/scan", t, &m);
+        self.write("/front/scan", t, m);
         let odom = Odometry {
             pose: robot.pose,
             twist: robot.twist,
         };
         let om = odom_msg(&odom, header(EPOCH, t, "odom"), "base_link");
-        self.write("/odometry/filtered", t, &om);
+        self.write("/odometry/filtered", t, om);
         let tf = TFMessage {
             transforms: vec![msgs::TransformStamped {
                 header: header(EPOCH, t, "odom"),
@@ -313,7 +439,7 @@ impl EpisodeObserver for McapRecorder {
                 },
             }],
         };
-        self.write("/tf", t, &tf);
+        self.write("/tf", t, tf);
     }
 
     fn finish(

@@ -270,3 +270,86 @@ fn times_round_trip_to_the_nanosecond() {
         assert_eq!(h.stamp.to_nanos() - e.to_nanos(), n * 10_000_000);
     }
 }
+
+/// A LiDAR mounted elsewhere (behind, to the side, turned, seeing all around) mapped onto
+/// the planner's: against the truth of casting the planner's own LiDAR in the same scene.
+#[test]
+fn a_lidar_mounted_elsewhere_is_reprojected_onto_the_planner_s_beams() {
+    use lflh_core::lidar::{Lidar, Scene};
+    use lflh_core::{Circle, Segment};
+    let mut rng = rng_for(11, &[]);
+    let mut scene = Scene::default();
+    for _ in 0..8 {
+        let r = rng.random_range(0.8..4.0);
+        let a = rng.random_range(-3.0..3.0f64);
+        scene.circles.push(Circle::new(
+            Vec2::new(r * a.cos(), r * a.sin()),
+            rng.random_range(0.1..0.4),
+        ));
+    }
+    scene
+        .segments
+        .push(Segment::new(Vec2::new(-5.0, 2.5), Vec2::new(5.0, 2.5)));
+    let target = LidarSpec::default();
+    let mount = Pose2::new(-0.10, 0.08, 0.6);
+    let source = LidarSpec {
+        beams: 2000,
+        angle_min: -std::f64::consts::PI,
+        angle_max: std::f64::consts::PI - 2.0 * std::f64::consts::PI / 2000.0,
+        mount_x: 0.0,
+        mount_y: 0.0,
+        ..LidarSpec::default()
+    };
+    let mut src = vec![0f32; source.beams];
+    Lidar::new(source.clone()).cast(&mount, &scene, &mut src);
+    let msg = scan_of(
+        source.angle_min,
+        source.angle_increment(),
+        src.iter()
+            .map(|&r| {
+                if r as f64 >= source.range_max {
+                    f32::INFINITY
+                } else {
+                    r
+                }
+            })
+            .collect(),
+    );
+    let adapted = ScanAdapter::new(target.clone())
+        .with_source_mount(mount)
+        .convert(&msg, 0.0)
+        .unwrap();
+    let mut truth = vec![0f32; target.beams];
+    Lidar::new(target.clone()).cast(
+        &Pose2::new(target.mount_x, target.mount_y, 0.0),
+        &scene,
+        &mut truth,
+    );
+    let max = target.range_max as f32;
+    let mut errs: Vec<f64> = Vec::new();
+    let (mut misses, mut missed_right) = (0, 0);
+    for (a, t) in adapted.ranges.iter().zip(&truth) {
+        if *t >= max {
+            misses += 1;
+            missed_right += (*a >= max) as usize;
+        } else {
+            errs.push((a - t).abs() as f64);
+        }
+    }
+    errs.sort_by(f64::total_cmp);
+    let q = |p: f64| errs[((errs.len() - 1) as f64 * p) as usize];
+    assert!(errs.len() > 300, "{} hits", errs.len());
+    assert!(q(0.5) < 0.01, "median error {} m", q(0.5));
+    assert!(q(0.9) < 0.05, "90th percentile error {} m", q(0.9));
+    assert!(
+        missed_right as f64 >= 0.95 * misses as f64,
+        "{missed_right} of {misses} open beams stayed open"
+    );
+    // The same mounting as the planner's keeps the beam-by-beam mapping.
+    let same = ScanAdapter::new(target.clone()).with_source_mount(Pose2::new(
+        target.mount_x,
+        target.mount_y,
+        0.0,
+    ));
+    assert!(same.source_mount().is_none());
+}
