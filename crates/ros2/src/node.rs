@@ -290,6 +290,14 @@ impl Ros2Planner {
 
     /// Odometry arrived at `now`.
     pub fn on_odom(&mut self, m: &m2::Odometry, now: Instant) -> Option<Command> {
+        // The odometry's frame first: the plan and goal are brought into it before this
+        // odometry is planned on (with the odometry trigger, at once).
+        let frame = strip(&m.header.frame_id).to_string();
+        if self.odom_frame.as_deref() != Some(frame.as_str()) {
+            self.odom_frame = Some(frame);
+            self.raw.tf_generation = u64::MAX;
+        }
+        self.refresh_targets();
         let r = m
             .to_ros1()
             .map_err(|e| e.to_string())
@@ -298,12 +306,6 @@ impl Ros2Planner {
         match r {
             Ok(c) => {
                 self.core.input_ok("odometry");
-                let frame = strip(&m.header.frame_id).to_string();
-                if self.odom_frame.as_deref() != Some(frame.as_str()) {
-                    self.odom_frame = Some(frame);
-                    self.raw.tf_generation = u64::MAX;
-                }
-                self.refresh_targets();
                 c
             }
             Err(e) => Some(self.core.on_bad_input("odometry", e)),

@@ -383,19 +383,19 @@ impl Ros2Sim {
         let ctx = dds.context()?;
         let mut node = make_node(&ctx, &cfg.name, NodeOptions::new())?;
         let t = &cfg.topics;
+        // Deep writer histories: a reader that falls behind a lock-stepped run (a recorder, a
+        // visualiser) gets what it missed re-sent instead of losing it, without slowing the
+        // run down.
+        let stream = DEFAULT_QOS.history(ros2_client::qos::History::KeepLast { depth: 200 });
         let pubs = Pubs {
-            clock: publisher(
-                &mut node,
-                "/clock",
-                DEFAULT_QOS.history(ros2_client::qos::History::KeepLast { depth: 1 }),
-            )?,
-            scan: publisher(&mut node, &t.scan, DEFAULT_QOS)?,
-            odom: publisher(&mut node, &t.odom, DEFAULT_QOS)?,
-            tf: publisher(&mut node, "/tf", DEFAULT_QOS)?,
+            clock: publisher(&mut node, "/clock", stream.clone())?,
+            scan: publisher(&mut node, &t.scan, stream.clone())?,
+            odom: publisher(&mut node, &t.odom, stream.clone())?,
+            tf: publisher(&mut node, "/tf", stream.clone())?,
             tf_static: publisher(&mut node, "/tf_static", LATCHED_QOS)?,
             plan: publisher(&mut node, &t.plan, LATCHED_QOS)?,
             goal: publisher(&mut node, &t.goal, LATCHED_QOS)?,
-            obstacles: publisher(&mut node, &t.obstacles, DEFAULT_QOS)?,
+            obstacles: publisher(&mut node, &t.obstacles, stream.clone())?,
         };
         let (tx, rx) = mpsc::channel();
         let cmd_topic = absolute(&node, &t.cmd_vel);
