@@ -36,6 +36,10 @@ pub enum BenchWhat {
     /// Instructions per call of each hot kernel (counted under valgrind, so independent of
     /// the machine's load) beside its wall time. Needs `valgrind` on the PATH.
     Instructions,
+    /// The ROS 2 node over DDS on this host (not in `all`): from a scan's arrival to its
+    /// command, and the simulator's round trip, over `--cycles` lock-stepped control cycles
+    /// of DynaBARN set A, for each `--planner`.
+    Ros2,
 }
 
 /// A hot kernel with a fixed, seeded workload: one call is what `bench instructions` counts.
@@ -75,6 +79,12 @@ pub struct BenchArgs {
     /// Calls of `--kernel`.
     #[arg(long, default_value_t = 1, hide = true)]
     pub calls: usize,
+    /// `ros2`: the planners to measure (repeatable; `dyna-lflh:DIR` for a trained one).
+    #[arg(long = "planner", value_name = "NAME", default_value = "dwa")]
+    pub planners: Vec<String>,
+    /// `ros2`: control cycles per planner.
+    #[arg(long, default_value_t = 1000)]
+    pub cycles: u64,
 }
 
 /// The median of repeated measurements (`lflh_core::stats`: the upper middle value; NaN for
@@ -778,6 +788,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if args.what == BenchWhat::Instructions {
         instructions(&mut figures, reps)?;
+    }
+    if args.what == BenchWhat::Ros2 {
+        crate::ros2::bench(&args.planners, args.cycles, &mut figures)?;
     }
     if let Some(p) = &args.json {
         crate::output::write_atomic(p, serde_json::to_string_pretty(&figures)?.as_bytes())?;

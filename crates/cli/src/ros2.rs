@@ -455,3 +455,46 @@ fn sim(a: &SimArgs) -> Result<()> {
     );
     Ok(())
 }
+
+/// `bench ros2`: each planner as the node against the lock-stepped simulator on DynaBARN set
+/// A, in this process, over DDS on the loopback interface (domain `$ROS_DOMAIN_ID`, else 0).
+pub fn bench(
+    planners: &[String],
+    cycles: u64,
+    figures: &mut serde_json::Map<String, serde_json::Value>,
+) -> Result<()> {
+    init_logging();
+    if !(1..=1_000_000).contains(&cycles) {
+        bail!("--cycles must be 1 … 1000000 (got {cycles})");
+    }
+    let cfg = Config::default();
+    let suite = build_suite(&EvalArgs::for_suite(SuiteArg::Dynabarn, None, None), &cfg)?;
+    let specs = suite.episodes(1);
+    let mut dds = DdsConfig::from_env()?;
+    dds.localhost_only = true;
+    println!(
+        "ROS 2 node over DDS (loopback, domain {}), lock-stepped DynaBARN set A, >= {cycles} control cycles each:",
+        dds.domain_id
+    );
+    println!(
+        "{:<28} {:>7} {:>22} {:>22}",
+        "planner", "cycles", "scan -> command p50/p99", "round trip p50/p99"
+    );
+    for name in planners {
+        let factory = planner_factory(name, &cfg)?;
+        let node_cfg = NodeConfig {
+            trigger: Trigger::Odometry,
+            lidar: cfg.sim.lidar.clone(),
+            ..NodeConfig::default()
+        };
+        let core = NodeCore::new(factory.make(), node_cfg);
+        let b = lflh_ros2::bench::latency(&dds, core, &suite, &specs, &cfg.sim, cycles)?;
+        let (l, r) = (&b.scan_to_command, &b.round_trip);
+        println!(
+            "{:<28} {:>7} {:>11.3} / {:>6.3} ms {:>11.3} / {:>6.3} ms",
+            name, b.cycles, l.median_ms, l.p99_ms, r.median_ms, r.p99_ms
+        );
+        figures.insert(format!("ros2_{name}"), serde_json::to_value(&b)?);
+    }
+    Ok(())
+}

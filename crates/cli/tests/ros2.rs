@@ -403,7 +403,7 @@ fn rclpy_player_commands_equal_the_in_process_node() {
         };
         match c {
             Some(c) if c.why == Why::Planned => truth.push((c.answers, c.twist.v, c.twist.omega)),
-            Some(c) => eprintln!("truth: {k} -> {c:?}"),
+            Some(c) => panic!("the in-process node did not plan on {k}: {c:?}"),
             None => {}
         }
     }

@@ -130,6 +130,10 @@ pub struct NodeCore {
     pub info: Vec<String>,
     described_scan: Option<(usize, u32, u32)>,
     goal: Option<Vec2>,
+    path_stamp_ns: u64,
+    goal_stamp_ns: u64,
+    restarts: u64,
+    restart_ns: u64,
     bad_input: std::collections::BTreeMap<String, String>,
     /// An internal error after which the node must stop the robot and exit.
     pub fatal: Option<String>,
@@ -159,6 +163,10 @@ impl NodeCore {
             info: Vec::new(),
             described_scan: None,
             goal: None,
+            path_stamp_ns: 0,
+            goal_stamp_ns: 0,
+            restarts: 0,
+            restart_ns: 0,
             bad_input: Default::default(),
             fatal: None,
             stopped_stale: false,
@@ -187,10 +195,17 @@ impl NodeCore {
         self.adapter = adapter;
     }
 
-    /// A goal arrived (in the odometry frame): with no global plan, the planner drives
-    /// along the straight line to it.
-    pub fn on_goal(&mut self, goal: Vec2) {
+    /// A goal stamped `stamp_ns` arrived (in the odometry frame): with no global plan, the
+    /// planner drives along the straight line to it.
+    pub fn on_goal(&mut self, goal: Vec2, stamp_ns: u64) {
         self.goal = Some(goal);
+        self.goal_stamp_ns = stamp_ns;
+    }
+
+    /// How many times the node has started over (time went back), and the stamp of the
+    /// message that made it start over the last time.
+    pub fn restarts(&self) -> (u64, u64) {
+        (self.restarts, self.restart_ns)
     }
 
     /// A message on `source` could not be used (`why`): the robot stops now, and stays
@@ -224,10 +239,20 @@ impl NodeCore {
         Ok((ns as i128 - origin as i128) as f64 / 1e9)
     }
 
-    /// Starts over: a new episode (time went backwards, as when a simulation restarts or a
-    /// bag loops).
-    fn restart(&mut self, why: &str) {
+    /// Starts over at the message stamped `at_ns`: a new episode (time went backwards, as
+    /// when a simulation restarts or a bag loops). A global plan or goal stamped more than a
+    /// second after `at_ns` belongs to the timeline that ended and is dropped; one stamped
+    /// before is the new episode's, which may have come first.
+    fn restart(&mut self, why: &str, at_ns: u64) {
         self.notes.push(format!("{why}: resetting the planner"));
+        self.restarts += 1;
+        self.restart_ns = at_ns;
+        if self.path_stamp_ns > at_ns + 1_000_000_000 {
+            self.path.clear();
+        }
+        if self.goal_stamp_ns > at_ns + 1_000_000_000 {
+            self.goal = None;
+        }
         self.planner.reset();
         self.origin_ns = None;
         self.scan = None;
@@ -242,7 +267,7 @@ impl NodeCore {
         let ns = msg.header.stamp.to_nanos();
         if self.scan.is_some() && ns <= self.scan_stamp_ns {
             if ns + 1_000_000_000 < self.scan_stamp_ns {
-                self.restart("scan stamps went back by more than 1 s");
+                self.restart("scan stamps went back by more than 1 s", ns);
             } else {
                 // A repeat (a lock-stepped simulator re-sends) or an out-of-order scan: the
                 // planner has seen it or newer, but the sensor is alive.
@@ -258,7 +283,7 @@ impl NodeCore {
         let t = match self.rel(msg.header.stamp) {
             Ok(t) => t,
             Err(_) => {
-                self.restart("scan stamp is before the start of this run");
+                self.restart("scan stamp is before the start of this run", ns);
                 self.rel(msg.header.stamp)?
             }
         };
@@ -296,14 +321,14 @@ impl NodeCore {
         if let Some((_, last)) = self.odom
             && ns + 1_000_000_000 < last
         {
-            self.restart("odometry stamps went back by more than 1 s");
+            self.restart("odometry stamps went back by more than 1 s", ns);
         }
         if self.odom_frame != msg.header.frame_id {
             self.odom_frame = msg.header.frame_id.clone();
             self.check_frames();
         }
         if self.rel(msg.header.stamp).is_err() {
-            self.restart("odometry stamp is before the start of this run");
+            self.restart("odometry stamp is before the start of this run", ns);
             self.rel(msg.header.stamp)?;
         }
         self.odom = Some((odom, ns));
@@ -335,6 +360,7 @@ impl NodeCore {
     /// A global plan arrived.
     pub fn on_path(&mut self, msg: &msgs::Path) {
         self.path = path_from_msg(msg);
+        self.path_stamp_ns = msg.header.stamp.to_nanos();
         if self.path_frame != msg.header.frame_id {
             self.path_frame = msg.header.frame_id.clone();
             self.check_frames();

@@ -349,3 +349,52 @@ fn a_resent_step_is_answered_once_the_plan_is_in() {
     let s = seen.lock().unwrap();
     assert_eq!((s.scans.len(), s.plans.len()), (1, 1));
 }
+
+/// A simulator that starts the next episode with its clock set back (as `ros2 sim` does):
+/// the plan of the episode that ended must not steer the first step of the next one, and
+/// the next episode's plan, wherever it arrives among the first messages, is kept.
+#[test]
+fn a_plan_from_the_timeline_that_ended_is_dropped_on_a_restart() {
+    let (mut n, seen) = node(Trigger::Odometry, None);
+    let t0 = Instant::now();
+    let late = |t: f64| Time::from_nanos(EPOCH.to_nanos() + (t * 1e9) as u64);
+    // Episode 1 at EPOCH + 100 s, with its plan.
+    let mut p1 = path();
+    p1.header.stamp = late(100.0);
+    n.on_path(&p1);
+    let mut s = scan_at(0.0);
+    s.header.stamp = late(100.0);
+    let mut o = odom_at(0.0);
+    o.header.stamp = late(100.0);
+    n.on_scan(&s, t0).unwrap();
+    assert_eq!(n.on_odom(&o, t0).unwrap().unwrap().why, Why::Planned);
+    // Episode 2 starts at EPOCH: its first scan and odometry come before its plan.
+    n.on_scan(&scan_at(0.0), ms(t0, 10)).unwrap();
+    let c = n.on_odom(&odom_at(0.0), ms(t0, 10)).unwrap().unwrap();
+    assert!(
+        matches!(&c.why, Why::Stop(w) if w.contains("global plan")),
+        "planned on the old plan: {c:?}"
+    );
+    assert_eq!(n.restarts().0, 1);
+    // Its plan arrives; the re-sent step is answered.
+    n.on_path(&path());
+    n.on_scan(&scan_at(0.0), ms(t0, 600)).unwrap();
+    assert_eq!(
+        n.on_odom(&odom_at(0.0), ms(t0, 601)).unwrap().unwrap().why,
+        Why::Planned
+    );
+    // A plan stamped at the new origin that comes before the new episode's first messages
+    // is kept through the restart.
+    let (mut n, _) = node(Trigger::Odometry, None);
+    n.on_path(&p1);
+    n.on_scan(&s, t0).unwrap();
+    n.on_odom(&o, t0).unwrap();
+    n.on_path(&path());
+    n.on_scan(&scan_at(0.0), ms(t0, 10)).unwrap();
+    assert_eq!(
+        n.on_odom(&odom_at(0.0), ms(t0, 10)).unwrap().unwrap().why,
+        Why::Planned,
+        "the new episode's plan, come first, was dropped"
+    );
+    assert!(seen.lock().unwrap().resets >= 1);
+}

@@ -9,6 +9,7 @@
 //!   fields published as a robot would be (`/clock`, scan, odometry, TF, obstacle markers,
 //!   the global path), driven by any ROS 2 stack's commands, lock-stepped with simulated
 //!   time or in real time, writing `eval`'s `episodes.csv` and `summary.json`;
+//! - [`bench`]: the node's latency over DDS, measured against the simulator;
 //! - [`tf`]: the planar transform tree the node reads from `/tf` and `/tf_static`.
 //!
 //! ROS 2 communication goes through `ros2-client`, a ROS 2 client over RustDDS, a DDS
@@ -17,6 +18,7 @@
 //! are `lflh_msgs::ros2`.
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod node;
 pub mod params;
 pub mod sim;

@@ -190,6 +190,7 @@ pub struct Ros2Planner {
     raw: Raw,
     mount_from_tf: Option<Pose2>,
     said: std::collections::HashSet<String>,
+    seen_restarts: u64,
     /// Lines for the log: (warning?, text).
     pub log: Vec<(bool, String)>,
 }
@@ -226,6 +227,7 @@ impl Ros2Planner {
             raw: Raw::default(),
             mount_from_tf: None,
             said: Default::default(),
+            seen_restarts: 0,
             log: Vec::new(),
         }
     }
@@ -274,18 +276,16 @@ impl Ros2Planner {
                 }
             }
         }
+        // The stop for an earlier bad scan is lifted first, so that this scan, if usable, is
+        // planned on at once; an unusable one sets it again.
+        self.core.input_ok("scan");
         let r = m
             .to_ros1()
             .map_err(|e| e.to_string())
             .and_then(|r1| self.core.on_scan(&r1, now).map_err(|e| e.to_string()));
+        self.after_restart();
         self.take_core_lines();
-        match r {
-            Ok(c) => {
-                self.core.input_ok("scan");
-                c
-            }
-            Err(e) => Some(self.core.on_bad_input("scan", e)),
-        }
+        r.unwrap_or_else(|e| Some(self.core.on_bad_input("scan", e)))
     }
 
     /// Odometry arrived at `now`.
@@ -298,18 +298,15 @@ impl Ros2Planner {
             self.raw.tf_generation = u64::MAX;
         }
         self.refresh_targets();
+        // As for scans: lifted first, set again by an unusable message.
+        self.core.input_ok("odometry");
         let r = m
             .to_ros1()
             .map_err(|e| e.to_string())
             .and_then(|r1| self.core.on_odom(&r1, now).map_err(|e| e.to_string()));
+        self.after_restart();
         self.take_core_lines();
-        match r {
-            Ok(c) => {
-                self.core.input_ok("odometry");
-                c
-            }
-            Err(e) => Some(self.core.on_bad_input("odometry", e)),
-        }
+        r.unwrap_or_else(|e| Some(self.core.on_bad_input("odometry", e)))
     }
 
     /// A global plan arrived.
@@ -366,7 +363,8 @@ impl Ros2Planner {
                     let mut r1 = lflh_msgs::Path {
                         header: lflh_msgs::Header {
                             frame_id: odom.clone(),
-                            ..Default::default()
+                            stamp: lflh_msgs::Time::from_nanos(crate::stamp_ns(p.header.stamp)),
+                            seq: 0,
                         },
                         poses: Vec::with_capacity(p.poses.len()),
                     };
@@ -393,7 +391,8 @@ impl Ros2Planner {
             match into_odom(&self.tf, &g.header.frame_id) {
                 Ok(t) => {
                     let q = compose(t, Pose2::new(g.pose.position.x, g.pose.position.y, 0.0));
-                    self.core.on_goal(Vec2::new(q.x, q.y));
+                    self.core
+                        .on_goal(Vec2::new(q.x, q.y), crate::stamp_ns(g.header.stamp));
                     self.core.input_ok("goal-tf");
                 }
                 Err(e) => {
@@ -402,6 +401,33 @@ impl Ros2Planner {
             }
         }
         self.take_core_lines();
+    }
+
+    /// After the core started over (time went back): the plan and goal of the timeline that
+    /// ended are dropped here too, as the core drops its own (see `NodeCore`'s restart).
+    fn after_restart(&mut self) {
+        let (n, at) = self.core.restarts();
+        if n == self.seen_restarts {
+            return;
+        }
+        self.seen_restarts = n;
+        let stale = |t: m2::Time| crate::stamp_ns(t) > at + 1_000_000_000;
+        if self
+            .raw
+            .plan
+            .as_ref()
+            .is_some_and(|p| stale(p.header.stamp))
+        {
+            self.raw.plan = None;
+        }
+        if self
+            .raw
+            .goal
+            .as_ref()
+            .is_some_and(|g| stale(g.header.stamp))
+        {
+            self.raw.goal = None;
+        }
     }
 
     fn take_core_lines(&mut self) {
@@ -416,6 +442,11 @@ impl Ros2Planner {
     /// The control timer fired.
     pub fn on_tick(&mut self, now: Instant) -> Option<Command> {
         self.refresh_targets();
+        // Bad input is the reason to give, before "no scan has arrived" (a scan whose frame
+        // has no transform is never handed on).
+        if let Some(why) = self.core.blocked() {
+            return Some(Command::stop(why));
+        }
         let c = self.core.on_tick(now);
         self.take_core_lines();
         c

@@ -360,6 +360,8 @@ pub struct SimEpisode {
     pub wall_s: f64,
     /// Lock-step: from publishing a step's odometry to receiving its answer.
     pub round_trip: Option<lflh_ros::node::LatencyStats>,
+    /// Lock-step: each step's round trip (s).
+    pub round_trips: Vec<f64>,
 }
 
 /// The simulator's DDS node: its publishers and the commands it receives.
@@ -539,7 +541,7 @@ impl Ros2Sim {
             .goal
             .publish(goal_msg)
             .map_err(|e| anyhow!("cannot publish {}: {e:?}", t.goal))?;
-        log::info!(
+        log::debug!(
             "{} {} trial {}: start ({:.2}, {:.2}), goal ({:.2}, {:.2}), {}",
             suite.name,
             built.0.name,
@@ -585,6 +587,7 @@ impl Ros2Sim {
         let wall_s = started.elapsed().as_secs_f64();
         let failure = planner.failure.take();
         let control_steps = planner.control_steps;
+        let round_trips = planner.round_trips.clone();
         let round_trip = (!planner.round_trips.is_empty())
             .then(|| lflh_ros::node::LatencyStats::of(&mut planner.round_trips, 0));
         self.rx = Some(planner.rx);
@@ -598,6 +601,7 @@ impl Ros2Sim {
             control_steps,
             wall_s,
             round_trip,
+            round_trips,
         })
     }
 }
