@@ -60,6 +60,30 @@ impl DdsArgs {
     }
 }
 
+/// Topic names, shared by the node and the simulator (relative names resolve in the node's
+/// namespace).
+#[derive(Debug, Args)]
+pub struct TopicArgs {
+    /// Scan topic (sensor_msgs/LaserScan; the node takes any beam count, field of view and
+    /// mounting).
+    #[arg(long, default_value = "scan")]
+    pub scan_topic: String,
+    /// Odometry topic (nav_msgs/Odometry).
+    #[arg(long, default_value = "odom")]
+    pub odom_topic: String,
+    /// Global plan topic (nav_msgs/Path; the node takes it in any frame TF joins to the
+    /// odometry's).
+    #[arg(long, default_value = "plan")]
+    pub plan_topic: String,
+    /// Goal topic (geometry_msgs/PoseStamped; with no plan, the node drives the straight line
+    /// to it).
+    #[arg(long, default_value = "goal_pose")]
+    pub goal_topic: String,
+    /// Command topic.
+    #[arg(long, default_value = "cmd_vel")]
+    pub cmd_topic: String,
+}
+
 /// When the node runs its planner.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum TriggerArg {
@@ -78,21 +102,8 @@ pub struct PlanArgs {
     /// Node name (`/namespace/name` puts relative topics in the namespace).
     #[arg(long, default_value = "dyna_lflh")]
     pub name: String,
-    /// Scan topic (sensor_msgs/LaserScan of any beam count, field of view and mounting).
-    #[arg(long, default_value = "scan")]
-    pub scan_topic: String,
-    /// Odometry topic (nav_msgs/Odometry).
-    #[arg(long, default_value = "odom")]
-    pub odom_topic: String,
-    /// Global plan topic (nav_msgs/Path, in any frame TF joins to the odometry's).
-    #[arg(long, default_value = "plan")]
-    pub plan_topic: String,
-    /// Goal topic (geometry_msgs/PoseStamped; with no plan, the straight line to it).
-    #[arg(long, default_value = "goal_pose")]
-    pub goal_topic: String,
-    /// Command topic.
-    #[arg(long, default_value = "cmd_vel")]
-    pub cmd_topic: String,
+    #[command(flatten)]
+    pub topics: TopicArgs,
     /// Marker topic (visualization_msgs/MarkerArray).
     #[arg(long, default_value = "dyna_lflh/markers")]
     pub markers_topic: String,
@@ -183,21 +194,8 @@ pub struct SimArgs {
     /// Node name.
     #[arg(long, default_value = "dyna_lflh_sim")]
     pub name: String,
-    /// Scan topic.
-    #[arg(long, default_value = "scan")]
-    pub scan_topic: String,
-    /// Odometry topic.
-    #[arg(long, default_value = "odom")]
-    pub odom_topic: String,
-    /// Global path topic.
-    #[arg(long, default_value = "plan")]
-    pub plan_topic: String,
-    /// Goal topic.
-    #[arg(long, default_value = "goal_pose")]
-    pub goal_topic: String,
-    /// Command topic.
-    #[arg(long, default_value = "cmd_vel")]
-    pub cmd_topic: String,
+    #[command(flatten)]
+    pub topics: TopicArgs,
     /// How long to wait for a planner (s).
     #[arg(long, default_value_t = 30.0)]
     pub wait: f64,
@@ -293,19 +291,18 @@ fn plan(a: &PlanArgs) -> Result<()> {
         lidar: cfg.sim.lidar.clone(),
         scan_wait: a.scan_wait,
     };
-    let parameters = lflh_ros2::params::from_toml(&cfg.to_toml(), &["planners", "sim"])
-        .map_err(anyhow::Error::msg)?
+    let parameters = lflh_ros2::params::from_toml(&cfg.to_toml(), &["planners", "sim"])?
         .into_iter()
         .filter(|(k, _)| k.starts_with("planners.") || k.starts_with("sim.lidar."))
         .collect();
     let pcfg = PlanNodeConfig {
         name: a.name.clone(),
         topics: PlanTopics {
-            scan: a.scan_topic.clone(),
-            odom: a.odom_topic.clone(),
-            plan: a.plan_topic.clone(),
-            goal: a.goal_topic.clone(),
-            cmd_vel: a.cmd_topic.clone(),
+            scan: a.topics.scan_topic.clone(),
+            odom: a.topics.odom_topic.clone(),
+            plan: a.topics.plan_topic.clone(),
+            goal: a.topics.goal_topic.clone(),
+            cmd_vel: a.topics.cmd_topic.clone(),
             markers: a.markers_topic.clone(),
         },
         stamped: !a.twist,
@@ -374,11 +371,11 @@ fn sim(a: &SimArgs) -> Result<()> {
         lockstep: a.lockstep,
         stamped: !a.twist,
         topics: SimTopics {
-            scan: a.scan_topic.clone(),
-            odom: a.odom_topic.clone(),
-            plan: a.plan_topic.clone(),
-            goal: a.goal_topic.clone(),
-            cmd_vel: a.cmd_topic.clone(),
+            scan: a.topics.scan_topic.clone(),
+            odom: a.topics.odom_topic.clone(),
+            plan: a.topics.plan_topic.clone(),
+            goal: a.topics.goal_topic.clone(),
+            cmd_vel: a.topics.cmd_topic.clone(),
             ..SimTopics::default()
         },
         wait_for_planner: a.wait,

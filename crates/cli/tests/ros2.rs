@@ -25,11 +25,19 @@ use std::process::{Child, Command, ExitStatus};
 use std::sync::atomic::{AtomicU16, Ordering};
 use std::time::{Duration, Instant};
 
-/// A domain of its own for each test (and each run of the test binary).
+/// A domain of its own for each run of a node and its peers (and each run of the test
+/// binary).
 fn domain() -> String {
     static NEXT: AtomicU16 = AtomicU16::new(0);
-    let base = (std::process::id() % 40) as u16 * 5;
-    (10 + base + NEXT.fetch_add(1, Ordering::Relaxed) % 5).to_string()
+    let base = (std::process::id() % 10) as u16 * 20;
+    (10 + base + NEXT.fetch_add(1, Ordering::Relaxed) % 20).to_string()
+}
+
+/// One test at a time: the timing checks (the stale stop) must not share two cores with a
+/// lock-stepped episode or a training.
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// A child process killed when dropped, its output in a log file.
@@ -262,6 +270,7 @@ fn lockstep_equals_eval(
 
 #[test]
 fn lockstep_episodes_over_ros2_equal_eval() {
+    let _one = serial();
     let dir = tempfile::tempdir().unwrap();
     lockstep_equals_eval(dir.path(), "dwa", "0,12", None);
 
@@ -336,6 +345,7 @@ impl LocalPlanner for Tap {
 
 #[test]
 fn rclpy_player_commands_equal_the_in_process_node() {
+    let _one = serial();
     let Some(py) = rclpy() else { return };
     let dir = tempfile::tempdir().unwrap();
     // Inputs: the first 8 s of a DWA episode of DynaBARN world 3.
@@ -459,6 +469,7 @@ fn rclpy_player_commands_equal_the_in_process_node() {
 
 #[test]
 fn rclpy_stale_and_bad_inputs_stop_the_robot_and_the_node_survives() {
+    let _one = serial();
     let Some(py) = rclpy() else { return };
     let dir = tempfile::tempdir().unwrap();
     let d = domain();
@@ -518,6 +529,7 @@ fn rclpy_stale_and_bad_inputs_stop_the_robot_and_the_node_survives() {
 
 #[test]
 fn rclpy_records_the_simulator_s_topics_with_their_types_and_rates() {
+    let _one = serial();
     let Some(py) = rclpy() else { return };
     let dir = tempfile::tempdir().unwrap();
     let d = domain();

@@ -17,10 +17,11 @@
 
 use crate::convert::{header, odom_msg, path_msg, scan_msg, twist_from_msg};
 use crate::msgs::{self, Clock, LaserScan, TFMessage, Time, TransformStamped};
+use crate::simlink::{LiveMarkers, Pacing, Received, SimLink, SimPlanner};
 use anyhow::{Context, Result, anyhow};
 use lflh_core::lidar::Scan;
-use lflh_core::{Pose2, Twist, Vec2};
-use lflh_planners::{LocalPlanner, Observation};
+use lflh_core::{Pose2, Vec2};
+use lflh_planners::Observation;
 use lflh_sim::episode::{EpisodeObserver, EpisodeResult, SimConfig};
 use lflh_sim::suite::{EpisodeRow, EpisodeSpec, Suite};
 use roslibrust::ros1::{NodeHandle, Publisher};
@@ -101,52 +102,42 @@ impl Default for BridgeConfig {
     }
 }
 
-/// What arrives on the command topic.
-enum Cmd {
-    Plain(Instant, Twist),
-    Stamped(u64, Twist),
-}
-
-/// The planner side of the episode loop: publishes, and waits for or takes commands.
-struct RosPlanner<'a> {
+/// The ROS 1 side of [`SimPlanner`]: what is published for a scan and a control step, and the
+/// commands that come back.
+struct Ros1Link<'a> {
     rt: &'a Runtime,
-    cfg: &'a BridgeConfig,
+    topics: &'a BridgeTopics,
     epoch: Time,
-    wall_start: Instant,
     scan_pub: Publisher<LaserScan>,
     odom_pub: Publisher<msgs::Odometry>,
     tf_pub: Publisher<TFMessage>,
     clock_pub: Publisher<Clock>,
-    rx: mpsc::Receiver<Cmd>,
+    rx: mpsc::Receiver<Received>,
     lidar_max_angle: f64,
     lidar_rate: f64,
     last_scan: Option<LaserScan>,
-    latest: Option<(Instant, Twist)>,
-    failure: Option<String>,
-    published_odom: u64,
-    round_trips: Vec<f64>,
+    last_odom: Option<msgs::Odometry>,
+    stamped: bool,
 }
 
-impl RosPlanner<'_> {
-    fn pace(&self, t: f64) {
-        if self.cfg.lockstep {
-            return;
-        }
-        let due = self.wall_start + Duration::from_secs_f64(t / self.cfg.speed);
-        let now = Instant::now();
-        if due > now {
-            std::thread::sleep(due - now);
-        }
-    }
-
+impl Ros1Link<'_> {
     fn publish_scan(&self, m: &LaserScan) {
         if let Err(e) = self.rt.block_on(self.scan_pub.publish(m)) {
-            log::warn!("cannot publish {}: {e}", self.cfg.topics.scan);
+            log::warn!("cannot publish {}: {e}", self.topics.scan);
         }
     }
+}
 
-    fn publish_odom(&self, obs: &Observation) -> msgs::Odometry {
-        let t = &self.cfg.topics;
+impl SimLink for Ros1Link<'_> {
+    fn send_scan(&mut self, scan: &Scan) {
+        let h = header(self.epoch, scan.stamp, &self.topics.laser_frame);
+        let m = scan_msg(scan, self.lidar_max_angle, h, self.lidar_rate);
+        self.publish_scan(&m);
+        self.last_scan = Some(m);
+    }
+
+    fn send_step(&mut self, obs: &Observation) -> u64 {
+        let t = self.topics;
         let h = header(self.epoch, obs.time, &t.odom_frame);
         let m = odom_msg(&obs.odom, h.clone(), &t.base_frame);
         let tf = TFMessage {
@@ -160,132 +151,35 @@ impl RosPlanner<'_> {
                 log::warn!("cannot publish {}: {e}", t.odom);
             }
         });
-        m
-    }
-}
-
-impl LocalPlanner for RosPlanner<'_> {
-    fn name(&self) -> &str {
-        "ros"
+        let want = m.header.stamp.to_nanos();
+        self.last_odom = Some(m);
+        want
     }
 
-    fn on_scan(&mut self, scan: &Scan) {
-        if self.failure.is_some() {
-            // The episode only runs out now; flooding the planner helps nobody.
-            return;
+    fn resend(&mut self) {
+        if let Some(s) = &self.last_scan {
+            self.publish_scan(s);
         }
-        self.pace(scan.stamp);
-        let h = header(self.epoch, scan.stamp, &self.cfg.topics.laser_frame);
-        let m = scan_msg(scan, self.lidar_max_angle, h, self.lidar_rate);
-        self.publish_scan(&m);
-        self.last_scan = Some(m);
-    }
-
-    fn plan(&mut self, obs: &Observation) -> Twist {
-        if self.failure.is_some() {
-            return Twist::ZERO;
-        }
-        self.pace(obs.time);
-        let odom = self.publish_odom(obs);
-        self.published_odom += 1;
-        if !self.cfg.lockstep {
-            while let Ok(c) = self.rx.try_recv() {
-                if let Cmd::Plain(at, t) = c {
-                    self.latest = Some((at, t));
-                }
-            }
-            return match self.latest {
-                Some((at, t)) if at.elapsed().as_secs_f64() <= self.cfg.cmd_timeout => t,
-                _ => Twist::ZERO,
-            };
-        }
-        let want = odom.header.stamp.to_nanos();
-        let started = Instant::now();
-        let mut resend_at = started + Duration::from_secs_f64(self.cfg.resend_after);
-        loop {
-            let wait = resend_at.saturating_duration_since(Instant::now());
-            match self.rx.recv_timeout(wait) {
-                Ok(Cmd::Stamped(ns, t)) if ns == want => {
-                    self.round_trips.push(started.elapsed().as_secs_f64());
-                    return t;
-                }
-                Ok(_) => continue,
-                Err(mpsc::RecvTimeoutError::Timeout) => {
-                    if started.elapsed().as_secs_f64() >= self.cfg.give_up_after {
-                        self.failure = Some(format!(
-                            "no command answered the odometry at t = {:.2} s within {:.1} s (is the planner node running, with the odometry trigger?)",
-                            obs.time, self.cfg.give_up_after
-                        ));
-                        return Twist::ZERO;
-                    }
-                    if let Some(s) = &self.last_scan {
-                        self.publish_scan(s);
-                    }
-                    self.rt.block_on(async {
-                        let _ = self.odom_pub.publish(&odom).await;
-                    });
-                    resend_at = Instant::now() + Duration::from_secs_f64(self.cfg.resend_after);
-                }
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    self.failure = Some(format!(
-                        "the subscription to {} ended",
-                        self.cfg.topics.cmd_vel_stamped
-                    ));
-                    return Twist::ZERO;
-                }
-            }
-        }
-    }
-}
-
-/// Publishes the obstacles as markers while the episode runs, and passes everything on to
-/// the caller's observer (a recorder, say).
-struct LiveMarkers<'a, 'b> {
-    rt: &'a Runtime,
-    publisher: Publisher<msgs::MarkerArray>,
-    epoch: Time,
-    frame: String,
-    next: f64,
-    scene: lflh_core::Scene,
-    inner: Option<&'b mut dyn EpisodeObserver>,
-}
-
-impl EpisodeObserver for LiveMarkers<'_, '_> {
-    fn on_step(
-        &mut self,
-        time: f64,
-        robot: &lflh_core::RobotState,
-        world: &lflh_sim::world::World,
-        cmd: Twist,
-    ) {
-        if time >= self.next - 1e-9 {
-            self.next += 0.1;
-            let m = crate::record::obstacle_markers(
-                world,
-                header(self.epoch, time, &self.frame),
-                &mut self.scene,
-            );
-            let _ = self.rt.block_on(self.publisher.publish(&m));
-        }
-        if let Some(o) = self.inner.as_deref_mut() {
-            o.on_step(time, robot, world, cmd);
+        if let Some(o) = &self.last_odom {
+            self.rt.block_on(async {
+                let _ = self.odom_pub.publish(o).await;
+            });
         }
     }
 
-    fn on_scan(&mut self, scan: &Scan, robot: &lflh_core::RobotState) {
-        if let Some(o) = self.inner.as_deref_mut() {
-            o.on_scan(scan, robot);
+    fn recv(&mut self, wait: Duration) -> Received {
+        match self.rx.recv_timeout(wait) {
+            Ok(r) => r,
+            Err(mpsc::RecvTimeoutError::Timeout) => Received::Timeout,
+            Err(mpsc::RecvTimeoutError::Disconnected) => Received::Closed,
         }
     }
 
-    fn finish(
-        &mut self,
-        row: &EpisodeRow,
-        result: &EpisodeResult,
-    ) -> Result<(), lflh_sim::SimError> {
-        match self.inner.as_deref_mut() {
-            Some(o) => o.finish(row, result),
-            None => Ok(()),
+    fn cmd_topic(&self) -> &str {
+        if self.stamped {
+            &self.topics.cmd_vel_stamped
+        } else {
+            &self.topics.cmd_vel
         }
     }
 }
@@ -331,7 +225,7 @@ struct Links {
     static_pub: Publisher<TFMessage>,
     clock_pub: Publisher<Clock>,
     marker_pub: Publisher<msgs::MarkerArray>,
-    rx: mpsc::Receiver<Cmd>,
+    rx: mpsc::Receiver<Received>,
 }
 
 /// Registers the node, advertises every topic and subscribes to the planner's commands
@@ -361,7 +255,7 @@ async fn connect(master_uri: &str, node_name: &str, cfg: &BridgeConfig) -> Resul
             while let Some(m) = sub.next().await {
                 if let Ok(m) = m
                     && tx
-                        .send(Cmd::Stamped(
+                        .send(Received::Stamped(
                             m.header.stamp.to_nanos(),
                             twist_from_msg(&m.twist),
                         ))
@@ -377,7 +271,7 @@ async fn connect(master_uri: &str, node_name: &str, cfg: &BridgeConfig) -> Resul
             while let Some(m) = sub.next().await {
                 if let Ok(m) = m
                     && tx
-                        .send(Cmd::Plain(Instant::now(), twist_from_msg(&m)))
+                        .send(Received::Plain(Instant::now(), twist_from_msg(&m)))
                         .is_err()
                 {
                     break;
@@ -489,11 +383,10 @@ pub fn run_bridge(
             "real time"
         }
     );
-    let mut planner = RosPlanner {
+    let link = Ros1Link {
         rt: &rt,
-        cfg,
+        topics: t,
         epoch,
-        wall_start: Instant::now(),
         scan_pub: links.scan_pub,
         odom_pub: links.odom_pub,
         tf_pub: links.tf_pub,
@@ -502,20 +395,28 @@ pub fn run_bridge(
         lidar_max_angle: sim.lidar.angle_max,
         lidar_rate: sim.lidar.rate_hz,
         last_scan: None,
-        latest: None,
-        failure: None,
-        published_odom: 0,
-        round_trips: Vec::new(),
+        last_odom: None,
+        stamped: cfg.lockstep,
     };
-    let mut live = LiveMarkers {
-        rt: &rt,
-        publisher: links.marker_pub,
+    let mut planner = SimPlanner::new(
+        link,
+        Pacing {
+            lockstep: cfg.lockstep,
+            speed: cfg.speed,
+            resend_after: cfg.resend_after,
+            give_up_after: cfg.give_up_after,
+            cmd_timeout: cfg.cmd_timeout,
+        },
+    );
+    let markers = links.marker_pub;
+    let mut live = LiveMarkers::new(
         epoch,
-        frame: t.odom_frame.clone(),
-        next: 0.0,
-        scene: Default::default(),
-        inner: observer,
-    };
+        &t.odom_frame,
+        |m: msgs::MarkerArray| {
+            let _ = rt.block_on(markers.publish(&m));
+        },
+        observer,
+    );
     let started = Instant::now();
     let (row, result) = suite
         .run_built(spec, seed, built, &mut planner, sim, Some(&mut live))
@@ -524,9 +425,10 @@ pub fn run_bridge(
     if let Some(f) = planner.failure.take() {
         return Err(anyhow!(f));
     }
-    let control_steps = planner.published_odom;
+    let control_steps = planner.control_steps;
     let round_trip = (!planner.round_trips.is_empty())
         .then(|| crate::node::LatencyStats::of(&mut planner.round_trips, 0));
+    drop(live);
     drop(planner);
     drop(links.nh);
     Ok(BridgeRun {

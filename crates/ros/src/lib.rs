@@ -5,6 +5,8 @@
 //! - [`convert`]: messages to and from the planners' types (scan resampling, REP 117);
 //! - [`node`]: the local-planner node (`dyna-lflh ros run`), its logic testable without ROS;
 //! - `bridge`: the simulator over ROS (`dyna-lflh ros sim`), lock-stepped or real time;
+//! - [`simlink`]: the planner side of a simulator over ROS (lock-step or real time), whatever
+//!   the middleware: the ROS 1 bridge's and the ROS 2 simulator's;
 //! - [`record`]: one MCAP log per episode (ROS 1 or ROS 2) that Foxglove opens without
 //!   plug-ins.
 //!
@@ -21,6 +23,7 @@ pub mod convert;
 pub mod msgs;
 pub mod node;
 pub mod record;
+pub mod simlink;
 
 /// Why a ROS message could not be used, or an episode's log could not be written.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -12,8 +12,13 @@ use ros2_client::ParameterValue;
 /// Every leaf of the TOML document `text` under the tables `sections` (all when empty), as
 /// `section.key.subkey` → value. Arrays of one kind become the matching array parameter;
 /// mixed arrays and tables inside arrays become their TOML text.
-pub fn from_toml(text: &str, sections: &[&str]) -> Result<Vec<(String, ParameterValue)>, String> {
-    let table: toml::Table = text.parse().map_err(|e| format!("configuration: {e}"))?;
+pub fn from_toml(
+    text: &str,
+    sections: &[&str],
+) -> Result<Vec<(String, ParameterValue)>, lflh_ros::RosError> {
+    let table: toml::Table = text
+        .parse()
+        .map_err(|e| lflh_ros::RosError::Message(format!("configuration: {e}")))?;
     let mut out = Vec::new();
     for (k, v) in &table {
         if sections.is_empty() || sections.contains(&k.as_str()) {

@@ -37,10 +37,11 @@ use crate::{DEFAULT_QOS, DdsConfig, LATCHED_QOS, absolute, make_node, publisher,
 use anyhow::{Context as _, Result, anyhow};
 use futures::StreamExt;
 use lflh_core::lidar::Scan;
-use lflh_core::{Pose2, Twist, Vec2};
+use lflh_core::{Pose2, Vec2};
 use lflh_msgs::ros2::{self as m2, Clock, TFMessage, Time};
-use lflh_planners::{LocalPlanner, Observation};
+use lflh_planners::Observation;
 use lflh_ros::convert::{header, odom_msg, path_msg, pose_msg, scan_msg, twist_from_msg};
+use lflh_ros::simlink::{LiveMarkers, Pacing, Received, SimLink, SimPlanner};
 use lflh_sim::episode::{EpisodeObserver, EpisodeResult, SimConfig};
 use lflh_sim::suite::{EpisodeRow, EpisodeSpec, Suite};
 use ros2_client::{Node, NodeOptions, Publisher};
@@ -129,12 +130,6 @@ impl Default for Ros2SimConfig {
 /// Seconds between consecutive episodes' clock origins (each earlier than the last).
 pub const EPISODE_CLOCK_GAP_S: u64 = 10_000;
 
-/// What arrives on the command topic.
-enum Cmd {
-    Plain(Instant, Twist),
-    Stamped(u64, Twist),
-}
-
 struct Pubs {
     clock: Publisher<Clock>,
     scan: Publisher<m2::LaserScan>,
@@ -146,45 +141,43 @@ struct Pubs {
     obstacles: Publisher<m2::MarkerArray>,
 }
 
-/// The planner side of the episode loop: publishes, and waits for or takes commands.
-struct DdsPlanner<'a> {
-    cfg: &'a Ros2SimConfig,
+/// The ROS 2 side of [`SimPlanner`]: what is published for a scan and a control step, and the
+/// commands that come back.
+struct Ros2Link<'a> {
+    topics: &'a SimTopics,
     pubs: &'a Pubs,
-    rx: mpsc::Receiver<Cmd>,
+    rx: mpsc::Receiver<Received>,
     epoch: lflh_msgs::Time,
-    wall_start: Instant,
     lidar_max_angle: f64,
     lidar_rate: f64,
     last_scan: Option<m2::LaserScan>,
-    latest: Option<(Instant, Twist)>,
-    failure: Option<String>,
-    control_steps: u64,
-    round_trips: Vec<f64>,
-    path: Option<m2::Path>,
+    last_odom: Option<m2::Odometry>,
+    path: m2::Path,
     next_path: f64,
 }
 
-impl DdsPlanner<'_> {
-    fn pace(&self, t: f64) {
-        if self.cfg.lockstep {
-            return;
-        }
-        let due = self.wall_start + Duration::from_secs_f64(t / self.cfg.speed);
-        let now = Instant::now();
-        if due > now {
-            std::thread::sleep(due - now);
-        }
-    }
-
+impl Ros2Link<'_> {
     fn clock(&self, t: f64) {
         let h = header(self.epoch, t, "");
         let _ = self.pubs.clock.publish(Clock {
             clock: h.stamp.into(),
         });
     }
+}
 
-    fn publish_odom(&mut self, obs: &Observation) -> m2::Odometry {
-        let t = &self.cfg.topics;
+impl SimLink for Ros2Link<'_> {
+    fn send_scan(&mut self, scan: &Scan) {
+        let h = header(self.epoch, scan.stamp, &self.topics.laser_frame);
+        let m: m2::LaserScan = scan_msg(scan, self.lidar_max_angle, h, self.lidar_rate).into();
+        self.clock(scan.stamp);
+        if let Err(e) = self.pubs.scan.publish(m.clone()) {
+            log::warn!("cannot publish {}: {e:?}", self.topics.scan);
+        }
+        self.last_scan = Some(m);
+    }
+
+    fn send_step(&mut self, obs: &Observation) -> u64 {
+        let t = self.topics;
         let h = header(self.epoch, obs.time, &t.odom_frame);
         let m: m2::Odometry = odom_msg(&obs.odom, h.clone(), &t.base_frame).into();
         let tf = TFMessage {
@@ -197,13 +190,34 @@ impl DdsPlanner<'_> {
         }
         // The global plan again every second, as a planner server republishes it, for
         // subscribers that joined late with volatile QoS.
-        if obs.time >= self.next_path
-            && let Some(p) = &self.path
-        {
-            let _ = self.pubs.plan.publish(p.clone());
+        if obs.time >= self.next_path {
+            let _ = self.pubs.plan.publish(self.path.clone());
             self.next_path = obs.time + 1.0;
         }
-        m
+        let want = crate::stamp_ns(m.header.stamp);
+        self.last_odom = Some(m);
+        want
+    }
+
+    fn resend(&mut self) {
+        if let Some(s) = &self.last_scan {
+            let _ = self.pubs.scan.publish(s.clone());
+        }
+        if let Some(o) = &self.last_odom {
+            let _ = self.pubs.odom.publish(o.clone());
+        }
+    }
+
+    fn recv(&mut self, wait: Duration) -> Received {
+        match self.rx.recv_timeout(wait) {
+            Ok(r) => r,
+            Err(mpsc::RecvTimeoutError::Timeout) => Received::Timeout,
+            Err(mpsc::RecvTimeoutError::Disconnected) => Received::Closed,
+        }
+    }
+
+    fn cmd_topic(&self) -> &str {
+        &self.topics.cmd_vel
     }
 }
 
@@ -219,131 +233,6 @@ fn transform(h: m2::Header, child: &str, p: &Pose2) -> m2::TransformStamped {
             },
             rotation: lflh_msgs::Quaternion::from_yaw(p.yaw),
         },
-    }
-}
-
-impl LocalPlanner for DdsPlanner<'_> {
-    fn name(&self) -> &str {
-        "ros2"
-    }
-
-    fn on_scan(&mut self, scan: &Scan) {
-        if self.failure.is_some() {
-            return;
-        }
-        self.pace(scan.stamp);
-        let h = header(self.epoch, scan.stamp, &self.cfg.topics.laser_frame);
-        let m: m2::LaserScan = scan_msg(scan, self.lidar_max_angle, h, self.lidar_rate).into();
-        self.clock(scan.stamp);
-        if let Err(e) = self.pubs.scan.publish(m.clone()) {
-            log::warn!("cannot publish {}: {e:?}", self.cfg.topics.scan);
-        }
-        self.last_scan = Some(m);
-    }
-
-    fn plan(&mut self, obs: &Observation) -> Twist {
-        if self.failure.is_some() {
-            return Twist::ZERO;
-        }
-        self.pace(obs.time);
-        let odom = self.publish_odom(obs);
-        self.control_steps += 1;
-        if !self.cfg.lockstep {
-            while let Ok(c) = self.rx.try_recv() {
-                if let Cmd::Plain(at, t) = c {
-                    self.latest = Some((at, t));
-                }
-            }
-            return match self.latest {
-                Some((at, t)) if at.elapsed().as_secs_f64() <= self.cfg.cmd_timeout => t,
-                _ => Twist::ZERO,
-            };
-        }
-        let want = crate::stamp_ns(odom.header.stamp);
-        let started = Instant::now();
-        let mut resend_at = started + Duration::from_secs_f64(self.cfg.resend_after);
-        loop {
-            let wait = resend_at.saturating_duration_since(Instant::now());
-            match self.rx.recv_timeout(wait) {
-                Ok(Cmd::Stamped(ns, t)) if ns >= want => {
-                    self.round_trips.push(started.elapsed().as_secs_f64());
-                    return t;
-                }
-                Ok(_) => continue,
-                Err(mpsc::RecvTimeoutError::Timeout) => {
-                    if started.elapsed().as_secs_f64() >= self.cfg.give_up_after {
-                        self.failure = Some(format!(
-                            "no command stamped at or after the odometry at t = {:.2} s came within {:.1} s (is the planner running, stamping its TwistStamped commands with the odometry or /clock time?)",
-                            obs.time, self.cfg.give_up_after
-                        ));
-                        return Twist::ZERO;
-                    }
-                    if let Some(s) = &self.last_scan {
-                        let _ = self.pubs.scan.publish(s.clone());
-                    }
-                    let _ = self.pubs.odom.publish(odom.clone());
-                    resend_at = Instant::now() + Duration::from_secs_f64(self.cfg.resend_after);
-                }
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    self.failure = Some(format!(
-                        "the subscription to {} ended",
-                        self.cfg.topics.cmd_vel
-                    ));
-                    return Twist::ZERO;
-                }
-            }
-        }
-    }
-}
-
-/// Publishes the obstacles as markers while the episode runs, and passes everything on to
-/// the caller's observer.
-struct LiveMarkers<'a, 'b> {
-    publisher: &'a Publisher<m2::MarkerArray>,
-    epoch: lflh_msgs::Time,
-    frame: String,
-    next: f64,
-    scene: lflh_core::Scene,
-    inner: Option<&'b mut dyn EpisodeObserver>,
-}
-
-impl EpisodeObserver for LiveMarkers<'_, '_> {
-    fn on_step(
-        &mut self,
-        time: f64,
-        robot: &lflh_core::RobotState,
-        world: &lflh_sim::world::World,
-        cmd: Twist,
-    ) {
-        if time >= self.next - 1e-9 {
-            self.next += 0.1;
-            let m = lflh_ros::record::obstacle_markers(
-                world,
-                header(self.epoch, time, &self.frame),
-                &mut self.scene,
-            );
-            let _ = self.publisher.publish(m.into());
-        }
-        if let Some(o) = self.inner.as_deref_mut() {
-            o.on_step(time, robot, world, cmd);
-        }
-    }
-
-    fn on_scan(&mut self, scan: &Scan, robot: &lflh_core::RobotState) {
-        if let Some(o) = self.inner.as_deref_mut() {
-            o.on_scan(scan, robot);
-        }
-    }
-
-    fn finish(
-        &mut self,
-        row: &EpisodeRow,
-        result: &EpisodeResult,
-    ) -> Result<(), lflh_sim::SimError> {
-        match self.inner.as_deref_mut() {
-            Some(o) => o.finish(row, result),
-            None => Ok(()),
-        }
     }
 }
 
@@ -368,7 +257,7 @@ pub struct SimEpisode {
 pub struct Ros2Sim {
     // Dropped in this order: the endpoints before their node, the node before the context.
     pubs: Pubs,
-    rx: Option<mpsc::Receiver<Cmd>>,
+    rx: Option<mpsc::Receiver<Received>>,
     _reader: smol::Task<()>,
     cmd_topic: String,
     _spin: smol::Task<()>,
@@ -408,7 +297,7 @@ impl Ros2Sim {
                 while let Some(m) = s.next().await {
                     if let Ok((m, _)) = m
                         && tx
-                            .send(Cmd::Stamped(
+                            .send(Received::Stamped(
                                 crate::stamp_ns(m.header.stamp),
                                 twist_from_msg(&m.twist),
                             ))
@@ -425,7 +314,7 @@ impl Ros2Sim {
                 while let Some(m) = s.next().await {
                     if let Ok((m, _)) = m
                         && tx
-                            .send(Cmd::Plain(Instant::now(), twist_from_msg(&m)))
+                            .send(Received::Plain(Instant::now(), twist_from_msg(&m)))
                             .is_err()
                     {
                         break;
@@ -556,30 +445,38 @@ impl Ros2Sim {
                 "real time"
             }
         );
-        let mut planner = DdsPlanner {
-            cfg: &self.cfg,
+        let link = Ros2Link {
+            topics: &self.cfg.topics,
             pubs: &self.pubs,
             rx,
             epoch,
-            wall_start: Instant::now(),
             lidar_max_angle: sim.lidar.angle_max,
             lidar_rate: sim.lidar.rate_hz,
             last_scan: None,
-            latest: None,
-            failure: None,
-            control_steps: 0,
-            round_trips: Vec::new(),
-            path: Some(path),
+            last_odom: None,
+            path,
             next_path: 1.0,
         };
-        let mut live = LiveMarkers {
-            publisher: &self.pubs.obstacles,
+        let c = &self.cfg;
+        let mut planner = SimPlanner::new(
+            link,
+            Pacing {
+                lockstep: c.lockstep,
+                speed: c.speed,
+                resend_after: c.resend_after,
+                give_up_after: c.give_up_after,
+                cmd_timeout: c.cmd_timeout,
+            },
+        );
+        let obstacles = &self.pubs.obstacles;
+        let mut live = LiveMarkers::new(
             epoch,
-            frame: t.odom_frame.clone(),
-            next: 0.0,
-            scene: Default::default(),
-            inner: observer,
-        };
+            &t.odom_frame,
+            |m: lflh_msgs::MarkerArray| {
+                let _ = obstacles.publish(m.into());
+            },
+            observer,
+        );
         let started = Instant::now();
         let (row, result) = suite
             .run_built(spec, seed, built, &mut planner, sim, Some(&mut live))
@@ -590,7 +487,7 @@ impl Ros2Sim {
         let round_trips = planner.round_trips.clone();
         let round_trip = (!planner.round_trips.is_empty())
             .then(|| lflh_ros::node::LatencyStats::of(&mut planner.round_trips, 0));
-        self.rx = Some(planner.rx);
+        self.rx = Some(planner.link.rx);
         if let Some(f) = failure {
             return Err(anyhow!(f))
                 .with_context(|| format!("{} {} trial {}", suite.name, row.world, spec.trial));

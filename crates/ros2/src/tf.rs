@@ -10,6 +10,7 @@
 
 use lflh_core::Pose2;
 use lflh_msgs::ros2::{TFMessage, TransformStamped};
+use lflh_ros::RosError;
 use std::collections::BTreeMap;
 
 /// Most frames kept (a robot has tens; the bound keeps a misbehaving publisher from growing
@@ -61,29 +62,31 @@ impl TfTree {
 
     /// Takes one transform; `Err` says why it was refused (a non-finite value, a rotation
     /// that is not one, a frame its own parent, a full tree).
-    pub fn insert(&mut self, t: &TransformStamped) -> Result<(), String> {
+    pub fn insert(&mut self, t: &TransformStamped) -> Result<(), RosError> {
         let parent = strip(&t.header.frame_id);
         let child = strip(&t.child_frame_id);
         if parent.is_empty() || child.is_empty() || parent == child {
-            return Err(format!(
+            return Err(RosError::Message(format!(
                 "transform `{}` → `{}` does not join two named frames",
                 t.header.frame_id, t.child_frame_id
-            ));
+            )));
         }
         let tr = t.transform.translation;
         let Some(yaw) = t.transform.rotation.unit_yaw() else {
-            return Err(format!(
+            return Err(RosError::Message(format!(
                 "transform `{parent}` → `{child}` has a rotation that is not one"
-            ));
+            )));
         };
         let pose = Pose2::new(tr.x, tr.y, yaw);
         if !pose.is_finite() {
-            return Err(format!(
+            return Err(RosError::Message(format!(
                 "transform `{parent}` → `{child}` has non-finite values"
-            ));
+            )));
         }
         if !self.edges.contains_key(child) && self.edges.len() >= MAX_FRAMES {
-            return Err(format!("more than {MAX_FRAMES} frames; `{child}` dropped"));
+            return Err(RosError::Message(format!(
+                "more than {MAX_FRAMES} frames; `{child}` dropped"
+            )));
         }
         let new = (parent.to_string(), pose);
         if self.edges.get(child) != Some(&new) {
@@ -97,7 +100,7 @@ impl TfTree {
     pub fn insert_all(&mut self, m: &TFMessage) -> Vec<String> {
         m.transforms
             .iter()
-            .filter_map(|t| self.insert(t).err())
+            .filter_map(|t| self.insert(t).err().map(|e| e.to_string()))
             .collect()
     }
 
