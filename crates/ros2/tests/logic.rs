@@ -1,6 +1,6 @@
 //! The ROS 2 node's own logic (frames, TF, bad input), message by message, without DDS.
 
-use lflh_core::lidar::{LidarSpec, Scan};
+use lflh_core::lidar::LidarSpec;
 use lflh_core::{Pose2, Twist, Vec2};
 use lflh_msgs::ros2::{self as m2, Header, Time};
 use lflh_msgs::{Quaternion, Transform, Vector3};
@@ -10,8 +10,11 @@ use lflh_ros2::node::{PlanNodeConfig, Ros2Planner};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
+/// The plan a probe was given and the nearest range it saw.
+type Seen = Arc<Mutex<(Vec<Vec2>, f32)>>;
+
 /// Records the plan it was given and the nearest range it saw.
-struct Probe(Arc<Mutex<(Vec<Vec2>, f32)>>);
+struct Probe(Seen);
 
 impl LocalPlanner for Probe {
     fn name(&self) -> &str {
@@ -101,7 +104,7 @@ fn plan_in(frame: &str) -> m2::Path {
     p
 }
 
-fn node(mount: Option<Pose2>) -> (Ros2Planner, Arc<Mutex<(Vec<Vec2>, f32)>>) {
+fn node(mount: Option<Pose2>) -> (Ros2Planner, Seen) {
     let seen = Arc::new(Mutex::new((vec![], 0.0)));
     let core = NodeCore::new(
         Box::new(Probe(seen.clone())),
