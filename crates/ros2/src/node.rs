@@ -531,11 +531,19 @@ fn rgba(r: f32, g: f32, b: f32) -> ColorRGBA {
     ColorRGBA { r, g, b, a: 0.9 }
 }
 
+/// The unicycle's exact motion over `dt` at a constant command: an arc of chord
+/// 2·v/ω·sin(ω·dt/2) along the heading at mid-step.
 fn unicycle(p: Pose2, t: Twist, dt: f64) -> Pose2 {
-    let yaw = p.yaw + 0.5 * t.omega * dt;
+    let half = 0.5 * t.omega * dt;
+    let chord = if half.abs() > 1e-9 {
+        t.v * dt * half.sin() / half
+    } else {
+        t.v * dt
+    };
+    let yaw = p.yaw + half;
     Pose2::new(
-        p.x + t.v * dt * yaw.cos(),
-        p.y + t.v * dt * yaw.sin(),
+        p.x + chord * yaw.cos(),
+        p.y + chord * yaw.sin(),
         p.yaw + t.omega * dt,
     )
 }

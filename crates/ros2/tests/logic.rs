@@ -222,3 +222,53 @@ fn bad_odometry_stops_at_once_and_good_odometry_drives_again() {
     n.on_scan(&scan(0.2, "laser"), now);
     assert_eq!(n.on_odom(&odom(0.2, 0.1), now).unwrap().why, Why::Planned);
 }
+
+#[test]
+fn markers_show_the_command_rolled_out_and_the_verdict() {
+    use lflh_planners::CommandSource;
+    use lflh_ros::node::Command;
+    let (v, w) = (0.8, 0.5);
+    let c = Command {
+        twist: Twist { v, omega: w },
+        answers: 7,
+        why: Why::Planned,
+        scan_arrival: None,
+        source: Some(CommandSource::NextBest),
+        pose: Some(Pose2::new(1.0, 2.0, 0.3)),
+    };
+    let m = lflh_ros2::node::markers(&c, "odom", Time::from_nanos(7), 2.0);
+    assert_eq!(m.markers.len(), 2);
+    let line = &m.markers[0];
+    assert_eq!(line.kind, m2::Marker::LINE_STRIP);
+    assert_eq!(line.header.frame_id, "odom");
+    // The end of the strip is where the unicycle's closed-form arc ends after 2 s.
+    let end = line.points.last().unwrap();
+    let (x, y, yaw) = (1.0, 2.0, 0.3);
+    let (ex, ey) = (
+        x + v / w * ((yaw + w * 2.0).sin() - yaw.sin()),
+        y - v / w * ((yaw + w * 2.0).cos() - yaw.cos()),
+    );
+    assert!(
+        (end.x - ex).abs() < 1e-6 && (end.y - ey).abs() < 1e-6,
+        "{end:?} vs ({ex}, {ey})"
+    );
+    assert!(
+        m.markers[1].text.contains("safety layer: next-best"),
+        "{}",
+        m.markers[1].text
+    );
+    let stop = lflh_ros2::node::markers(
+        &Command {
+            pose: Some(Pose2::new(0.0, 0.0, 0.0)),
+            ..Command::stop("the newest scan is 0.51 s old".into())
+        },
+        "odom",
+        Time::default(),
+        2.0,
+    );
+    assert!(
+        stop.markers[1]
+            .text
+            .contains("STOP: the newest scan is 0.51 s old")
+    );
+}
