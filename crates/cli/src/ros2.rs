@@ -181,7 +181,7 @@ pub struct SimArgs {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Lock-step: advance only when the planner has answered each control step with a
-    /// TwistStamped stamped at or after the step's odometry (as `ros2 plan --trigger
+    /// TwistStamped stamped at the step's odometry or up to 1 s after it (as `ros2 plan --trigger
     /// odometry` does); the outcome is then `eval`'s. Default: real time.
     #[arg(long)]
     pub lockstep: bool,

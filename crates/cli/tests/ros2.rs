@@ -185,11 +185,16 @@ fn read(p: &Path) -> String {
 fn lockstep_equals_eval(
     dir: &Path,
     planner: &str,
-    worlds: &str,
+    episodes: &[&str],
     config: Option<&Path>,
 ) -> serde_json::Value {
     let d = domain();
-    let tag = planner.replace([':', '/'], "_");
+    static RUN: AtomicU16 = AtomicU16::new(0);
+    let tag = format!(
+        "{}-{}",
+        planner.replace([':', '/'], "_"),
+        RUN.fetch_add(1, Ordering::Relaxed)
+    );
     let stats = dir.join(format!("{tag}-stats.json"));
     let mut node_args = vec![
         "ros2",
@@ -209,15 +214,8 @@ fn lockstep_equals_eval(
     node_args.extend(&extra);
     let node = Proc::dyna(&node_args, &d, dir.join(format!("{tag}-node.log")));
     let out = dir.join(format!("{tag}-ros2"));
-    let mut sim_args = vec![
-        "ros2",
-        "sim",
-        "--world-ids",
-        worlds,
-        "--lockstep",
-        "--out",
-        s(&out),
-    ];
+    let mut sim_args = vec!["ros2", "sim", "--lockstep", "--out", s(&out)];
+    sim_args.extend(episodes);
     sim_args.extend(&extra);
     let mut sim = Proc::dyna(&sim_args, &d, dir.join(format!("{tag}-sim.log")));
     let st = sim.wait(Duration::from_secs(600));
@@ -229,18 +227,8 @@ fn lockstep_equals_eval(
     );
     let nlog = node.stop_node();
     let ev = dir.join(format!("{tag}-eval"));
-    let mut eval_args = vec![
-        "eval",
-        "--planner",
-        planner,
-        "--world-ids",
-        worlds,
-        "--trials",
-        "1",
-        "--out",
-        s(&ev),
-        "--quiet",
-    ];
+    let mut eval_args = vec!["eval", "--planner", planner, "--out", s(&ev), "--quiet"];
+    eval_args.extend(episodes);
     eval_args.extend(&extra);
     ok(&run(&eval_args));
     let (ros, local) = (
@@ -256,7 +244,7 @@ fn lockstep_equals_eval(
     assert!(out.join("summary.json").exists());
     let st: serde_json::Value = serde_json::from_str(&read(&stats)).unwrap();
     eprintln!(
-        "{planner} on worlds {worlds} over ROS 2 (lock-step): rows equal to eval's\n{ros}scan arrival to command: median {} ms, p99 {} ms; {}",
+        "{planner} on {episodes:?} over ROS 2 (lock-step): rows equal to eval's\n{ros}scan arrival to command: median {} ms, p99 {} ms; {}",
         st["median_ms"],
         st["p99_ms"],
         sim.text()
@@ -272,7 +260,20 @@ fn lockstep_equals_eval(
 fn lockstep_episodes_over_ros2_equal_eval() {
     let _one = serial();
     let dir = tempfile::tempdir().unwrap();
-    lockstep_equals_eval(dir.path(), "dwa", "0,12", None);
+    lockstep_equals_eval(
+        dir.path(),
+        "dwa",
+        &["--world-ids", "0,12", "--trials", "1"],
+        None,
+    );
+    // Episodes one after another in one world: a late answer to the episode before (whose
+    // clock ran ahead) must not answer the next one's first step.
+    lockstep_equals_eval(
+        dir.path(),
+        "dwa",
+        &["--suite", "arena", "--trials", "3"],
+        None,
+    );
 
     // A small trained Dyna-LfLH planner (as the ROS 1 test: constant-velocity labels and the
     // paper's safety layer, so that it moves enough for the comparison to say something).
@@ -294,7 +295,7 @@ fn lockstep_episodes_over_ros2_equal_eval() {
     lockstep_equals_eval(
         dir.path(),
         &format!("dyna-lflh:{}", s(&p)),
-        "12",
+        &["--world-ids", "12", "--trials", "1"],
         Some(&cfg),
     );
 }

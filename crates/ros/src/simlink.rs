@@ -135,8 +135,10 @@ impl<L: SimLink + Send> LocalPlanner for SimPlanner<L> {
             let wait = resend_at.saturating_duration_since(Instant::now());
             match self.link.recv(wait) {
                 // An answer is stamped with the step's odometry (or, from a stack on
-                // simulated time, with the clock, which is the step's time or later).
-                Received::Stamped(ns, t) if ns >= want => {
+                // simulated time, with the clock, which is the step's time, or a little
+                // later). Not seconds later: a late answer from an episode whose clock ran
+                // ahead of this one's (each episode's starts earlier) answers nothing here.
+                Received::Stamped(ns, t) if ns >= want && ns < want + 1_000_000_000 => {
                     self.round_trips.push(started.elapsed().as_secs_f64());
                     return t;
                 }
@@ -230,5 +232,80 @@ impl<F: FnMut(crate::msgs::MarkerArray)> lflh_sim::episode::EpisodeObserver for 
             Some(o) => o.finish(row, result),
             None => Ok(()),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::VecDeque;
+
+    /// Answers from a queue; counts re-sends.
+    struct Fake(VecDeque<Received>, usize);
+
+    impl SimLink for Fake {
+        fn send_scan(&mut self, _: &Scan) {}
+        fn send_step(&mut self, _: &Observation) -> u64 {
+            1_000_000_000_000
+        }
+        fn resend(&mut self) {
+            self.1 += 1;
+        }
+        fn recv(&mut self, _: Duration) -> Received {
+            self.0.pop_front().unwrap_or(Received::Timeout)
+        }
+        fn cmd_topic(&self) -> &str {
+            "cmd_vel"
+        }
+    }
+
+    fn lockstep(answers: Vec<Received>) -> (Twist, SimPlanner<Fake>) {
+        let mut p = SimPlanner::new(
+            Fake(answers.into(), 0),
+            Pacing {
+                lockstep: true,
+                speed: 1.0,
+                resend_after: 0.001,
+                give_up_after: 0.05,
+                cmd_timeout: 0.5,
+            },
+        );
+        let scan = Scan::empty(&lflh_core::LidarSpec::default());
+        let obs = Observation {
+            time: 0.0,
+            scan: &scan,
+            odom: Default::default(),
+            global_path: &[],
+            goal: lflh_core::Vec2::new(1.0, 0.0),
+        };
+        (p.plan(&obs), p)
+    }
+
+    #[test]
+    fn only_an_answer_stamped_at_the_step_answers_it() {
+        let (a, b, c) = (
+            Twist::new(0.1, 0.0),
+            Twist::new(0.2, 0.0),
+            Twist::new(0.3, 0.0),
+        );
+        let want = 1_000_000_000_000;
+        let (got, p) = lockstep(vec![
+            // From the episode before, whose clock ran 10,000 s ahead.
+            Received::Stamped(want + 10_000_000_000_000, a),
+            // An answer to an earlier step.
+            Received::Stamped(want - 50_000_000, b),
+            Received::Timeout,
+            Received::Stamped(want, c),
+        ]);
+        assert_eq!(got, c);
+        assert_eq!(
+            (p.link.1, p.round_trips.len()),
+            (1, 1),
+            "one re-send, one answer"
+        );
+        // Nothing answers: the planner gives up with the reason, and the robot stops.
+        let (got, p) = lockstep(vec![]);
+        assert_eq!(got, Twist::ZERO);
+        assert!(p.failure.unwrap().contains("answered the odometry"));
     }
 }

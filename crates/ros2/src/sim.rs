@@ -19,7 +19,7 @@
 //! ([`Suite::run_built`]); only the planner is on the other side of DDS. Two modes:
 //!
 //! - **lock-step**: at each control step the simulator publishes the step's odometry and
-//!   waits for a `TwistStamped` stamped at or after that odometry's stamp (the planner node
+//!   waits for a `TwistStamped` stamped at that odometry's stamp or up to 1 s after it (the planner node
 //!   with the odometry trigger stamps its answer with the odometry it answers; a stack on sim
 //!   time stamps with the `/clock` time, which is the step's), re-sending the step's scan
 //!   and odometry if none comes within `resend_after`. It runs as fast as the planner
