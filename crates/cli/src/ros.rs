@@ -1,13 +1,12 @@
 //! `dyna-lflh ros`: the planners as a ROS 1 local-planner node, and the simulator over ROS.
 
 use crate::config::Config;
-use crate::eval::{EvalArgs, OnOff, SuiteArg, build_suite};
+use crate::eval::{EvalArgs, SuiteArg, build_suite};
 use crate::output::write_atomic;
-use crate::planners::planner_factory;
 use anyhow::{Context, Result, bail};
-use clap::{Args, Subcommand, ValueEnum};
+use clap::{Args, Subcommand};
 use lflh_ros::bridge::{BridgeConfig, BridgeTopics, run_bridge};
-use lflh_ros::node::{NodeConfig, NodeCore, NodeTopics, Trigger, run_node};
+use lflh_ros::node::{NodeTopics, run_node};
 use lflh_sim::EpisodeSpec;
 use lflh_sim::episode::EpisodeObserver;
 use std::path::PathBuf;
@@ -62,21 +61,12 @@ pub struct TopicArgs {
     pub cmd_stamped_topic: String,
 }
 
-/// When the node runs its planner.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum TriggerArg {
-    /// At the control rate on the newest data (on a robot).
-    Timer,
-    /// Once per odometry message, after the scan before it (lock-stepped simulation).
-    Odometry,
-}
-
 /// `ros run`.
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// Planner: dyna-lflh:DIR, lflh:DIR, bc:DIR, dwa, log-mppi, mppi or straight.
-    #[arg(long)]
-    pub planner: String,
+    /// The planner and the node's settings (as `ros2 plan`'s).
+    #[command(flatten)]
+    pub node: crate::ros2::NodeArgs,
     #[command(flatten)]
     pub master: MasterArgs,
     /// Node name.
@@ -84,28 +74,6 @@ pub struct RunArgs {
     pub name: String,
     #[command(flatten)]
     pub topics: TopicArgs,
-    /// Control rate (Hz).
-    #[arg(long, default_value_t = 20.0)]
-    pub rate: f64,
-    /// Stop the robot when the newest scan or odometry is older than this (s).
-    #[arg(long, default_value_t = 0.5)]
-    pub stale_after: f64,
-    /// When the planner runs.
-    #[arg(long, value_enum, default_value = "timer")]
-    pub trigger: TriggerArg,
-    /// With `--trigger odometry`: how long to wait for the scan before an odometry message
-    /// before planning with the newest one (s).
-    #[arg(long, default_value_t = 1.0)]
-    pub scan_wait: f64,
-    /// Safety check and recovery of learned planners [default: planners.learned.recovery, on].
-    #[arg(long, value_enum)]
-    pub recovery: Option<OnOff>,
-    /// TOML config (planner parameters; see `dyna-lflh config show`).
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// Write latency figures (JSON) here on exit.
-    #[arg(long, value_name = "FILE")]
-    pub stats: Option<PathBuf>,
 }
 
 /// `ros sim`.
@@ -173,35 +141,7 @@ pub fn run(cmd: &RosCommand) -> Result<()> {
 }
 
 fn run_node_cmd(a: &RunArgs) -> Result<()> {
-    if !(a.rate > 0.0 && a.rate.is_finite()) {
-        bail!("--rate must be a positive number of Hz (got {})", a.rate);
-    }
-    if !(a.stale_after > 0.0 && a.stale_after.is_finite()) {
-        bail!(
-            "--stale-after must be a positive number of seconds (got {})",
-            a.stale_after
-        );
-    }
-    let mut cfg = Config::from_arg(a.config.as_deref())?;
-    if let Some(r) = a.recovery {
-        cfg.planners.learned.recovery = r == OnOff::On;
-    }
-    if a.planner == "expert" {
-        bail!(
-            "the expert is privileged (it reads the simulator's future); a ROS node cannot run it"
-        );
-    }
-    let factory = planner_factory(&a.planner, &cfg)?;
-    let node_cfg = NodeConfig {
-        trigger: match a.trigger {
-            TriggerArg::Timer => Trigger::Timer,
-            TriggerArg::Odometry => Trigger::Odometry,
-        },
-        rate_hz: a.rate,
-        stale_after: a.stale_after,
-        lidar: cfg.sim.lidar.clone(),
-        scan_wait: a.scan_wait,
-    };
+    let (_, core) = a.node.core()?;
     let t = &a.topics;
     let topics = NodeTopics {
         scan: t.scan_topic.clone(),
@@ -210,7 +150,6 @@ fn run_node_cmd(a: &RunArgs) -> Result<()> {
         cmd_vel: t.cmd_topic.clone(),
         cmd_vel_stamped: t.cmd_stamped_topic.clone(),
     };
-    let core = NodeCore::new(factory.make(), node_cfg);
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -236,10 +175,7 @@ fn run_node_cmd(a: &RunArgs) -> Result<()> {
         stats.p99_ms,
         stats.max_ms
     );
-    if let Some(p) = &a.stats {
-        write_atomic(p, (serde_json::to_string_pretty(&stats)? + "\n").as_bytes())?;
-    }
-    Ok(())
+    a.node.write_stats(&stats)
 }
 
 fn run_sim_cmd(a: &SimArgs) -> Result<()> {

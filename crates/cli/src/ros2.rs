@@ -96,9 +96,6 @@ pub enum TriggerArg {
 /// `ros2 plan`.
 #[derive(Debug, Args)]
 pub struct PlanArgs {
-    /// Planner: dyna-lflh:DIR, lflh:DIR, bc:DIR, dwa, log-mppi, mppi or straight.
-    #[arg(long)]
-    pub planner: String,
     /// Node name (`/namespace/name` puts relative topics in the namespace).
     #[arg(long, default_value = "dyna_lflh")]
     pub name: String,
@@ -123,6 +120,19 @@ pub struct PlanArgs {
     /// Publish no markers.
     #[arg(long)]
     pub no_markers: bool,
+    #[command(flatten)]
+    pub node: NodeArgs,
+    #[command(flatten)]
+    pub dds: DdsArgs,
+}
+
+/// The node's planner and its settings, shared by the ROS 2 node and the ROS 1 node (`ros
+/// run`).
+#[derive(Debug, Args)]
+pub struct NodeArgs {
+    /// Planner: dyna-lflh:DIR, lflh:DIR, bc:DIR, dwa, log-mppi, mppi or straight.
+    #[arg(long)]
+    pub planner: String,
     /// Control rate (Hz).
     #[arg(long, default_value_t = 20.0)]
     pub rate: f64,
@@ -133,8 +143,9 @@ pub struct PlanArgs {
     #[arg(long, value_enum, default_value = "timer")]
     pub trigger: TriggerArg,
     /// With `--trigger odometry`: how long to wait for the scan before an odometry message
-    /// before planning with the newest one (s).
-    #[arg(long, default_value_t = 1.0)]
+    /// before planning with the newest one (s). Long, for lock-step: a lost DDS sample can
+    /// take a writer's heartbeat period (1 s in RustDDS) to be repaired.
+    #[arg(long, default_value_t = 5.0)]
     pub scan_wait: f64,
     /// Safety check and recovery of learned planners [default: planners.learned.recovery, on].
     #[arg(long, value_enum)]
@@ -146,11 +157,70 @@ pub struct PlanArgs {
     /// applied after --config).
     #[arg(long, value_name = "KEY=VALUE")]
     pub set: Vec<String>,
-    #[command(flatten)]
-    pub dds: DdsArgs,
     /// Write latency figures (JSON) here on exit.
     #[arg(long, value_name = "FILE")]
     pub stats: Option<PathBuf>,
+}
+
+impl NodeArgs {
+    /// The configuration (`--config`, `--set`, `--recovery`), the planner's core and the
+    /// node's settings, or what is wrong with the flags.
+    pub fn core(&self) -> Result<(Config, NodeCore)> {
+        if !(self.rate > 0.0 && self.rate.is_finite() && self.rate <= 1000.0) {
+            bail!(
+                "--rate must be a positive number of Hz up to 1000 (got {})",
+                self.rate
+            );
+        }
+        if !(self.stale_after > 0.0 && self.stale_after.is_finite()) {
+            bail!(
+                "--stale-after must be a positive number of seconds (got {})",
+                self.stale_after
+            );
+        }
+        if !(self.scan_wait > 0.0 && self.scan_wait.is_finite()) {
+            bail!(
+                "--scan-wait must be a positive number of seconds (got {})",
+                self.scan_wait
+            );
+        }
+        let mut cfg = Config::from_arg(self.config.as_deref())?;
+        for kv in &self.set {
+            let (k, v) = kv
+                .split_once('=')
+                .with_context(|| format!("--set takes KEY=VALUE (got `{kv}`)"))?;
+            cfg = cfg.with_setting(k.trim(), v.trim())?;
+        }
+        if let Some(r) = self.recovery {
+            cfg.planners.learned.recovery = r == OnOff::On;
+        }
+        if self.planner == "expert" {
+            bail!(
+                "the expert is privileged (it reads the simulator's future); a ROS node cannot run it"
+            );
+        }
+        let factory = planner_factory(&self.planner, &cfg)?;
+        let node_cfg = NodeConfig {
+            trigger: match self.trigger {
+                TriggerArg::Timer => Trigger::Timer,
+                TriggerArg::Odometry => Trigger::Odometry,
+            },
+            rate_hz: self.rate,
+            stale_after: self.stale_after,
+            lidar: cfg.sim.lidar.clone(),
+            scan_wait: self.scan_wait,
+        };
+        let core = NodeCore::new(factory.make(), node_cfg);
+        Ok((cfg, core))
+    }
+
+    /// Writes the latency figures to `--stats`, if given.
+    pub fn write_stats(&self, l: &lflh_ros::node::LatencyStats) -> Result<()> {
+        if let Some(p) = &self.stats {
+            write_atomic(p, (serde_json::to_string_pretty(l)? + "\n").as_bytes())?;
+        }
+        Ok(())
+    }
 }
 
 /// `ros2 sim`.
@@ -245,52 +315,9 @@ fn parse_pose(s: &str) -> Result<Pose2> {
 }
 
 fn plan(a: &PlanArgs) -> Result<()> {
-    if !(a.rate > 0.0 && a.rate.is_finite() && a.rate <= 1000.0) {
-        bail!(
-            "--rate must be a positive number of Hz up to 1000 (got {})",
-            a.rate
-        );
-    }
-    if !(a.stale_after > 0.0 && a.stale_after.is_finite()) {
-        bail!(
-            "--stale-after must be a positive number of seconds (got {})",
-            a.stale_after
-        );
-    }
-    if !(a.scan_wait > 0.0 && a.scan_wait.is_finite()) {
-        bail!(
-            "--scan-wait must be a positive number of seconds (got {})",
-            a.scan_wait
-        );
-    }
-    let mut cfg = Config::from_arg(a.config.as_deref())?;
-    for kv in &a.set {
-        let (k, v) = kv
-            .split_once('=')
-            .with_context(|| format!("--set takes KEY=VALUE (got `{kv}`)"))?;
-        cfg = cfg.with_setting(k.trim(), v.trim())?;
-    }
-    if let Some(r) = a.recovery {
-        cfg.planners.learned.recovery = r == OnOff::On;
-    }
-    if a.planner == "expert" {
-        bail!(
-            "the expert is privileged (it reads the simulator's future); a ROS node cannot run it"
-        );
-    }
+    let (cfg, core) = a.node.core()?;
     let lidar_mount = a.lidar_pose.as_deref().map(parse_pose).transpose()?;
     let dds = a.dds.config()?;
-    let factory = planner_factory(&a.planner, &cfg)?;
-    let node_cfg = NodeConfig {
-        trigger: match a.trigger {
-            TriggerArg::Timer => Trigger::Timer,
-            TriggerArg::Odometry => Trigger::Odometry,
-        },
-        rate_hz: a.rate,
-        stale_after: a.stale_after,
-        lidar: cfg.sim.lidar.clone(),
-        scan_wait: a.scan_wait,
-    };
     let parameters = lflh_ros2::params::from_toml(&cfg.to_toml(), &["planners", "sim"])?
         .into_iter()
         .filter(|(k, _)| k.starts_with("planners.") || k.starts_with("sim.lidar."))
@@ -313,7 +340,6 @@ fn plan(a: &PlanArgs) -> Result<()> {
         parameters,
         ..PlanNodeConfig::default()
     };
-    let core = NodeCore::new(factory.make(), node_cfg);
     let shutdown = lflh_ros2::on_interrupt()?;
     let run = run_plan_node(&dds, pcfg, core, shutdown)?;
     let l = &run.latency;
@@ -325,10 +351,7 @@ fn plan(a: &PlanArgs) -> Result<()> {
         l.p99_ms,
         l.max_ms
     );
-    if let Some(p) = &a.stats {
-        write_atomic(p, (serde_json::to_string_pretty(l)? + "\n").as_bytes())?;
-    }
-    Ok(())
+    a.node.write_stats(l)
 }
 
 fn sim(a: &SimArgs) -> Result<()> {

@@ -48,7 +48,8 @@ pub struct NodeConfig {
     /// With [`Trigger::Odometry`]: how long (s) to wait for the scan that precedes an
     /// odometry message before planning with the newest scan there is. Long by default: the
     /// trigger serves lock-stepped simulation, where that scan is sure to come and planning
-    /// without it would break the equality with the in-process run.
+    /// without it would break the equality with the in-process run (5 s: a sample lost on a
+    /// loaded machine can take a DDS writer's heartbeat period, 1 s, to be repaired).
     pub scan_wait: f64,
 }
 
@@ -59,7 +60,7 @@ impl Default for NodeConfig {
             rate_hz: 20.0,
             stale_after: 0.5,
             lidar: LidarSpec::default(),
-            scan_wait: 1.0,
+            scan_wait: 5.0,
         }
     }
 }
