@@ -17,7 +17,7 @@
 
 use crate::convert::{header, odom_msg, path_msg, scan_msg, twist_from_msg};
 use crate::msgs::{self, Clock, LaserScan, TFMessage, Time, TransformStamped};
-use crate::simlink::{LiveMarkers, Pacing, Received, SimLink, SimPlanner};
+use crate::simlink::{LiveMarkers, Pacing, Received, SimLink, SimPlanner, recv_from};
 use anyhow::{Context, Result, anyhow};
 use lflh_core::lidar::Scan;
 use lflh_core::{Pose2, Vec2};
@@ -168,11 +168,7 @@ impl SimLink for Ros1Link<'_> {
     }
 
     fn recv(&mut self, wait: Duration) -> Received {
-        match self.rx.recv_timeout(wait) {
-            Ok(r) => r,
-            Err(mpsc::RecvTimeoutError::Timeout) => Received::Timeout,
-            Err(mpsc::RecvTimeoutError::Disconnected) => Received::Closed,
-        }
+        recv_from(&self.rx, wait)
     }
 
     fn cmd_topic(&self) -> &str {

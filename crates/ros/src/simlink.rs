@@ -22,6 +22,17 @@ pub enum Received {
     Closed,
 }
 
+/// The next command from `rx` (where a link's subscription task forwards what arrives),
+/// waiting at most `wait`: what [`SimLink::recv`] returns for a channel.
+pub fn recv_from(rx: &std::sync::mpsc::Receiver<Received>, wait: Duration) -> Received {
+    use std::sync::mpsc::RecvTimeoutError;
+    match rx.recv_timeout(wait) {
+        Ok(r) => r,
+        Err(RecvTimeoutError::Timeout) => Received::Timeout,
+        Err(RecvTimeoutError::Disconnected) => Received::Closed,
+    }
+}
+
 /// How a simulator publishes to a planner and hears back from it.
 pub trait SimLink {
     /// Publishes a scan (taken at `scan.stamp` simulated seconds).

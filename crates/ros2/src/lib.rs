@@ -110,9 +110,6 @@ pub const LATCHED_QOS: QosProfile = DEFAULT_QOS
     .durability(Durability::TransientLocal)
     .history(History::KeepLast { depth: 1 });
 
-/// QoS of `/clock` as ROS 2's time source reads it: best effort, the last one.
-pub const CLOCK_QOS: QosProfile = QosProfile::subscription_default();
-
 /// `topic` resolved in `node`'s namespace (a relative name is put under it; `~` names are
 /// not supported).
 pub fn absolute(node: &Node, topic: &str) -> String {

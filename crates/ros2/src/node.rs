@@ -382,8 +382,8 @@ impl Ros2Planner {
                     self.core.input_ok("plan-tf");
                 }
                 Err(e) => {
-                    let c = self.core.on_bad_input("plan-tf", e);
-                    drop(c);
+                    // The stop goes out at the next tick (the core holds it until TF joins).
+                    let _ = self.core.on_bad_input("plan-tf", e);
                 }
             }
         }

@@ -41,7 +41,7 @@ use lflh_core::{Pose2, Vec2};
 use lflh_msgs::ros2::{self as m2, Clock, TFMessage, Time};
 use lflh_planners::Observation;
 use lflh_ros::convert::{header, odom_msg, path_msg, pose_msg, scan_msg, twist_from_msg};
-use lflh_ros::simlink::{LiveMarkers, Pacing, Received, SimLink, SimPlanner};
+use lflh_ros::simlink::{LiveMarkers, Pacing, Received, SimLink, SimPlanner, recv_from};
 use lflh_sim::episode::{EpisodeObserver, EpisodeResult, SimConfig};
 use lflh_sim::suite::{EpisodeRow, EpisodeSpec, Suite};
 use ros2_client::{Node, NodeOptions, Publisher};
@@ -209,11 +209,7 @@ impl SimLink for Ros2Link<'_> {
     }
 
     fn recv(&mut self, wait: Duration) -> Received {
-        match self.rx.recv_timeout(wait) {
-            Ok(r) => r,
-            Err(mpsc::RecvTimeoutError::Timeout) => Received::Timeout,
-            Err(mpsc::RecvTimeoutError::Disconnected) => Received::Closed,
-        }
+        recv_from(&self.rx, wait)
     }
 
     fn cmd_topic(&self) -> &str {
