@@ -143,6 +143,52 @@ pub fn plan(
                 map.distance(grid.centre((cx, cy))) >= cfg.clearance;
         }
     }
+    search(grid, start, goal, cfg.spacing)
+}
+
+/// A grid of free and blocked cells to plan on ([`plan_on_grid`]): `w` × `h` cells of
+/// `res` metres from `lo`, row-major (`free[y * w + x]`).
+#[derive(Debug, Clone, Copy)]
+pub struct FreeGrid<'a> {
+    /// The lower corner of cell (0, 0).
+    pub lo: Vec2,
+    /// Cell size (m).
+    pub res: f64,
+    /// Cells along x.
+    pub w: usize,
+    /// Cells along y.
+    pub h: usize,
+    /// Whether each cell may be crossed.
+    pub free: &'a [bool],
+}
+
+/// [`plan`] on a grid the caller built (a map made from LiDAR returns, say): the same search,
+/// string pulling and resampling, points every `spacing` metres from `start` to `goal`, or
+/// `None` when the goal cannot be reached or the grid is malformed. The start and goal cells
+/// are taken as free.
+pub fn plan_on_grid(
+    grid: FreeGrid<'_>,
+    start: Vec2,
+    goal: Vec2,
+    spacing: f64,
+) -> Option<Vec<Vec2>> {
+    if grid.w == 0 || grid.h == 0 || grid.free.len() != grid.w * grid.h || !(grid.res > 0.0) {
+        return None;
+    }
+    let g = Grid {
+        lo: grid.lo,
+        res: grid.res,
+        w: grid.w as i64,
+        h: grid.h as i64,
+        free: grid.free.to_vec(),
+    };
+    search(g, start, goal, spacing)
+}
+
+/// A* from `start`'s cell to `goal`'s on `grid` (both made free), then string pulling and
+/// resampling every `spacing` metres.
+fn search(mut grid: Grid, start: Vec2, goal: Vec2, spacing: f64) -> Option<Vec<Vec2>> {
+    let (res, w, h) = (grid.res, grid.w, grid.h);
     let (s, g) = (grid.cell(start), grid.cell(goal));
     // The robot may start or end nearer to a wall than the clearance; let it leave.
     for c in [s, g] {
@@ -209,7 +255,7 @@ pub fn plan(
     let mut pts: Vec<Vec2> = corners.iter().map(|&c| grid.centre(c)).collect();
     pts[0] = start;
     *pts.last_mut().expect("non-empty") = goal;
-    Some(resample(&pts, cfg.spacing))
+    Some(resample(&pts, spacing))
 }
 
 /// Points every `spacing` metres along a polyline, both ends included.

@@ -119,6 +119,8 @@ impl ArenaConfig {
                 goal_radius: self.goal_radius,
                 time_limit: self.time_limit,
                 global_path: global_path.to_vec(),
+                clock_start_distance: 0.0,
+                mapping: None,
             },
         })
     }

@@ -47,6 +47,14 @@ impl KeyframeLibrary {
         Self::parse(&read_text(path)?, path)
     }
 
+    /// A library with no plugins (for worlds whose cylinders do not move, such as BARN's).
+    pub fn empty() -> Self {
+        KeyframeLibrary {
+            path: PathBuf::from("(no keyframes)"),
+            plugins: HashMap::new(),
+        }
+    }
+
     /// [`KeyframeLibrary::load`] on text already read; `path` names it in errors.
     pub fn parse(text: &str, path: &Path) -> Result<Self, LoadError> {
         let rows = table_rows(text, path, "plugin,difficulty,period_s,k,t_s,x_m,y_m", 7)?;
@@ -335,7 +343,7 @@ pub(crate) fn csv_coordinate(
         })
 }
 
-fn world_index(path: &Path) -> Option<usize> {
+pub(crate) fn world_index(path: &Path) -> Option<usize> {
     let stem = path.file_stem()?.to_str()?;
     stem.strip_prefix("world_")?.parse().ok()
 }
@@ -605,6 +613,8 @@ impl WorldFile {
                 goal_radius: task.goal_radius,
                 time_limit: task.time_limit,
                 global_path: global_path.to_vec(),
+                clock_start_distance: 0.0,
+                mapping: None,
             },
         };
         (world, t0)

@@ -167,6 +167,11 @@ pub struct EpisodeResult {
     pub outcome: Outcome,
     /// Simulated time at the end (s).
     pub time: f64,
+    /// Simulated time at which the clock started ([`crate::Task::clock_start_distance`]; 0
+    /// where it starts at once, and for a robot that never moved that far): the episode's
+    /// traversal time is `time − clock_start`.
+    #[serde(default)]
+    pub clock_start: f64,
     /// Distance driven (m).
     pub path_length: f64,
     /// Smallest footprint-to-obstacle/wall clearance seen (m; ≤ 0 on contact).
@@ -225,6 +230,11 @@ pub struct Episode {
     commanded: bool,
     res: EpisodeResult,
     done: bool,
+    /// The physics step at which the clock started (0 until it has).
+    clock_step: u64,
+    clock_started: bool,
+    /// The LiDAR-built map the global path is re-planned on, where the task asks for one.
+    map: Option<crate::mapping::ScanMap>,
 }
 
 impl Episode {
@@ -250,6 +260,7 @@ impl Episode {
             res: EpisodeResult {
                 outcome: Outcome::Timeout,
                 time: 0.0,
+                clock_start: 0.0,
                 path_length: 0.0,
                 min_clearance: c0,
                 invalid_commands: 0,
@@ -259,6 +270,13 @@ impl Episode {
                 planner_seconds: 0.0,
             },
             done: false,
+            clock_step: 0,
+            clock_started: world.task.clock_start_distance <= 0.0,
+            map: world
+                .task
+                .mapping
+                .as_ref()
+                .map(|m| crate::mapping::ScanMap::new(m.bounds, &m.global, m.inscribed)),
             cfg: cfg.clone(),
             world,
         };
@@ -284,7 +302,7 @@ impl Episode {
     ) -> bool {
         let cfg = &self.cfg;
         while !self.done {
-            if self.n >= self.max_steps {
+            if self.n - self.clock_step >= self.max_steps {
                 self.res.outcome = Outcome::Timeout;
                 self.done = true;
                 break;
@@ -300,9 +318,13 @@ impl Episode {
                     o.on_scan(&self.scan, &self.robot);
                 }
                 on_scan(&self.scan);
+                if let Some(m) = self.map.as_mut() {
+                    m.add_scan(&self.scan, &self.robot.pose);
+                }
             }
             self.scanned = true;
             if !self.commanded && self.n.is_multiple_of(self.control_every) {
+                self.replan_if_due(t);
                 return true;
             }
             let before = self.robot.pose.position();
@@ -312,6 +334,18 @@ impl Episode {
             self.n += 1;
             (self.scanned, self.commanded) = (false, false);
             self.res.time = self.n as f64 * cfg.dt;
+            if !self.clock_started
+                && self
+                    .robot
+                    .pose
+                    .position()
+                    .dist(self.world.task.start.position())
+                    > self.world.task.clock_start_distance
+            {
+                self.clock_started = true;
+                self.clock_step = self.n;
+                self.res.clock_start = self.res.time;
+            }
             if let Some(o) = observer.as_deref_mut() {
                 o.on_step(self.res.time, &self.robot, &self.world, self.cmd);
             }
@@ -329,6 +363,19 @@ impl Episode {
             }
         }
         false
+    }
+
+    /// Re-plans the global path on the LiDAR-built map when one is kept and a re-plan is due
+    /// (before a command, so the planner sees the new path); a failed plan keeps the old path.
+    fn replan_if_due(&mut self, t: f64) {
+        let Some(m) = self.map.as_mut() else {
+            return;
+        };
+        if m.replan_due(t)
+            && let Some(p) = m.replan(t, self.robot.pose.position(), self.world.task.goal)
+        {
+            self.world.task.global_path = p;
+        }
     }
 
     /// Notes in `res` what the robot touches, and how, at a collision.

@@ -4,6 +4,9 @@
 //! - [`dynabarn`]: DynaBARN worlds, their keyframe trajectories, and the benchmark task;
 //! - [`bundle`]: both DynaBARN world sets and the keyframes, compiled into the program;
 //! - [`arena`]: the Roomba arena of the paper's physical test;
+//! - [`barn`]: static BARN's 300 worlds, the BARN Challenge task and its official score
+//!   (with [`npy`], a reader for the dataset's arrays, and [`mapping`], the global path
+//!   re-planned on what the LiDAR has seen);
 //! - [`random_field`]: seeded random dynamic fields for training;
 //! - [`world`]: a world instance (walls, moving obstacles, task) and exact clearance;
 //! - [`episode`]: the 100 Hz episode loop with 50 Hz LiDAR and a 20 Hz planner;
@@ -15,12 +18,15 @@
 #![warn(missing_docs)]
 
 pub mod arena;
+pub mod barn;
 pub mod bundle;
 pub mod data;
 pub mod dynabarn;
 pub mod dynagen;
 pub mod episode;
 pub mod error;
+pub mod mapping;
+pub mod npy;
 pub mod random_field;
 pub mod runner;
 pub mod sdf;

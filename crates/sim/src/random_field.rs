@@ -225,6 +225,8 @@ impl RandomFieldConfig {
                 goal_radius: self.goal_radius,
                 time_limit: self.time_limit,
                 global_path,
+                clock_start_distance: 0.0,
+                mapping: None,
             },
         }
     }

@@ -42,6 +42,17 @@ pub enum SuiteSource {
         /// Global path.
         path: Vec<Vec2>,
     },
+    /// Static BARN worlds ([`crate::barn`]).
+    Barn {
+        /// The worlds, in index order.
+        worlds: Vec<crate::barn::BarnWorld>,
+        /// The task.
+        task: crate::barn::BarnTask,
+        /// The global planner of the LiDAR-built map.
+        global: GlobalPlannerConfig,
+        /// The robot's inscribed radius (the map's fallback clearance).
+        inscribed: f64,
+    },
     /// `count` random dynamic fields.
     RandomField {
         /// Generator.
@@ -67,7 +78,7 @@ impl EpisodeRow {
     pub fn with_result(self, r: &EpisodeResult) -> EpisodeRow {
         EpisodeRow {
             outcome: r.outcome,
-            time_s: r.time,
+            time_s: r.time - r.clock_start,
             path_length_m: r.path_length,
             min_clearance_m: r.min_clearance,
             invalid_commands: r.invalid_commands,
@@ -122,7 +133,8 @@ pub struct EpisodeRow {
     pub obstacles: usize,
     /// How the episode ended.
     pub outcome: Outcome,
-    /// Simulated seconds at the end.
+    /// Simulated seconds at the end, counted from the clock's start (BARN: once the robot
+    /// has moved 0.1 m; elsewhere from the episode's start).
     pub time_s: f64,
     /// Distance driven (m).
     pub path_length_m: f64,
@@ -139,9 +151,34 @@ pub struct EpisodeRow {
     /// How a collision with a disc came about (`episodes.jsonl` only; absent otherwise).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contact_detail: Option<ContactDetail>,
+    /// BARN's optimal time OT of the world (its reference path at 2 m/s), which the score
+    /// divides by the traversal time (`episodes.jsonl` only; absent for other suites).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub optimal_time_s: Option<f64>,
 }
 
 impl Suite {
+    /// The static BARN suite on `worlds` ([`crate::barn::bundled`] or
+    /// [`crate::barn::load_dir`]), named `barn`; `inscribed` is the robot's inscribed radius.
+    pub fn barn(
+        worlds: Vec<crate::barn::BarnWorld>,
+        task: crate::barn::BarnTask,
+        global: &GlobalPlannerConfig,
+        inscribed: f64,
+    ) -> Result<Suite, LoadError> {
+        task.validate()
+            .map_err(|e| LoadError::new(Path::new("[barn]"), e.to_string()))?;
+        Ok(Suite {
+            name: "barn".into(),
+            source: SuiteSource::Barn {
+                worlds,
+                task,
+                global: global.clone(),
+                inscribed,
+            },
+        })
+    }
+
     /// The DynaBARN suite from a world file or directory and a keyframe file; each world's
     /// global path is planned once on its static map with `global`.
     pub fn dynabarn(
@@ -251,6 +288,7 @@ impl Suite {
         match &self.source {
             SuiteSource::DynaBarn { worlds, .. } => worlds.len(),
             SuiteSource::Arena { .. } => 1,
+            SuiteSource::Barn { worlds, .. } => worlds.len(),
             SuiteSource::RandomField { count, .. } => *count,
         }
     }
@@ -267,6 +305,7 @@ impl Suite {
         match &self.source {
             SuiteSource::DynaBarn { worlds, .. } => worlds[w].name(),
             SuiteSource::Arena { .. } => "arena".into(),
+            SuiteSource::Barn { worlds, .. } => worlds[w].name.clone(),
             SuiteSource::RandomField { .. } => format!("field_{w}"),
         }
     }
@@ -276,6 +315,7 @@ impl Suite {
         match &self.source {
             SuiteSource::DynaBarn { worlds, .. } => worlds[w].index.map_or(-1, |i| i as i64),
             SuiteSource::Arena { .. } => -1,
+            SuiteSource::Barn { worlds, .. } => worlds[w].index.map_or(-1, |i| i as i64),
             SuiteSource::RandomField { .. } => w as i64,
         }
     }
@@ -309,6 +349,16 @@ impl Suite {
             }
             SuiteSource::Arena { cfg, path } => Ok((
                 cfg.instantiate(derive_seed(s, &[1]), path)?,
+                0.0,
+                Tier::Other,
+            )),
+            SuiteSource::Barn {
+                worlds,
+                task,
+                global,
+                inscribed,
+            } => Ok((
+                worlds[spec.world].instantiate(task, global, *inscribed),
                 0.0,
                 Tier::Other,
             )),
@@ -398,6 +448,20 @@ impl Suite {
             phase_offset_s: t0,
             contact: None,
             contact_detail: None,
+            optimal_time_s: match &self.source {
+                SuiteSource::Barn { worlds, task, .. } => {
+                    Some(worlds[spec.world].optimal_time(task))
+                }
+                _ => None,
+            },
+        }
+    }
+
+    /// The BARN worlds of the suite, when it is the BARN suite.
+    pub fn barn_worlds(&self) -> Option<&[crate::barn::BarnWorld]> {
+        match &self.source {
+            SuiteSource::Barn { worlds, .. } => Some(worlds),
+            _ => None,
         }
     }
 
@@ -583,6 +647,9 @@ pub struct Summary {
     /// How the collisions with discs came about (absent when there were none).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub obstacle_contacts: Option<ContactAnatomy>,
+    /// BARN's official score (only where every row has an optimal time: the BARN suite).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub barn: Option<crate::barn::BarnScore>,
 }
 
 /// How a set of collisions with disc obstacles came about ([`ContactDetail`] counted).
@@ -685,8 +752,27 @@ impl Summary {
             overall: Rates::of(rows),
             tiers,
             obstacle_contacts: ContactAnatomy::of(rows),
+            barn: barn_score(rows),
         }
     }
+}
+
+/// The BARN score of `rows` when every one has an optimal time ([`EpisodeRow::optimal_time_s`]).
+fn barn_score(rows: &[EpisodeRow]) -> Option<crate::barn::BarnScore> {
+    let trials: Option<Vec<(String, bool, f64, f64)>> = rows
+        .iter()
+        .map(|r| {
+            r.optimal_time_s.map(|ot| {
+                (
+                    format!("{}#{}", r.world, r.world_index),
+                    r.outcome == Outcome::Success,
+                    r.time_s,
+                    ot,
+                )
+            })
+        })
+        .collect();
+    crate::barn::BarnScore::of(&trials?)
 }
 
 /// The privileged view of `world` that only the expert planner uses.
@@ -719,6 +805,7 @@ mod tests {
             min_clearance_m: 0.0,
             invalid_commands: 0,
             phase_offset_s: 0.0,
+            optimal_time_s: None,
             contact: Some(Contact::Obstacle),
             contact_detail: Some(ContactDetail {
                 robot_speed: v,

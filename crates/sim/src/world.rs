@@ -18,8 +18,31 @@ pub struct Task {
     pub goal_radius: f64,
     /// Timeout (s).
     pub time_limit: f64,
-    /// Global path on the static map, start to goal.
+    /// Global path on the static map, start to goal (the first path, where `mapping`
+    /// re-plans it).
     pub global_path: Vec<Vec2>,
+    /// The clock starts once the robot's centre is this far from the start (m; 0: at once).
+    /// The episode's time and its timeout count from then, as the BARN harness counts
+    /// them; a robot that never moves times out at `time_limit`.
+    #[serde(default)]
+    pub clock_start_distance: f64,
+    /// Where the navigation stack knows no map in advance: the area of its LiDAR-built map,
+    /// on which the global path is re-planned as the robot drives ([`crate::mapping`]).
+    /// `None`: `global_path` holds for the whole episode.
+    #[serde(default)]
+    pub mapping: Option<MappingArea>,
+}
+
+/// The map a navigation stack builds from its LiDAR in a world it does not know
+/// ([`Task::mapping`]): its area, and the global planner that plans on it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MappingArea {
+    /// The mapped area.
+    pub bounds: Aabb,
+    /// The global planner (resolution, clearance, spacing).
+    pub global: GlobalPlannerConfig,
+    /// The robot's inscribed radius (the clearance tried when none wider gives a path).
+    pub inscribed: f64,
 }
 
 /// Difficulty bin of a benchmark world.

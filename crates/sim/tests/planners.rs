@@ -24,6 +24,8 @@ fn world(obstacles: Vec<ScriptedDisc>) -> World {
             goal_radius: 1.0,
             time_limit: 40.0,
             global_path: straight_path(start.position(), goal, 0.05),
+            clock_start_distance: 0.0,
+            mapping: None,
         },
     }
 }
