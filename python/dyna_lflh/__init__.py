@@ -2,8 +2,12 @@
 
 - Gymnasium environments (registered on import): ``dyna_lflh/DynaBARN-v0`` (set A; ``set="b"``
   for set B), ``dyna_lflh/DynaBARN-B-v0``, ``dyna_lflh/Arena-v0``, ``dyna_lflh/Field-v0``
-  (seeded random dynamic fields), ``dyna_lflh/Dynagen-v0`` (the validation worlds); and
-  ``DynaLflhVectorEnv``, N of them stepped in Rust in parallel.
+  (seeded random dynamic fields), ``dyna_lflh/Dynagen-v0`` (the validation worlds),
+  ``dyna_lflh/BARN-v0`` (the 300 static BARN worlds, the BARN Challenge task); and
+  ``DynaLflhVectorEnv``, N of them stepped in Rust in parallel, in gymnasium's next-step
+  (default) or same-step autoreset (``autoreset_mode=AutoresetMode.SAME_STEP``), for the
+  vector wrappers (``gymnasium.wrappers.vector``); ``dyna_lflh.sb3.DynaLflhSB3VecEnv``, the
+  same batch as a Stable-Baselines3 ``VecEnv``.
 - ``Planner(name)``: any planner ``dyna-lflh eval --planner`` takes (``dwa``, ``log-mppi``,
   ``mppi``, ``straight``, ``expert``, ``dyna-lflh:DIR``, ``lflh:DIR``, ``bc:DIR``), driving an
   environment: ``planner.reset(env)`` after ``env.reset()``, then ``planner.act(env)``.
@@ -26,9 +30,10 @@ import gymnasium as gym
 import numpy as np
 
 from . import _core
-from .envs import DynaLflhEnv, DynaLflhVectorEnv, render_top_down
+from .envs import AutoresetMode, DynaLflhEnv, DynaLflhVectorEnv, render_top_down
 
 __all__ = [
+    "AutoresetMode",
     "DynaLflhEnv",
     "DynaLflhVectorEnv",
     "Planner",
@@ -45,6 +50,7 @@ _IDS = {
     "dyna_lflh/Arena-v0": {"suite": "arena"},
     "dyna_lflh/Field-v0": {"suite": "field"},
     "dyna_lflh/Dynagen-v0": {"suite": "dynagen"},
+    "dyna_lflh/BARN-v0": {"suite": "barn"},
 }
 for _id, _kw in _IDS.items():
     if _id not in gym.registry:

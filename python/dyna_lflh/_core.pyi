@@ -98,10 +98,19 @@ class BatchSim:
         rewards: npt.NDArray[np.float64],
         terminated: npt.NDArray[np.bool_],
         truncated: npt.NDArray[np.bool_],
+        *,
+        next_step: bool = False,
+        final_observations: Optional[
+            tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]]
+        ] = None,
     ) -> list[tuple[int, str]]:
         """One vector-environment step in parallel: actions applied, rewards and end flags
         written, ended episodes restarted, observations written; returns the ended episodes as
-        (index, row JSON)."""
+        (index, row JSON). ``final_observations`` (scans, goals, velocities buffers): the ended
+        episodes' last observations are written into their rows there before the restart.
+        ``next_step``: gymnasium's next-step autoreset (an ended episode is restarted by the
+        next call, instead of a step, with reward 0 and no end flag; its last observation is
+        the one written now)."""
 
 def decode_json(text: str) -> str:
     """``dyna-lflh hallucinate decode`` on a problem file's text; the solutions as JSON."""

@@ -20,14 +20,30 @@ Reward: progress towards the goal in metres each step (the drop in straight-line
 
 from __future__ import annotations
 
+import enum
 import json
-from typing import Any, Optional
+from typing import Any, Optional, Union
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from . import _core
+
+try:
+    from gymnasium.vector import AutoresetMode
+
+    _MODE_IN_METADATA = True
+except ImportError:  # gymnasium < 1.1 has no enum: a stand-in, its value in the metadata
+
+    class AutoresetMode(enum.Enum):  # type: ignore[no-redef]
+        """gymnasium's ``AutoresetMode`` (gymnasium >= 1.1), for older gymnasium."""
+
+        NEXT_STEP = "NextStep"
+        SAME_STEP = "SameStep"
+        DISABLED = "Disabled"
+
+    _MODE_IN_METADATA = False
 
 # The vector environment computes its rewards in Rust: one pair of constants for both.
 COLLISION_REWARD = _core.COLLISION_REWARD
@@ -104,7 +120,7 @@ class DynaLflhEnv(gym.Env):
         return obs, self._info(done, t)
 
     def _info(self, done: bool, time: float) -> dict:
-        info: dict[str, Any] = {"outcome": None, "time": time, "episode": self.episode}
+        info: dict[str, Any] = {"outcome": None, "time": time, "episode_spec": self.episode}
         if done:
             row = json.loads(self.sim.row())
             info["outcome"] = row["outcome"]
@@ -182,23 +198,78 @@ def render_top_down(sim, range_max: float, size: int = 480) -> np.ndarray:
     return img
 
 
+def _autoreset_mode(mode: Union["AutoresetMode", str]) -> "AutoresetMode":
+    """``mode`` as an ``AutoresetMode`` (the enum, or a name: ``NEXT_STEP``, ``"NextStep"``,
+    ``"next-step"``, ``"same_step"``...), or a ValueError for a mode the vector
+    environment does not run."""
+    found = None
+    if isinstance(mode, enum.Enum):
+        found = next((m for m in AutoresetMode if m.value == mode.value), None)
+    elif isinstance(mode, str):
+        key = mode.replace("-", "").replace("_", "").lower()
+        names = {m: (m.value.lower(), m.name.replace("_", "").lower()) for m in AutoresetMode}
+        found = next((m for m, n in names.items() if key in n), None)
+    if found not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+        raise ValueError(
+            f"autoreset_mode must be AutoresetMode.NEXT_STEP or AutoresetMode.SAME_STEP, got {mode!r}"
+        )
+    return found
+
+
 class DynaLflhVectorEnv(gym.vector.VectorEnv):
     """N environments of one suite stepped in Rust in parallel (``_core.BatchSim``). One
-    native call per step applies the actions, computes the rewards and end flags, starts a
-    new episode wherever one ended, and writes every observation straight into preallocated
-    arrays (scans (N, beams), goals and velocities (N, 2)); Python only wraps them. An
-    environment whose episode ends is reset at once (the observation returned is the new
-    episode's first; the ended episode's ``row`` and outcome are in ``info["final_info"]``).
+    native call per step applies the actions, computes the rewards and end flags, starts the
+    new episodes due and writes every observation straight into preallocated arrays (scans
+    (N, beams), goals and velocities (N, 2)); Python only wraps them. Each sub-environment's
+    episodes are those of ``DynaLflhEnv`` for the same (world, trial, run seed), step for
+    step: the same observations, rewards and end flags.
+
+    ``autoreset_mode`` (gymnasium's ``AutoresetMode``, stated in ``metadata["autoreset_mode"]``
+    as the vector wrappers read it):
+
+    - ``AutoresetMode.NEXT_STEP`` (the default, gymnasium's): the step in which an episode
+      ends returns its last observation, reward and end flags, and the episode's ``outcome``
+      and ``row`` (its ``episodes.csv`` row) in ``info``; the next ``step()`` resets that
+      sub-environment instead of stepping it (its action is ignored) and returns the new
+      episode's first observation with reward 0 and ``terminated = truncated = False``.
+    - ``AutoresetMode.SAME_STEP``: the step in which an episode ends returns its reward and
+      end flags with the new episode's first observation; the ended episode's last
+      observation is in ``info["final_obs"][i]`` and its info (``outcome``, ``row``) in
+      ``info["final_info"]``.
+
+    ``info`` follows gymnasium's vector convention (as ``SyncVectorEnv`` fills it): a key
+    holds an array of one entry per sub-environment and ``info["_key"]`` the boolean mask of
+    those that set it; ``final_info`` is a dict of such arrays. ``outcome``, ``row`` and
+    ``final_obs`` are object arrays (None where no episode ended): ``info["row"][i]`` is
+    environment i's row as ``DynaLflhEnv`` gives it (whole rows: some of a row's fields hold
+    None or a dict according to the outcome, which arrays per field cannot batch). Only ended
+    episodes put anything there (no per-step ``time`` or ``episode`` entry, unlike
+    ``DynaLflhEnv``; the ``episode`` key is ``RecordEpisodeStatistics``'s): ``info`` is ``{}``
+    on a step where none ended. So environment i's episode ended with ``info["outcome"][i]`` where
+    ``info["_outcome"][i]`` (NEXT_STEP), or ``info["final_info"]["outcome"][i]`` where
+    ``info["_final_info"][i]`` (SAME_STEP); ``gymnasium.wrappers.vector.DictInfoToList``
+    turns it into one dict per environment.
+
     Environment i's k-th episode (world, trial) is drawn from a hash of (the ``reset`` seed,
-    i, k), so a seed gives the same episodes whatever the thread count. With ``copy=False``
-    the returned arrays are the environment's own buffers, overwritten by the next step
-    (gymnasium's ``copy`` option of its vector environments; the default copies them).
+    i, k), so a seed gives the same episodes whatever the thread count and in both modes.
+    With ``copy=False`` the returned arrays are the environment's own buffers, overwritten by
+    the next step (gymnasium's ``copy`` option of its vector environments; the default
+    copies them).
     """
 
-    metadata = {"render_modes": [], "autoreset_mode": "same-step"}
+    metadata = {
+        "render_modes": [],
+        "autoreset_mode": AutoresetMode.NEXT_STEP if _MODE_IN_METADATA else AutoresetMode.NEXT_STEP.value,
+    }
 
     def __init__(self, num_envs: int, suite: str = "dynabarn", set: str = "a", fields: int = 60,
-                 run_seed: int = 0, config: Optional[str] = None, copy: bool = True):
+                 run_seed: int = 0, config: Optional[str] = None, copy: bool = True,
+                 autoreset_mode: Union[AutoresetMode, str] = AutoresetMode.NEXT_STEP):
+        self.autoreset_mode = _autoreset_mode(autoreset_mode)
+        self.metadata = {
+            "render_modes": [],
+            "autoreset_mode": self.autoreset_mode if _MODE_IN_METADATA else self.autoreset_mode.value,
+        }
         self.copy = bool(copy)
         self.batch = _core.BatchSim(num_envs, suite, set=set, fields=fields, config=config)
         probe = _core.Sim(suite, set=set, fields=fields, config=config)
@@ -216,29 +287,64 @@ class DynaLflhVectorEnv(gym.vector.VectorEnv):
         self._rewards = np.zeros(num_envs)
         self._terminated = np.zeros(num_envs, bool)
         self._truncated = np.zeros(num_envs, bool)
+        # SAME_STEP: the last observation of each episode ended by the latest step (its row).
+        self._final = None
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            self._final = tuple(np.zeros_like(b) for b in (self._scans, self._goals, self._vels))
+        self._started = False
 
     def _obs(self) -> dict:
         obs = {"scan": self._scans, "goal": self._goals, "velocity": self._vels}
         return {k: v.copy() for k, v in obs.items()} if self.copy else obs
 
+    def _final_obs(self, i: int) -> dict:
+        """The last observation of environment i's episode ended by the latest step
+        (SAME_STEP), as a single environment's observation (new arrays)."""
+        scans, goals, vels = self._final
+        return {"scan": scans[i].copy(), "goal": goals[i].copy(), "velocity": vels[i].copy()}
+
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
         if seed is None:
             seed = int(np.random.SeedSequence().entropy) % 2**64
         self.batch.reset_all(int(seed) % 2**64, self.run_seed, self._scans, self._goals, self._vels)
+        self._started = True
         return self._obs(), {}
 
-    def step(self, actions):
+    def _native_step(self, actions) -> list:
+        """One native step in this environment's mode: the buffers hold the observations,
+        rewards and end flags (and, in SAME_STEP, ``_final`` the ended episodes' last
+        observations); returns the ended episodes as [(index, row)]."""
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
         a = np.ascontiguousarray(actions, dtype=np.float64)
+        same = self.autoreset_mode == AutoresetMode.SAME_STEP
         ended = self.batch.step_all(
-            a, self._scans, self._goals, self._vels, self._rewards, self._terminated, self._truncated
+            a, self._scans, self._goals, self._vels, self._rewards, self._terminated, self._truncated,
+            next_step=not same, final_observations=self._final,
         )
-        info = {}
-        if ended:
-            final = [None] * self.num_envs
-            for i, text in ended:
-                row = json.loads(text)
-                final[i] = {"outcome": row["outcome"], "row": row}
-            info = {"final_info": final}
+        return [(i, json.loads(text)) for i, text in ended]
+
+    def _put(self, info: dict, key: str, i: int, value) -> None:
+        """Sets ``info[key][i]`` (an object array, one entry per sub-environment) and its mask
+        ``info["_" + key][i]``."""
+        if key not in info:
+            info[key] = np.full(self.num_envs, None, dtype=object)
+            info[f"_{key}"] = np.zeros(self.num_envs, dtype=np.bool_)
+        info[key][i] = value
+        info[f"_{key}"][i] = True
+
+    def step(self, actions):
+        info: dict[str, Any] = {}
+        same = self.autoreset_mode == AutoresetMode.SAME_STEP
+        for i, row in self._native_step(actions):
+            if same:
+                self._put(info, "final_obs", i, self._final_obs(i))
+                final = info.setdefault("final_info", {})
+                info.setdefault("_final_info", np.zeros(self.num_envs, dtype=np.bool_))[i] = True
+            else:
+                final = info
+            self._put(final, "outcome", i, row["outcome"])
+            self._put(final, "row", i, row)
         flags = (self._rewards, self._terminated, self._truncated)
         if self.copy:
             flags = tuple(f.copy() for f in flags)

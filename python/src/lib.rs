@@ -65,8 +65,13 @@ fn build_suite(kind: &str, set: &str, fields: usize, cfg: &Config) -> PyResult<S
             Ok(Suite::random_fields(cfg.field.clone(), fields, global))
         }
         "dynagen" => Suite::dynagen(&cfg.dynagen, cfg.dynabarn.clone(), global).map_err(value_err),
+        "barn" => {
+            let worlds = lflh_sim::barn::bundled().map_err(value_err)?;
+            Suite::barn(worlds, cfg.barn.clone(), global, cfg.sim.robot.width / 2.0)
+                .map_err(value_err)
+        }
         other => Err(value_err(format!(
-            "unknown suite `{other}` (dynabarn, arena, field or dynagen)"
+            "unknown suite `{other}` (dynabarn, arena, field, dynagen or barn)"
         ))),
     }
 }
@@ -465,13 +470,28 @@ pub struct BatchSim {
 
 /// Bookkeeping of [`BatchSim::step_all`]: every simulation draws its k-th episode (world,
 /// trial) from a hash of (seed, index, k), so the draws are the same whatever the thread
-/// count and whichever simulations end first.
+/// count, whichever simulations end first and whichever autoreset mode steps them.
 struct AutoReset {
     seed: u64,
     run_seed: u64,
     episodes: Vec<u64>,
     dist: Vec<f64>,
+    /// The simulations whose episode ended in a `next_step` call: the next call restarts
+    /// them instead of stepping them.
+    waiting: Vec<bool>,
 }
+
+/// The observation of an episode's last step (scan, local goal, velocity), kept by
+/// [`BatchSim::step_all`] before the restart that overwrites it.
+type FinalObservation = (Vec<f32>, [f32; 2], [f32; 2]);
+
+/// The three buffers of a batch of observations: scans (N, beams), goals and velocities
+/// (N, 2).
+type ObservationBuffers<'py> = (
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray2<f32>>,
+);
 
 /// Reward of a vector-environment step ended with `outcome` (none while running): the
 /// bonus added to the progress (the README's reward; `envs.py` reads the same constants).
@@ -756,6 +776,7 @@ impl BatchSim {
             run_seed,
             episodes: vec![0; self.sims.len()],
             dist,
+            waiting: vec![false; self.sims.len()],
         });
         self.write_observations(py, scans, goals, velocities)
     }
@@ -767,27 +788,67 @@ impl BatchSim {
     /// wherever one ended (drawn as [`BatchSim::reset_all`] draws), and writes the
     /// observations (of the new episode where one ended) as `reset_all` does. Returns the
     /// ended episodes as (index, `episodes.csv` row as JSON).
+    ///
+    /// `final_observations` (scans, goals, velocities buffers shaped as the observation
+    /// buffers): where an episode ended, its last observation is written into its row there
+    /// before the restart (the other rows are left as they are); nothing else changes.
+    ///
+    /// `next_step = True` (gymnasium's next-step autoreset): an episode that ends is not
+    /// restarted, so the observations written are its last ones; the next call restarts
+    /// that simulation instead of stepping it (its action is ignored) and writes the new
+    /// episode's first observation with reward 0 and both end flags false. The k-th episode
+    /// of simulation i is the same in both modes. A same-step call while restarts are due
+    /// (after a `next_step` call that ended an episode) is refused.
     #[allow(clippy::too_many_arguments)]
-    fn step_all(
+    #[pyo3(signature = (
+        actions, scans, goals, velocities, rewards, terminated, truncated,
+        *, next_step = false, final_observations = None
+    ))]
+    fn step_all<'py>(
         &mut self,
-        py: Python<'_>,
-        actions: numpy::PyReadonlyArray2<'_, f64>,
-        scans: &Bound<'_, PyArray2<f32>>,
-        goals: &Bound<'_, PyArray2<f32>>,
-        velocities: &Bound<'_, PyArray2<f32>>,
-        rewards: &Bound<'_, PyArray1<f64>>,
-        terminated: &Bound<'_, PyArray1<bool>>,
-        truncated: &Bound<'_, PyArray1<bool>>,
+        py: Python<'py>,
+        actions: numpy::PyReadonlyArray2<'py, f64>,
+        scans: &Bound<'py, PyArray2<f32>>,
+        goals: &Bound<'py, PyArray2<f32>>,
+        velocities: &Bound<'py, PyArray2<f32>>,
+        rewards: &Bound<'py, PyArray1<f64>>,
+        terminated: &Bound<'py, PyArray1<bool>>,
+        truncated: &Bound<'py, PyArray1<bool>>,
+        next_step: bool,
+        final_observations: Option<ObservationBuffers<'py>>,
     ) -> PyResult<Vec<(usize, String)>> {
         let n = self.sims.len();
-        if self.auto.is_none() {
+        let Some(auto) = self.auto.as_ref() else {
             return Err(PyRuntimeError::new_err(
                 "call reset_all() before step_all()",
+            ));
+        };
+        if !next_step && let Some(i) = auto.waiting.iter().position(|&w| w) {
+            return Err(PyRuntimeError::new_err(format!(
+                "simulation {i} waits for its restart: a next_step call ended its episode, \
+                 so step_all(next_step=True) must follow"
+            )));
+        }
+        if next_step && final_observations.is_some() {
+            return Err(value_err(
+                "final_observations are for same-step calls: with next_step the observations \
+                 written are the final ones",
             ));
         }
         let a = self.actions(&actions)?;
         // Every shape is checked before anything is stepped.
         self.check_observation_shapes(scans, goals, velocities)?;
+        if let Some((fs, fg, fv)) = &final_observations {
+            self.check_observation_shapes(fs, fg, fv)?;
+            // No buffer may share memory with another (each is written in turn).
+            let _all = [scans, goals, velocities, fs, fg, fv]
+                .iter()
+                .map(|b| b.try_readwrite())
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|e| value_err(format!("the observation buffers must not overlap: {e}")))?;
+        }
+        let want_final = final_observations.is_some();
+        let beams = self.sims[0].sim.lidar.beams;
         let mut re = rewards.try_readwrite().map_err(value_err)?;
         let mut te = terminated.try_readwrite().map_err(value_err)?;
         let mut tr = truncated.try_readwrite().map_err(value_err)?;
@@ -797,16 +858,30 @@ impl BatchSim {
         let auto = self.auto.as_mut().expect("checked above");
         let seed = (auto.seed, auto.run_seed);
         let sims = &mut self.sims;
-        let ended: Vec<Result<Option<(usize, String)>, String>> = py.detach(|| {
+        type Ended = Option<(usize, String, Option<FinalObservation>)>;
+        let ended: Vec<Result<Ended, String>> = py.detach(|| {
             sims.par_iter_mut()
                 .zip(a.par_chunks_exact(2))
-                .zip(auto.episodes.par_iter_mut().zip(auto.dist.par_iter_mut()))
+                .zip(
+                    auto.episodes
+                        .par_iter_mut()
+                        .zip(auto.dist.par_iter_mut().zip(auto.waiting.par_iter_mut())),
+                )
                 .zip(
                     re.par_iter_mut()
                         .zip(te.par_iter_mut().zip(tr.par_iter_mut())),
                 )
                 .enumerate()
-                .map(|(i, (((s, c), (k, dist)), (rew, (term, trunc))))| {
+                .map(|(i, (((s, c), (k, (dist, wait))), (rew, (term, trunc))))| {
+                    if *wait {
+                        // Next-step autoreset: the episode ended in the previous call.
+                        *wait = false;
+                        *k += 1;
+                        s.start_drawn(seed, i, *k)?;
+                        *dist = s.dist_now();
+                        (*rew, *term, *trunc) = (0.0, false, false);
+                        return Ok(None);
+                    }
                     let ep = &mut s.ep.as_mut().expect("reset_all").episode;
                     ep.command(Twist::new(c[0], c[1]));
                     // No planner reads these scans: they are not kept.
@@ -820,9 +895,18 @@ impl BatchSim {
                     *trunc = matches!(outcome, Some(Outcome::Timeout));
                     let row = if done {
                         let row = serde_json::to_string(&ep.row()).map_err(|e| e.to_string())?;
-                        *k += 1;
-                        s.start_drawn(seed, i, *k)?;
-                        Some((i, row))
+                        let last = want_final.then(|| {
+                            let mut f: FinalObservation = (vec![0.0; beams], [0.0; 2], [0.0; 2]);
+                            s.observe_rows(&mut f.0, &mut f.1, &mut f.2);
+                            f
+                        });
+                        if next_step {
+                            *wait = true;
+                        } else {
+                            *k += 1;
+                            s.start_drawn(seed, i, *k)?;
+                        }
+                        Some((i, row, last))
                     } else {
                         None
                     };
@@ -832,9 +916,24 @@ impl BatchSim {
                 .collect()
         });
         let mut out = Vec::new();
+        let mut last = Vec::new();
         for r in ended {
-            if let Some(row) = r.map_err(value_err)? {
-                out.push(row);
+            if let Some((i, row, f)) = r.map_err(value_err)? {
+                out.push((i, row));
+                last.extend(f.map(|f| (i, f)));
+            }
+        }
+        if let Some((fs, fg, fv)) = &final_observations {
+            let mut fs = fs.try_readwrite().map_err(value_err)?;
+            let mut fg = fg.try_readwrite().map_err(value_err)?;
+            let mut fv = fv.try_readwrite().map_err(value_err)?;
+            let fs = rows_mut(&mut fs, "final scans", &[n, beams])?;
+            let fg = rows_mut(&mut fg, "final goals", &[n, 2])?;
+            let fv = rows_mut(&mut fv, "final velocities", &[n, 2])?;
+            for (i, (scan, goal, vel)) in last {
+                fs[i * beams..(i + 1) * beams].copy_from_slice(&scan);
+                fg[i * 2..i * 2 + 2].copy_from_slice(&goal);
+                fv[i * 2..i * 2 + 2].copy_from_slice(&vel);
             }
         }
         self.write_observations(py, scans, goals, velocities)?;

@@ -18,7 +18,7 @@ import dyna_lflh as dl
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 IDS = ["dyna_lflh/DynaBARN-v0", "dyna_lflh/DynaBARN-B-v0", "dyna_lflh/Arena-v0",
-       "dyna_lflh/Field-v0", "dyna_lflh/Dynagen-v0"]
+       "dyna_lflh/Field-v0", "dyna_lflh/Dynagen-v0", "dyna_lflh/BARN-v0"]
 
 
 def cli():
@@ -75,6 +75,23 @@ def test_dwa_through_python_is_the_cli_episode(tmp_path):
         # The same floats: episodes.jsonl keeps every bit.
         for key in ("outcome", "time_s", "path_length_m", "min_clearance_m"):
             assert got[key] == want[key], (w, t, key)
+
+
+def test_barn_through_python_is_the_cli_episode(tmp_path):
+    """BARN-v0 runs the episode `eval --suite barn` runs (the re-planned global path
+    included), and its row carries the world's optimal time for the score."""
+    exe = cli()
+    out = tmp_path / "barn"
+    subprocess.run([str(exe), "eval", "--suite", "barn", "--planner", "dwa-barn", "--world-ids",
+                    "42", "--trials", "1", "--seed", "0", "--out", str(out), "--quiet"],
+                   check=True)
+    with open(out / "episodes.jsonl") as f:
+        want = json.loads(f.readline())
+    got, _ = drive({"suite": "barn", "run_seed": 0}, "dwa-barn", 42, 0)
+    assert want["outcome"] == "success"  # a run that drove through the field, not a stop
+    for key in ("outcome", "time_s", "path_length_m", "min_clearance_m", "optimal_time_s"):
+        assert got[key] == want[key], key
+    assert 5.0 < got["optimal_time_s"] < 7.0
 
 
 def small_planner(exe, d, config=None):
@@ -281,9 +298,12 @@ def test_vector_env_episodes_are_the_single_envs():
         actions.append(a[0].copy())
         rewards.append(r[0])
         if term[0] or trunc[0]:
-            final = info["final_info"][0]
+            # The default next-step autoreset: the ended episode's outcome and row in info,
+            # gymnasium's way (an entry per environment, a mask of those that set it).
+            assert info["_outcome"][0] and info["_row"][0]
+            final = {"outcome": info["outcome"][0], "row": info["row"][0]}
             break
-        assert info == {} or info["final_info"][0] is None
+        assert info == {} or not info["_row"][0]
     assert final is not None, "environment 0's episode did not end"
     row = final["row"]
     env = dl.DynaLflhEnv(suite="dynabarn", world=row["world_index"], trial=row["trial"], run_seed=run_seed)

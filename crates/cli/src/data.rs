@@ -40,6 +40,21 @@ pub enum DataCommand {
     /// `keyframes.csv`) from a DynaBARN distribution: its Gazebo world files (sets A and B)
     /// and its keyframe table.
     BundleDynabarn(BundleArgs),
+    /// Write the BARN table the program ships (`data/barn/worlds.csv`) from the BARN
+    /// dataset: its grids, reference paths and difficulty metrics (`.npy` files).
+    BundleBarn(BundleBarnArgs),
+}
+
+/// Arguments of `data bundle-barn`.
+#[derive(Debug, Clone, Args)]
+pub struct BundleBarnArgs {
+    /// The BARN dataset: `grid_files/`, `path_files/`, `metrics_files/`,
+    /// `norm_metrics_files/` [default: ../shared/barn].
+    #[arg(long, value_name = "DIR")]
+    pub from: Option<PathBuf>,
+    /// Output file.
+    #[arg(long, value_name = "FILE", default_value = "data/barn/worlds.csv")]
+    pub out: PathBuf,
 }
 
 /// Arguments of `data bundle-dynabarn`.
@@ -130,6 +145,17 @@ pub fn run(cmd: &DataCommand) -> Result<()> {
             Ok(())
         }
         DataCommand::BundleDynabarn(a) => bundle(a),
+        DataCommand::BundleBarn(a) => {
+            let from = a
+                .from
+                .clone()
+                .unwrap_or_else(|| lflh_sim::data::shared_path("barn"));
+            let text = lflh_sim::barn::bundle_csv(&from)?;
+            lflh_io::atomic::write_atomic(&a.out, text.as_bytes())
+                .with_context(|| format!("cannot write {}", a.out.display()))?;
+            println!("wrote {} ({} bytes)", a.out.display(), text.len());
+            Ok(())
+        }
     }
 }
 

@@ -36,6 +36,10 @@ pub enum SuiteArg {
     /// The validation suite: 60 DynaBARN-style generated worlds (config `[dynagen]`), on
     /// which every learned setting is chosen; not a test set.
     Dynagen,
+    /// Static BARN: the 300 worlds of the BARN benchmark, the BARN Challenge task (config
+    /// `[barn]`) and its official score; by default the organisers' test worlds 0, 6, …, 294
+    /// × 10 trials. `--worlds DIR` reads BARN-format Gazebo worlds instead.
+    Barn,
 }
 
 /// A switch.
@@ -97,14 +101,17 @@ pub struct EvalArgs {
     /// (`all_cylinder_worlds`, denser) [default: a].
     #[arg(long, value_enum, value_name = "SET", conflicts_with = "worlds")]
     pub set: Option<WorldSetArg>,
-    /// DynaBARN world file or directory of Gazebo `.world` files, instead of a shipped set.
+    /// DynaBARN world file or directory of Gazebo `.world` files, instead of a shipped set
+    /// (for `--suite barn`: BARN-format `world_N.world` files, scored on `path_N.npy` beside
+    /// each or in `path_files/`, else on a reference path computed from the cylinders).
     #[arg(long, value_name = "DIR_OR_FILE")]
     pub worlds: Option<PathBuf>,
     /// Keyframe table of the obstacle plugins, for --worlds
     /// [default: obstacle_keyframes.csv beside the worlds directory, else the shipped table].
     #[arg(long, value_name = "FILE")]
     pub keyframes: Option<PathBuf>,
-    /// Only these world indices, e.g. `0-19,45` (DynaBARN) or field numbers.
+    /// Only these world indices, e.g. `0-19,45` (DynaBARN) or field numbers [default for
+    /// the shipped BARN worlds: the organisers' test worlds 0, 6, …, 294; `0-299` for all].
     #[arg(long, value_name = "LIST")]
     pub world_ids: Option<String>,
     /// Planner: straight, dwa, log-mppi, mppi, or a trained one: dyna-lflh:DIR, lflh:DIR, bc:DIR.
@@ -117,7 +124,8 @@ pub struct EvalArgs {
     /// Safety check and recovery of learned planners [default: planners.learned.recovery, on].
     #[arg(long, value_enum)]
     pub recovery: Option<OnOff>,
-    /// Trials per world [default: 3 for dynabarn, 4 for dynagen, 20 for arena, 1 for field].
+    /// Trials per world [default: 3 for dynabarn, 4 for dynagen, 10 for barn, 20 for arena,
+    /// 1 for field].
     #[arg(long)]
     pub trials: Option<usize>,
     /// Number of random fields (suite `field`).
@@ -222,6 +230,7 @@ pub fn default_trials(suite: SuiteArg) -> usize {
         SuiteArg::Dynabarn => 3,
         SuiteArg::Dynagen => 4,
         SuiteArg::Arena => 20,
+        SuiteArg::Barn => 10,
         SuiteArg::Field => 1,
     }
 }
@@ -292,7 +301,46 @@ pub fn build_suite(args: &EvalArgs, cfg: &Config) -> Result<Suite> {
             cfg.dynagen.validate()?;
             Suite::dynagen(&cfg.dynagen, cfg.dynabarn.clone(), &cfg.global_planner)?
         }
+        SuiteArg::Barn => {
+            let worlds = match &args.worlds {
+                None => lflh_sim::barn::bundled()?,
+                Some(dir) => lflh_sim::barn::load_dir(dir, &cfg.barn)?,
+            };
+            Suite::barn(
+                worlds,
+                cfg.barn.clone(),
+                &cfg.global_planner,
+                cfg.sim.robot.width / 2.0,
+            )?
+        }
     })
+}
+
+/// The suite's world indices as `LO–HI` (or `none`).
+pub fn index_range(suite: &Suite) -> String {
+    let ids: Vec<i64> = (0..suite.world_count())
+        .map(|w| suite.world_index(w))
+        .collect();
+    match (ids.iter().min(), ids.iter().max()) {
+        (Some(lo), Some(hi)) => format!("{lo}–{hi}"),
+        _ => "none".into(),
+    }
+}
+
+/// The world indices an `eval` runs: `--world-ids`, or for the shipped BARN worlds the
+/// organisers' test worlds; `None`: every world of the suite.
+pub fn selected_world_ids(args: &EvalArgs) -> Result<Option<BTreeSet<i64>>> {
+    if let Some(list) = &args.world_ids {
+        return Ok(Some(parse_ids(list)?));
+    }
+    Ok(
+        (args.suite == SuiteArg::Barn && args.worlds.is_none()).then(|| {
+            lflh_sim::barn::test_world_ids()
+                .into_iter()
+                .map(|i| i as i64)
+                .collect()
+        }),
+    )
 }
 
 /// Runs `dyna-lflh eval`.
@@ -310,11 +358,15 @@ pub fn run(args: &EvalArgs) -> Result<Option<Summary>> {
         bail!("--trials must be at least 1");
     }
     let mut specs = suite.episodes(trials);
-    if let Some(list) = &args.world_ids {
-        let ids = parse_ids(list)?;
+    if let Some(ids) = selected_world_ids(args)? {
         specs.retain(|s| ids.contains(&suite.world_index(s.world)));
         if specs.is_empty() {
-            bail!("--world-ids {list} selects no world of the suite");
+            bail!(
+                "--world-ids {} selects no world of the suite ({} worlds, indices {})",
+                args.world_ids.as_deref().unwrap_or(""),
+                suite.world_count(),
+                index_range(&suite)
+            );
         }
     }
     let shard = args.shard.as_deref().map(parse_shard).transpose()?;

@@ -484,3 +484,97 @@ where
     }
     Ok(())
 }
+
+/// `barn_difficulty.png` and `.svg` in `dir`: each method's success rate (left) and BARN
+/// score at k = 2 (right) per difficulty bin of the test worlds.
+pub fn barn_difficulty(
+    dir: &Path,
+    curves: &[lflh_sim::barn_report::DifficultyCurve],
+) -> Result<()> {
+    let palette = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    let xs = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0));
+    let (lo, hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+        (a.min(x), b.max(x))
+    });
+    let (lo, hi) = if lo < hi {
+        (lo - 0.05, hi + 0.05)
+    } else {
+        (-1.0, 1.0)
+    };
+    macro_rules! draw {
+        ($root:expr) => {{
+            let root = $root;
+            root.fill(&WHITE).map_err(|e| anyhow!("{e:?}"))?;
+            let panels = root.split_evenly((1, 2));
+            for (k, panel) in panels.iter().enumerate() {
+                let (title, top) = if k == 0 {
+                    ("BARN success rate", 1.05)
+                } else {
+                    ("BARN score, k = 2 (ceiling 0.5)", 0.5)
+                };
+                let mut chart = ChartBuilder::on(panel)
+                    .caption(title, ("sans-serif", 18))
+                    .margin(12)
+                    .x_label_area_size(40)
+                    .y_label_area_size(50)
+                    .build_cartesian_2d(lo..hi, 0f64..top)
+                    .map_err(|e| anyhow!("{e:?}"))?;
+                chart
+                    .configure_mesh()
+                    .x_desc("difficulty (mean signed normalised metric)")
+                    .y_desc(if k == 0 { "success rate" } else { "score" })
+                    .draw()
+                    .map_err(|e| anyhow!("{e:?}"))?;
+                for (i, c) in curves.iter().enumerate() {
+                    let col = palette[i % palette.len()];
+                    let pts: Vec<(f64, f64)> = c
+                        .points
+                        .iter()
+                        .map(|p| (p.0, if k == 0 { p.1 } else { p.2 }))
+                        .collect();
+                    chart
+                        .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
+                        .map_err(|e| anyhow!("{e:?}"))?
+                        .label(c.label.clone())
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 14, y)], col.stroke_width(2))
+                        });
+                    chart
+                        .draw_series(pts.iter().map(|&p| Circle::new(p, 3, col.filled())))
+                        .map_err(|e| anyhow!("{e:?}"))?;
+                }
+                if k == 1 {
+                    chart
+                        .configure_series_labels()
+                        .label_font(("sans-serif", 11))
+                        .background_style(WHITE.mix(0.85))
+                        .border_style(BLACK)
+                        .draw()
+                        .map_err(|e| anyhow!("{e:?}"))?;
+                }
+            }
+            root.present().map_err(|e| anyhow!("{e:?}"))?;
+        }};
+    }
+    register_fonts()?;
+    let size = (1280, 520);
+    let tmp = dir.join("barn_difficulty.tmp.png");
+    draw!(BitMapBackend::new(&tmp, size).into_drawing_area());
+    std::fs::rename(&tmp, dir.join("barn_difficulty.png"))
+        .with_context(|| format!("cannot write {}", dir.join("barn_difficulty.png").display()))?;
+    let mut svg = String::new();
+    draw!(SVGBackend::with_string(&mut svg, size).into_drawing_area());
+    lflh_io::atomic::write_atomic(&dir.join("barn_difficulty.svg"), svg.as_bytes())?;
+    Ok(())
+}

@@ -62,6 +62,9 @@ enum Command {
     /// Regenerate the paper's evidence from nothing: recording, hallucinations, every planner,
     /// every evaluation, and report.md with Figures 3 and 4 and Table II. Stages are cached.
     Reproduce(reproduce::ReproduceArgs),
+    /// The BARN table and figure (success, collision, timeout, time, score at k = 2 and 4,
+    /// and both against difficulty) of finished `eval --suite barn` runs, per method.
+    BarnReport(reproduce::BarnReportArgs),
     /// Merge the shards of an evaluation run (`eval --shard I/N`) into one result.
     Merge(eval::MergeArgs),
     /// The learned planner: train its network on rendered scans (random scenes by default; hallucinated in the paper preset).
@@ -127,6 +130,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Merge(a) => eval::merge(&a).map(|_| ()),
         Command::Demo(a) => reproduce::demo(&a),
         Command::Reproduce(a) => reproduce::reproduce(&a),
+        Command::BarnReport(a) => reproduce::barn_report_cmd(&a),
         Command::Ros2 { action } => ros2::run(&action),
         #[cfg(feature = "ros")]
         Command::Ros { action } => ros::run(&action),

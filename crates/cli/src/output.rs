@@ -57,6 +57,20 @@ pub fn summary_table(s: &Summary) -> String {
         let _ = writeln!(out, "{}", rate_line(name.name(), r));
     }
     let _ = writeln!(out, "{}", rate_line("overall", &s.overall));
+    if let Some(b) = &s.barn {
+        let _ = writeln!(
+            out,
+            "BARN score over {} worlds: {:.4} [{:.4}, {:.4}] with k = 2 (of 0.5), {:.4} [{:.4}, {:.4}] with k = 4 (of 0.25); mean optimal time {:.2} s",
+            b.worlds,
+            b.score_k2,
+            b.score_k2_ci95[0],
+            b.score_k2_ci95[1],
+            b.score_k4,
+            b.score_k4_ci95[0],
+            b.score_k4_ci95[1],
+            b.optimal_time_mean
+        );
+    }
     if s.overall.collisions > 0 {
         let _ = writeln!(
             out,

@@ -124,6 +124,10 @@ struct Plan {
     world_ids: Option<String>,
     dynabarn_trials: usize,
     arena_trials: usize,
+    /// Trials per BARN test world (0: no BARN evaluations).
+    barn_trials: usize,
+    /// Planners run only on BARN, beside every method of the study.
+    barn_baselines: Vec<&'static str>,
 }
 
 fn eval_args(
@@ -217,6 +221,9 @@ type Learned = (String, String, Vec<PathBuf>, Option<PathBuf>);
 /// A method's evaluations: its label and, per training seed, the DynaBARN and arena directories.
 type Evals = Vec<(String, Vec<(PathBuf, PathBuf)>)>;
 
+/// A method's BARN evaluations: its label and one directory per training seed.
+pub type BarnEvals = Vec<(String, Vec<PathBuf>)>;
+
 fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     let cfg = Config::from_arg(r.config.as_deref())?;
     let out = r.out.clone();
@@ -245,6 +252,7 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
     let models = add_hallucination(&mut run, &ctx)?;
     let learned = add_planners(&mut run, &ctx, &models)?;
     let evals = add_evaluations(&mut run, &ctx, &learned)?;
+    let barn = add_barn_evaluations(&mut run, &ctx, &learned)?;
     let records = run
         .run(|e| {
             if e.cached {
@@ -255,6 +263,9 @@ fn pipeline(r: &ReproduceArgs, plan: &Plan) -> Result<Vec<StageRecord>> {
         })
         .map_err(stage_error)?;
     report(&records, r, &cfg, &evals)?;
+    if !barn.is_empty() {
+        barn_report(r, &barn)?;
+    }
     Ok(records)
 }
 
@@ -651,6 +662,189 @@ fn add_evaluations(run: &mut Stages<'_>, ctx: &Ctx<'_>, learned: &[Learned]) -> 
     Ok(evals)
 }
 
+/// Every method's evaluation on BARN's test worlds (learned planners with their safety
+/// layer, as deployed), and the BARN-only baselines (`dwa-barn`, the organisers' DWA).
+fn add_barn_evaluations(
+    run: &mut Stages<'_>,
+    ctx: &Ctx<'_>,
+    learned: &[Learned],
+) -> Result<BarnEvals> {
+    let Ctx { r, plan, out, .. } = ctx;
+    let mut evals = BarnEvals::new();
+    if plan.barn_trials == 0 {
+        return Ok(evals);
+    }
+    // Per method: its label, its evaluations' configuration, and per run (planner spec,
+    // stage name, inputs).
+    type Runs = Vec<(String, String, Vec<PathBuf>)>;
+    let mut entries: Vec<(String, Option<PathBuf>, Runs)> = learned
+        .iter()
+        .map(|(label, kind, dirs, config)| {
+            let runs = dirs
+                .iter()
+                .map(|d| {
+                    let mut inputs = best(d);
+                    inputs.extend(config.clone());
+                    let tag = d.file_name().unwrap_or_default().to_string_lossy();
+                    (
+                        format!("{kind}:{}", d.display()),
+                        format!("{kind}-{tag}"),
+                        inputs,
+                    )
+                })
+                .collect();
+            (label.clone(), config.clone(), runs)
+        })
+        .collect();
+    for b in plan.baselines.iter().chain(&plan.barn_baselines) {
+        let label = match *b {
+            "dwa" => "DWA (this project's settings)",
+            "dwa-barn" => "DWA (the BARN organisers' settings)",
+            "log-mppi" => "Log-MPPI",
+            "straight" => "straight (avoids nothing)",
+            "expert" => "expert (privileged: sees every cylinder)",
+            other => other,
+        };
+        entries.push((
+            label.into(),
+            None,
+            vec![(b.to_string(), b.to_string(), Vec::new())],
+        ));
+    }
+    for (label, config, runs) in entries {
+        let mut dirs = Vec::new();
+        for (spec, name, inputs) in runs {
+            let dir = out.join("eval").join(format!("barn-{name}"));
+            let learned_planner = spec.contains(':');
+            let mut a = eval_args(
+                SuiteArg::Barn,
+                spec,
+                dir.clone(),
+                learned_planner.then_some(OnOff::On),
+                plan.barn_trials,
+                None,
+                r,
+            );
+            if config.is_some() {
+                a.run.config = config.clone();
+            }
+            add(
+                run,
+                &format!("eval-barn-{name}"),
+                a,
+                &inputs,
+                &[dir.join("summary.json")],
+                |a| crate::eval::run(&a).map(|_| ()),
+            )?;
+            dirs.push(dir);
+        }
+        evals.push((label, dirs));
+    }
+    Ok(evals)
+}
+
+/// `report/barn.md`, its CSV and the figure, appended to `report.md` as its BARN section.
+fn barn_report(r: &ReproduceArgs, evals: &BarnEvals) -> Result<()> {
+    let table = write_barn_report(&r.out.join("report"), evals)?;
+    let mut report = std::fs::read_to_string(r.out.join("report.md"))?;
+    report.push_str(&format!(
+        "\n## Static BARN\n\n{table}\nThe figure and the data: [report/barn.md](report/barn.md).\n"
+    ));
+    write_atomic(&r.out.join("report.md"), report.as_bytes())?;
+    Ok(())
+}
+
+/// Writes `barn.md`, `barn.csv` and `barn_difficulty.{png,svg}` into `dir` for the BARN
+/// evaluations `evals` (per method, one directory per training seed); returns the table.
+pub fn write_barn_report(dir: &Path, evals: &BarnEvals) -> Result<String> {
+    use lflh_sim::barn_report::{
+        MethodRuns, by_difficulty, per_world_csv, table_csv, table_markdown,
+    };
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut methods = Vec::new();
+    for (label, dirs) in evals {
+        let mut runs = Vec::new();
+        for d in dirs {
+            runs.push((read_summary(d)?, read_rows(d)?));
+        }
+        methods.push(MethodRuns {
+            label: label.clone(),
+            runs,
+        });
+    }
+    write_atomic(&dir.join("barn.csv"), table_csv(&methods).as_bytes())?;
+    let worlds = lflh_sim::barn::bundled()?;
+    write_atomic(
+        &dir.join("barn_worlds.csv"),
+        per_world_csv(&methods, &worlds).as_bytes(),
+    )?;
+    let difficulty: std::collections::BTreeMap<i64, f64> = worlds
+        .iter()
+        .filter_map(|w| Some((w.index? as i64, w.difficulty()?)))
+        .collect();
+    crate::figures::barn_difficulty(dir, &by_difficulty(&methods, &difficulty, 5))?;
+    let table = table_markdown(&methods);
+    let md = format!(
+        "# Static BARN\n\nThe BARN Challenge task (start (−2.25, 3), goal 10 m ahead, clock from 0.1 m of travel, 100 s), the global path re-planned on what the LiDAR has seen. With several training seeds a cell is the mean ± sd over them, with one the value and its 95 % interval (success: Wilson; score: normal, over the worlds). Score: per trial success × OT / clip(AT, k·OT, 8·OT), the mean over worlds of the per-world means.\n\n{table}\n![success and score against difficulty](barn_difficulty.png)\n\nData: [barn.csv](barn.csv), per world with the dataset's difficulty metrics [barn_worlds.csv](barn_worlds.csv), [SVG](barn_difficulty.svg). Difficulty: the mean of the dataset's five normalised metrics, each signed so that larger is harder; the worlds in five bins of equal size.\n"
+    );
+    write_atomic(&dir.join("barn.md"), md.as_bytes())?;
+    Ok(table)
+}
+
+/// Arguments of `dyna-lflh barn-report`.
+#[derive(Debug, Args)]
+pub struct BarnReportArgs {
+    /// A method and its BARN evaluation directories (one per training seed), as
+    /// `LABEL=DIR[,DIR…]`; repeat for every method, in the table's order.
+    #[arg(long = "method", value_name = "LABEL=DIRS", required = true)]
+    pub methods: Vec<String>,
+    /// Output directory of barn.md, barn.csv, barn_worlds.csv and barn_difficulty.{png,svg}.
+    #[arg(long, value_name = "DIR", default_value = "runs/barn-report")]
+    pub out: PathBuf,
+}
+
+/// Parses one `--method LABEL=DIR[,DIR…]` of `barn-report`.
+fn parse_method(s: &str) -> Result<(String, Vec<PathBuf>)> {
+    let (label, dirs) = s
+        .split_once('=')
+        .ok_or_else(|| anyhow!("--method {s:?}: expected LABEL=DIR[,DIR…]"))?;
+    let dirs: Vec<PathBuf> = dirs
+        .split(',')
+        .filter(|d| !d.is_empty())
+        .map(PathBuf::from)
+        .collect();
+    if label.trim().is_empty() || dirs.is_empty() {
+        return Err(anyhow!("--method {s:?}: expected LABEL=DIR[,DIR…]"));
+    }
+    Ok((label.trim().to_string(), dirs))
+}
+
+/// Runs `dyna-lflh barn-report`: the BARN table and figure of finished `eval --suite barn` runs.
+pub fn barn_report_cmd(a: &BarnReportArgs) -> Result<()> {
+    let evals: BarnEvals = a
+        .methods
+        .iter()
+        .map(|m| parse_method(m))
+        .collect::<Result<_>>()?;
+    let table = write_barn_report(&a.out, &evals)?;
+    println!("{table}");
+    eprintln!("barn-report: {}", a.out.join("barn.md").display());
+    Ok(())
+}
+
+/// The episode rows of a finished evaluation (`episodes.jsonl`).
+fn read_rows(dir: &Path) -> Result<Vec<lflh_sim::EpisodeRow>> {
+    let p = dir.join("episodes.jsonl");
+    let t = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
+    t.lines()
+        .filter(|l| !l.trim().is_empty())
+        .enumerate()
+        .map(|(i, l)| {
+            serde_json::from_str(l).with_context(|| format!("{}:{}: bad row", p.display(), i + 1))
+        })
+        .collect()
+}
+
 /// Runs `dyna-lflh reproduce`.
 pub fn reproduce(r: &ReproduceArgs) -> Result<()> {
     if let Some(s) = &r.shard {
@@ -673,6 +867,8 @@ pub fn reproduce(r: &ReproduceArgs) -> Result<()> {
         world_ids: None,
         dynabarn_trials: 3,
         arena_trials: 20,
+        barn_trials: 3,
+        barn_baselines: vec!["dwa-barn", "straight", "expert"],
     };
     pipeline(r, &plan)?;
     eprintln!(
@@ -711,6 +907,8 @@ pub fn demo(d: &DemoArgs) -> Result<()> {
         world_ids: Some("0-59".into()),
         dynabarn_trials: 1,
         arena_trials: 10,
+        barn_trials: 0,
+        barn_baselines: Vec::new(),
     };
     pipeline(&r, &plan)?;
     let table = std::fs::read_to_string(d.out.join("report/comparison.txt")).unwrap_or_default();

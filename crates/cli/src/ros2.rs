@@ -2,7 +2,7 @@
 //! ROS 2 (both in `lflh-ros2`; this file only parses flags).
 
 use crate::config::Config;
-use crate::eval::{EvalArgs, OnOff, SuiteArg, WorldSetArg, build_suite, default_trials, parse_ids};
+use crate::eval::{EvalArgs, OnOff, SuiteArg, WorldSetArg, build_suite, default_trials};
 use crate::output::{summary_table, write_atomic};
 use crate::planners::planner_factory;
 use anyhow::{Context, Result, bail};
@@ -238,7 +238,8 @@ pub struct SimArgs {
     /// Keyframe table of the obstacle plugins, for --worlds.
     #[arg(long, value_name = "FILE")]
     pub keyframes: Option<PathBuf>,
-    /// Only these world indices, e.g. `0-19,45` [default: every world of the suite].
+    /// Only these world indices, e.g. `0-19,45` [default: every world of the suite; for the
+    /// shipped BARN worlds the organisers' test worlds 0, 6, …, 294].
     #[arg(long, value_name = "LIST")]
     pub world_ids: Option<String>,
     /// Trials per world [default: 1; 20 for the arena].
@@ -381,11 +382,19 @@ fn sim(a: &SimArgs) -> Result<()> {
     crate::eval::check_limits(&eval_args)?;
     let suite = build_suite(&eval_args, &cfg)?;
     let mut specs = suite.episodes(trials);
-    if let Some(list) = &a.world_ids {
-        let ids = parse_ids(list)?;
+    let select = EvalArgs {
+        world_ids: a.world_ids.clone(),
+        ..eval_args.clone()
+    };
+    if let Some(ids) = crate::eval::selected_world_ids(&select)? {
         specs.retain(|s| ids.contains(&suite.world_index(s.world)));
         if specs.is_empty() {
-            bail!("--world-ids {list} selects no world of the suite");
+            bail!(
+                "--world-ids {} selects no world of the suite ({} worlds, indices {})",
+                a.world_ids.as_deref().unwrap_or(""),
+                suite.world_count(),
+                crate::eval::index_range(&suite)
+            );
         }
     }
     let dds = a.dds.config()?;

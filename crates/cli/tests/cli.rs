@@ -157,6 +157,161 @@ fn bad_inputs_give_clear_errors() {
     assert!(stderr(&o).contains("unknown planner `teleport`"));
 }
 
+/// `eval --suite barn` scores the run with the official formula (checked here from the rows
+/// alone: per trial success × OT / clip(AT, k·OT, 8·OT), averaged per world, then over the
+/// worlds), `barn-report` tabulates runs per method, and bad input is refused with its name.
+#[test]
+fn barn_eval_scores_with_the_formula_and_barn_report_tabulates() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("barn");
+    let o = run(&[
+        "eval",
+        "--suite",
+        "barn",
+        "--planner",
+        "dwa-barn",
+        "--world-ids",
+        "36,42,6",
+        "--trials",
+        "2",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: Vec<serde_json::Value> = std::fs::read_to_string(out.join("episodes.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(rows.len(), 6);
+    let mut per_world: std::collections::BTreeMap<i64, Vec<(bool, f64, f64)>> = Default::default();
+    for r in &rows {
+        assert_eq!(r["suite"], "barn");
+        per_world
+            .entry(r["world_index"].as_i64().unwrap())
+            .or_default()
+            .push((
+                r["outcome"] == "success",
+                r["time_s"].as_f64().unwrap(),
+                r["optimal_time_s"].as_f64().unwrap(),
+            ));
+    }
+    let score = |k: f64| {
+        let means: Vec<f64> = per_world
+            .values()
+            .map(|trials| {
+                trials
+                    .iter()
+                    .map(|&(ok, at, ot)| {
+                        if ok {
+                            ot / at.max(k * ot).min(8.0 * ot)
+                        } else {
+                            0.0
+                        }
+                    })
+                    .sum::<f64>()
+                    / trials.len() as f64
+            })
+            .collect();
+        means.iter().sum::<f64>() / means.len() as f64
+    };
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let b = &s["barn"];
+    assert_eq!(b["worlds"], 3);
+    for (key, k) in [("score_k2", 2.0), ("score_k4", 4.0)] {
+        let got = b[key].as_f64().unwrap();
+        assert!(
+            (got - score(k)).abs() < 1e-12,
+            "{key}: {got} against {}",
+            score(k)
+        );
+    }
+    // Worlds 36 and 42 are passed (a score that says something), world 6 is not.
+    assert!(b["score_k2"].as_f64().unwrap() > 0.05, "{b}");
+    assert!(rows.iter().any(|r| r["outcome"] != "success"));
+
+    // The table: one run and the same run as two "seeds" (mean ± sd).
+    let rep = d.path().join("report");
+    let o = run(&[
+        "barn-report",
+        "--method",
+        &format!("DWA={}", out.display()),
+        "--method",
+        &format!("twice={},{}", out.display(), out.display()),
+        "--out",
+        rep.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(rep.join("barn.md")).unwrap();
+    assert!(md.contains("| DWA | 1 | 6 |"), "{md}");
+    assert!(
+        md.contains("| twice | 2 | 6 |") && md.contains("± 0.000"),
+        "{md}"
+    );
+    let csv = std::fs::read_to_string(rep.join("barn.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    // Per world, with the dataset's difficulty metrics beside each method's figures.
+    let worlds = std::fs::read_to_string(rep.join("barn_worlds.csv")).unwrap();
+    let lines: Vec<&str> = worlds.lines().collect();
+    assert_eq!(lines.len(), 4, "{worlds}");
+    assert!(
+        lines[0].contains("tortuosity,difficulty,DWA success"),
+        "{worlds}"
+    );
+    assert!(
+        lines[1].starts_with("6,") && !lines[1].contains(",,"),
+        "{worlds}"
+    );
+    for f in ["barn_difficulty.png", "barn_difficulty.svg"] {
+        assert!(rep.join(f).metadata().unwrap().len() > 1000, "{f}");
+    }
+
+    // Bad input, each named.
+    let o = run(&[
+        "barn-report",
+        "--method",
+        "no-dirs",
+        "--out",
+        rep.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("expected LABEL=DIR"), "{}", stderr(&o));
+    let missing = d.path().join("never-run");
+    let o = run(&[
+        "barn-report",
+        "--method",
+        &format!("x={}", missing.display()),
+        "--out",
+        rep.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("never-run"), "{}", stderr(&o));
+    let o = run(&[
+        "eval",
+        "--suite",
+        "barn",
+        "--world-ids",
+        "400",
+        "--out",
+        d.path().join("z").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("indices 0–299"), "{}", stderr(&o));
+    let o = run(&[
+        "eval",
+        "--suite",
+        "barn",
+        "--worlds",
+        missing.to_str().unwrap(),
+        "--out",
+        d.path().join("z").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("never-run"), "{}", stderr(&o));
+}
+
 #[test]
 fn config_show_round_trips() {
     let o = run(&["config", "show"]);

@@ -266,6 +266,14 @@ fn lockstep_episodes_over_ros2_equal_eval() {
         &["--world-ids", "0,12", "--trials", "1"],
         None,
     );
+    // Static BARN: the global path is re-planned on the LiDAR map as the robot drives, and
+    // each new path reaches the node over ROS 2 before the step that uses it.
+    lockstep_equals_eval(
+        dir.path(),
+        "dwa-barn",
+        &["--suite", "barn", "--world-ids", "42", "--trials", "1"],
+        None,
+    );
     // Episodes one after another in one world: a late answer to the episode before (whose
     // clock ran ahead) must not answer the next one's first step.
     lockstep_equals_eval(

@@ -101,6 +101,9 @@ pub struct Config {
     pub field: RandomFieldConfig,
     /// The validation suite's generated DynaBARN-style worlds.
     pub dynagen: lflh_sim::dynagen::DynaGenConfig,
+    /// The static BARN task (`--suite barn`): the BARN Challenge harness's start, goal, clock
+    /// and timeout.
+    pub barn: lflh_sim::barn::BarnTask,
     /// The global planner on the static map (what every local planner follows).
     pub global_planner: GlobalPlannerConfig,
     /// Planner parameters.
@@ -206,6 +209,7 @@ impl Config {
         self.planner_train.validate()?;
         self.sample.broad.validate()?;
         self.sim.step_ratios()?;
+        self.barn.validate()?;
         let r = &self.sim.robot;
         for (name, v) in [
             ("sim.robot.max_accel", r.max_accel),

@@ -21,6 +21,10 @@ pub const PLANNERS: &[(&str, &str)] = &[
         "ROS TrajectoryPlannerROS with dwa: true, on a LiDAR costmap",
     ),
     (
+        "dwa-barn",
+        "DWA as the BARN Challenge organisers run it: max 0.5 m/s, ±1.57 rad/s, 6 × 20 samples",
+    ),
+    (
         "log-mppi",
         "Log-MPPI (normal–log-normal sampling), 2496 × 300 rollouts",
     ),
@@ -73,6 +77,12 @@ pub fn factory(name: &str, p: &PlannersConfig) -> Result<Box<dyn PlannerFactory>
                 Box::new(DwaPlanner::new(c.clone())) as Box<dyn LocalPlanner>
             }))
         }
+        "dwa-barn" => {
+            let c = barn_organisers_dwa(&p.dwa);
+            Box::new(FnFactory::new(name, move || {
+                Box::new(DwaPlanner::new(c.clone())) as Box<dyn LocalPlanner>
+            }))
+        }
         "log-mppi" | "mppi" => {
             let c = p.mppi.clone();
             let log = name == "log-mppi";
@@ -94,6 +104,19 @@ pub fn factory(name: &str, p: &PlannersConfig) -> Result<Box<dyn PlannerFactory>
             return Err(PlannerError::Unknown(other.into(), names.join(", ")));
         }
     })
+}
+
+/// DWA in the BARN Challenge organisers' settings (their `base_local_planner_params` for
+/// static BARN: max_vel_x 0.5 m/s, max_vel_theta 1.57 rad/s, 6 forward-speed and 20 turn-rate
+/// samples), everything else as `dwa`.
+pub fn barn_organisers_dwa(dwa: &lflh_planners::dwa::DwaConfig) -> lflh_planners::dwa::DwaConfig {
+    lflh_planners::dwa::DwaConfig {
+        max_vel_x: 0.5,
+        max_vel_theta: 1.57,
+        vx_samples: 6,
+        vtheta_samples: 20,
+        ..dwa.clone()
+    }
 }
 
 /// The trained planner of kind `method` (`dyna-lflh`, `lflh` or `bc`) in `dir` (a

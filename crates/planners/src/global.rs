@@ -172,7 +172,12 @@ pub fn plan_on_grid(
     goal: Vec2,
     spacing: f64,
 ) -> Option<Vec<Vec2>> {
-    if grid.w == 0 || grid.h == 0 || grid.free.len() != grid.w * grid.h || !(grid.res > 0.0) {
+    if grid.w == 0
+        || grid.h == 0
+        || grid.free.len() != grid.w * grid.h
+        || grid.res.is_nan()
+        || grid.res <= 0.0
+    {
         return None;
     }
     let g = Grid {

@@ -154,6 +154,8 @@ struct Ros2Link<'a> {
     last_odom: Option<m2::Odometry>,
     path: m2::Path,
     next_path: f64,
+    /// The global path `path` holds (to notice a re-planned one: BARN's).
+    path_points: Vec<Vec2>,
 }
 
 impl Ros2Link<'_> {
@@ -183,16 +185,25 @@ impl SimLink for Ros2Link<'_> {
         let tf = TFMessage {
             transforms: vec![transform(h.into(), &t.base_frame, &obs.odom.pose)],
         };
-        self.clock(obs.time);
-        let _ = self.pubs.tf.publish(tf);
-        if let Err(e) = self.pubs.odom.publish(m.clone()) {
-            log::warn!("cannot publish {}: {e:?}", t.odom);
+        // A re-planned global path (BARN's, planned on what the LiDAR has seen) goes out
+        // at once, as a planner server publishes a new plan, before the odometry that the
+        // planner answers.
+        if obs.global_path != self.path_points.as_slice() {
+            self.path_points = obs.global_path.to_vec();
+            self.path =
+                path_msg(obs.global_path, header(self.epoch, obs.time, &t.odom_frame)).into();
+            self.next_path = obs.time;
         }
         // The global plan again every second, as a planner server republishes it, for
         // subscribers that joined late with volatile QoS.
         if obs.time >= self.next_path {
             let _ = self.pubs.plan.publish(self.path.clone());
             self.next_path = obs.time + 1.0;
+        }
+        self.clock(obs.time);
+        let _ = self.pubs.tf.publish(tf);
+        if let Err(e) = self.pubs.odom.publish(m.clone()) {
+            log::warn!("cannot publish {}: {e:?}", t.odom);
         }
         let want = crate::stamp_ns(m.header.stamp);
         self.last_odom = Some(m);
@@ -452,6 +463,7 @@ impl Ros2Sim {
             last_odom: None,
             path,
             next_path: 1.0,
+            path_points: built.0.task.global_path.clone(),
         };
         let c = &self.cfg;
         let mut planner = SimPlanner::new(

@@ -52,6 +52,9 @@ pub const LATTICE_X0: f64 = -4.425;
 pub const LATTICE_Y0: f64 = 0.075;
 /// The lattice row of grid column 0.
 pub const GRID_ROW0: usize = 34;
+/// How far from the LiDAR a return marks the global map (m): the harness's global costmap
+/// `obstacle_range`.
+pub const MAP_OBSTACLE_RANGE: f64 = 2.5;
 /// Number of BARN worlds of the dataset.
 pub const WORLDS: usize = 300;
 /// The five difficulty metrics of `metrics_N.npy`, in order.
@@ -137,10 +140,9 @@ impl Grid {
         for r in 0..SIZE {
             for c in 0..SIZE {
                 if self.cells[r][c] {
-                    for rr in r.saturating_sub(2)..(r + 3).min(SIZE) {
-                        for cc in c.saturating_sub(2)..(c + 3).min(SIZE) {
-                            out[rr][cc] = true;
-                        }
+                    let cols = c.saturating_sub(2)..(c + 3).min(SIZE);
+                    for row in &mut out[r.saturating_sub(2)..(r + 3).min(SIZE)] {
+                        row[cols.clone()].fill(true);
                     }
                 }
             }
@@ -299,6 +301,7 @@ impl BarnWorld {
                     bounds: self.map_bounds(task),
                     global: global.clone(),
                     inscribed,
+                    obstacle_range: MAP_OBSTACLE_RANGE,
                 }),
             },
         }
@@ -388,7 +391,8 @@ pub fn reference_path_length(cells: &[[i64; 2]], start: Vec2, goal: Vec2) -> f64
 /// One trial's score: `success × OT / clip(AT, k·OT, 8·OT)` with OT the optimal time and AT
 /// the traversal time (s).
 pub fn trial_score(success: bool, traversal: f64, optimal: f64, k: f64) -> f64 {
-    if !success || !(optimal > 0.0) {
+    // (NaN optimal times score 0 too.)
+    if !success || optimal.is_nan() || optimal <= 0.0 {
         return 0.0;
     }
     optimal / traversal.clamp(k * optimal, 8.0 * optimal)
@@ -623,12 +627,12 @@ fn check_path(cells: &[[i64; 2]]) -> Result<(), String> {
     Ok(())
 }
 
+/// One world's dataset files: its grid, reference path cells, metrics and normalised metrics.
+type DatasetWorld = (Grid, Vec<[i64; 2]>, [f64; 5], [f64; 5]);
+
 /// The dataset's files of world `i` in `dir` (the layout of the BARN dataset:
 /// `grid_files/grid_N.npy`, …), as a world.
-fn dataset_world(
-    dir: &Path,
-    i: usize,
-) -> Result<(Grid, Vec<[i64; 2]>, [f64; 5], [f64; 5]), LoadError> {
+fn dataset_world(dir: &Path, i: usize) -> Result<DatasetWorld, LoadError> {
     let grid_file = dir.join(format!("grid_files/grid_{i}.npy"));
     let g = crate::npy::read(&grid_file)?;
     let grid = grid_from_array(&g).map_err(|m| LoadError::new(&grid_file, m))?;

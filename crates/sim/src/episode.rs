@@ -272,11 +272,9 @@ impl Episode {
             done: false,
             clock_step: 0,
             clock_started: world.task.clock_start_distance <= 0.0,
-            map: world
-                .task
-                .mapping
-                .as_ref()
-                .map(|m| crate::mapping::ScanMap::new(m.bounds, &m.global, m.inscribed)),
+            map: world.task.mapping.as_ref().map(|m| {
+                crate::mapping::ScanMap::new(m.bounds, &m.global, m.inscribed, m.obstacle_range)
+            }),
             cfg: cfg.clone(),
             world,
         };

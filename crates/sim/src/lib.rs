@@ -6,7 +6,7 @@
 //! - [`arena`]: the Roomba arena of the paper's physical test;
 //! - [`barn`]: static BARN's 300 worlds, the BARN Challenge task and its official score
 //!   (with [`npy`], a reader for the dataset's arrays, and [`mapping`], the global path
-//!   re-planned on what the LiDAR has seen);
+//!   re-planned on what the LiDAR has seen; [`barn_report`], a study's BARN table);
 //! - [`random_field`]: seeded random dynamic fields for training;
 //! - [`world`]: a world instance (walls, moving obstacles, task) and exact clearance;
 //! - [`episode`]: the 100 Hz episode loop with 50 Hz LiDAR and a 20 Hz planner;
@@ -19,6 +19,7 @@
 
 pub mod arena;
 pub mod barn;
+pub mod barn_report;
 pub mod bundle;
 pub mod data;
 pub mod dynabarn;

@@ -3,8 +3,9 @@
 //!
 //! The BARN harness gives move_base no map: its global costmap starts empty, the LiDAR's
 //! returns mark it, and navfn re-plans on it as the robot drives. [`ScanMap`] is that
-//! costmap's obstacle layer: every LiDAR return marks its cell for good (the worlds are
-//! static; a beam without a return marks nothing), and each cell keeps the distance from its
+//! costmap's obstacle layer: every LiDAR return within the layer's `obstacle_range` (2.5 m in
+//! the harness) marks its cell for good (the worlds are static; a beam without a return marks
+//! nothing), and each cell keeps the distance from its
 //! centre to the nearest return marked so far, up to the inflation reach. The path is
 //! planned with [`lflh_planners::global::plan_on_grid`] on the cells at least the global
 //! planner's clearance from every return; where no such path exists (a gap narrower than the
@@ -34,6 +35,8 @@ pub struct ScanMap {
     /// is nearer).
     dist: Vec<f32>,
     reach: f64,
+    /// Returns farther than this from the sensor mark nothing (m).
+    obstacle_range: f64,
     /// The clearances tried in turn ([`ScanMap`]'s doc).
     clearances: [f64; 3],
     spacing: f64,
@@ -43,8 +46,14 @@ pub struct ScanMap {
 
 impl ScanMap {
     /// An empty map over `bounds` at the global planner's resolution; `inscribed` is the
-    /// robot's inscribed radius (the second clearance tried).
-    pub fn new(bounds: Aabb, cfg: &GlobalPlannerConfig, inscribed: f64) -> ScanMap {
+    /// robot's inscribed radius (the second clearance tried); returns beyond
+    /// `obstacle_range` of the sensor are not marked.
+    pub fn new(
+        bounds: Aabb,
+        cfg: &GlobalPlannerConfig,
+        inscribed: f64,
+        obstacle_range: f64,
+    ) -> ScanMap {
         let res = cfg.resolution;
         let w = (((bounds.max.x - bounds.min.x) / res).ceil() as usize).max(1);
         let h = (((bounds.max.y - bounds.min.y) / res).ceil() as usize).max(1);
@@ -57,6 +66,7 @@ impl ScanMap {
             hit: vec![false; w * h],
             dist: vec![reach as f32; w * h],
             reach,
+            obstacle_range,
             clearances: [cfg.clearance, inscribed.min(cfg.clearance), 1e-9],
             spacing: cfg.spacing,
             next_replan: 0.0,
@@ -87,6 +97,9 @@ impl ScanMap {
             }
             let a = sensor.yaw + scan.angle(k);
             let r = f64::from(scan.ranges[k]);
+            if r > self.obstacle_range {
+                continue;
+            }
             let p = Vec2::new(sensor.x + r * a.cos(), sensor.y + r * a.sin());
             let Some((cx, cy)) = self.cell(p) else {
                 continue;
@@ -175,7 +188,7 @@ mod tests {
         lidar.cast(&spec.sensor_pose(&base), &scene, &mut scan.ranges);
         let cfg = GlobalPlannerConfig::default();
         let bounds = Aabb::new(Vec2::new(-6.0, -2.0), Vec2::new(6.0, 8.0));
-        let mut map = ScanMap::new(bounds, &cfg, 0.215);
+        let mut map = ScanMap::new(bounds, &cfg, 0.215, 30.0);
         let (start, goal) = (Vec2::new(0.0, 0.0), Vec2::new(0.0, 6.0));
         // Before any scan: the straight line.
         let p0 = map.replan(0.0, start, goal).unwrap();
@@ -224,7 +237,7 @@ mod tests {
             ..Default::default()
         };
         let bounds = Aabb::new(Vec2::new(-3.5, -1.0), Vec2::new(3.5, 7.0));
-        let mut map = ScanMap::new(bounds, &cfg, 0.215);
+        let mut map = ScanMap::new(bounds, &cfg, 0.215, 30.0);
         map.add_scan(&scan, &base);
         let p = map
             .replan(0.0, Vec2::new(0.0, 0.0), Vec2::new(0.0, 6.0))

@@ -43,6 +43,9 @@ pub struct MappingArea {
     pub global: GlobalPlannerConfig,
     /// The robot's inscribed radius (the clearance tried when none wider gives a path).
     pub inscribed: f64,
+    /// Returns farther than this from the LiDAR mark nothing (m; the global costmap's
+    /// `obstacle_range`).
+    pub obstacle_range: f64,
 }
 
 /// Difficulty bin of a benchmark world.
