@@ -20,6 +20,7 @@ use crate::output::write_atomic;
 use crate::planner_cmd::{ExpertDataArgs, ExportArgs, MethodArg, PlannerCommand, TrainArgs};
 use anyhow::{Context, Result, anyhow};
 use clap::Args;
+use lflh_core::stats::mean_sd;
 use lflh_io::stages::{Pipeline, PipelineError, StageRecord};
 use lflh_sim::Summary;
 use plotters::prelude::*;
@@ -765,7 +766,11 @@ pub fn write_barn_report(dir: &Path, evals: &BarnEvals) -> Result<String> {
     for (label, dirs) in evals {
         let mut runs = Vec::new();
         for d in dirs {
-            runs.push((read_summary(d)?, read_rows(d)?));
+            let (mut summary, rows) = (read_summary(d)?, read_rows(d)?);
+            // The score from the rows themselves, by this build's rule (a run written by an
+            // earlier build may hold an older form of the interval).
+            summary.barn = lflh_sim::suite::barn_score(&rows);
+            runs.push((summary, rows));
         }
         methods.push(MethodRuns {
             label: label.clone(),
@@ -795,7 +800,8 @@ pub fn write_barn_report(dir: &Path, evals: &BarnEvals) -> Result<String> {
 #[derive(Debug, Args)]
 pub struct BarnReportArgs {
     /// A method and its BARN evaluation directories (one per training seed), as
-    /// `LABEL=DIR[,DIR…]`; repeat for every method, in the table's order.
+    /// `LABEL=DIR[,DIR…]` (the last `=` ends the label); repeat for every method, in the
+    /// table's order.
     #[arg(long = "method", value_name = "LABEL=DIRS", required = true)]
     pub methods: Vec<String>,
     /// Output directory of barn.md, barn.csv, barn_worlds.csv and barn_difficulty.{png,svg}.
@@ -805,8 +811,9 @@ pub struct BarnReportArgs {
 
 /// Parses one `--method LABEL=DIR[,DIR…]` of `barn-report`.
 fn parse_method(s: &str) -> Result<(String, Vec<PathBuf>)> {
+    // The last `=` ends the label: labels hold `=` (`L = 5`) more often than paths do.
     let (label, dirs) = s
-        .split_once('=')
+        .rsplit_once('=')
         .ok_or_else(|| anyhow!("--method {s:?}: expected LABEL=DIR[,DIR…]"))?;
     let dirs: Vec<PathBuf> = dirs
         .split(',')
@@ -927,18 +934,6 @@ fn read_summary(dir: &Path) -> Result<Summary> {
     let p = dir.join("summary.json");
     let t = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
     serde_json::from_str(&t).with_context(|| format!("bad {}", p.display()))
-}
-
-/// Mean and sample standard deviation (0 for one value).
-fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len().max(1) as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 {
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        0.0
-    };
-    (m, sd)
 }
 
 /// A success rate over seeds: the value for one, mean ± sd for several.

@@ -239,7 +239,7 @@ fn barn_eval_scores_with_the_formula_and_barn_report_tabulates() {
         "--method",
         &format!("DWA={}", out.display()),
         "--method",
-        &format!("twice={},{}", out.display(), out.display()),
+        &format!("twice (k = 2)={},{}", out.display(), out.display()),
         "--out",
         rep.to_str().unwrap(),
     ]);
@@ -247,7 +247,7 @@ fn barn_eval_scores_with_the_formula_and_barn_report_tabulates() {
     let md = std::fs::read_to_string(rep.join("barn.md")).unwrap();
     assert!(md.contains("| DWA | 1 | 6 |"), "{md}");
     assert!(
-        md.contains("| twice | 2 | 6 |") && md.contains("± 0.000"),
+        md.contains("| twice (k = 2) | 2 | 6 |") && md.contains("± 0.000"),
         "{md}"
     );
     let csv = std::fs::read_to_string(rep.join("barn.csv")).unwrap();

@@ -1,5 +1,6 @@
 //! Order statistics: the one definition of a median and a quantile that every figure of
-//! dyna-lflh uses (benchmarks, import reports, latency figures, encounter statistics).
+//! dyna-lflh uses (benchmarks, import reports, latency figures, encounter statistics); and
+//! the mean ± sample standard deviation of every figure reported over training seeds.
 //!
 //! A quantile is the nearest-rank value, no interpolation: of `n` sorted values the one at
 //! rank `round((n − 1) · p)`. So the median of an even count is the upper of the two middle
@@ -28,9 +29,31 @@ pub fn median(v: &mut [f64]) -> Option<f64> {
     quantile_sorted(v, 0.5)
 }
 
+/// The mean and the sample standard deviation (divisor n − 1) of `v`: what a figure over
+/// training seeds reports as mean ± sd. The sd is 0 for one value; both are 0 for none.
+pub fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let sd = if v.len() > 1 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (m, sd)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// By hand: 1, 2, 6 have mean 3 and squared deviations 4 + 1 + 9 = 14 over n − 1 = 2.
+    #[test]
+    fn mean_sd_is_the_sample_figure() {
+        let (m, sd) = mean_sd(&[1.0, 2.0, 6.0]);
+        assert!((m - 3.0).abs() < 1e-15 && (sd - 7f64.sqrt()).abs() < 1e-15);
+        assert_eq!(mean_sd(&[0.25]), (0.25, 0.0));
+        assert_eq!(mean_sd(&[]), (0.0, 0.0));
+    }
     use rand::RngExt;
 
     /// Independent truth: the value at rank k of a multiset is the one with at most k values

@@ -406,11 +406,11 @@ pub struct BarnScore {
     pub worlds: usize,
     /// Score with k = 2 (the 2024– harness; at most 0.5).
     pub score_k2: f64,
-    /// 95 % interval of `score_k2` (normal, over the per-world means).
+    /// 95 % interval of `score_k2` (normal, over the per-world means, clipped to [0, 0.5]).
     pub score_k2_ci95: [f64; 2],
     /// Score with k = 4 (the 2022–2023 harness; at most 0.25).
     pub score_k4: f64,
-    /// 95 % interval of `score_k4`.
+    /// 95 % interval of `score_k4` (the same, clipped to [0, 0.25]).
     pub score_k4_ci95: [f64; 2],
     /// Mean optimal time OT over the worlds (s).
     pub optimal_time_mean: f64,
@@ -445,27 +445,27 @@ impl BarnScore {
         Some(BarnScore {
             worlds: n,
             score_k2: mean(&k2),
-            score_k2_ci95: interval(&k2),
+            score_k2_ci95: interval(&k2, 2.0),
             score_k4: mean(&k4),
-            score_k4_ci95: interval(&k4),
+            score_k4_ci95: interval(&k4, 4.0),
             optimal_time_mean: ot,
         })
     }
 }
 
 fn mean(v: &[f64]) -> f64 {
-    v.iter().sum::<f64>() / v.len() as f64
+    lflh_core::stats::mean_sd(v).0
 }
 
-/// mean ± 1.96 sd/√n (the mean itself for a single value).
-fn interval(v: &[f64]) -> [f64; 2] {
-    let m = mean(v);
+/// mean ± 1.96 sd/√n over the worlds (the mean itself for a single value), clipped to the
+/// score's range [0, 1/k]: a normal interval of a mean near 0 would otherwise reach below 0.
+fn interval(v: &[f64], k: f64) -> [f64; 2] {
+    let (m, sd) = lflh_core::stats::mean_sd(v);
     if v.len() < 2 {
         return [m, m];
     }
-    let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt();
     let h = 1.959_963_984_540_054 * sd / (v.len() as f64).sqrt();
-    [m - h, m + h]
+    [(m - h).max(0.0), (m + h).min(1.0 / k)]
 }
 
 /// The shortest path through the C-space grid's free cells from column 0 to the last column
@@ -885,6 +885,18 @@ mod tests {
         assert!((s.score_k4 - (a4 + b4) / 2.0).abs() < 1e-12);
         assert_eq!(s.worlds, 2);
         assert!(s.score_k2_ci95[0] < s.score_k2 && s.score_k2 < s.score_k2_ci95[1]);
+        // The interval stays within the score's range: one world passed at the ceiling among
+        // three failed has a normal interval from below 0 to above 1/k.
+        let s = BarnScore::of(&[
+            t("a", true, 1.0, ot),
+            t("b", false, 50.0, ot),
+            t("c", false, 50.0, ot),
+            t("d", false, 50.0, ot),
+        ])
+        .unwrap();
+        assert_eq!(s.score_k2_ci95[0], 0.0);
+        assert_eq!(s.score_k4_ci95[0], 0.0);
+        assert!(s.score_k2 > 0.0 && s.score_k2_ci95[1] <= 0.5);
     }
 
     #[test]

@@ -6,6 +6,7 @@
 use crate::barn::BarnScore;
 use crate::episode::Outcome;
 use crate::suite::{EpisodeRow, Summary};
+use lflh_core::stats::mean_sd;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -17,18 +18,6 @@ pub struct MethodRuns {
     pub label: String,
     /// Per seed: the summary and the episode rows of its run.
     pub runs: Vec<(Summary, Vec<EpisodeRow>)>,
-}
-
-/// Mean and sample standard deviation (0 for one value).
-fn mean_sd(v: &[f64]) -> (f64, f64) {
-    let n = v.len().max(1) as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 {
-        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
-    } else {
-        0.0
-    };
-    (m, sd)
 }
 
 fn score_of(s: &Summary) -> BarnScore {

@@ -757,8 +757,9 @@ impl Summary {
     }
 }
 
-/// The BARN score of `rows` when every one has an optimal time ([`EpisodeRow::optimal_time_s`]).
-fn barn_score(rows: &[EpisodeRow]) -> Option<crate::barn::BarnScore> {
+/// The BARN score of `rows` when every one has an optimal time ([`EpisodeRow::optimal_time_s`]):
+/// what `summary.json` holds under `barn`, recomputed from a run's `episodes.jsonl`.
+pub fn barn_score(rows: &[EpisodeRow]) -> Option<crate::barn::BarnScore> {
     let trials: Option<Vec<(String, bool, f64, f64)>> = rows
         .iter()
         .map(|r| {
