@@ -11,7 +11,7 @@ cd "$(dirname "$0")"
 secs=${1:-20}
 [ $# -gt 0 ] && shift
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(world keyframes recording samples ros_log config decoder_json obstacle_sets model_dir)
+[ ${#targets[@]} -gt 0 ] || targets=(world keyframes barn recording samples ros_log config decoder_json obstacle_sets model_dir)
 fuzz=(cargo fuzz)
 if rustup toolchain list 2>/dev/null | grep -q '^nightly'; then
   fuzz=(cargo +nightly fuzz)

@@ -1,4 +1,4 @@
-//! Every kept fuzz input of the world and keyframe readers (`fuzz/corpus`, and the crashes the
+//! Every kept fuzz input of the world, keyframe and BARN readers (`fuzz/corpus`, and the crashes the
 //! fuzzers found, `fuzz/regressions`) through the fuzz targets' own calls (`fuzz/calls/sim.rs`),
 //! on the normal toolchain: each must give a result or an error, never a panic or a hang.
 
@@ -37,4 +37,21 @@ fn kept_keyframe_inputs_never_panic() {
         let _ = calls::keyframes(&std::fs::read(f).unwrap());
     }
     assert_eq!(seed_library().len(), 2);
+}
+
+#[test]
+fn kept_barn_inputs_never_panic() {
+    let files = kept::inputs("barn");
+    assert!(!files.is_empty());
+    let loaded: usize = files
+        .iter()
+        .map(|f| calls::barn(&std::fs::read(f).unwrap()))
+        .sum();
+    // The seed table (two rows of the shipped one) loads, and so does the seed array.
+    assert!(loaded >= 2, "no kept BARN input loads");
+    let npy = files
+        .iter()
+        .find(|f| f.extension().is_some_and(|e| e == "npy"));
+    let a = lflh_sim::npy::parse(&std::fs::read(npy.unwrap()).unwrap(), Path::new("seed")).unwrap();
+    assert_eq!(a.shape, vec![3, 2]);
 }
