@@ -572,13 +572,13 @@ fn add_planners(run: &mut Stages<'_>, ctx: &Ctx<'_>, models: &Models) -> Result<
     Ok(learned)
 }
 
-/// Every method's evaluations on DynaBARN (recovery off for learned planners) and in the
-/// arena (recovery on), per training seed, and the baselines'.
-fn add_evaluations(run: &mut Stages<'_>, ctx: &Ctx<'_>, learned: &[Learned]) -> Result<Evals> {
-    let Ctx { r, plan, out, .. } = ctx;
-    // Per method: its label, its evaluations' own configuration, and (planner spec, inputs)
-    // per seed (the configuration is one of the inputs).
-    type Entry = (String, Option<PathBuf>, Vec<(String, Vec<PathBuf>)>);
+/// Per method: its label, its evaluations' own configuration, and (planner spec, inputs) per
+/// run (the configuration is one of the inputs).
+type Entry = (String, Option<PathBuf>, Vec<(String, Vec<PathBuf>)>);
+
+/// The evaluation entries of the learned methods (a run per training seed, reading its chosen
+/// network) and of the baselines, given as (planner name, label).
+fn method_entries(learned: &[Learned], baselines: &[(&str, &str)]) -> Vec<Entry> {
     let mut entries: Vec<Entry> = learned
         .iter()
         .map(|(label, kind, dirs, config)| {
@@ -593,26 +593,47 @@ fn add_evaluations(run: &mut Stages<'_>, ctx: &Ctx<'_>, learned: &[Learned]) -> 
             (label.clone(), config.clone(), runs)
         })
         .collect();
-    for b in &plan.baselines {
-        let label = match *b {
-            "dwa" => "DWA",
-            "log-mppi" => "Log-MPPI",
-            "mppi" => "MPPI",
-            other => other,
-        };
+    for (b, label) in baselines {
         entries.push((label.to_string(), None, vec![(b.to_string(), Vec::new())]));
     }
+    entries
+}
+
+/// A run's name in stage and directory names: a baseline's planner name, or `KIND-DIR` for a
+/// learned planner `KIND:…/DIR`.
+fn run_name(spec: &str) -> String {
+    let short = spec.split(':').next().unwrap_or(spec);
+    let tag = spec.rsplit(['/', ':']).next().unwrap_or(short);
+    if spec.contains(':') {
+        format!("{short}-{tag}")
+    } else {
+        short.to_string()
+    }
+}
+
+/// Every method's evaluations on DynaBARN (recovery off for learned planners) and in the
+/// arena (recovery on), per training seed, and the baselines'.
+fn add_evaluations(run: &mut Stages<'_>, ctx: &Ctx<'_>, learned: &[Learned]) -> Result<Evals> {
+    let Ctx { r, plan, out, .. } = ctx;
+    let baselines: Vec<(&str, &str)> = plan
+        .baselines
+        .iter()
+        .map(|&b| {
+            let label = match b {
+                "dwa" => "DWA",
+                "log-mppi" => "Log-MPPI",
+                "mppi" => "MPPI",
+                other => other,
+            };
+            (b, label)
+        })
+        .collect();
+    let entries = method_entries(learned, &baselines);
     let mut evals: Evals = Vec::new();
     for (label, config, runs) in &entries {
         let mut dirs = Vec::new();
         for (spec, inputs) in runs {
-            let short = spec.split(':').next().unwrap_or(spec);
-            let tag = spec.rsplit(['/', ':']).next().unwrap_or(short).to_string();
-            let name = if spec.contains(':') {
-                format!("{short}-{tag}")
-            } else {
-                short.to_string()
-            };
+            let name = run_name(spec);
             let learned_planner = spec.contains(':');
             let with_config = |mut a: EvalArgs| {
                 if config.is_some() {
@@ -675,46 +696,27 @@ fn add_barn_evaluations(
     if plan.barn_trials == 0 {
         return Ok(evals);
     }
-    // Per method: its label, its evaluations' configuration, and per run (planner spec,
-    // stage name, inputs).
-    type Runs = Vec<(String, String, Vec<PathBuf>)>;
-    let mut entries: Vec<(String, Option<PathBuf>, Runs)> = learned
+    let baselines: Vec<(&str, &str)> = plan
+        .baselines
         .iter()
-        .map(|(label, kind, dirs, config)| {
-            let runs = dirs
-                .iter()
-                .map(|d| {
-                    let mut inputs = best(d);
-                    inputs.extend(config.clone());
-                    let tag = d.file_name().unwrap_or_default().to_string_lossy();
-                    (
-                        format!("{kind}:{}", d.display()),
-                        format!("{kind}-{tag}"),
-                        inputs,
-                    )
-                })
-                .collect();
-            (label.clone(), config.clone(), runs)
+        .chain(&plan.barn_baselines)
+        .map(|&b| {
+            let label = match b {
+                "dwa" => "DWA (this project's settings)",
+                "dwa-barn" => "DWA (the BARN organisers' settings)",
+                "log-mppi" => "Log-MPPI",
+                "straight" => "straight (avoids nothing)",
+                "expert" => "expert (privileged: sees every cylinder)",
+                other => other,
+            };
+            (b, label)
         })
         .collect();
-    for b in plan.baselines.iter().chain(&plan.barn_baselines) {
-        let label = match *b {
-            "dwa" => "DWA (this project's settings)",
-            "dwa-barn" => "DWA (the BARN organisers' settings)",
-            "log-mppi" => "Log-MPPI",
-            "straight" => "straight (avoids nothing)",
-            "expert" => "expert (privileged: sees every cylinder)",
-            other => other,
-        };
-        entries.push((
-            label.into(),
-            None,
-            vec![(b.to_string(), b.to_string(), Vec::new())],
-        ));
-    }
+    let entries = method_entries(learned, &baselines);
     for (label, config, runs) in entries {
         let mut dirs = Vec::new();
-        for (spec, name, inputs) in runs {
+        for (spec, inputs) in runs {
+            let name = run_name(&spec);
             let dir = out.join("eval").join(format!("barn-{name}"));
             let learned_planner = spec.contains(':');
             let mut a = eval_args(
