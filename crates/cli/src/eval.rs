@@ -697,18 +697,7 @@ pub fn merge(a: &MergeArgs) -> Result<Summary> {
         } else {
             None
         });
-        let jp = d.join("episodes.jsonl");
-        let text = std::fs::read_to_string(&jp)
-            .with_context(|| format!("cannot read {}", jp.display()))?;
-        for (k, line) in text.lines().enumerate() {
-            if line.trim().is_empty() {
-                continue;
-            }
-            rows.push(
-                serde_json::from_str(line)
-                    .with_context(|| format!("{} line {}", jp.display(), k + 1))?,
-            );
-        }
+        rows.extend(lflh_sim::runner::read_rows(d)?);
     }
     let (suite, planner, seed, trials) = head.expect("at least one shard");
     check_shards(&a.shards, &records, rows.len())?;

@@ -760,41 +760,22 @@ fn barn_report(r: &ReproduceArgs, evals: &BarnEvals) -> Result<()> {
 /// Writes `barn.md`, `barn.csv` and `barn_difficulty.{png,svg}` into `dir` for the BARN
 /// evaluations `evals` (per method, one directory per training seed); returns the table.
 pub fn write_barn_report(dir: &Path, evals: &BarnEvals) -> Result<String> {
-    use lflh_sim::barn_report::{
-        MethodRuns, by_difficulty, per_world_csv, table_csv, table_markdown,
-    };
+    use lflh_sim::barn_report as br;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let mut methods = Vec::new();
-    for (label, dirs) in evals {
-        let mut runs = Vec::new();
-        for d in dirs {
-            let (mut summary, rows) = (read_summary(d)?, read_rows(d)?);
-            // The score from the rows themselves, by this build's rule (a run written by an
-            // earlier build may hold an older form of the interval).
-            summary.barn = lflh_sim::suite::barn_score(&rows);
-            runs.push((summary, rows));
-        }
-        methods.push(MethodRuns {
-            label: label.clone(),
-            runs,
-        });
-    }
-    write_atomic(&dir.join("barn.csv"), table_csv(&methods).as_bytes())?;
+    let methods = evals
+        .iter()
+        .map(|(label, dirs)| br::MethodRuns::load(label, dirs))
+        .collect::<Result<Vec<_>, _>>()?;
     let worlds = lflh_sim::barn::bundled()?;
+    write_atomic(&dir.join("barn.csv"), br::table_csv(&methods).as_bytes())?;
     write_atomic(
         &dir.join("barn_worlds.csv"),
-        per_world_csv(&methods, &worlds).as_bytes(),
+        br::per_world_csv(&methods, &worlds).as_bytes(),
     )?;
-    let difficulty: std::collections::BTreeMap<i64, f64> = worlds
-        .iter()
-        .filter_map(|w| Some((w.index? as i64, w.difficulty()?)))
-        .collect();
-    crate::figures::barn_difficulty(dir, &by_difficulty(&methods, &difficulty, 5))?;
-    let table = table_markdown(&methods);
-    let md = format!(
-        "# Static BARN\n\nThe BARN Challenge task (start (−2.25, 3), goal 10 m ahead, clock from 0.1 m of travel, 100 s), the global path re-planned on what the LiDAR has seen. With several training seeds a cell is the mean ± sd over them, with one the value and its 95 % interval (success: Wilson; score: normal, over the worlds). Score: per trial success × OT / clip(AT, k·OT, 8·OT), the mean over worlds of the per-world means.\n\n{table}\n![success and score against difficulty](barn_difficulty.png)\n\nData: [barn.csv](barn.csv), per world with the dataset's difficulty metrics [barn_worlds.csv](barn_worlds.csv), [SVG](barn_difficulty.svg). Difficulty: the mean of the dataset's five normalised metrics, each signed so that larger is harder; the worlds in five bins of equal size.\n"
-    );
-    write_atomic(&dir.join("barn.md"), md.as_bytes())?;
+    let curves = br::by_difficulty(&methods, &br::difficulty_by_index(&worlds), 5);
+    crate::figures::barn_difficulty(dir, &curves)?;
+    let table = br::table_markdown(&methods);
+    write_atomic(&dir.join("barn.md"), br::page_markdown(&table).as_bytes())?;
     Ok(table)
 }
 
@@ -839,19 +820,6 @@ pub fn barn_report_cmd(a: &BarnReportArgs) -> Result<()> {
     println!("{table}");
     eprintln!("barn-report: {}", a.out.join("barn.md").display());
     Ok(())
-}
-
-/// The episode rows of a finished evaluation (`episodes.jsonl`).
-fn read_rows(dir: &Path) -> Result<Vec<lflh_sim::EpisodeRow>> {
-    let p = dir.join("episodes.jsonl");
-    let t = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
-    t.lines()
-        .filter(|l| !l.trim().is_empty())
-        .enumerate()
-        .map(|(i, l)| {
-            serde_json::from_str(l).with_context(|| format!("{}:{}: bad row", p.display(), i + 1))
-        })
-        .collect()
 }
 
 /// Runs `dyna-lflh reproduce`.
@@ -933,9 +901,7 @@ pub fn demo(d: &DemoArgs) -> Result<()> {
 }
 
 fn read_summary(dir: &Path) -> Result<Summary> {
-    let p = dir.join("summary.json");
-    let t = std::fs::read_to_string(&p).with_context(|| format!("cannot read {}", p.display()))?;
-    serde_json::from_str(&t).with_context(|| format!("bad {}", p.display()))
+    Ok(lflh_sim::runner::read_summary(dir)?)
 }
 
 /// A success rate over seeds: the value for one, mean ± sd for several.

@@ -32,6 +32,25 @@ fn score_of(s: &Summary) -> BarnScore {
 }
 
 impl MethodRuns {
+    /// A method's runs read from finished `eval --suite barn` directories (one per training
+    /// seed), the score recomputed from the rows by this build's rule (a run written by an
+    /// earlier build may hold an older form of the interval).
+    pub fn load(label: &str, dirs: &[std::path::PathBuf]) -> Result<MethodRuns, crate::LoadError> {
+        let runs = dirs
+            .iter()
+            .map(|d| {
+                let mut summary = crate::runner::read_summary(d)?;
+                let rows = crate::runner::read_rows(d)?;
+                summary.barn = crate::suite::barn_score(&rows);
+                Ok((summary, rows))
+            })
+            .collect::<Result<_, crate::LoadError>>()?;
+        Ok(MethodRuns {
+            label: label.to_string(),
+            runs,
+        })
+    }
+
     /// A rate or score over the seeds as a table cell: the value with its 95 % interval for
     /// one run, mean ± sd over several.
     fn cell(&self, f: impl Fn(&Summary) -> (f64, [f64; 2])) -> String {
@@ -201,6 +220,14 @@ pub fn per_world_csv(methods: &[MethodRuns], worlds: &[crate::barn::BarnWorld]) 
     s
 }
 
+/// The page `barn-report` writes (`barn.md`) around the table `table` ([`table_markdown`]),
+/// with the figure and the data files it links.
+pub fn page_markdown(table: &str) -> String {
+    format!(
+        "# Static BARN\n\nThe BARN Challenge task (start (−2.25, 3), goal 10 m ahead, clock from 0.1 m of travel, 100 s), the global path re-planned on what the LiDAR has seen. With several training seeds a cell is the mean ± sd over them, with one the value and its 95 % interval (success: Wilson; score: normal, over the worlds). Score: per trial success × OT / clip(AT, k·OT, 8·OT), the mean over worlds of the per-world means.\n\n{table}\n![success and score against difficulty](barn_difficulty.png)\n\nData: [barn.csv](barn.csv), per world with the dataset's difficulty metrics [barn_worlds.csv](barn_worlds.csv), [SVG](barn_difficulty.svg). Difficulty: the mean of the dataset's five normalised metrics, each signed so that larger is harder; the worlds in five bins of equal size.\n"
+    )
+}
+
 /// One method's success rate and score (k = 2) per difficulty bin, averaged over its seeds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct DifficultyCurve {
@@ -208,6 +235,15 @@ pub struct DifficultyCurve {
     pub label: String,
     /// Per bin: (mean difficulty of its worlds, success rate, score with k = 2).
     pub points: Vec<(f64, f64, f64)>,
+}
+
+/// Each world's one-number difficulty ([`crate::barn::BarnWorld::difficulty`]) by world
+/// index, for [`by_difficulty`].
+pub fn difficulty_by_index(worlds: &[crate::barn::BarnWorld]) -> BTreeMap<i64, f64> {
+    worlds
+        .iter()
+        .filter_map(|w| Some((w.index? as i64, w.difficulty()?)))
+        .collect()
 }
 
 /// Success and score against difficulty: the worlds run (those with a difficulty in

@@ -431,6 +431,29 @@ fn open_partial(
     Ok(done_rows)
 }
 
+/// The rows of a finished run in `dir` (its `episodes.jsonl`), in file order.
+pub fn read_rows(dir: &Path) -> Result<Vec<EpisodeRow>, crate::LoadError> {
+    let p = dir.join("episodes.jsonl");
+    let text = std::fs::read_to_string(&p)
+        .map_err(|e| crate::LoadError::new(&p, format!("cannot read: {e}")))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(k, l)| {
+            serde_json::from_str(l)
+                .map_err(|e| crate::LoadError::new(&p, format!("line {}: bad row: {e}", k + 1)))
+        })
+        .collect()
+}
+
+/// The summary of a finished run in `dir` (its `summary.json`).
+pub fn read_summary(dir: &Path) -> Result<Summary, crate::LoadError> {
+    let p = dir.join("summary.json");
+    let text = std::fs::read_to_string(&p)
+        .map_err(|e| crate::LoadError::new(&p, format!("cannot read: {e}")))?;
+    serde_json::from_str(&text).map_err(|e| crate::LoadError::new(&p, format!("bad summary: {e}")))
+}
+
 /// A row as one line of JSON (the partial file's and `episodes.jsonl`'s format).
 fn json_line(row: &EpisodeRow) -> String {
     serde_json::to_string(row).expect("row serialises") + "\n"
